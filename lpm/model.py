@@ -1,0 +1,249 @@
+"""The paper's single-mass model (Eq. 3-7) as CasADi functions, exact and smooth.
+
+m x'' + c(|x|, v0) x' + k(|x|, v0) x = 0 with piecewise-linear setpoint functions
+(Fig. 2b) scaled by piecewise-linear functions of the impact speed (Fig. 2c).
+
+The piecewise-linear curves are written as sums of ramps,
+``f(u) = f1 + sum_j (f_{j+1} - f_j) ramp(u; u_j, u_{j+1})`` with
+``ramp(u; a, b) = clip((u - a) / (b - a), 0, 1)``, which is flat beyond the last node and stays
+defined when two nodes coincide (the ramp becomes a step). The smooth form replaces each hinge
+``max(z, 0)`` by ``(z + sqrt(z^2 + eps^2)) / 2``, the segment length ``b - a`` by
+``sqrt((b - a)^2 + eps^2)`` and ``|x|`` by ``sqrt(x^2 + eps^2) - eps``; it tends to the exact form
+as the width ``eps`` [m] shrinks.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from lpm.parameters import (
+    BREAKPOINTS,
+    DAMPER,
+    DAMPER_SCALING,
+    N_PARAMETERS,
+    SPRING,
+    SPRING_SCALING,
+)
+from lpm.pulse import Pulse, crop_at_return
+from lpm.vehicle import VehicleModel
+
+Form = Literal["exact", "smooth"]
+N_COEFFICIENTS = 13  # scaled spring heights (4), damper heights (4), breakpoints (4), Cest
+DEFAULT_SMOOTHING_M = 1e-3
+
+
+def _ramp_exact(u, a, b):
+    inside = ca.fmin(ca.fmax((u - a) / (b - a), 0), 1)
+    return ca.if_else(b > a, inside, u >= a)
+
+
+def _hinge_smooth(z, eps):
+    return 0.5 * (z + ca.sqrt(z * z + eps * eps))
+
+
+def _ramp_smooth(u, a, b, eps):
+    length = ca.sqrt((b - a) * (b - a) + eps * eps)
+    return (_hinge_smooth(u - a, eps) - _hinge_smooth(u - a - length, eps)) / length
+
+
+def piecewise_linear(u, nodes, heights, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
+    """Piecewise-linear curve through (nodes[j], heights[j]), flat outside the nodes.
+
+    Parameters
+    ----------
+    u : casadi expression
+        Where to evaluate.
+    nodes, heights : sequences of casadi expressions
+        Node positions (non-decreasing for a proper curve) and heights, equally many.
+    form : {"exact", "smooth"}
+        Exact piecewise-linear or the smoothed form with width ``eps``.
+    """
+    value = heights[0]
+    for j in range(len(nodes) - 1):
+        if form == "exact":
+            ramp = _ramp_exact(u, nodes[j], nodes[j + 1])
+        else:
+            ramp = _ramp_smooth(u, nodes[j], nodes[j + 1], eps)
+        value = value + (heights[j + 1] - heights[j]) * ramp
+    return value
+
+
+def crash_coefficients(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh):
+    """The per-crash constants of Eq. 4-7 at one impact speed.
+
+    Returns a 13-vector: spring heights k(v0) (4) [N/m], damper heights c(v0) (4) [N s/m],
+    spring breakpoints p1 Cest, p2 Cest and damper breakpoints p3 Cest, p4 Cest [m], Cest [m].
+    The scaling functions use the exact form: the impact speed is data, not a decision.
+    """
+    speeds = [scaling_speeds_kmh[i] for i in range(3)]
+    s_damper = piecewise_linear(impact_speed_kmh, speeds, [theta[i] for i in range(12, 15)])
+    s_spring = piecewise_linear(impact_speed_kmh, speeds, [theta[i] for i in range(15, 18)])
+    cest = cest_abc[0] * ca.exp(cest_abc[1] * impact_speed_kmh / 3.6) + cest_abc[2]
+    return ca.vertcat(
+        s_spring * theta[SPRING],
+        s_damper * theta[DAMPER],
+        cest * theta[BREAKPOINTS],
+        cest,
+    )
+
+
+def acceleration(x, v, coefficients, mass_kg, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
+    """Eq. 3 solved for x'': -(c(|x|) x' + k(|x|) x) / m, from the per-crash coefficients."""
+    q = coefficients
+    if form == "exact":
+        crush = ca.fabs(x)
+    else:
+        crush = ca.sqrt(x * x + eps * eps) - eps
+    cest = q[12]
+    spring = piecewise_linear(crush, [0, q[8], q[9], cest], [q[i] for i in range(4)], form, eps)
+    damper = piecewise_linear(crush, [0, q[10], q[11], cest], [q[i] for i in range(4, 8)], form, eps)
+    return -(damper * v + spring * x) / mass_kg
+
+
+@lru_cache(maxsize=8)
+def acceleration_function(form: Form = "exact") -> ca.Function:
+    """SX function ``acc(x, v, q, mass_kg, eps) -> x''`` on per-crash coefficients q."""
+    x, v, m, eps = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "eps"))
+    q = ca.SX.sym("q", N_COEFFICIENTS)
+    return ca.Function(
+        f"acc_{form}", [x, v, q, m, eps], [acceleration(x, v, q, m, form, eps)],
+        ["x", "v", "q", "mass_kg", "eps"], ["a"],
+    )  # fmt: skip
+
+
+@lru_cache(maxsize=4)
+def coefficients_function() -> ca.Function:
+    """SX function ``coef(theta, v0_kmh, cest_abc, speeds_kmh) -> q``."""
+    theta = ca.SX.sym("theta", N_PARAMETERS)
+    v0 = ca.SX.sym("v0_kmh")
+    cest = ca.SX.sym("cest", 3)
+    speeds = ca.SX.sym("speeds_kmh", 3)
+    return ca.Function(
+        "coef", [theta, v0, cest, speeds], [crash_coefficients(theta, v0, cest, speeds)],
+        ["theta", "v0_kmh", "cest", "speeds_kmh"], ["q"],
+    )  # fmt: skip
+
+
+@lru_cache(maxsize=8)
+def step_function(form: Form = "exact", integrator: str = "euler") -> ca.Function:
+    """SX function ``step(state, q, mass_kg, dt, eps) -> next state`` for state (x, v)."""
+    state = ca.SX.sym("state", 2)
+    q = ca.SX.sym("q", N_COEFFICIENTS)
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    acc = acceleration_function(form)
+
+    def rate(s):
+        return ca.vertcat(s[1], acc(s[0], s[1], q, m, eps))
+
+    if integrator == "euler":
+        nxt = state + dt * rate(state)
+    elif integrator == "rk4":
+        r1 = rate(state)
+        r2 = rate(state + 0.5 * dt * r1)
+        r3 = rate(state + 0.5 * dt * r2)
+        r4 = rate(state + dt * r3)
+        nxt = state + dt / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
+    else:
+        raise ValueError(f"unknown integrator {integrator!r}")
+    return ca.Function(f"step_{form}_{integrator}", [state, q, m, dt, eps], [nxt])
+
+
+@lru_cache(maxsize=32)
+def simulator(n_steps: int, form: Form = "exact", integrator: str = "euler") -> ca.Function:
+    """CasADi function simulating one crash for ``n_steps`` samples.
+
+    ``sim(theta, v0_kmh, mass_kg, cest, speeds_kmh, dt, eps) -> (x, v, a)``, each a
+    1 x n_steps row starting at impact (x = 0, v = v0).
+    """
+    if n_steps < 2:
+        raise ValueError("n_steps must be at least 2")
+    theta = ca.MX.sym("theta", N_PARAMETERS)
+    v0 = ca.MX.sym("v0_kmh")
+    m, dt, eps = ca.MX.sym("mass_kg"), ca.MX.sym("dt"), ca.MX.sym("eps")
+    cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds_kmh", 3)
+    q = coefficients_function()(theta, v0, cest, speeds)
+    start = ca.vertcat(0, v0 / 3.6)
+    run = step_function(form, integrator).mapaccum("run", n_steps - 1)
+    states = ca.horzcat(start, run(start, q, m, dt, eps))
+    acc = acceleration_function(form).map(n_steps)
+    a = acc(states[0, :], states[1, :], q, m, eps)
+    return ca.Function(
+        f"sim_{form}_{integrator}_{n_steps}",
+        [theta, v0, m, cest, speeds, dt, eps],
+        [states[0, :], states[1, :], a],
+        ["theta", "v0_kmh", "mass_kg", "cest", "speeds_kmh", "dt", "eps"],
+        ["x", "v", "a"],
+    )
+
+
+def model_inputs(model: VehicleModel, impact_speed_kmh: float) -> list:
+    """The fixed inputs of :func:`simulator` for a model at an impact speed (after theta)."""
+    return [
+        impact_speed_kmh,
+        model.mass_kg,
+        model.cest.as_array(),
+        np.array(model.scaling_speeds_kmh),
+        model.dt_s,
+    ]
+
+
+def simulate(
+    model: VehicleModel,
+    impact_speed_kmh: float,
+    *,
+    duration_s: float | None = None,
+    form: Form = "exact",
+    eps: float = DEFAULT_SMOOTHING_M,
+    max_duration_s: float = 2.0,
+) -> Pulse:
+    """Simulate a rigid-barrier crash.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        The model and its settings (step, integrator).
+    impact_speed_kmh : float
+        Impact speed [km/h].
+    duration_s : float, optional
+        Fixed duration [s]. Without it the crash runs until x returns to 0 after the maximum
+        crush (at most ``max_duration_s``).
+    form : {"exact", "smooth"}
+        Model form.
+    eps : float
+        Smoothing width [m] of the smooth form.
+
+    Returns
+    -------
+    Pulse
+        Time, acceleration, velocity and displacement from impact.
+    """
+    total = duration_s if duration_s is not None else max_duration_s
+    n_steps = int(round(total / model.dt_s)) + 1
+    sim = simulator(n_steps, form, model.integrator)
+    x, v, a = (
+        np.asarray(out).ravel()
+        for out in sim(model.theta, *model_inputs(model, impact_speed_kmh), eps)
+    )
+    note = ""
+    if duration_s is None:
+        keep, returned = crop_at_return(x)
+        if not returned:
+            note = f"x did not return to 0 within {max_duration_s} s"
+        x, v, a = x[:keep], v[:keep], a[:keep]
+    return Pulse(np.arange(x.size) * model.dt_s, a, v, x, note)
+
+
+def displacement_error(simulated_m, measured_m):
+    """E_n of Eq. 9: the sum of squared displacement errors [m^2] over L samples, / L * 1000.
+
+    Works on numpy arrays (returns a float) and on CasADi expressions.
+    """
+    diff = simulated_m - measured_m
+    if isinstance(diff, ca.MX | ca.SX | ca.DM):
+        return ca.sumsqr(diff) / diff.numel() * 1000
+    diff = np.asarray(diff, dtype=float)
+    return float(np.sum(diff * diff)) / diff.size * 1000

@@ -1,0 +1,126 @@
+"""A crash pulse: time, acceleration, velocity and displacement on one grid, and its summary."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lpm.fileio import atomic_write_text
+
+STANDARD_GRAVITY = 9.80665  # m/s^2 per g
+PULSE_COLUMNS = (
+    "time [s]",
+    "acceleration [m/s^2]",
+    "acceleration [g]",
+    "velocity [m/s]",
+    "displacement [m]",
+)
+
+
+@dataclass(frozen=True)
+class CrashSummary:
+    """The numbers a crash engineer reads first.
+
+    Attributes
+    ----------
+    max_crush_m : float
+        Maximum dynamic crush (largest displacement into the barrier) [m].
+    time_of_max_crush_s : float
+        Time of the maximum crush after impact [s].
+    peak_deceleration_g : float
+        Largest deceleration (positive number) [g].
+    rebound_speed_kmh : float
+        Largest speed away from the barrier within the record [km/h]; 0 if none.
+    """
+
+    max_crush_m: float
+    time_of_max_crush_s: float
+    peak_deceleration_g: float
+    rebound_speed_kmh: float
+
+    def lines(self) -> list[str]:
+        """Human-readable lines, one number each."""
+        return [
+            f"maximum crush      {self.max_crush_m:.4f} m",
+            f"time of max crush  {self.time_of_max_crush_s * 1e3:.2f} ms",
+            f"peak deceleration  {self.peak_deceleration_g:.2f} g",
+            f"rebound speed      {self.rebound_speed_kmh:.2f} km/h",
+        ]
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """Acceleration, velocity and displacement of the vehicle on one time grid.
+
+    Sign convention: x positive into the barrier (vehicle forward), so a frontal crash has
+    negative acceleration and velocity falling from the impact speed.
+
+    Attributes
+    ----------
+    time_s, acceleration_mps2, velocity_mps, displacement_m : numpy.ndarray
+        Samples on the same grid, starting at impact (t = 0, x = 0, v = v0).
+    note : str
+        How the record was cropped (for example "record ended before x returned to 0").
+    """
+
+    time_s: np.ndarray
+    acceleration_mps2: np.ndarray
+    velocity_mps: np.ndarray
+    displacement_m: np.ndarray
+    note: str = ""
+
+    @property
+    def acceleration_g(self) -> np.ndarray:
+        """Acceleration in g."""
+        return self.acceleration_mps2 / STANDARD_GRAVITY
+
+    def summary(self) -> CrashSummary:
+        """Maximum crush, its time, peak deceleration and rebound speed."""
+        i_max = int(np.argmax(self.displacement_m))
+        return CrashSummary(
+            max_crush_m=float(self.displacement_m[i_max]),
+            time_of_max_crush_s=float(self.time_s[i_max]),
+            peak_deceleration_g=float(max(0.0, -np.min(self.acceleration_g))),
+            rebound_speed_kmh=float(max(0.0, -np.min(self.velocity_mps)) * 3.6),
+        )
+
+    def to_frame(self) -> pd.DataFrame:
+        """The pulse as a table with the documented column names."""
+        return pd.DataFrame(
+            {
+                "time [s]": self.time_s,
+                "acceleration [m/s^2]": self.acceleration_mps2,
+                "acceleration [g]": self.acceleration_g,
+                "velocity [m/s]": self.velocity_mps,
+                "displacement [m]": self.displacement_m,
+            }
+        )
+
+    def write_csv(self, path: Path, columns: tuple[str, ...] = PULSE_COLUMNS) -> None:
+        """Write the chosen columns to a CSV file atomically."""
+        atomic_write_text(path, self.to_frame()[list(columns)].to_csv(index=False))
+
+
+def crop_at_return(displacement_m: np.ndarray) -> tuple[int, bool]:
+    """Number of samples up to the first return of x to 0 after the maximum crush.
+
+    Parameters
+    ----------
+    displacement_m : numpy.ndarray
+        Displacement starting at impact.
+
+    Returns
+    -------
+    n_samples : int
+        Samples to keep (the first sample with x <= 0 after the maximum is included).
+    returned : bool
+        False when the record ends before x returns to 0 (then all samples are kept).
+    """
+    i_max = int(np.argmax(displacement_m))
+    after = np.nonzero(displacement_m[i_max:] <= 0.0)[0]
+    if after.size == 0:
+        return displacement_m.size, False
+    return i_max + int(after[0]) + 1, True
