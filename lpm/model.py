@@ -23,16 +23,15 @@ import numpy as np
 from lpm.parameters import (
     BREAKPOINTS,
     DAMPER,
-    DAMPER_SCALING,
     N_PARAMETERS,
     SPRING,
-    SPRING_SCALING,
 )
 from lpm.pulse import Pulse, crop_at_return
 from lpm.vehicle import VehicleModel
 
 Form = Literal["exact", "smooth"]
 N_COEFFICIENTS = 13  # scaled spring heights (4), damper heights (4), breakpoints (4), Cest
+N_SEGMENT_CONSTANTS = 26  # per curve: first height, then (start, end, slope, step) x 3
 DEFAULT_SMOOTHING_M = 1e-3
 
 
@@ -72,6 +71,30 @@ def piecewise_linear(u, nodes, heights, form: Form = "exact", eps=DEFAULT_SMOOTH
     return value
 
 
+def segment_table(nodes, heights):
+    """The exact curve's per-crash constants: first height, then per segment its start, end,
+    slope and step height.
+
+    ``f(u) = f1 + sum_j slope_j (clip(u, start_j, end_j) - start_j) + step_j [u >= start_j]``
+    equals :func:`piecewise_linear` (exact) and needs no division per time step: a segment of
+    positive length has a slope and no step, an empty one a step and no slope.
+    """
+    table = [heights[0]]
+    for j in range(len(nodes) - 1):
+        a, b, rise = nodes[j], nodes[j + 1], heights[j + 1] - heights[j]
+        proper = b > a
+        table += [a, b, ca.if_else(proper, rise / (b - a), 0), ca.if_else(proper, 0, rise)]
+    return table
+
+
+def _evaluate_segments(u, table):
+    value = table[0]
+    for j in range(1, len(table), 4):
+        a, b, slope, step = table[j : j + 4]
+        value = value + slope * (ca.fmin(ca.fmax(u, a), b) - a) + step * (u >= a)
+    return value
+
+
 def crash_coefficients(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh):
     """The per-crash constants of Eq. 4-7 at one impact speed.
 
@@ -91,48 +114,69 @@ def crash_coefficients(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh):
     )
 
 
-def acceleration(x, v, coefficients, mass_kg, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
-    """Eq. 3 solved for x'': -(c(|x|) x' + k(|x|) x) / m, from the per-crash coefficients."""
-    q = coefficients
+def crash_constants(q, form: Form = "exact"):
+    """What the acceleration of a form needs per crash, from the 13 coefficients ``q``.
+
+    The smooth form uses ``q`` itself; the exact form its two segment tables (26 numbers).
+    """
+    if form == "smooth":
+        return q
+    cest = q[12]
+    spring = segment_table([0, q[8], q[9], cest], [q[i] for i in range(4)])
+    damper = segment_table([0, q[10], q[11], cest], [q[i] for i in range(4, 8)])
+    return ca.vertcat(*spring, *damper)
+
+
+def acceleration(x, v, constants, mass_kg, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
+    """Eq. 3 solved for x'': -(c(|x|) x' + k(|x|) x) / m, from :func:`crash_constants`."""
     if form == "exact":
         crush = ca.fabs(x)
+        spring = _evaluate_segments(crush, [constants[i] for i in range(13)])
+        damper = _evaluate_segments(crush, [constants[i] for i in range(13, 26)])
     else:
+        q = constants
         crush = ca.sqrt(x * x + eps * eps) - eps
-    cest = q[12]
-    spring = piecewise_linear(crush, [0, q[8], q[9], cest], [q[i] for i in range(4)], form, eps)
-    damper = piecewise_linear(crush, [0, q[10], q[11], cest], [q[i] for i in range(4, 8)], form, eps)
+        nodes_k, nodes_c = [0, q[8], q[9], q[12]], [0, q[10], q[11], q[12]]
+        spring = piecewise_linear(crush, nodes_k, [q[i] for i in range(4)], form, eps)
+        damper = piecewise_linear(crush, nodes_c, [q[i] for i in range(4, 8)], form, eps)
     return -(damper * v + spring * x) / mass_kg
+
+
+def n_constants(form: Form) -> int:
+    """Length of the per-crash constants of a form."""
+    return N_SEGMENT_CONSTANTS if form == "exact" else N_COEFFICIENTS
 
 
 @lru_cache(maxsize=8)
 def acceleration_function(form: Form = "exact") -> ca.Function:
-    """SX function ``acc(x, v, q, mass_kg, eps) -> x''`` on per-crash coefficients q."""
+    """SX function ``acc(x, v, constants, mass_kg, eps) -> x''``."""
     x, v, m, eps = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "eps"))
-    q = ca.SX.sym("q", N_COEFFICIENTS)
+    constants = ca.SX.sym("constants", n_constants(form))
     return ca.Function(
-        f"acc_{form}", [x, v, q, m, eps], [acceleration(x, v, q, m, form, eps)],
-        ["x", "v", "q", "mass_kg", "eps"], ["a"],
+        f"acc_{form}", [x, v, constants, m, eps], [acceleration(x, v, constants, m, form, eps)],
+        ["x", "v", "constants", "mass_kg", "eps"], ["a"],
     )  # fmt: skip
 
 
 @lru_cache(maxsize=4)
-def coefficients_function() -> ca.Function:
-    """SX function ``coef(theta, v0_kmh, cest_abc, speeds_kmh) -> q``."""
+def constants_function(form: Form = "exact") -> ca.Function:
+    """SX function ``const(theta, v0_kmh, cest_abc, speeds_kmh) -> per-crash constants``."""
     theta = ca.SX.sym("theta", N_PARAMETERS)
     v0 = ca.SX.sym("v0_kmh")
     cest = ca.SX.sym("cest", 3)
     speeds = ca.SX.sym("speeds_kmh", 3)
+    q = crash_coefficients(theta, v0, cest, speeds)
     return ca.Function(
-        "coef", [theta, v0, cest, speeds], [crash_coefficients(theta, v0, cest, speeds)],
-        ["theta", "v0_kmh", "cest", "speeds_kmh"], ["q"],
+        f"const_{form}", [theta, v0, cest, speeds], [crash_constants(q, form)],
+        ["theta", "v0_kmh", "cest", "speeds_kmh"], ["constants"],
     )  # fmt: skip
 
 
 @lru_cache(maxsize=8)
 def step_function(form: Form = "exact", integrator: str = "euler") -> ca.Function:
-    """SX function ``step(state, q, mass_kg, dt, eps) -> next state`` for state (x, v)."""
+    """SX function ``step(state, constants, mass_kg, dt, eps) -> next state``, state (x, v)."""
     state = ca.SX.sym("state", 2)
-    q = ca.SX.sym("q", N_COEFFICIENTS)
+    q = ca.SX.sym("constants", n_constants(form))
     m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
     acc = acceleration_function(form)
 
@@ -165,7 +209,7 @@ def simulator(n_steps: int, form: Form = "exact", integrator: str = "euler") -> 
     v0 = ca.MX.sym("v0_kmh")
     m, dt, eps = ca.MX.sym("mass_kg"), ca.MX.sym("dt"), ca.MX.sym("eps")
     cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds_kmh", 3)
-    q = coefficients_function()(theta, v0, cest, speeds)
+    q = constants_function(form)(theta, v0, cest, speeds)
     start = ca.vertcat(0, v0 / 3.6)
     run = step_function(form, integrator).mapaccum("run", n_steps - 1)
     states = ca.horzcat(start, run(start, q, m, dt, eps))
