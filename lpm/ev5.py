@@ -316,7 +316,7 @@ def read_ev5(path: str | Path, channels: Sequence[int] | None = None) -> CrashTe
             )
     acceleration = np.mean([values for _, values, _ in signals], axis=0)
     number = next(
-        (m.group(1) for c in comments if (m := re.search(r"Test Number:\s*(\w+)", c))),
+        (m.group(1) for c in comments if (m := re.search(r"Test Number:\s*(\S+)", c))),
         export.stem.lstrip("vV"),
     )
     return CrashTest(

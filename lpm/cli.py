@@ -1,0 +1,135 @@
+"""The ``lpm`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from collections.abc import Sequence
+from pathlib import Path
+
+from lpm.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
+from lpm.errors import LpmInputError
+from lpm.model import simulate
+from lpm.plots import plot_pulse
+from lpm.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
+from lpm.pulse import CrashSummary
+from lpm.reader import read_test
+from lpm.vehicle import load_model
+
+RESERVED = {
+    "identify": "two-stage identification (Firefly/HS global start, Ipopt refinement)",
+    "sensitivity": "sensitivity and Jacobian analysis of an identified model",
+    "discover": "discrepancy workflow: find, name and add the missing effect",
+}
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
+def _print_summary(label: str, summary: CrashSummary, note: str = "") -> None:
+    print(label)
+    for line in summary.lines():
+        print(f"  {line}")
+    if note:
+        print(f"  note: {note}")
+
+
+def _test_name(path: str) -> str:
+    """The name a test's outputs take: the folder's name, or the file's name less its suffix."""
+    location = Path(path)
+    return location.name if location.is_dir() else location.stem
+
+
+def run_preprocess(args: argparse.Namespace) -> int:
+    """``lpm preprocess``: filter, crop, integrate and resample; CSV + Figure 1 per test."""
+    paths = args.tests or [str(p) for p in default_tests(DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION)]
+    options = PreprocessOptions(cfc=args.cfc, dt_s=args.dt, detect_onset=args.onset)
+    results = []
+    for path in paths:  # read and check everything before writing anything
+        test = read_test(path, channels=args.channel, impact_speed_kmh=args.v0, mass_kg=args.mass)
+        results.append((_test_name(path), test, preprocess(test, options)))
+    out = Path(args.out)
+    for name, test, done in results:
+        done.pulse.write_csv(out / f"{name}.csv")
+        title = f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
+        plot_pulse(done.native, title, out / f"{name}.png")
+        chosen = ", ".join(info.label() for info in test.chosen) or test.choice_note
+        flag = "" if test.test_type == "VTB" else f"  [test type {test.test_type}: not a rigid-barrier test]"
+        print(f"{name}: {test.title} ({test.test_type}, {test.impact_speed_kmh:g} km/h, "
+              f"{test.mass_kg:g} kg){flag}")  # fmt: skip
+        print(f"  channel(s): {chosen} - {test.choice_note}")
+        _print_summary(f"  written {out / name}.csv, {out / name}.png", done.native.summary(),
+                       done.native.note)  # fmt: skip
+    return 0
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """``lpm simulate``: one crash of a model at an impact speed; CSV + plot."""
+    model = load_model(args.model)
+    overrides = {"dt_s": args.dt, "integrator": args.integrator}
+    model = replace(model, **{key: value for key, value in overrides.items() if value is not None})
+    pulse = simulate(model, args.v0, duration_s=args.duration)
+    out = Path(args.out)
+    pulse.write_csv(out, ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"))
+    plot_path = out.with_suffix(".png")
+    plot_pulse(pulse, f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s)",
+               plot_path)  # fmt: skip
+    _print_summary(f"{model.name} at {args.v0:g} km/h: written {out}, {plot_path}",
+                   pulse.summary(), pulse.note)  # fmt: skip
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every sub-command."""
+    parser = argparse.ArgumentParser(prog="lpm", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    pre = commands.add_parser("preprocess", help="filter, crop and integrate crash tests")
+    pre.add_argument("tests", nargs="*", metavar="TEST",
+                     help="EV5 export folder, .EV5 file, .zip, or CSV (default: embedded series)")
+    pre.add_argument("--out", required=True, help="output folder")
+    pre.add_argument("--cfc", type=_positive, default=DEFAULT_CFC, help="SAE J211 class (180)")
+    pre.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
+    pre.add_argument("--channel", type=int, action="append", help="EV5 curve number (repeatable)")
+    pre.add_argument("--onset", action="store_true", help="detect the impact instead of t = 0")
+    pre.add_argument("--v0", type=_positive, help="impact speed [km/h] (needed for CSV)")
+    pre.add_argument("--mass", type=_positive, help="test mass [kg] (needed for CSV)")
+    pre.set_defaults(run=run_preprocess)
+
+    sim = commands.add_parser("simulate", help="simulate a crash with a model")
+    sim.add_argument("model", metavar="MODEL", help="'paper' or a model.json")
+    sim.add_argument("--v0", type=_positive, required=True, help="impact speed [km/h]")
+    sim.add_argument("--out", required=True, help="output CSV file (a PNG is written beside it)")
+    sim.add_argument("--duration", type=_positive, help="fixed duration [s] (default: until x = 0)")
+    sim.add_argument("--dt", type=_positive, help="override the model's step [s]")
+    sim.add_argument("--integrator", choices=("euler", "rk4"), help="override the integrator")
+    sim.set_defaults(run=run_simulate)
+
+    for name, text in RESERVED.items():
+        reserved = commands.add_parser(name, help=f"{text} (not in this version yet)")
+        reserved.add_argument("rest", nargs=argparse.REMAINDER)
+        reserved.set_defaults(run=None)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``lpm``; bad input gives one line on stderr and exit status 2."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.run is None:
+        print(f"lpm {args.command}: not available in this version yet", file=sys.stderr)
+        return 2
+    try:
+        return args.run(args)
+    except LpmInputError as exc:
+        print(f"lpm: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

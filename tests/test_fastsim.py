@@ -1,0 +1,46 @@
+"""simulate_many against a straightforward loop and against CasADi's VM."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lpm.fastsim import simulate_many
+from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from tests.test_model import _reference_euler
+
+
+def _population(n, seed=0):
+    rng = np.random.default_rng(seed)
+    theta = LOWER_BOUNDS + rng.random((n, 18)) * (UPPER_BOUNDS - LOWER_BOUNDS)
+    theta[:, 8:10].sort(axis=1)  # p1 <= p2 and p3 <= p4: curves numpy.interp can follow
+    theta[:, 10:12].sort(axis=1)
+    theta[0] = PAPER_VALUES
+    theta[1] = PAPER_VALUES
+    theta[1, 8:10] = 0.3  # coinciding spring breakpoints: a step
+    theta[2, 8:12] = 0.0  # every breakpoint at zero
+    return theta
+
+
+@pytest.mark.parametrize("speed", [15.5, 29.9, 57.09])
+def test_matches_a_straightforward_loop(speed):
+    theta = _population(12)
+    x = simulate_many(theta, speed, 200)
+    assert x.shape == (12, 200)
+    assert np.all(x[:, 0] == 0)
+    for row, candidate in zip(x, theta, strict=True):
+        assert np.allclose(row, _reference_euler(candidate, speed), rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_and_vm_backends_agree():
+    theta = _population(40, seed=3)
+    theta[3, 8:10] = (0.6, 0.1)  # p2 < p1: the constraint is violated, it must still run
+    compiled = simulate_many(theta, 32.4, 150, backend="c")
+    vm = simulate_many(theta, 32.4, 150, backend="casadi")
+    assert np.allclose(compiled, vm, rtol=1e-12, atol=1e-12)
+
+
+def test_single_vector_and_bad_shapes():
+    assert simulate_many(PAPER_VALUES, 29.9, 10).shape == (1, 10)
+    with pytest.raises(ValueError, match="shape"):
+        simulate_many(np.zeros((3, 17)), 29.9, 10)

@@ -1,0 +1,81 @@
+"""The paper's model in CasADi: the published figures, the smooth form, the objective."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lpm.model import displacement_error, simulate
+from lpm.objective import CrashObjective, Measurement
+from lpm.parameters import PAPER_VALUES
+from lpm.vehicle import VehicleModel, paper_model
+
+# GUIDE section 1: independent implementation, exact model, forward Euler at 1.25 ms.
+PAPER_FIGURES = [(15.5, 0.178, 7.6), (29.9, 0.234, 23.7), (32.4, 0.242, 27.1), (48.3, 0.377, 37.4)]
+
+
+@pytest.mark.parametrize(("speed", "crush", "peak"), PAPER_FIGURES)
+def test_paper_preset_reproduces_the_published_figures(speed, crush, peak):
+    pulse = simulate(paper_model(), speed)
+    summary = pulse.summary()
+    assert summary.max_crush_m == pytest.approx(crush, abs=1e-3)
+    assert summary.peak_deceleration_g == pytest.approx(peak, abs=0.1)
+    assert 0.21 <= pulse.time_s[-1] <= 0.24
+    assert pulse.displacement_m[-1] <= 0 < pulse.displacement_m[-2]
+
+
+def _reference_euler(theta, speed, mass=1591.0, dt=1.25e-3, n=200):
+    """Straightforward loop with numpy.interp through the paper's nodes."""
+    v0 = speed / 3.6
+    cest = 0.04992 * np.exp(0.1288 * v0) + 0.09263
+    s_k = np.interp(speed, [15.5, 32.4, 48.3], theta[15:18])
+    s_c = np.interp(speed, [15.5, 32.4, 48.3], theta[12:15])
+    x, v, out = 0.0, v0, []
+    for _ in range(n):
+        out.append(x)
+        u = abs(x)
+        k = np.interp(u, [0, theta[8] * cest, theta[9] * cest, cest], theta[0:4])
+        c = np.interp(u, [0, theta[10] * cest, theta[11] * cest, cest], theta[4:8])
+        a = -(s_c * c * v + s_k * k * x) / mass
+        x, v = x + dt * v, v + dt * a
+    return np.array(out)
+
+
+def test_exact_model_matches_an_independent_loop():
+    pulse = simulate(paper_model(), 40.0, duration_s=199 * 1.25e-3)
+    assert np.allclose(pulse.displacement_m, _reference_euler(PAPER_VALUES, 40.0), atol=1e-12)
+
+
+def test_smooth_form_converges_to_the_exact_one():
+    exact = simulate(paper_model(), 32.4, duration_s=0.2).displacement_m
+    errors = [
+        np.max(np.abs(simulate(paper_model(), 32.4, duration_s=0.2, form="smooth", eps=eps)
+                      .displacement_m - exact))
+        for eps in (1e-2, 1e-3, 1e-4, 1e-5)
+    ]  # fmt: skip
+    assert all(later < earlier / 3 for earlier, later in zip(errors, errors[1:], strict=False))
+    assert errors[-1] < 1e-5
+
+
+def test_rk4_and_small_steps_approach_the_continuous_crash():
+    fine = VehicleModel(PAPER_VALUES, dt_s=1e-5, integrator="rk4")
+    truth = simulate(fine, 48.3, duration_s=0.1).summary().max_crush_m
+    euler = simulate(paper_model(), 48.3, duration_s=0.1).summary().max_crush_m
+    rk4 = simulate(VehicleModel(PAPER_VALUES, integrator="rk4"), 48.3, duration_s=0.1)
+    assert abs(rk4.summary().max_crush_m - truth) < abs(euler - truth)
+
+
+def test_objective_is_eq_8_9_for_both_forms():
+    model = paper_model()
+    measured = [
+        Measurement(f"t{s}", s, simulate(model, s, duration_s=0.15).displacement_m + 0.01 * i)
+        for i, s in enumerate((15.5, 32.4, 48.3))
+    ]
+    exact = CrashObjective(model, measured, "exact")
+    per_test = exact.per_test(PAPER_VALUES)
+    # Offsets of 0, 1 and 2 cm: E = offset^2 * 1000.
+    assert per_test == pytest.approx([0.0, 0.1, 0.4], abs=1e-12)
+    assert exact(PAPER_VALUES) == pytest.approx(0.5)
+    smooth = CrashObjective(model, measured, "smooth")
+    assert smooth(PAPER_VALUES, 1e-5) == pytest.approx(0.5, rel=1e-2)
+    assert displacement_error(np.ones(4), np.zeros(4)) == pytest.approx(1000.0)
