@@ -21,8 +21,12 @@ def simulate_many_numpy(
     theta = np.atleast_2d(theta)
     n = theta.shape[0]
     crush_est = float(cest(impact_speed_kmh))
-    s_damper = np.array([np.interp(impact_speed_kmh, scaling_speeds_kmh, t) for t in theta[:, 12:15]])
-    s_spring = np.array([np.interp(impact_speed_kmh, scaling_speeds_kmh, t) for t in theta[:, 15:18]])
+    s_damper = np.array(
+        [np.interp(impact_speed_kmh, scaling_speeds_kmh, t) for t in theta[:, 12:15]]
+    )
+    s_spring = np.array(
+        [np.interp(impact_speed_kmh, scaling_speeds_kmh, t) for t in theta[:, 15:18]]
+    )
     k = theta[:, 0:4] * s_spring[:, None]
     c = theta[:, 4:8] * s_damper[:, None]
     zeros, ends = np.zeros(n), np.full(n, crush_est)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from lpm.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
@@ -47,7 +47,9 @@ def _test_name(path: str) -> str:
 
 def run_preprocess(args: argparse.Namespace) -> int:
     """``lpm preprocess``: filter, crop, integrate and resample; CSV + Figure 1 per test."""
-    paths = args.tests or [str(p) for p in default_tests(DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION)]
+    paths = args.tests or [
+        str(p) for p in default_tests(DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION)
+    ]
     options = PreprocessOptions(cfc=args.cfc, dt_s=args.dt, detect_onset=args.onset)
     results = []
     for path in paths:  # read and check everything before writing anything
@@ -59,7 +61,11 @@ def run_preprocess(args: argparse.Namespace) -> int:
         title = f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
         plot_pulse(done.native, title, out / f"{name}.png")
         chosen = ", ".join(info.label() for info in test.chosen) or test.choice_note
-        flag = "" if test.test_type == "VTB" else f"  [test type {test.test_type}: not a rigid-barrier test]"
+        flag = (
+            ""
+            if test.test_type == "VTB"
+            else f"  [test type {test.test_type}: not a rigid-barrier test]"
+        )
         print(f"{name}: {test.title} ({test.test_type}, {test.impact_speed_kmh:g} km/h, "
               f"{test.mass_kg:g} kg){flag}")  # fmt: skip
         print(f"  channel(s): {chosen} - {test.choice_note}")
@@ -90,8 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     pre = commands.add_parser("preprocess", help="filter, crop and integrate crash tests")
-    pre.add_argument("tests", nargs="*", metavar="TEST",
-                     help="EV5 export folder, .EV5 file, .zip, or CSV (default: embedded series)")
+    pre.add_argument(
+        "tests",
+        nargs="*",
+        metavar="TEST",
+        help="EV5 export folder, .EV5 file, .zip, or CSV (default: embedded series)",
+    )
     pre.add_argument("--out", required=True, help="output folder")
     pre.add_argument("--cfc", type=_positive, default=DEFAULT_CFC, help="SAE J211 class (180)")
     pre.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")

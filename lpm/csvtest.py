@@ -14,7 +14,9 @@ from lpm.pulse import STANDARD_GRAVITY
 ACCELERATION_COLUMNS = {"acceleration [g]": STANDARD_GRAVITY, "acceleration [m/s^2]": 1.0}
 
 
-def read_csv_test(path: str | Path, impact_speed_kmh: float | None, mass_kg: float | None) -> CrashTest:
+def read_csv_test(
+    path: str | Path, impact_speed_kmh: float | None, mass_kg: float | None
+) -> CrashTest:
     """Read a CSV pulse; the impact speed [km/h] and mass [kg] come from the caller.
 
     Raises

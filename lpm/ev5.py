@@ -157,9 +157,7 @@ def _number(value: str, source: str, what: str) -> float:
 def parse_channel(record: list[str], source: str) -> ChannelInfo:
     """One INSTRUMENTATION record as ChannelInfo."""
     if len(record) < N_INSTRUMENTATION_FIELDS - 1:
-        raise LpmInputError(
-            source, f"INSTRUMENTATION record has {len(record)} fields, expected 20"
-        )
+        raise LpmInputError(source, f"INSTRUMENTATION record has {len(record)} fields, expected 20")
     record = record + [""] * (N_INSTRUMENTATION_FIELDS - len(record))
     curve = int(_number(record[1], source, "CURNO"))
     what = f"channel {curve}"
@@ -260,7 +258,10 @@ def choose_channels(
         return [vecg[0]], "vehicle CG (VECG) X accelerometer"
     seats = [info for info in candidates(("FLLR", "FLRR")) if info.channel_status == "P"]
     if seats:
-        return seats, "no usable VECG X channel: mean of the primary rear-seat crossmember X channels"
+        return (
+            seats,
+            "no usable VECG X channel: mean of the primary rear-seat crossmember X channels",
+        )
     raise LpmInputError(
         source, "no usable vehicle-1 X acceleration channel (VECG or FLLR/FLRR with status AM)"
     )

@@ -84,7 +84,9 @@ def _generated_source() -> str:
     for function in (acc, coef):
         if function.sz_w() > 64 or function.sz_iw() > 8:
             raise RuntimeError(f"work vector of {function.name()} exceeds the driver's buffers")
-    generator = ca.CodeGenerator("lpm_fastsim.c", {"with_header": False, "casadi_int": "long long int"})
+    generator = ca.CodeGenerator(
+        "lpm_fastsim.c", {"with_header": False, "casadi_int": "long long int"}
+    )
     generator.add(acc)
     generator.add(coef)
     defines = (
@@ -102,7 +104,9 @@ def _compiled_library() -> ctypes.CDLL | None:
         warnings.warn("no C compiler found: simulate_many runs in CasADi's VM", stacklevel=3)
         return None
     source = _generated_source()
-    key = hashlib.sha256("\n".join([source, compiler, *_FLAGS, ca.__version__]).encode()).hexdigest()
+    key = hashlib.sha256(
+        "\n".join([source, compiler, *_FLAGS, ca.__version__]).encode()
+    ).hexdigest()
     target = cache_dir() / f"fastsim-{key[:16]}.so"
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -118,7 +122,8 @@ def _compiled_library() -> ctypes.CDLL | None:
             )
             if result.returncode != 0:
                 warnings.warn(
-                    f"compiling the fast simulation failed, using CasADi's VM: {result.stderr[:200]}",
+                    "compiling the fast simulation failed, using CasADi's VM: "
+                    + result.stderr[:200],
                     stacklevel=3,
                 )
                 return None

@@ -31,9 +31,7 @@ PARAMETER_UNITS: dict[str, str] = {
 
 # Table 1 bounds: heights in [0, 1e5], fractions in [0, 1], scaling heights up to 4.3, 9, 13.41.
 LOWER_BOUNDS = np.zeros(N_PARAMETERS)
-UPPER_BOUNDS = np.array(
-    [1e5] * 4 + [1e5] * 4 + [1.0] * 4 + [4.3, 9.0, 13.41] + [4.3, 9.0, 13.41]
-)
+UPPER_BOUNDS = np.array([1e5] * 4 + [1e5] * 4 + [1.0] * 4 + [4.3, 9.0, 13.41] + [4.3, 9.0, 13.41])
 
 # Table 2: the parameters identified in the paper.
 PAPER_VALUES = np.array(

@@ -116,7 +116,9 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     acc = filtered[start:]
     velocity, displacement = integrate_euler(acc, dt, test.impact_speed_kmh / 3.6)
     keep, returned = crop_at_return(displacement)
-    note = "" if returned else "record ended before the displacement returned to 0; cropped at its end"
+    note = (
+        "" if returned else "record ended before the displacement returned to 0; cropped at its end"
+    )
     native = Pulse(np.arange(keep) * dt, acc[:keep], velocity[:keep], displacement[:keep], note)
     return PreprocessedTest(test, native, resample(native, options.dt_s))
 

@@ -170,7 +170,11 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
         if engine is None:
             return (v1, -f_structure / m_body, 0.0, 0.0), f_structure
         f_mount = engine.mount_stiffness_npm * (x2 - x1) + engine.mount_damping_nspm * (v2 - v1)
-        f_contact = max(0.0, engine.contact_stiffness_npm * (x2 - engine.gap_m)) if x2 > engine.gap_m else 0.0
+        f_contact = (
+            max(0.0, engine.contact_stiffness_npm * (x2 - engine.gap_m))
+            if x2 > engine.gap_m
+            else 0.0
+        )
         a1 = (-f_structure + f_mount) / m_body
         a2 = (-f_mount - f_contact) / m_engine
         return (v1, a1, v2, a2), f_structure + f_contact
@@ -212,7 +216,6 @@ def record(spec: VirtualTestSpec, rng: np.random.Generator) -> dict[str, np.ndar
     sampled = slice(None, None, spec.substeps)
     acc_g = truth["acceleration_mps2"][sampled] / STANDARD_GRAVITY
     force = truth["barrier_force_n"][sampled]
-    t_after = truth["time_s"][sampled]
     n_pre = int(round(spec.pre_impact_s * spec.sample_rate_hz))
     first = -n_pre
     samples = np.arange(first, acc_g.size)
@@ -235,8 +238,8 @@ def record(spec: VirtualTestSpec, rng: np.random.Generator) -> dict[str, np.ndar
 
 def _instrumentation_line(vehicle, curve, sensor, attachment, axis, units, first, last, delt_us,
                           comment):  # fmt: skip
-    fields = [vehicle, curve, sensor, "NA", attachment, axis, "SEC", units, "NONE",
-              "LPM SYNTH", "01/JAN/2026", 1000, 0, 0.0, first, last, delt_us, "AM", "P", comment]  # fmt: skip
+    fields = [vehicle, curve, sensor, "NA", attachment, axis, "SEC", units, "NONE", "LPM SYNTH",
+              "01/JAN/2026", 1000, 0, 0.0, first, last, delt_us, "AM", "P", comment]  # fmt: skip
     return "|".join(str(f) for f in fields)
 
 
@@ -256,7 +259,8 @@ def write_virtual_test(
     speed = spec.impact_speed_kmh
     title = title or f"LPM VIRTUAL TEST {stem} AT {speed:g} KM/H"
     test_fields = ["V5", title, "LPM VIRTUAL TEST", "01/JAN/2026", "LPM", "NONE", stem, "NCA",
-                   "VTB", "CON", "DRY", 20, "OTH", "OTH", f"{speed:g}", 0, 0, 0, 2, "SYNTHETIC"]  # fmt: skip
+                   "VTB", "CON", "DRY", 20, "OTH", "OTH", f"{speed:g}", 0, 0, 0, 2,
+                   "SYNTHETIC"]  # fmt: skip
     vehicle_fields = [1, 0, 0, 1986, "", "4S", "", "", 0, "", f"{spec.model.mass_kg:g}"]
     lines = [
         f"# Source: lpm.synth virtual test - Test Number: {stem}",
@@ -268,10 +272,12 @@ def write_virtual_test(
         "----- BARRIER -----",
         "R|LCB|0|0|VIRTUAL RIGID LOAD CELL BARRIER",
         "----- INSTRUMENTATION -----",
-        _instrumentation_line(1, 1, "AC", "VECG", "XG", "G'S", first, last, f"{delt_us:g}",
-                              "VEHICLE CG X"),  # fmt: skip
-        _instrumentation_line(0, 2, "LC", "LCSUM", "XG", "NWT", first, last, f"{delt_us:g}",
-                              "BARRIER TOTAL Fx"),  # fmt: skip
+        _instrumentation_line(
+            1, 1, "AC", "VECG", "XG", "G'S", first, last, f"{delt_us:g}", "VEHICLE CG X"
+        ),  # fmt: skip
+        _instrumentation_line(
+            0, 2, "LC", "LCSUM", "XG", "NWT", first, last, f"{delt_us:g}", "BARRIER TOTAL Fx"
+        ),  # fmt: skip
         "----- END -----",
     ]
     channels = {1: data["acceleration_g"], 2: data["barrier_force_n"]}

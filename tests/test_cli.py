@@ -1,0 +1,152 @@
+"""The command line: outputs, and one clear line with exit status 2 for every bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lpm.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_preprocess_writes_csv_and_figure(capsys, tmp_path, virtual_export):
+    out = tmp_path / "out"
+    code, stdout, _ = run(capsys, "preprocess", str(virtual_export), "--out", str(out))
+    assert code == 0
+    frame = pd.read_csv(out / "vt.csv")
+    assert list(frame.columns) == ["time [s]", "acceleration [m/s^2]", "acceleration [g]",
+                                   "velocity [m/s]", "displacement [m]"]  # fmt: skip
+    assert np.allclose(np.diff(frame["time [s]"]), 1.25e-3)
+    assert frame["velocity [m/s]"].iloc[0] == pytest.approx(32.4 / 3.6)
+    assert (out / "vt.png").stat().st_size > 10_000
+    assert "maximum crush" in stdout and "VECG" in stdout
+
+
+def test_preprocess_real_test_prints_the_crush(capsys, tmp_path, nhtsa_dir):
+    code, stdout, _ = run(capsys, "preprocess", str(nhtsa_dir / "v10146"), "--out", str(tmp_path))
+    assert code == 0
+    assert "0.747" in stdout and "93" in stdout and "94" in stdout
+    assert "record ended" in stdout
+
+
+def test_simulate_paper_and_an_edited_model(capsys, tmp_path):
+    out = tmp_path / "paper.csv"
+    code, stdout, _ = run(capsys, "simulate", "paper", "--v0", "48.3", "--out", str(out))
+    assert code == 0
+    frame = pd.read_csv(out)
+    assert list(frame.columns) == ["time [s]", "displacement [m]", "velocity [m/s]",
+                                   "acceleration [g]"]  # fmt: skip
+    assert frame["displacement [m]"].max() == pytest.approx(0.377, abs=1e-3)
+    assert out.with_suffix(".png").exists()
+    from lpm.vehicle import paper_model
+
+    data = paper_model().to_dict()
+    data["parameters"]["k4_s"] *= 2
+    model_path = tmp_path / "model.json"
+    model_path.write_text(json.dumps(data))
+    edited = tmp_path / "edited.csv"
+    assert run(capsys, "simulate", str(model_path), "--v0", "48.3", "--out", str(edited))[0] == 0
+    assert pd.read_csv(edited)["displacement [m]"].max() < frame["displacement [m]"].max() - 0.005
+
+
+def test_console_script_exit_status(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "lpm.cli", "preprocess", str(tmp_path / "missing"), "--out",
+         str(tmp_path / "o")], capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+
+
+def _edit_ev5(folder: Path, section: str, field: int | None, value: str | None) -> None:
+    """Set a field of the first record of a section (or drop the section when field is None)."""
+    path = folder / "vt.EV5"
+    lines = path.read_text().splitlines()
+    start = lines.index(f"----- {section} -----")
+    if field is None:
+        end = next(i for i in range(start + 1, len(lines)) if lines[i].startswith("-----"))
+        del lines[start:end]
+    else:
+        record = lines[start + 1].split("|")
+        record[field] = value
+        lines[start + 1] = "|".join(record)
+    path.write_text("\r\n".join(lines) + "\r\n")
+
+
+def _edit_channel(folder: Path, edit) -> None:
+    path = folder / "vt.001"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(edit(lines)) + "\n")
+
+
+def _replace_value(lines, text):
+    lines[300] = lines[300].split("\t")[0] + "\t" + text
+    return lines
+
+
+def _slow_sampling(folder: Path) -> None:
+    _edit_ev5(folder, "INSTRUMENTATION", 16, "1000")
+    _edit_channel(folder, lambda lines: [f"{float(t) * 8:.6f}\t{y}" for t, y in
+                                         (line.split("\t") for line in lines)])  # fmt: skip
+
+
+BAD_INPUTS = {
+    "missing path": (lambda f: f.parent / "nowhere", "no such file"),
+    "empty folder": (lambda f: [p.unlink() for p in f.iterdir()] and f, "no .EV5 file"),
+    "empty EV5": (lambda f: (f / "vt.EV5").write_text("") and f, "empty"),
+    "no INSTRUMENTATION": (lambda f: _edit_ev5(f, "INSTRUMENTATION", None, None),
+                           "INSTRUMENTATION"),
+    "missing channel": (lambda f: (f / "vt.001").unlink(), "missing channel file"),
+    "truncated channel": (lambda f: _edit_channel(f, lambda lines: lines[:-10]), "truncated"),
+    "non-numeric sample": (lambda f: _edit_channel(f, lambda ls: _replace_value(ls, "abc")),
+                           "non-numeric"),
+    "NaN sample": (lambda f: _edit_channel(f, lambda ls: _replace_value(ls, "nan")), "NaN"),
+    "times disagree with DELT": (lambda f: _edit_ev5(f, "INSTRUMENTATION", 16, "100"), "DELT"),
+    "missing impact speed": (lambda f: _edit_ev5(f, "TEST", 14, ""), "impact speed"),
+    "zero mass": (lambda f: _edit_ev5(f, "VEHICLE", 10, "0"), "mass"),
+    "missing mass": (lambda f: _edit_ev5(f, "VEHICLE", 10, ""), "mass"),
+    "only failed channels": (lambda f: _edit_ev5(f, "INSTRUMENTATION", 17, "CF"), "no usable"),
+    "binary garbage": (lambda f: (f / "vt.EV5").write_bytes(bytes(range(256)) * 8), "binary"),
+    "corrupt zip": (lambda f: (f.parent / "vt.zip").write_bytes(b"PK\x03\x04garbage" * 50),
+                    "corrupt zip"),
+    "sampling too slow": (_slow_sampling, "below 10 x CFC180"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_input_gives_one_line_and_writes_nothing(case, capsys, export_copy, tmp_path):
+    breaker, expected = BAD_INPUTS[case]
+    target = breaker(export_copy)
+    if case == "corrupt zip":
+        target = export_copy.parent / "vt.zip"
+    path = target if isinstance(target, Path) else export_copy
+    out = tmp_path / "out"
+    code, stdout, stderr = run(capsys, "preprocess", str(path), "--out", str(out))
+    assert code == 2
+    assert stderr.startswith("lpm: error: ") and stderr.count("\n") == 1
+    assert expected.lower() in stderr.lower()
+    assert str(path.name) in stderr or "vt" in stderr
+    assert not out.exists()
+
+
+def test_bad_model_file(capsys, tmp_path):
+    bad = tmp_path / "model.json"
+    bad.write_text("{not json")
+    code, _, stderr = run(capsys, "simulate", str(bad), "--v0", "30", "--out",
+                          str(tmp_path / "x.csv"))  # fmt: skip
+    assert code == 2 and "not JSON" in stderr and not (tmp_path / "x.csv").exists()
+    bad.write_text(json.dumps({"parameters": {"k1_s": 1}}))
+    code, _, stderr = run(capsys, "simulate", str(bad), "--v0", "30", "--out",
+                          str(tmp_path / "x.csv"))  # fmt: skip
+    assert code == 2 and "not a valid model file" in stderr
