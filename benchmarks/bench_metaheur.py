@@ -25,10 +25,17 @@ def run_de(function, lb, ub, budget: int, seed: int) -> tuple[float, int]:
     popsize = 15
     generations = budget // (popsize * dimension) - 1
     result = differential_evolution(
-        lambda x: function(x.T), list(zip(lb, ub, strict=True)), maxiter=generations,
-        popsize=popsize, polish=False, tol=0, atol=0, seed=seed, vectorized=True,
+        lambda x: function(x.T),
+        list(zip(lb, ub, strict=True)),
+        maxiter=generations,
+        popsize=popsize,
+        polish=False,
+        tol=0,
+        atol=0,
+        seed=seed,
+        vectorized=True,
         updating="deferred",
-    )  # fmt: skip
+    )
     return float(result.fun), int(result.nfev)
 
 
@@ -52,8 +59,15 @@ def main() -> None:
                     if method == "scipy DE":
                         values.append(run_de(function, lb, ub, budget, seed)[0])
                     else:
-                        result = metaheur.minimize(function, lb, ub, method=method, seed=seed,
-                                                   max_evals=budget, vectorized=True)  # fmt: skip
+                        result = metaheur.minimize(
+                            function,
+                            lb,
+                            ub,
+                            method=method,
+                            seed=seed,
+                            max_evals=budget,
+                            vectorized=True,
+                        )
                         values.append(result.fun)
                 cells.append(f"{np.median(values):.3g} ({min(values):.2g} - {max(values):.2g})")
             print(f"| {dimension} | {name} | {budget} | {' | '.join(cells)} |", flush=True)

@@ -42,8 +42,11 @@ def main() -> None:
     plain = best_time(
         lambda: simulate_many_numpy(theta, 32.4, args.steps), max(1, args.repeats // 2)
     )
-    agree = np.max(np.abs(simulate_many(theta, 32.4, args.steps)
-                          - simulate_many_numpy(theta, 32.4, args.steps)))  # fmt: skip
+    agree = np.max(
+        np.abs(
+            simulate_many(theta, 32.4, args.steps) - simulate_many_numpy(theta, 32.4, args.steps)
+        )
+    )
     rate = args.population / fast
     print(f"P = {args.population}, {args.steps} steps")
     print(f"{'implementation':<28}{'time [ms]':>12}{'simulations/s':>16}")

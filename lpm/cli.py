@@ -66,11 +66,14 @@ def run_preprocess(args: argparse.Namespace) -> int:
             if test.test_type == "VTB"
             else f"  [test type {test.test_type}: not a rigid-barrier test]"
         )
-        print(f"{name}: {test.title} ({test.test_type}, {test.impact_speed_kmh:g} km/h, "
-              f"{test.mass_kg:g} kg){flag}")  # fmt: skip
+        print(
+            f"{name}: {test.title} ({test.test_type}, {test.impact_speed_kmh:g} km/h, "
+            f"{test.mass_kg:g} kg){flag}"
+        )
         print(f"  channel(s): {chosen} - {test.choice_note}")
-        _print_summary(f"  written {out / name}.csv, {out / name}.png", done.native.summary(),
-                       done.native.note)  # fmt: skip
+        _print_summary(
+            f"  written {out / name}.csv, {out / name}.png", done.native.summary(), done.native.note
+        )
     return 0
 
 
@@ -83,10 +86,14 @@ def run_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     pulse.write_csv(out, ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"))
     plot_path = out.with_suffix(".png")
-    plot_pulse(pulse, f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s)",
-               plot_path)  # fmt: skip
-    _print_summary(f"{model.name} at {args.v0:g} km/h: written {out}, {plot_path}",
-                   pulse.summary(), pulse.note)  # fmt: skip
+    plot_pulse(
+        pulse,
+        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s)",
+        plot_path,
+    )
+    _print_summary(
+        f"{model.name} at {args.v0:g} km/h: written {out}, {plot_path}", pulse.summary(), pulse.note
+    )
     return 0
 
 

@@ -19,8 +19,15 @@ from lpm.errors import LpmInputError
 from lpm.pulse import STANDARD_GRAVITY
 
 SECTION = re.compile(r"^-+\s*([A-Z0-9 ]+?)\s*-+$")
-UNIT_TO_MPS2 = {"G'S": STANDARD_GRAVITY, "G": STANDARD_GRAVITY, "GS": STANDARD_GRAVITY,
-                "M/S**2": 1.0, "M/SEC**2": 1.0, "MPS2": 1.0, "M/S2": 1.0}  # fmt: skip
+UNIT_TO_MPS2 = {
+    "G'S": STANDARD_GRAVITY,
+    "G": STANDARD_GRAVITY,
+    "GS": STANDARD_GRAVITY,
+    "M/S**2": 1.0,
+    "M/SEC**2": 1.0,
+    "MPS2": 1.0,
+    "M/S2": 1.0,
+}
 CLSSPD_FIELD = 14
 TSTCNF_FIELD = 8
 VEHTWT_FIELD = 10

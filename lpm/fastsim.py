@@ -131,9 +131,16 @@ def _compiled_library() -> ctypes.CDLL | None:
     library = ctypes.CDLL(str(target))
     pointer = ctypes.POINTER(ctypes.c_double)
     library.lpm_simulate_many.argtypes = [
-        ctypes.c_longlong, ctypes.c_longlong, pointer, ctypes.c_double, ctypes.c_double,
-        pointer, pointer, ctypes.c_double, pointer,
-    ]  # fmt: skip
+        ctypes.c_longlong,
+        ctypes.c_longlong,
+        pointer,
+        ctypes.c_double,
+        ctypes.c_double,
+        pointer,
+        pointer,
+        ctypes.c_double,
+        pointer,
+    ]
     library.lpm_simulate_many.restype = None
     return library
 
@@ -189,21 +196,30 @@ def simulate_many(
     if library is None and backend == "c":
         raise RuntimeError("the compiled backend is not available")
     if library is None:
-        return _simulate_many_vm(theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest,
-                                 scaling_speeds_kmh)  # fmt: skip
+        return _simulate_many_vm(
+            theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, scaling_speeds_kmh
+        )
     out = np.empty((theta.shape[0], n_steps))
     cest_abc = np.ascontiguousarray(cest.as_array())
     speeds = np.ascontiguousarray(scaling_speeds_kmh, dtype=float)
     library.lpm_simulate_many(
-        theta.shape[0], n_steps, _as_pointer(theta), float(impact_speed_kmh), float(mass_kg),
-        _as_pointer(cest_abc), _as_pointer(speeds), float(dt_s), _as_pointer(out),
-    )  # fmt: skip
+        theta.shape[0],
+        n_steps,
+        _as_pointer(theta),
+        float(impact_speed_kmh),
+        float(mass_kg),
+        _as_pointer(cest_abc),
+        _as_pointer(speeds),
+        float(dt_s),
+        _as_pointer(out),
+    )
     return out
 
 
 def _simulate_many_vm(theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, speeds):
-    model = VehicleModel(theta=theta[0], mass_kg=mass_kg, cest=cest, scaling_speeds_kmh=speeds,
-                         dt_s=dt_s)  # fmt: skip
+    model = VehicleModel(
+        theta=theta[0], mass_kg=mass_kg, cest=cest, scaling_speeds_kmh=speeds, dt_s=dt_s
+    )
     sim = simulator(max(n_steps, 2), "exact", "euler")
     batch = sim.map(theta.shape[0], "thread", os.cpu_count() or 1)
     x, _, _ = batch(theta.T, *model_inputs(model, impact_speed_kmh), 0.0)

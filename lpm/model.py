@@ -153,9 +153,12 @@ def acceleration_function(form: Form = "exact") -> ca.Function:
     x, v, m, eps = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "eps"))
     constants = ca.SX.sym("constants", n_constants(form))
     return ca.Function(
-        f"acc_{form}", [x, v, constants, m, eps], [acceleration(x, v, constants, m, form, eps)],
-        ["x", "v", "constants", "mass_kg", "eps"], ["a"],
-    )  # fmt: skip
+        f"acc_{form}",
+        [x, v, constants, m, eps],
+        [acceleration(x, v, constants, m, form, eps)],
+        ["x", "v", "constants", "mass_kg", "eps"],
+        ["a"],
+    )
 
 
 @lru_cache(maxsize=4)
@@ -167,9 +170,12 @@ def constants_function(form: Form = "exact") -> ca.Function:
     speeds = ca.SX.sym("speeds_kmh", 3)
     q = crash_coefficients(theta, v0, cest, speeds)
     return ca.Function(
-        f"const_{form}", [theta, v0, cest, speeds], [crash_constants(q, form)],
-        ["theta", "v0_kmh", "cest", "speeds_kmh"], ["constants"],
-    )  # fmt: skip
+        f"const_{form}",
+        [theta, v0, cest, speeds],
+        [crash_constants(q, form)],
+        ["theta", "v0_kmh", "cest", "speeds_kmh"],
+        ["constants"],
+    )
 
 
 @lru_cache(maxsize=8)

@@ -67,9 +67,12 @@ class CrashObjective:
             errors.append(displacement_error(x, ca.DM(meas.displacement_m).T))
         per_test = ca.vertcat(*errors)
         self.function = ca.Function(
-            "objective", [theta, eps], [ca.sum1(per_test), per_test], ["theta", "eps"],
+            "objective",
+            [theta, eps],
+            [ca.sum1(per_test), per_test],
+            ["theta", "eps"],
             ["total", "per_test"],
-        )  # fmt: skip
+        )
 
     def per_test(self, theta: np.ndarray, eps: float = DEFAULT_SMOOTHING_M) -> np.ndarray:
         """E_n for each measurement."""

@@ -14,12 +14,25 @@ from dataclasses import dataclass
 import numpy as np
 
 PARAMETER_NAMES: tuple[str, ...] = (
-    "k1_s", "k2_s", "k3_s", "k4_s",
-    "c1_s", "c2_s", "c3_s", "c4_s",
-    "p1_s", "p2_s", "p3_s", "p4_s",
-    "h1_d", "h2_d", "h3_d",
-    "h1_k", "h2_k", "h3_k",
-)  # fmt: skip
+    "k1_s",
+    "k2_s",
+    "k3_s",
+    "k4_s",
+    "c1_s",
+    "c2_s",
+    "c3_s",
+    "c4_s",
+    "p1_s",
+    "p2_s",
+    "p3_s",
+    "p4_s",
+    "h1_d",
+    "h2_d",
+    "h3_d",
+    "h1_k",
+    "h2_k",
+    "h3_k",
+)
 N_PARAMETERS = len(PARAMETER_NAMES)
 
 PARAMETER_UNITS: dict[str, str] = {
@@ -35,13 +48,28 @@ UPPER_BOUNDS = np.array([1e5] * 4 + [1e5] * 4 + [1.0] * 4 + [4.3, 9.0, 13.41] + 
 
 # Table 2: the parameters identified in the paper.
 PAPER_VALUES = np.array(
-    [28668, 55478, 86759, 99668,
-     60, 13016, 13043, 22731,
-     0.247, 0.459, 0.482, 0.931,
-     1.871, 4.017, 3.587,
-     4.285, 6.084, 5.932],
+    [
+        28668,
+        55478,
+        86759,
+        99668,
+        60,
+        13016,
+        13043,
+        22731,
+        0.247,
+        0.459,
+        0.482,
+        0.931,
+        1.871,
+        4.017,
+        3.587,
+        4.285,
+        6.084,
+        5.932,
+    ],
     dtype=float,
-)  # fmt: skip
+)
 
 # Index groups used by the model equations.
 SPRING = slice(0, 4)

@@ -236,10 +236,31 @@ def record(spec: VirtualTestSpec, rng: np.random.Generator) -> dict[str, np.ndar
     return {"samples": samples, "time_s": time_s, "acceleration_g": acc, "barrier_force_n": forces}
 
 
-def _instrumentation_line(vehicle, curve, sensor, attachment, axis, units, first, last, delt_us,
-                          comment):  # fmt: skip
-    fields = [vehicle, curve, sensor, "NA", attachment, axis, "SEC", units, "NONE", "LPM SYNTH",
-              "01/JAN/2026", 1000, 0, 0.0, first, last, delt_us, "AM", "P", comment]  # fmt: skip
+def _instrumentation_line(
+    vehicle, curve, sensor, attachment, axis, units, first, last, delt_us, comment
+):
+    fields = [
+        vehicle,
+        curve,
+        sensor,
+        "NA",
+        attachment,
+        axis,
+        "SEC",
+        units,
+        "NONE",
+        "LPM SYNTH",
+        "01/JAN/2026",
+        1000,
+        0,
+        0.0,
+        first,
+        last,
+        delt_us,
+        "AM",
+        "P",
+        comment,
+    ]
     return "|".join(str(f) for f in fields)
 
 
@@ -258,9 +279,28 @@ def write_virtual_test(
     delt_us = 1e6 / spec.sample_rate_hz
     speed = spec.impact_speed_kmh
     title = title or f"LPM VIRTUAL TEST {stem} AT {speed:g} KM/H"
-    test_fields = ["V5", title, "LPM VIRTUAL TEST", "01/JAN/2026", "LPM", "NONE", stem, "NCA",
-                   "VTB", "CON", "DRY", 20, "OTH", "OTH", f"{speed:g}", 0, 0, 0, 2,
-                   "SYNTHETIC"]  # fmt: skip
+    test_fields = [
+        "V5",
+        title,
+        "LPM VIRTUAL TEST",
+        "01/JAN/2026",
+        "LPM",
+        "NONE",
+        stem,
+        "NCA",
+        "VTB",
+        "CON",
+        "DRY",
+        20,
+        "OTH",
+        "OTH",
+        f"{speed:g}",
+        0,
+        0,
+        0,
+        2,
+        "SYNTHETIC",
+    ]
     vehicle_fields = [1, 0, 0, 1986, "", "4S", "", "", 0, "", f"{spec.model.mass_kg:g}"]
     lines = [
         f"# Source: lpm.synth virtual test - Test Number: {stem}",
@@ -274,10 +314,10 @@ def write_virtual_test(
         "----- INSTRUMENTATION -----",
         _instrumentation_line(
             1, 1, "AC", "VECG", "XG", "G'S", first, last, f"{delt_us:g}", "VEHICLE CG X"
-        ),  # fmt: skip
+        ),
         _instrumentation_line(
             0, 2, "LC", "LCSUM", "XG", "NWT", first, last, f"{delt_us:g}", "BARRIER TOTAL Fx"
-        ),  # fmt: skip
+        ),
         "----- END -----",
     ]
     channels = {1: data["acceleration_g"], 2: data["barrier_force_n"]}
@@ -301,8 +341,12 @@ def write_virtual_test(
     return folder
 
 
-TAURUS_SPEEDS_KMH = {"taurus_15.5": 15.5, "taurus_32.4": 32.4, "taurus_48.3": 48.3,
-                     "taurus_29.9": 29.9}  # fmt: skip
+TAURUS_SPEEDS_KMH = {
+    "taurus_15.5": 15.5,
+    "taurus_32.4": 32.4,
+    "taurus_48.3": 48.3,
+    "taurus_29.9": 29.9,
+}
 TAURUS_UNLOADING = Unloading(stiffness_factor=6.0)
 TAURUS_SEED = 1986
 

@@ -59,8 +59,9 @@ def attract(
     return moved, attracted
 
 
-def accept(state: State, index: np.ndarray, positions: np.ndarray, fitness: np.ndarray,
-           greedy: bool) -> None:  # fmt: skip
+def accept(
+    state: State, index: np.ndarray, positions: np.ndarray, fitness: np.ndarray, greedy: bool
+) -> None:
     """Put evaluated moves into the population (only improvements when greedy)."""
     if greedy:
         keep = better_rows(fitness, state.fitness[index])
@@ -82,9 +83,15 @@ class FireflyAlgorithm(Algorithm):
         opt = self.options
         ranked = order(state.fitness)
         state.positions, state.fitness = state.positions[ranked], state.fitness[ranked]
-        moved, attracted = attract(state.positions, state.fitness, rng, beta0=opt.beta0,
-                                   gamma=opt.gamma, alpha=state.alpha,
-                                   normalise_distance=opt.normalise_distance)  # fmt: skip
+        moved, attracted = attract(
+            state.positions,
+            state.fitness,
+            rng,
+            beta0=opt.beta0,
+            gamma=opt.gamma,
+            alpha=state.alpha,
+            normalise_distance=opt.normalise_distance,
+        )
         walk = state.alpha * (rng.random(moved.shape) - 0.5)
         moved = np.where(attracted[:, None], moved, np.clip(moved + walk, 0.0, 1.0))
         fitness = task.evaluate(moved)

@@ -41,13 +41,20 @@ class HybridFireflyHarmony(Algorithm):
         opt = self.options
         ranked = order(state.fitness)
         state.positions, state.fitness = state.positions[ranked], state.fitness[ranked]
-        moved, attracted = attract(state.positions, state.fitness, rng, beta0=opt.beta0,
-                                   gamma=opt.gamma, alpha=state.alpha,
-                                   normalise_distance=opt.normalise_distance)  # fmt: skip
+        moved, attracted = attract(
+            state.positions,
+            state.fitness,
+            rng,
+            beta0=opt.beta0,
+            gamma=opt.gamma,
+            alpha=state.alpha,
+            normalise_distance=opt.normalise_distance,
+        )
         # Sorted best first: firefly i is superior to some other exactly when it beats the last.
         mutated = np.nonzero(better_rows(state.fitness, state.fitness[-1]))[0]
-        mutants = improvise(state.positions, mutated.size, rng, opt.hmcr, opt.par, opt.bw,
-                            exclude=mutated)  # fmt: skip
+        mutants = improvise(
+            state.positions, mutated.size, rng, opt.hmcr, opt.par, opt.bw, exclude=mutated
+        )
         movers = np.nonzero(attracted)[0]
         batch = np.concatenate([moved[movers], mutants])
         fitness = task.evaluate(batch)

@@ -165,8 +165,17 @@ def minimize(
     if not isinstance(options, options_class):
         raise TypeError(f"method {method!r} takes {options_class.__name__}")
     algorithm = algorithm_class(options)
-    task = Task(fun, np.asarray(lb), np.asarray(ub), constraints, vectorized, constraint_mode,
-                penalty_factor, max_evals, max_seconds)  # fmt: skip
+    task = Task(
+        fun,
+        np.asarray(lb),
+        np.asarray(ub),
+        constraints,
+        vectorized,
+        constraint_mode,
+        penalty_factor,
+        max_evals,
+        max_seconds,
+    )
     if resume is not None:
         state = load_state(resume) if isinstance(resume, str | Path) else resume
         if state.method != algorithm.name:

@@ -80,9 +80,9 @@ class HarmonyOptions:
     bw : float
         Bandwidth of the pitch adjustment, a fraction of each range (default 0.02).
     improvisations_per_epoch : int or None
-        New harmonies per epoch (default None: the memory size, so an epoch costs what a Firefly epoch
-        costs). Geem improvises one at a time; here a batch is improvised from the memory at the
-        start of the epoch and then offered, one by one, to replace the worst member.
+        New harmonies per epoch (default None: the memory size, so an epoch costs what a Firefly
+        epoch costs). Geem improvises one at a time; here a batch is improvised from the memory at
+        the start of the epoch and then offered, one by one, to replace the worst member.
     """
 
     population_size: int = 25
@@ -126,8 +126,15 @@ class HybridOptions:
 
     def firefly(self) -> FireflyOptions:
         """The Firefly part."""
-        return FireflyOptions(self.population_size, self.beta0, self.gamma, self.alpha0,
-                              self.delta, self.normalise_distance, self.greedy)  # fmt: skip
+        return FireflyOptions(
+            self.population_size,
+            self.beta0,
+            self.gamma,
+            self.alpha0,
+            self.delta,
+            self.normalise_distance,
+            self.greedy,
+        )
 
     def harmony(self) -> HarmonyOptions:
         """The Harmony Search mutation part."""

@@ -12,8 +12,10 @@ def sphere(x: np.ndarray) -> np.ndarray:
 
 def rosenbrock(x: np.ndarray) -> np.ndarray:
     """Rosenbrock's valley; minimum 0 at (1, ..., 1)."""
-    return np.sum(100.0 * np.square(x[..., 1:] - np.square(x[..., :-1]))
-                  + np.square(1.0 - x[..., :-1]), axis=-1)  # fmt: skip
+    return np.sum(
+        100.0 * np.square(x[..., 1:] - np.square(x[..., :-1])) + np.square(1.0 - x[..., :-1]),
+        axis=-1,
+    )
 
 
 def rastrigin(x: np.ndarray) -> np.ndarray:
@@ -24,8 +26,12 @@ def rastrigin(x: np.ndarray) -> np.ndarray:
 def ackley(x: np.ndarray) -> np.ndarray:
     """Ackley's function; minimum 0 at the origin."""
     d = x.shape[-1]
-    return (-20.0 * np.exp(-0.2 * np.sqrt(np.sum(np.square(x), axis=-1) / d))
-            - np.exp(np.sum(np.cos(2 * np.pi * x), axis=-1) / d) + 20.0 + np.e)  # fmt: skip
+    return (
+        -20.0 * np.exp(-0.2 * np.sqrt(np.sum(np.square(x), axis=-1) / d))
+        - np.exp(np.sum(np.cos(2 * np.pi * x), axis=-1) / d)
+        + 20.0
+        + np.e
+    )
 
 
 # name: (function, bound half-width, known minimum)

@@ -34,8 +34,9 @@ def nhtsa_dir() -> Path:
 def virtual_export(tmp_path_factory) -> Path:
     """A short virtual 32.4 km/h test from the paper preset (clean, low noise)."""
     folder = tmp_path_factory.mktemp("virtual") / "vt"
-    spec = VirtualTestSpec(paper_model(), 32.4, noise=SensorNoise(noise_g=0.05, ringing_g=0.5),
-                           record_s=0.3)  # fmt: skip
+    spec = VirtualTestSpec(
+        paper_model(), 32.4, noise=SensorNoise(noise_g=0.05, ringing_g=0.5), record_s=0.3
+    )
     return write_virtual_test(spec, folder, seed=7)
 
 

@@ -25,8 +25,13 @@ def test_preprocess_writes_csv_and_figure(capsys, tmp_path, virtual_export):
     code, stdout, _ = run(capsys, "preprocess", str(virtual_export), "--out", str(out))
     assert code == 0
     frame = pd.read_csv(out / "vt.csv")
-    assert list(frame.columns) == ["time [s]", "acceleration [m/s^2]", "acceleration [g]",
-                                   "velocity [m/s]", "displacement [m]"]  # fmt: skip
+    assert list(frame.columns) == [
+        "time [s]",
+        "acceleration [m/s^2]",
+        "acceleration [g]",
+        "velocity [m/s]",
+        "displacement [m]",
+    ]
     assert np.allclose(np.diff(frame["time [s]"]), 1.25e-3)
     assert frame["velocity [m/s]"].iloc[0] == pytest.approx(32.4 / 3.6)
     assert (out / "vt.png").stat().st_size > 10_000
@@ -45,8 +50,12 @@ def test_simulate_paper_and_an_edited_model(capsys, tmp_path):
     code, stdout, _ = run(capsys, "simulate", "paper", "--v0", "48.3", "--out", str(out))
     assert code == 0
     frame = pd.read_csv(out)
-    assert list(frame.columns) == ["time [s]", "displacement [m]", "velocity [m/s]",
-                                   "acceleration [g]"]  # fmt: skip
+    assert list(frame.columns) == [
+        "time [s]",
+        "displacement [m]",
+        "velocity [m/s]",
+        "acceleration [g]",
+    ]
     assert frame["displacement [m]"].max() == pytest.approx(0.377, abs=1e-3)
     assert out.with_suffix(".png").exists()
     from lpm.vehicle import paper_model
@@ -62,9 +71,19 @@ def test_simulate_paper_and_an_edited_model(capsys, tmp_path):
 
 def test_console_script_exit_status(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "lpm.cli", "preprocess", str(tmp_path / "missing"), "--out",
-         str(tmp_path / "o")], capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "lpm.cli",
+            "preprocess",
+            str(tmp_path / "missing"),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
 
@@ -97,20 +116,26 @@ def _replace_value(lines, text):
 
 def _slow_sampling(folder: Path) -> None:
     _edit_ev5(folder, "INSTRUMENTATION", 16, "1000")
-    _edit_channel(folder, lambda lines: [f"{float(t) * 8:.6f}\t{y}" for t, y in
-                                         (line.split("\t") for line in lines)])  # fmt: skip
+    _edit_channel(
+        folder,
+        lambda lines: [f"{float(t) * 8:.6f}\t{y}" for t, y in (line.split("\t") for line in lines)],
+    )
 
 
 BAD_INPUTS = {
     "missing path": (lambda f: f.parent / "nowhere", "no such file"),
     "empty folder": (lambda f: [p.unlink() for p in f.iterdir()] and f, "no .EV5 file"),
     "empty EV5": (lambda f: (f / "vt.EV5").write_text("") and f, "empty"),
-    "no INSTRUMENTATION": (lambda f: _edit_ev5(f, "INSTRUMENTATION", None, None),
-                           "INSTRUMENTATION"),
+    "no INSTRUMENTATION": (
+        lambda f: _edit_ev5(f, "INSTRUMENTATION", None, None),
+        "INSTRUMENTATION",
+    ),
     "missing channel": (lambda f: (f / "vt.001").unlink(), "missing channel file"),
     "truncated channel": (lambda f: _edit_channel(f, lambda lines: lines[:-10]), "truncated"),
-    "non-numeric sample": (lambda f: _edit_channel(f, lambda ls: _replace_value(ls, "abc")),
-                           "non-numeric"),
+    "non-numeric sample": (
+        lambda f: _edit_channel(f, lambda ls: _replace_value(ls, "abc")),
+        "non-numeric",
+    ),
     "NaN sample": (lambda f: _edit_channel(f, lambda ls: _replace_value(ls, "nan")), "NaN"),
     "times disagree with DELT": (lambda f: _edit_ev5(f, "INSTRUMENTATION", 16, "100"), "DELT"),
     "missing impact speed": (lambda f: _edit_ev5(f, "TEST", 14, ""), "impact speed"),
@@ -118,10 +143,12 @@ BAD_INPUTS = {
     "missing mass": (lambda f: _edit_ev5(f, "VEHICLE", 10, ""), "mass"),
     "only failed channels": (lambda f: _edit_ev5(f, "INSTRUMENTATION", 17, "CF"), "no usable"),
     "binary garbage": (lambda f: (f / "vt.EV5").write_bytes(bytes(range(256)) * 8), "binary"),
-    "corrupt zip": (lambda f: (f.parent / "vt.zip").write_bytes(b"PK\x03\x04garbage" * 50),
-                    "corrupt zip"),
+    "corrupt zip": (
+        lambda f: (f.parent / "vt.zip").write_bytes(b"PK\x03\x04garbage" * 50),
+        "corrupt zip",
+    ),
     "sampling too slow": (_slow_sampling, "below 10 x CFC180"),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("case", list(BAD_INPUTS))
@@ -143,10 +170,12 @@ def test_bad_input_gives_one_line_and_writes_nothing(case, capsys, export_copy, 
 def test_bad_model_file(capsys, tmp_path):
     bad = tmp_path / "model.json"
     bad.write_text("{not json")
-    code, _, stderr = run(capsys, "simulate", str(bad), "--v0", "30", "--out",
-                          str(tmp_path / "x.csv"))  # fmt: skip
+    code, _, stderr = run(
+        capsys, "simulate", str(bad), "--v0", "30", "--out", str(tmp_path / "x.csv")
+    )
     assert code == 2 and "not JSON" in stderr and not (tmp_path / "x.csv").exists()
     bad.write_text(json.dumps({"parameters": {"k1_s": 1}}))
-    code, _, stderr = run(capsys, "simulate", str(bad), "--v0", "30", "--out",
-                          str(tmp_path / "x.csv"))  # fmt: skip
+    code, _, stderr = run(
+        capsys, "simulate", str(bad), "--v0", "30", "--out", str(tmp_path / "x.csv")
+    )
     assert code == 2 and "not a valid model file" in stderr

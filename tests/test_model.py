@@ -49,10 +49,14 @@ def test_exact_model_matches_an_independent_loop():
 def test_smooth_form_converges_to_the_exact_one():
     exact = simulate(paper_model(), 32.4, duration_s=0.2).displacement_m
     errors = [
-        np.max(np.abs(simulate(paper_model(), 32.4, duration_s=0.2, form="smooth", eps=eps)
-                      .displacement_m - exact))
+        np.max(
+            np.abs(
+                simulate(paper_model(), 32.4, duration_s=0.2, form="smooth", eps=eps).displacement_m
+                - exact
+            )
+        )
         for eps in (1e-2, 1e-3, 1e-4, 1e-5)
-    ]  # fmt: skip
+    ]
     assert all(later < earlier / 3 for earlier, later in zip(errors, errors[1:], strict=False))
     assert errors[-1] < 1e-5
 

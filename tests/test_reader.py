@@ -90,8 +90,9 @@ def test_virtual_test_round_trip(virtual_export):
 def test_csv_reader(tmp_path, virtual_export):
     test = read_test(virtual_export)
     path = tmp_path / "pulse.csv"
-    pd.DataFrame({"time [s]": test.time_s, "acceleration [g]": test.acceleration_mps2 / 9.80665}
-                 ).to_csv(path, index=False)  # fmt: skip
+    pd.DataFrame(
+        {"time [s]": test.time_s, "acceleration [g]": test.acceleration_mps2 / 9.80665}
+    ).to_csv(path, index=False)
     csv = read_test(path, impact_speed_kmh=32.4, mass_kg=1591)
     assert np.allclose(csv.acceleration_mps2, test.acceleration_mps2)
     a = preprocess(csv, PreprocessOptions()).native.summary()

@@ -37,8 +37,9 @@ def test_unloading_leaves_permanent_crush_and_no_tension():
 def test_second_mass_adds_a_late_force_peak():
     engine = SecondMass(mass_fraction=0.2, gap_m=0.2)
     plain = simulate_truth(VirtualTestSpec(paper_model(), 48.3, record_s=0.15))
-    with_engine = simulate_truth(VirtualTestSpec(paper_model(), 48.3, second_mass=engine,
-                                                 record_s=0.15))  # fmt: skip
+    with_engine = simulate_truth(
+        VirtualTestSpec(paper_model(), 48.3, second_mass=engine, record_s=0.15)
+    )
     reached = with_engine["displacement_m"] > engine.gap_m
     assert reached.any()
     assert not np.allclose(plain["acceleration_mps2"], with_engine["acceleration_mps2"])
