@@ -18,7 +18,6 @@ from lpm.reader import read_test
 from lpm.vehicle import load_model
 
 RESERVED = {
-    "identify": "two-stage identification (Firefly/HS global start, Ipopt refinement)",
     "sensitivity": "sensitivity and Jacobian analysis of an identified model",
     "discover": "discrepancy workflow: find, name and add the missing effect",
 }
@@ -97,6 +96,33 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_identify(args: argparse.Namespace) -> int:
+    """``lpm identify``: the two-stage identification; result.json, model.json, report, figures."""
+    from lpm.identify import identify
+    from lpm.report import summary_lines, write_outputs
+
+    tests = args.tests or [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    verify = (
+        args.verify
+        if args.verify is not None
+        else ([] if args.tests else [str(p) for p in default_tests(DEFAULT_VERIFICATION)])
+    )
+    result = identify(
+        tests,
+        verify,
+        seed=args.seed,
+        stage=args.stage,
+        epochs=args.epochs,
+        starts=args.starts,
+        dt_s=args.dt,
+        progress=True,
+    )
+    document = write_outputs(result, Path(args.out))
+    for line in summary_lines(document, Path(args.out)):
+        print(line)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="lpm", description=__doc__)
@@ -126,6 +152,29 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--dt", type=_positive, help="override the model's step [s]")
     sim.add_argument("--integrator", choices=("euler", "rk4"), help="override the integrator")
     sim.set_defaults(run=run_simulate)
+
+    ide = commands.add_parser("identify", help="two-stage identification (Firefly/HS, Ipopt)")
+    ide.add_argument(
+        "tests",
+        nargs="*",
+        metavar="TEST",
+        help="identification tests (default: the embedded virtual Taurus series)",
+    )
+    ide.add_argument("--verify", nargs="*", metavar="TEST", help="verification tests")
+    ide.add_argument("--out", required=True, help="output folder")
+    ide.add_argument("--seed", type=int, default=0, help="random seed of the global stage (0)")
+    ide.add_argument(
+        "--stage",
+        choices=("both", "global", "local"),
+        default="both",
+        help="both stages (default), the paper's global search only, or Ipopt only",
+    )
+    ide.add_argument("--epochs", type=int, default=268, help="global-stage epochs (268)")
+    ide.add_argument(
+        "--starts", type=int, default=2, help="K distinct fireflies refined besides the best (2)"
+    )
+    ide.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
+    ide.set_defaults(run=run_identify)
 
     for name, text in RESERVED.items():
         reserved = commands.add_parser(name, help=f"{text} (not in this version yet)")

@@ -14,18 +14,14 @@ CasADi functions run in CasADi's virtual machine, mapped over threads.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
 import warnings
 from functools import lru_cache
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from lpm.compiled import CompileError, compile_cached
 from lpm.model import acceleration_function, constants_function, model_inputs, simulator
 from lpm.parameters import N_PARAMETERS, PAPER_CEST, PAPER_MASS_KG, PAPER_SCALING_SPEEDS_KMH, Cest
 from lpm.vehicle import VehicleModel
@@ -74,11 +70,6 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
 _FLAGS = ["-std=gnu89", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared", "-fopenmp"]
 
 
-def cache_dir() -> Path:
-    """Where compiled code is kept."""
-    return Path(os.environ.get("LPM_CACHE_DIR", Path.home() / ".cache" / "lpm"))
-
-
 def _generated_source() -> str:
     acc, coef = acceleration_function("exact"), constants_function("exact")
     for function in (acc, coef):
@@ -99,35 +90,11 @@ def _generated_source() -> str:
 @lru_cache(maxsize=1)
 def _compiled_library() -> ctypes.CDLL | None:
     """Compile (once, cached on disk) and load the C simulation; None without a compiler."""
-    compiler = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-    if not compiler:
-        warnings.warn("no C compiler found: simulate_many runs in CasADi's VM", stacklevel=3)
+    try:
+        target = compile_cached(_generated_source(), "fastsim", _FLAGS)
+    except CompileError as exc:
+        warnings.warn(f"simulate_many runs in CasADi's VM: {exc}", stacklevel=3)
         return None
-    source = _generated_source()
-    key = hashlib.sha256(
-        "\n".join([source, compiler, *_FLAGS, ca.__version__]).encode()
-    ).hexdigest()
-    target = cache_dir() / f"fastsim-{key[:16]}.so"
-    if not target.exists():
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=target.parent) as work:
-            c_file = Path(work) / "lpm_fastsim.c"
-            c_file.write_text(source)
-            built = Path(work) / target.name
-            result = subprocess.run(
-                [compiler, *_FLAGS, str(c_file), "-o", str(built), "-lm"],
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            if result.returncode != 0:
-                warnings.warn(
-                    "compiling the fast simulation failed, using CasADi's VM: "
-                    + result.stderr[:200],
-                    stacklevel=3,
-                )
-                return None
-            os.replace(built, target)
     library = ctypes.CDLL(str(target))
     pointer = ctypes.POINTER(ctypes.c_double)
     library.lpm_simulate_many.argtypes = [

@@ -8,7 +8,7 @@ The piecewise-linear curves are written as sums of ramps,
 ``ramp(u; a, b) = clip((u - a) / (b - a), 0, 1)``, which is flat beyond the last node and stays
 defined when two nodes coincide (the ramp becomes a step). The smooth form replaces each hinge
 ``max(z, 0)`` by ``(z + sqrt(z^2 + eps^2)) / 2``, the segment length ``b - a`` by
-``sqrt((b - a)^2 + eps^2)`` and ``|x|`` by ``sqrt(x^2 + eps^2) - eps``; it tends to the exact form
+``sqrt((b - a)^2 + eps^2)`` and ``|x|`` by ``sqrt(x^2 + eps^2)``; it tends to the exact form
 as the width ``eps`` [m] shrinks.
 """
 
@@ -135,7 +135,7 @@ def acceleration(x, v, constants, mass_kg, form: Form = "exact", eps=DEFAULT_SMO
         damper = _evaluate_segments(crush, [constants[i] for i in range(13, 26)])
     else:
         q = constants
-        crush = ca.sqrt(x * x + eps * eps) - eps
+        crush = ca.sqrt(x * x + eps * eps)
         nodes_k, nodes_c = [0, q[8], q[9], q[12]], [0, q[10], q[11], q[12]]
         spring = piecewise_linear(crush, nodes_k, [q[i] for i in range(4)], form, eps)
         damper = piecewise_linear(crush, nodes_c, [q[i] for i in range(4, 8)], form, eps)
@@ -200,6 +200,27 @@ def step_function(form: Form = "exact", integrator: str = "euler") -> ca.Functio
     else:
         raise ValueError(f"unknown integrator {integrator!r}")
     return ca.Function(f"step_{form}_{integrator}", [state, q, m, dt, eps], [nxt])
+
+
+@lru_cache(maxsize=8)
+def sensitivity_step_function(form: Form = "smooth", integrator: str = "euler") -> ca.Function:
+    """One step of the state and of its forward sensitivity to the per-crash constants.
+
+    ``sens(aug, constants, mass_kg, dt, eps) -> next aug`` with ``aug = (x, v, vec(S))``,
+    S = d(x, v)/d(constants) (2 x n, column-major), S_next = (d step/d state) S
+    + d step/d constants: exact derivatives of the step, by CasADi's algorithmic
+    differentiation of one step only.
+    """
+    n = n_constants(form)
+    aug = ca.SX.sym("aug", 2 + 2 * n)
+    q = ca.SX.sym("constants", n)
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    state, sens = aug[:2], ca.reshape(aug[2:], 2, n)
+    nxt = step_function(form, integrator)(state, q, m, dt, eps)
+    sens_next = ca.mtimes(ca.jacobian(nxt, state), sens) + ca.jacobian(nxt, q)
+    return ca.Function(
+        f"sens_{form}_{integrator}", [aug, q, m, dt, eps], [ca.vertcat(nxt, ca.vec(sens_next))]
+    )
 
 
 @lru_cache(maxsize=32)

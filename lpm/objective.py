@@ -58,13 +58,10 @@ class CrashObjective:
         self.form = form
         theta = ca.MX.sym("theta", N_PARAMETERS)
         eps = ca.MX.sym("eps")
-        errors = []
-        for meas in self.measurements:
-            n = meas.displacement_m.size
-            x, _, _ = simulator(n, form, model.integrator)(
-                theta, *model_inputs(model, meas.impact_speed_kmh), eps
-            )
-            errors.append(displacement_error(x, ca.DM(meas.displacement_m).T))
+        errors = [
+            displacement_error(x, ca.DM(meas.displacement_m).T)
+            for x, meas in zip(self._displacements(theta, eps), self.measurements, strict=True)
+        ]
         per_test = ca.vertcat(*errors)
         self.function = ca.Function(
             "objective",
@@ -73,6 +70,23 @@ class CrashObjective:
             ["theta", "eps"],
             ["total", "per_test"],
         )
+
+    def _displacements(self, theta, eps) -> list:
+        """Simulated displacement rows of every measurement, as CasADi expressions."""
+        rows = []
+        for meas in self.measurements:
+            sim = simulator(meas.displacement_m.size, self.form, self.model.integrator)
+            x, _, _ = sim(theta, *model_inputs(self.model, meas.impact_speed_kmh), eps)
+            rows.append(x)
+        return rows
+
+    def residual_function(self, theta, eps):
+        """Stacked residuals r with sum(r^2) = Etot: each test's (x - s) * sqrt(1000 / L)."""
+        parts = [
+            (x - ca.DM(meas.displacement_m).T) * np.sqrt(1000.0 / meas.displacement_m.size)
+            for x, meas in zip(self._displacements(theta, eps), self.measurements, strict=True)
+        ]
+        return ca.vertcat(*[ca.vec(part) for part in parts])
 
     def per_test(self, theta: np.ndarray, eps: float = DEFAULT_SMOOTHING_M) -> np.ndarray:
         """E_n for each measurement."""

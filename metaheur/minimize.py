@@ -190,7 +190,9 @@ def minimize(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=max_epochs, initial=state.epoch, desc=method, unit="epoch")
+        bar = tqdm(
+            total=max_epochs, initial=state.epoch, desc=method, unit="epoch", mininterval=0.5
+        )
     message = "maximum number of epochs reached"
     try:
         while True:

@@ -1,0 +1,266 @@
+"""Two-stage identification: Firefly/HS global start, Ipopt refinement with true constraints.
+
+The identification tests are preprocessed as in the paper; Cest is fitted through their
+measured maximum crushes; stage 1 is the paper's method (:mod:`lpm.global_stage`); stage 2
+refines from the best and from the K best distinct fireflies (:mod:`lpm.local_stage`). The
+answer is the best of the candidates that satisfy every constraint of the local stage, judged
+by Etot on the exact model: a failed or worse refinement never replaces a better stage-1
+answer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from lpm.cest import fit_cest
+from lpm.errors import LpmInputError
+from lpm.global_stage import PAPER_EPOCHS, GlobalResult, run_global
+from lpm.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
+from lpm.model import displacement_error, simulate
+from lpm.objective import Measurement
+from lpm.parameters import PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
+from lpm.problem import IdentificationProblem
+from lpm.reader import read_test
+from lpm.vehicle import VehicleModel
+
+Stage = Literal["both", "global", "local"]
+SCALING = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d", "h1_k", "h2_k", "h3_k")]
+HEIGHTS = slice(0, 8)
+FEASIBILITY_TOLERANCE = 1e-9
+
+
+@dataclass
+class TestData:
+    """A preprocessed test with its name, as identification uses it."""
+
+    name: str
+    path: str
+    done: PreprocessedTest
+
+    @property
+    def measurement(self) -> Measurement:
+        """The displacement on the model grid."""
+        pulse = self.done.pulse
+        return Measurement(self.name, self.done.test.impact_speed_kmh, pulse.displacement_m)
+
+
+@dataclass
+class IdentificationResult:
+    """Everything an identification produced."""
+
+    model: VehicleModel
+    problem: IdentificationProblem
+    identification: list[TestData]
+    verification: list[TestData]
+    global_result: GlobalResult | None
+    local_result: LocalResult | None
+    chosen_stage: str
+    seed: int | None
+    seconds: float
+    cest_note: str
+    notes: list[str] = field(default_factory=list)
+
+    def per_test_errors(self) -> np.ndarray:
+        """E_n of the identification tests for the answer (exact model)."""
+        return self.problem.per_test_errors(self.model.theta)[0]
+
+    def verification_errors(self) -> list[float]:
+        """E of each verification test for the answer (exact model)."""
+        return [verification_error(self.model, data) for data in self.verification]
+
+
+def verification_error(model: VehicleModel, data: TestData) -> float:
+    """E (Eq. 9) of a test the model was not identified from."""
+    measured = data.done.pulse.displacement_m
+    duration = (measured.size - 1) * model.dt_s
+    simulated = simulate(model, data.done.test.impact_speed_kmh, duration_s=duration)
+    return displacement_error(simulated.displacement_m, measured)
+
+
+def _test_name(path: str) -> str:
+    location = Path(path)
+    return location.name if location.is_dir() else location.stem
+
+
+def load_tests(paths: Sequence[str], options: PreprocessOptions, role: str) -> list[TestData]:
+    """Read and preprocess tests; a non-barrier test is refused for identification."""
+    tests = []
+    for path in paths:
+        done = preprocess(read_test(path), options)
+        test = done.test
+        if test.test_type not in ("VTB", "UNK"):
+            raise LpmInputError(
+                path,
+                f"test type {test.test_type} is not a rigid-barrier test (VTB); the "
+                f"single-mass barrier model cannot be {role} from it",
+            )
+        tests.append(TestData(_test_name(path), str(path), done))
+    names = [t.name for t in tests]
+    if len(set(names)) != len(names):
+        raise LpmInputError(paths[0], "two tests have the same name")
+    return tests
+
+
+def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationProblem, str]:
+    """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values."""
+    speeds = [t.done.test.impact_speed_kmh for t in tests]
+    crushes = [t.done.native.summary().max_crush_m for t in tests]
+    masses = [t.done.test.mass_kg for t in tests]
+    notes = []
+    if max(masses) > 1.01 * min(masses):
+        notes.append(
+            f"test masses differ ({', '.join(f'{m:g}' for m in masses)} kg); "
+            f"the first, {masses[0]:g} kg, is used"
+        )
+    for t in tests:
+        if t.done.test.test_type == "UNK":
+            notes.append(f"{t.name}: test type unknown, assumed a rigid-barrier test")
+        if t.done.pulse.note:
+            notes.append(f"{t.name}: {t.done.pulse.note}")
+    cest, cest_note = fit_cest(speeds, crushes)
+    ordered = sorted(speeds)
+    theta = np.zeros(len(PARAMETER_NAMES))
+    free = np.ones(len(PARAMETER_NAMES), dtype=bool)
+    upper = UPPER_BOUNDS.copy()
+    if len(set(ordered)) == 1:
+        v = ordered[0]
+        scaling_speeds = (v - 1.0, v, v + 1.0)
+        theta[SCALING] = 1.0
+        free[SCALING] = False
+        upper[HEIGHTS] = UPPER_BOUNDS[HEIGHTS] * UPPER_BOUNDS[SCALING].max()
+        notes.append(
+            "single impact speed: the scaling functions are not identifiable and are fixed at "
+            "1, Cest is the measured maximum crush, and the 12 setpoint parameters are "
+            f"identified with spring and damper heights up to {upper[0]:.4g} (the Table 1 "
+            "height bound times the largest scaling bound, 13.41)"
+        )
+    elif len(ordered) == 3:
+        scaling_speeds = tuple(ordered)
+    else:
+        scaling_speeds = (ordered[0], float(np.median(ordered)), ordered[-1])
+        if len(set(scaling_speeds)) < 3:
+            scaling_speeds = (ordered[0], 0.5 * (ordered[0] + ordered[-1]), ordered[-1])
+        notes.append(
+            f"{len(ordered)} identification speeds: the scaling functions pass "
+            f"through {', '.join(f'{s:g}' for s in scaling_speeds)} km/h"
+        )
+    if len(tests) != 3:
+        notes.append(f"Cest: {cest_note}")
+    template = VehicleModel(
+        theta=theta,
+        mass_kg=masses[0],
+        cest=cest,
+        scaling_speeds_kmh=scaling_speeds,
+        dt_s=dt_s,
+        source_tests=[t.path for t in tests],
+        name="identified",
+    )
+    problem = IdentificationProblem(
+        template, [t.measurement for t in tests], upper=upper, free=free, notes=notes
+    )
+    return problem, cest_note
+
+
+def feasible(problem: IdentificationProblem, theta: np.ndarray) -> bool:
+    """Inside the bounds and every local-stage constraint holds."""
+    inside = np.all(theta >= problem.lower - 1e-12) and np.all(theta <= problem.upper + 1e-9)
+    violation = problem.violations(theta, problem.physics).max(initial=-np.inf)
+    scale = max(1.0, float(np.max(np.abs(theta))))
+    return bool(inside and violation <= FEASIBILITY_TOLERANCE * scale)
+
+
+def identify(
+    identification_paths: Sequence[str],
+    verification_paths: Sequence[str] = (),
+    *,
+    seed: int | None = 0,
+    stage: Stage = "both",
+    epochs: int = PAPER_EPOCHS,
+    starts: int = 2,
+    dt_s: float = DEFAULT_DT_S,
+    progress: bool = False,
+    local_options: LocalOptions | None = None,
+    start_theta: np.ndarray | None = None,
+) -> IdentificationResult:
+    """Identify the single-mass model from crash tests.
+
+    Parameters
+    ----------
+    identification_paths, verification_paths : sequences of str
+        Tests (EV5 exports or CSV pulses).
+    seed : int or None
+        Seed of the global stage's random generator.
+    stage : {"both", "global", "local"}
+        Both stages, the paper's global search alone, or Ipopt alone (from ``start_theta`` or,
+        without it, from the centre of the box).
+    epochs : int
+        Epochs of the global stage (268, as in the paper).
+    starts : int
+        K: distinct fireflies refined besides the best.
+    dt_s : float
+        Model step [s].
+    """
+    started = time.perf_counter()
+    options = PreprocessOptions(dt_s=dt_s)
+    tests = load_tests(identification_paths, options, "identified")
+    verification = load_tests(verification_paths, options, "verified")
+    problem, cest_note = build_problem(tests, dt_s)
+    global_result = local_result = None
+    candidates: list[tuple[str, np.ndarray]] = []
+    if stage in ("both", "global"):
+        global_result = run_global(problem, seed=seed, epochs=epochs, progress=progress)
+        candidates.append(("global", global_result.theta))
+    if stage in ("both", "local"):
+        if global_result is not None:
+            starts_theta = distinct_starts(global_result.population, starts + 1)
+        elif start_theta is not None:
+            starts_theta = [problem.full(np.asarray(start_theta)[problem.free])[0]]
+        else:
+            middle = 0.5 * (problem.lower + problem.upper)
+            starts_theta = [problem.full(middle[problem.free])[0]]
+        local_result = run_local(problem, starts_theta, local_options)
+        candidates += [
+            ("local", run.theta) for run in local_result.runs if np.all(np.isfinite(run.theta))
+        ]
+    notes = list(problem.notes)
+    usable = [(name, theta) for name, theta in candidates if feasible(problem, theta)]
+    if not usable:
+        usable = candidates
+        notes.append(
+            "no candidate satisfies every constraint of the local stage; the best "
+            "candidate is reported as it is"
+        )
+    errors = [float(problem.total_error(theta)[0]) for _, theta in usable]
+    best = int(np.nanargmin(errors))
+    chosen_stage, theta = usable[best]
+    if stage == "both" and chosen_stage == "global":
+        notes.append("no refinement beat the global stage's answer, which is kept")
+    model = VehicleModel(
+        theta=theta,
+        mass_kg=problem.template.mass_kg,
+        cest=problem.template.cest,
+        scaling_speeds_kmh=problem.template.scaling_speeds_kmh,
+        dt_s=dt_s,
+        source_tests=[t.path for t in tests],
+        name="identified",
+    )
+    return IdentificationResult(
+        model,
+        problem,
+        tests,
+        verification,
+        global_result,
+        local_result,
+        chosen_stage,
+        seed,
+        time.perf_counter() - started,
+        cest_note,
+        notes,
+    )

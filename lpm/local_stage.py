@@ -1,0 +1,319 @@
+"""Stage 2: Ipopt through CasADi on the smooth model, exact derivatives, true constraints.
+
+Decision variables are the free parameters mapped to [0, 1] by their bounds (order one). The
+constraints ``A theta <= 0`` (p2 >= p1, p4 >= p3 and a non-decreasing spring) are inequality
+constraints of the NLP, not a penalty. The smoothing width is shrunk in steps, each solve
+starting from the previous answer; the answer is then judged on the exact model.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from lpm.problem import IdentificationProblem, constraint_matrix
+from lpm.residuals import Residuals
+
+SMOOTHING_STEPS_M = (1e-2, 1e-3, 1e-4)
+# Stop a smoothing step once the objective stagnates: at small widths the discrete-time
+# objective is corrugated (each sample crossing a breakpoint adds a kink), so Ipopt's strict
+# tolerance is rarely met and further iterations only dither.
+STAGNATION = {"acceptable_tol": 1e-3, "acceptable_obj_change_tol": 1e-5, "acceptable_iter": 5}
+ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class LocalOptions:
+    """Settings of the Ipopt stage.
+
+    Attributes
+    ----------
+    smoothing_steps_m : tuple of float
+        Smoothing widths [m] solved in turn (default 1e-2, 1e-3, 1e-4).
+    max_iter : int
+        Ipopt iterations per smoothing step (default 100).
+    tol : float
+        Ipopt tolerance (default 1e-8).
+    hessian : {"gauss-newton", "limited-memory"}
+        Hessian of the Lagrangian. Default Gauss-Newton: 2 J^T J of the residuals, exact
+        derivatives of a least-squares objective without its second-order term, which is small
+        near a good fit and never indefinite.
+    damping : float
+        Levenberg-Marquardt term added to the Gauss-Newton Hessian, 2 (J^T J + damping I), in
+        the unit-scaled variables (default 1e-4). The model has exactly flat directions (the
+        spring heights and their speed scaling appear only as products), along which a pure
+        Gauss-Newton step is unbounded; the damping keeps the steps in proportion.
+    ipopt : dict
+        Further Ipopt options, passed as they are.
+    """
+
+    smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
+    max_iter: int = 100
+    tol: float = 1e-8
+    hessian: str = "gauss-newton"
+    damping: float = 1e-4
+    ipopt: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
+            raise ValueError("smoothing_steps_m must be positive widths")
+        if self.hessian not in ("gauss-newton", "limited-memory"):
+            raise ValueError("hessian must be 'gauss-newton' or 'limited-memory'")
+
+
+@dataclass
+class LocalRun:
+    """One refinement from one start point."""
+
+    start_objective: float
+    theta: np.ndarray
+    objective: float
+    iterations: int
+    statuses: list[str]
+    seconds: float
+
+    @property
+    def succeeded(self) -> bool:
+        """Every smoothing step ended with an accepted Ipopt status."""
+        return all(status in ACCEPTED_STATUSES for status in self.statuses)
+
+
+@dataclass
+class LocalResult:
+    """Outcome of stage 2: every start's run, the best successful one first."""
+
+    runs: list[LocalRun] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def best(self) -> LocalRun | None:
+        """The successful run with the lowest exact objective, if any."""
+        good = [run for run in self.runs if run.succeeded and np.isfinite(run.objective)]
+        return min(good, key=lambda run: run.objective) if good else None
+
+
+class _Evaluator:
+    """Residuals and Jacobian in the unit-scaled decision variables, remembered per point."""
+
+    def __init__(self, problem: IdentificationProblem, offset: np.ndarray, span: np.ndarray):
+        self.problem = problem
+        self.offset, self.span = offset, span
+        self.residuals = Residuals(problem.template, problem.measurements, "smooth")
+        self._key: tuple | None = None
+        self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
+
+    def theta(self, z: np.ndarray) -> np.ndarray:
+        """The full parameter vector of unit-scaled decision variables."""
+        return self.problem.full(self.offset + self.span * z)[0]
+
+    def value(self, z: np.ndarray, eps: float) -> np.ndarray:
+        """Residuals alone (line-search trial points need no Jacobian)."""
+        key = (z.tobytes(), float(eps))
+        if key == self._key:
+            return self._value[0]
+        return self.residuals.residuals(self.theta(z), eps)
+
+    def __call__(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals and their Jacobian in z."""
+        key = (z.tobytes(), float(eps))
+        if key != self._key:
+            r, jac = self.residuals(self.theta(z), eps)
+            self._key, self._value = key, (r, jac[:, self.problem.free] * self.span)
+        return self._value
+
+
+class _Callback(ca.Callback):
+    """A CasADi function evaluated in Python; subclasses say what it returns."""
+
+    def __init__(
+        self,
+        name: str,
+        evaluator: _Evaluator,
+        inputs: list[tuple[str, ca.Sparsity]],
+        outputs: list[tuple[str, ca.Sparsity]],
+    ) -> None:
+        ca.Callback.__init__(self)
+        self.evaluator = evaluator
+        self.inputs, self.outputs = inputs, outputs
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return len(self.inputs)
+
+    def get_n_out(self) -> int:
+        return len(self.outputs)
+
+    def get_name_in(self, i: int) -> str:
+        return self.inputs[i][0]
+
+    def get_name_out(self, i: int) -> str:
+        return self.outputs[i][0]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return self.inputs[i][1]
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return self.outputs[i][1]
+
+    def point(self, args) -> tuple[np.ndarray, float]:
+        return np.asarray(args[0]).ravel(), float(args[1])
+
+
+class _Objective(_Callback):
+    """Etot(z) = sum r^2, with its exact gradient 2 r^T J."""
+
+    def __init__(self, evaluator: _Evaluator, size: int) -> None:
+        self.size = size
+        self._gradient: _Gradient | None = None
+        super().__init__(
+            "lpm_objective",
+            evaluator,
+            [("z", ca.Sparsity.dense(size, 1)), ("eps", ca.Sparsity.dense(1, 1))],
+            [("f", ca.Sparsity.dense(1, 1))],
+        )
+
+    def eval(self, args):
+        r = self.evaluator.value(*self.point(args))
+        return [float(r @ r)]
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._gradient = _Gradient(name, self.evaluator, self.size, inames, onames)
+        return self._gradient
+
+
+class _Gradient(_Callback):
+    """The Jacobian of :class:`_Objective`: 2 r^T J in z; none in the smoothing width, which is
+    a fixed parameter of each solve, not a decision (declared structurally zero)."""
+
+    def __init__(self, name, evaluator, size, inames, onames) -> None:
+        dense = ca.Sparsity.dense
+        super().__init__(
+            name,
+            evaluator,
+            [(inames[0], dense(size, 1)), (inames[1], dense(1, 1)), (inames[2], dense(1, 1))],
+            [(onames[0], dense(1, size)), (onames[1], ca.Sparsity(1, 1))],
+        )
+
+    def eval(self, args):
+        r, jac = self.evaluator(*self.point(args))
+        return [ca.DM(2.0 * (r @ jac)).T, ca.DM(1, 1)]
+
+
+class _GaussNewtonHessian(_Callback):
+    """Upper triangle of lam_f 2 (J^T J + damping I), the Hessian Ipopt is given."""
+
+    def __init__(
+        self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float
+    ) -> None:
+        self.damping = damping
+        dense = ca.Sparsity.dense
+        super().__init__(
+            "lpm_hessian",
+            evaluator,
+            [
+                ("x", dense(size, 1)),
+                ("p", dense(1, 1)),
+                ("lam_f", dense(1, 1)),
+                ("lam_g", dense(n_constraints, 1)),
+            ],
+            [("triu_hess_gamma_x_x", ca.Sparsity.upper(size))],
+        )
+
+    def eval(self, args):
+        _, jac = self.evaluator(*self.point(args))
+        hessian = 2.0 * float(args[2]) * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
+        return [ca.triu(ca.DM(hessian))]
+
+
+class LocalSolver:
+    """The NLP of stage 2, built once and solved from several starts."""
+
+    def __init__(self, problem: IdentificationProblem, options: LocalOptions | None = None):
+        self.problem = problem
+        self.options = options or LocalOptions()
+        free = problem.free
+        self.offset = problem.lower[free]
+        self.span = problem.upper[free] - problem.lower[free]
+        size = int(free.sum())
+        self.evaluator = _Evaluator(problem, self.offset, self.span)
+        self.objective = _Objective(self.evaluator, size)
+        z = ca.MX.sym("z", size)
+        eps = ca.MX.sym("eps")
+        rows = constraint_matrix(problem.physics)
+        # A theta <= 0 with theta_free = offset + span z, the fixed entries constant.
+        fixed_part = rows[:, ~free] @ problem.template.theta[~free] + rows[:, free] @ self.offset
+        g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
+        nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
+        ipopt = {
+            "print_level": 0,
+            "max_iter": self.options.max_iter,
+            "tol": self.options.tol,
+            "sb": "yes",
+            **STAGNATION,
+            **self.options.ipopt,
+        }
+        solver_options: dict = {"print_time": False, "ipopt": ipopt}
+        if self.options.hessian == "limited-memory":
+            ipopt["hessian_approximation"] = "limited-memory"
+        elif self.options.hessian == "exact":
+            raise ValueError("the compiled local stage offers 'gauss-newton' or 'limited-memory'")
+        else:
+            self.hessian = _GaussNewtonHessian(
+                self.evaluator, size, rows.shape[0], self.options.damping
+            )
+            solver_options["hess_lag"] = self.hessian
+        self.solver = ca.nlpsol("local", "ipopt", nlp, solver_options)
+
+    def to_unit(self, theta: np.ndarray) -> np.ndarray:
+        """Decision variables of a full parameter vector (clipped into the bounds)."""
+        return np.clip((theta[self.problem.free] - self.offset) / self.span, 0.0, 1.0)
+
+    def solve(self, start: np.ndarray) -> LocalRun:
+        """Refine from a full parameter vector through every smoothing step."""
+        started = time.perf_counter()
+        z = self.to_unit(start)
+        statuses, iterations = [], 0
+        for eps in self.options.smoothing_steps_m:
+            solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            stats = self.solver.stats()
+            statuses.append(str(stats.get("return_status", "unknown")))
+            iterations += int(stats.get("iter_count", 0))
+            candidate = np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0)
+            if np.all(np.isfinite(candidate)):
+                z = candidate
+        theta = self.problem.full(self.offset + self.span * z)[0]
+        objective = float(self.problem.total_error(theta)[0])
+        start_objective = float(self.problem.total_error(start)[0])
+        return LocalRun(
+            start_objective, theta, objective, iterations, statuses, time.perf_counter() - started
+        )
+
+
+def distinct_starts(
+    population: np.ndarray, count: int, tolerance: float = 1e-9
+) -> list[np.ndarray]:
+    """The first ``count`` rows of a ranked population that differ from every earlier pick."""
+    picks: list[np.ndarray] = []
+    scale = np.maximum(np.abs(population).max(axis=0), 1e-12)
+    for row in population:
+        if all(np.max(np.abs(row - other) / scale) > tolerance for other in picks):
+            picks.append(row)
+        if len(picks) == count:
+            break
+    return picks
+
+
+def run_local(
+    problem: IdentificationProblem, starts: list[np.ndarray], options: LocalOptions | None = None
+) -> LocalResult:
+    """Refine from each start; every Ipopt status is recorded."""
+    started = time.perf_counter()
+    solver = LocalSolver(problem, options)
+    runs = [solver.solve(start) for start in starts]
+    return LocalResult(runs, time.perf_counter() - started)
