@@ -226,9 +226,7 @@ def identify(
             middle = 0.5 * (problem.lower + problem.upper)
             starts_theta = [problem.full(middle[problem.free])[0]]
         local_result = run_local(problem, starts_theta, local_options)
-        candidates += [
-            ("local", run.theta) for run in local_result.runs if np.all(np.isfinite(run.theta))
-        ]
+        candidates += [("local", run.theta) for run in local_result.runs if run.usable]
     notes = list(problem.notes)
     usable = [(name, theta) for name, theta in candidates if feasible(problem, theta)]
     if not usable:

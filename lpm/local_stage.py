@@ -23,6 +23,13 @@ SMOOTHING_STEPS_M = (1e-2, 1e-3, 1e-4)
 # tolerance is rarely met and further iterations only dither.
 STAGNATION = {"acceptable_tol": 1e-3, "acceptable_obj_change_tol": 1e-5, "acceptable_iter": 5}
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# Ipopt stopped by a limit: the iterate it returns is a valid point, judged on its merits.
+STOPPED_STATUSES = (
+    "Maximum_Iterations_Exceeded",
+    "Maximum_CpuTime_Exceeded",
+    "Maximum_WallTime_Exceeded",
+    "Search_Direction_Becomes_Too_Small",
+)
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,14 @@ class LocalRun:
         """Every smoothing step ended with an accepted Ipopt status."""
         return all(status in ACCEPTED_STATUSES for status in self.statuses)
 
+    @property
+    def usable(self) -> bool:
+        """The last step converged or was stopped by a limit, and the answer is finite; a run
+        that failed (invalid numbers, step or restoration failure...) is never used."""
+        final = self.statuses[-1] if self.statuses else "not run"
+        finite = bool(np.all(np.isfinite(self.theta)) and np.isfinite(self.objective))
+        return finite and final in ACCEPTED_STATUSES + STOPPED_STATUSES
+
 
 @dataclass
 class LocalResult:
@@ -90,8 +105,8 @@ class LocalResult:
 
     @property
     def best(self) -> LocalRun | None:
-        """The successful run with the lowest exact objective, if any."""
-        good = [run for run in self.runs if run.succeeded and np.isfinite(run.objective)]
+        """The usable run with the lowest exact objective, if any."""
+        good = [run for run in self.runs if run.usable]
         return min(good, key=lambda run: run.objective) if good else None
 
 

@@ -87,16 +87,15 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "iterations": run.iterations,
                 "ipopt_status": run.statuses,
                 "succeeded": run.succeeded,
+                "usable": run.usable,
                 "seconds": run.seconds,
             }
             for run in local.runs
         ]
-        objective = min((run.objective for run in local.runs), default=float("nan"))
-        status = (
-            "Solve_Succeeded"
-            if best is not None
-            else ("; ".join(sorted({s for run in local.runs for s in run.statuses})) or "not run")
-        )
+        usable = [run.objective for run in local.runs if run.usable]
+        objective = min(usable) if usable else float("nan")
+        final = sorted({run.statuses[-1] for run in local.runs if run.statuses})
+        status = ("; ".join(final) or "not run") + ("" if best is not None else " (failed)")
         stages.append(
             {
                 "name": "local",
