@@ -18,7 +18,6 @@ from lpm.reader import read_test
 from lpm.vehicle import load_model
 
 RESERVED = {
-    "sensitivity": "sensitivity and Jacobian analysis of an identified model",
     "discover": "discrepancy workflow: find, name and add the missing effect",
 }
 
@@ -123,6 +122,32 @@ def run_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_sensitivity(args: argparse.Namespace) -> int:
+    """``lpm sensitivity``: derivatives, standard errors, identifiability, prediction bands."""
+    from lpm.sensitivity import analyse
+    from lpm.sensitivity_report import write_outputs
+
+    model = load_model(args.model)
+    paths = args.tests if args.tests is not None else model.source_tests
+    options = PreprocessOptions(dt_s=model.dt_s)
+    measured = []
+    for path in paths:
+        done = preprocess(read_test(path), options)
+        measured.append((_test_name(path), done.test.impact_speed_kmh, done.pulse.displacement_m))
+    result = analyse(model, measured, args.v0 or [])
+    document = write_outputs(result, Path(args.out))
+    std = document["std_error"]
+    for name in document["parameters"]:
+        value = document["values"][name]
+        se = std[name]
+        text = f"{se:.3g}" if se is not None else document["std_error_reason"].get(name, "n/a")
+        print(f"{name:<6} {value:12.5g}  std error {text}")
+    for combination in document["weak_combinations"]:
+        print(f"weak: {combination}")
+    print(f"written {args.out}/sensitivity.json, report.md and figures")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="lpm", description=__doc__)
@@ -175,6 +200,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ide.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
     ide.set_defaults(run=run_identify)
+
+    sen = commands.add_parser("sensitivity", help="sensitivity and Jacobian analysis")
+    sen.add_argument("model", metavar="MODEL", help="a model.json from lpm identify, or 'paper'")
+    sen.add_argument("--v0", type=_positive, nargs="*", help="impact speeds [km/h] to analyse")
+    sen.add_argument(
+        "--tests",
+        nargs="*",
+        metavar="TEST",
+        help="measurements for the statistics (default: the model's own tests)",
+    )
+    sen.add_argument("--out", required=True, help="output folder")
+    sen.set_defaults(run=run_sensitivity)
 
     for name, text in RESERVED.items():
         reserved = commands.add_parser(name, help=f"{text} (not in this version yet)")

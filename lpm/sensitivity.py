@@ -1,0 +1,415 @@
+"""Sensitivity and Jacobian analysis of a model: how much to trust each parameter, and what each
+one does to the crash.
+
+Every derivative is an exact CasADi derivative of the smooth model (width ``eps``); finite
+differences appear only in the tests, as the independent check.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from lpm.model import Form, model_inputs, simulator
+from lpm.parameters import LOWER_BOUNDS, N_PARAMETERS, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.pulse import STANDARD_GRAVITY
+from lpm.vehicle import VehicleModel
+
+ANALYSIS_SMOOTHING_M = 1e-4
+OUTPUT_NAMES = ("max_crush_m", "time_of_max_crush_s", "peak_deceleration_g", "rebound_speed_kmh")
+SPEED = "impact_speed_kmh"
+NULL_SPACE_TOLERANCE = 1e-9  # singular values below this fraction of the largest are zero
+
+
+@lru_cache(maxsize=64)
+def trajectory_jacobian_function(n_steps: int, form: Form = "smooth", integrator: str = "euler"):
+    """``f(theta, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a, dx, dv, da)``, the d* being
+    Jacobians (n_steps x 19) with respect to the 18 parameters and the impact speed."""
+    theta = ca.MX.sym("theta", N_PARAMETERS)
+    v0 = ca.MX.sym("v0_kmh")
+    m, dt, eps = ca.MX.sym("mass_kg"), ca.MX.sym("dt"), ca.MX.sym("eps")
+    cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds_kmh", 3)
+    x, v, a = simulator(n_steps, form, integrator)(theta, v0, m, cest, speeds, dt, eps)
+    wrt = ca.vertcat(theta, v0)
+    outputs = [x.T, v.T, a.T] + [ca.jacobian(y.T, wrt) for y in (x, v, a)]
+    return ca.Function("trajectory_jacobian", [theta, v0, m, cest, speeds, dt, eps], outputs)
+
+
+@dataclass
+class Trajectories:
+    """A simulated crash and its exact sensitivities (columns: 18 parameters, impact speed)."""
+
+    impact_speed_kmh: float
+    time_s: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    dx: np.ndarray
+    dv: np.ndarray
+    da: np.ndarray
+
+
+def trajectories(
+    model: VehicleModel, impact_speed_kmh: float, n_steps: int, eps: float = ANALYSIS_SMOOTHING_M
+) -> Trajectories:
+    """Simulate the smooth model and its Jacobians."""
+    function = trajectory_jacobian_function(n_steps, "smooth", model.integrator)
+    out = function(model.theta, *model_inputs(model, impact_speed_kmh), eps)
+    x, v, a, dx, dv, da = (np.asarray(o) for o in out)
+    return Trajectories(
+        impact_speed_kmh,
+        np.arange(n_steps) * model.dt_s,
+        x.ravel(),
+        v.ravel(),
+        a.ravel(),
+        dx,
+        dv,
+        da,
+    )
+
+
+def crash_outputs(t: Trajectories) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """The four outputs and their gradients (19 entries: parameters, impact speed).
+
+    Maximum crush and peak deceleration are taken at the sample where they occur (the discrete
+    maximum; its derivative is that sample's). The time of maximum crush is where the velocity,
+    interpolated linearly between samples, crosses 0: a smooth function of the parameters.
+    The rebound speed is the largest speed away from the barrier, at its sample.
+    """
+    i_x = int(np.argmax(t.x))
+    i_a = int(np.argmin(t.a))
+    i_v = int(np.argmin(t.v))
+    dt = t.time_s[1] - t.time_s[0]
+    crossing = np.nonzero((t.v[:-1] > 0) & (t.v[1:] <= 0))[0]
+    values = {
+        "max_crush_m": float(t.x[i_x]),
+        "peak_deceleration_g": float(-t.a[i_a] / STANDARD_GRAVITY),
+        "rebound_speed_kmh": float(max(0.0, -t.v[i_v]) * 3.6),
+    }
+    grads = {
+        "max_crush_m": t.dx[i_x],
+        "peak_deceleration_g": -t.da[i_a] / STANDARD_GRAVITY,
+        "rebound_speed_kmh": -t.dv[i_v] * 3.6 if t.v[i_v] < 0 else np.zeros(t.dv.shape[1]),
+    }
+    if crossing.size:
+        j = int(crossing[0])
+        v_j, v_k = t.v[j], t.v[j + 1]
+        values["time_of_max_crush_s"] = float(t.time_s[j] + dt * v_j / (v_j - v_k))
+        # d/dv_j [v_j / (v_j - v_k)] = -v_k / (v_j - v_k)^2 ; d/dv_k = v_j / (v_j - v_k)^2
+        denominator = (v_j - v_k) ** 2
+        grads["time_of_max_crush_s"] = dt * (-v_k * t.dv[j] + v_j * t.dv[j + 1]) / denominator
+    else:
+        values["time_of_max_crush_s"] = float(t.time_s[i_x])
+        grads["time_of_max_crush_s"] = np.zeros(t.dv.shape[1])
+    return {k: values[k] for k in OUTPUT_NAMES}, {k: grads[k] for k in OUTPUT_NAMES}
+
+
+def effective_sample_size(residuals: np.ndarray) -> float:
+    """N (1 - rho) / (1 + rho) for lag-1 autocorrelation rho (an AR(1) view of the residuals)."""
+    r = residuals - residuals.mean()
+    denominator = float(r @ r)
+    if r.size < 3 or denominator == 0:
+        return float(r.size)
+    rho = float(np.clip((r[:-1] @ r[1:]) / denominator, -0.99, 0.999))
+    return float(np.clip(r.size * (1 - rho) / (1 + rho), 1.0, r.size))
+
+
+@dataclass
+class Statistics:
+    """Gauss-Newton statistics of a fit at its parameters."""
+
+    sigma_m: float
+    n_samples: int
+    n_effective: float
+    estimable: np.ndarray
+    covariance: np.ndarray
+    covariance_uncorrected: np.ndarray
+    singular_values: np.ndarray
+    weak_combinations: list[str]
+    reasons: dict[str, str] = field(default_factory=dict)
+
+
+def _describe(vector: np.ndarray, names: list[str], share: float = 0.1) -> str:
+    """A direction of parameter space in words: who moves together, who against."""
+    biggest = int(np.argmax(np.abs(vector)))
+    main = [
+        i for i in np.argsort(-np.abs(vector)) if abs(vector[i]) >= share * abs(vector[biggest])
+    ]
+    if len(main) == 1:
+        return f"{names[biggest]} alone barely changes the crash"
+    same = [names[i] for i in main if np.sign(vector[i]) == np.sign(vector[biggest])]
+    other = [names[i] for i in main if np.sign(vector[i]) != np.sign(vector[biggest])]
+    text = " and ".join([", ".join(same)]) + (" move together" if len(same) > 1 else " moves")
+    if other:
+        text += f" against {', '.join(other)}"
+    return text
+
+
+def statistics(
+    jacobian: np.ndarray,
+    residuals: list[np.ndarray],
+    theta: np.ndarray,
+    free: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> Statistics:
+    """Fisher information J^T J / sigma^2, covariance, null space and weak combinations.
+
+    Parameters held fixed or sitting on a bound get no standard error (lmfit's habit), with the
+    reason; directions the data do not determine (singular values below a tolerance of the
+    scaled Jacobian) are named and their parameters get no standard error either. The plain
+    covariance assumes independent residuals; integrated-noise residuals are strongly
+    correlated, so the corrected covariance is inflated by N / N_eff (effective sample size of
+    each test's residuals, lag-1 autocorrelation).
+    """
+    names = list(PARAMETER_NAMES)
+    span = np.where(upper > lower, upper - lower, 1.0)
+    reasons: dict[str, str] = {}
+    on_bound = np.zeros(N_PARAMETERS, dtype=bool)
+    for i, name in enumerate(names):
+        if not free[i]:
+            reasons[name] = "fixed, not identified"
+        elif theta[i] <= lower[i] + 1e-6 * span[i]:
+            reasons[name] = "at its lower bound: the uncertainty cannot be estimated"
+            on_bound[i] = True
+        elif theta[i] >= upper[i] - 1e-6 * span[i]:
+            reasons[name] = "at its upper bound: the uncertainty cannot be estimated"
+            on_bound[i] = True
+    active = free & ~on_bound
+    all_r = np.concatenate(residuals)
+    n = all_r.size
+    p = int(active.sum())
+    sigma2 = float(all_r @ all_r) / max(1, n - p)
+    n_eff = float(sum(effective_sample_size(r) for r in residuals))
+    scaled = jacobian[:, active] * span[active]
+    _, singular, vt = np.linalg.svd(scaled, full_matrices=False)
+    null = singular < NULL_SPACE_TOLERANCE * singular[0] if singular.size else np.array([], bool)
+    active_names = [names[i] for i in np.nonzero(active)[0]]
+    weak = [
+        f"{_describe(vt[k], active_names)} (singular value {singular[k]:.3g})"
+        for k in np.argsort(singular)[: min(3, singular.size)]
+    ]
+    estimable = active.copy()
+    null_vectors = vt[null]
+    for j, name in enumerate(active_names):
+        loadings = np.abs(null_vectors[:, j]) if null_vectors.size else np.zeros(0)
+        if loadings.size and loadings.max() > 1e-3:
+            k = int(np.argmax(loadings))
+            estimable[names.index(name)] = False
+            reasons[name] = (
+                f"not identifiable: {_describe(null_vectors[k], active_names)} "
+                "without changing the crash"
+            )
+    covariance = np.full((N_PARAMETERS, N_PARAMETERS), np.nan)
+    index = np.nonzero(estimable)[0]
+    if index.size:
+        fisher = jacobian[:, index].T @ jacobian[:, index] / sigma2
+        covariance[np.ix_(index, index)] = np.linalg.pinv(fisher, rcond=1e-14, hermitian=True)
+    covariance_plain = covariance.copy()
+    covariance = covariance * (n / n_eff)
+    return Statistics(
+        float(np.sqrt(sigma2)),
+        n,
+        n_eff,
+        estimable,
+        covariance,
+        covariance_plain,
+        singular,
+        weak,
+        reasons,
+    )
+
+
+def correlation(covariance: np.ndarray) -> np.ndarray:
+    """Correlation matrix of a covariance (NaN where undefined)."""
+    std = np.sqrt(np.diag(covariance))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return covariance / np.outer(std, std)
+
+
+def elasticities(
+    values: dict[str, float],
+    grads: dict[str, np.ndarray],
+    theta: np.ndarray,
+    impact_speed_kmh: float,
+) -> dict[str, np.ndarray]:
+    """d ln y / d ln p for every output and parameter (and the impact speed)."""
+    point = np.append(theta, impact_speed_kmh)
+    return {
+        name: np.where(values[name] != 0, grads[name] * point / values[name], 0.0)
+        for name in values
+    }
+
+
+def prediction_band(t: Trajectories, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Delta-method standard deviation of displacement and acceleration over time."""
+    cov = np.nan_to_num(covariance)
+    jx, ja = t.dx[:, :N_PARAMETERS], t.da[:, :N_PARAMETERS]
+    return (
+        np.sqrt(np.einsum("ij,jk,ik->i", jx, cov, jx)),
+        np.sqrt(np.einsum("ij,jk,ik->i", ja, cov, ja)),
+    )
+
+
+def default_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
+    """Table 1 bounds, widened for heights when the scaling is fixed at 1 (single speed)."""
+    upper = UPPER_BOUNDS.copy()
+    if np.all(model.theta[12:] == 1.0):
+        upper[0:8] = UPPER_BOUNDS[0:8] * UPPER_BOUNDS[12:].max()
+    return LOWER_BOUNDS.copy(), upper
+
+
+def free_parameters(model: VehicleModel) -> np.ndarray:
+    """Which parameters were identified (all, unless the scaling is fixed at exactly 1)."""
+    free = np.ones(N_PARAMETERS, dtype=bool)
+    if np.all(model.theta[12:] == 1.0):
+        free[12:] = False
+    return free
+
+
+def stack_tests(
+    model: VehicleModel,
+    measured: Sequence[tuple[float, np.ndarray]],
+    eps: float = ANALYSIS_SMOOTHING_M,
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Jacobian of the displacement (all tests stacked, parameters only) and the residuals."""
+    blocks, residuals = [], []
+    for speed, displacement in measured:
+        t = trajectories(model, speed, displacement.size, eps)
+        blocks.append(t.dx[:, :N_PARAMETERS])
+        residuals.append(t.x - displacement)
+    return np.vstack(blocks), residuals
+
+
+@dataclass
+class SpeedAnalysis:
+    """Outputs, derivatives, elasticities and prediction band at one impact speed."""
+
+    impact_speed_kmh: float
+    trajectories: Trajectories
+    outputs: dict[str, float]
+    gradients: dict[str, np.ndarray]
+    elasticities: dict[str, np.ndarray]
+    band_x_m: np.ndarray
+    band_a_mps2: np.ndarray
+
+
+@dataclass
+class SensitivityResult:
+    """What :func:`analyse` found; :meth:`to_dict` is the content of sensitivity.json."""
+
+    model: VehicleModel
+    tests: list[str]
+    statistics: Statistics | None
+    speeds: list[SpeedAnalysis]
+    test_jacobians: list[Trajectories]
+
+    def std_error(self, corrected: bool = True) -> dict[str, float | None]:
+        """Standard error per parameter, None where it cannot be estimated."""
+        if self.statistics is None:
+            return dict.fromkeys(PARAMETER_NAMES)
+        cov = self.statistics.covariance if corrected else self.statistics.covariance_uncorrected
+        std = np.sqrt(np.diag(cov))
+        return {
+            name: (float(s) if np.isfinite(s) else None)
+            for name, s in zip(PARAMETER_NAMES, std, strict=True)
+        }
+
+    def _per_speed(self, pick) -> dict:
+        keyed = {f"{s.impact_speed_kmh:g}": pick(s) for s in self.speeds}
+        return next(iter(keyed.values())) if len(keyed) == 1 else keyed
+
+    def to_dict(self) -> dict:
+        """The JSON document (matrices in the order of ``parameters``; null where undefined)."""
+
+        def clean(matrix: np.ndarray) -> list:
+            return [[None if not np.isfinite(v) else float(v) for v in row] for row in matrix]
+
+        names = [*PARAMETER_NAMES, SPEED]
+
+        def mapping(vector: np.ndarray) -> dict[str, float]:
+            return {name: float(value) for name, value in zip(names, vector, strict=True)}
+
+        stats = self.statistics
+        document = {
+            "parameters": list(PARAMETER_NAMES),
+            "values": self.model.parameters,
+            "tests": self.tests,
+            "std_error": self.std_error(True),
+            "std_error_uncorrected": self.std_error(False),
+            "std_error_reason": stats.reasons
+            if stats
+            else dict.fromkeys(PARAMETER_NAMES, "no measurements given: nothing to estimate from"),
+            "covariance": clean(stats.covariance) if stats else None,
+            "correlation": clean(correlation(stats.covariance)) if stats else None,
+            "singular_values": [float(s) for s in stats.singular_values] if stats else [],
+            "weak_combinations": stats.weak_combinations if stats else [],
+            "sigma_m": stats.sigma_m if stats else None,
+            "n_samples": stats.n_samples if stats else 0,
+            "n_effective": stats.n_effective if stats else 0,
+            "speeds_kmh": [s.impact_speed_kmh for s in self.speeds],
+            "outputs": self._per_speed(lambda s: s.outputs),
+            "derivatives": self._per_speed(
+                lambda s: {k: mapping(g) for k, g in s.gradients.items()}
+            ),
+            "elasticities": self._per_speed(
+                lambda s: {k: mapping(e) for k, e in s.elasticities.items()}
+            ),
+        }
+        return document
+
+
+def analyse(
+    model: VehicleModel,
+    measured: Sequence[tuple[str, float, np.ndarray]] = (),
+    speeds_kmh: Sequence[float] = (),
+    eps: float = ANALYSIS_SMOOTHING_M,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    free: np.ndarray | None = None,
+) -> SensitivityResult:
+    """The full analysis of a model.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        The model, usually identified.
+    measured : sequence of (name, impact speed [km/h], displacement on the model grid)
+        The measurements for the statistics (none: derivatives only).
+    speeds_kmh : sequence of float
+        Where to compute outputs, derivatives and prediction bands (default: the measured
+        speeds, or the model's scaling speeds).
+    """
+    lower, upper = bounds if bounds is not None else default_bounds(model)
+    free = free if free is not None else free_parameters(model)
+    stats = None
+    test_jacobians = []
+    if measured:
+        jacobian, residuals = stack_tests(model, [(v, d) for _, v, d in measured], eps)
+        stats = statistics(jacobian, residuals, model.theta, free, lower, upper)
+        test_jacobians = [trajectories(model, v, d.size, eps) for _, v, d in measured]
+    speeds = list(speeds_kmh) or [v for _, v, _ in measured] or list(model.scaling_speeds_kmh)
+    covariance = stats.covariance if stats else np.zeros((N_PARAMETERS, N_PARAMETERS))
+    analyses = []
+    for speed in speeds:
+        n_steps = int(round(0.3 / model.dt_s)) + 1
+        t = trajectories(model, speed, n_steps, eps)
+        values, grads = crash_outputs(t)
+        band_x, band_a = prediction_band(t, covariance)
+        analyses.append(
+            SpeedAnalysis(
+                speed,
+                t,
+                values,
+                grads,
+                elasticities(values, grads, model.theta, speed),
+                band_x,
+                band_a,
+            )
+        )
+    return SensitivityResult(
+        model, [name for name, _, _ in measured], stats, analyses, test_jacobians
+    )

@@ -1,0 +1,186 @@
+"""What ``lpm sensitivity`` writes: sensitivity.json, report.md and the figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from lpm.fileio import atomic_write_json, atomic_write_text
+from lpm.parameters import PARAMETER_NAMES, PARAMETER_UNITS
+from lpm.plots import save_figure
+from lpm.pulse import STANDARD_GRAVITY
+from lpm.sensitivity import OUTPUT_NAMES, SensitivityResult, correlation
+
+
+def plot_correlation(result: SensitivityResult, path: Path) -> None:
+    """Heat map of the parameter correlations (blank where undefined)."""
+    corr = correlation(result.statistics.covariance)
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    image = ax.imshow(np.ma.masked_invalid(corr), cmap="RdBu_r", vmin=-1, vmax=1)
+    ax.set_xticks(range(len(PARAMETER_NAMES)), PARAMETER_NAMES, rotation=90)
+    ax.set_yticks(range(len(PARAMETER_NAMES)), PARAMETER_NAMES)
+    ax.set_title("parameter correlation (blank: no standard error)")
+    fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def plot_sensitivity_trajectories(result: SensitivityResult, path: Path, count: int = 6) -> None:
+    """dx/dp over time, scaled by each parameter's value, for the most influential ones."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    first = result.speeds[0]
+    t = first.trajectories
+    scaled = t.dx[:, : len(PARAMETER_NAMES)] * result.model.theta
+    strongest = np.argsort(-np.linalg.norm(scaled, axis=0))[:count]
+    for i in strongest:
+        ax.plot(t.time_s * 1e3, scaled[:, i] * 100, label=PARAMETER_NAMES[i])
+    ax.set(
+        xlabel="time after impact [ms]",
+        ylabel="p dx/dp [cm]",
+        title=f"displacement sensitivity at {first.impact_speed_kmh:g} km/h",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save_figure(fig, path)
+
+
+def plot_tornado(result: SensitivityResult, path: Path) -> None:
+    """Elasticities of every output at each speed, largest first."""
+    names = [*PARAMETER_NAMES, "impact_speed_kmh"]
+    fig, axes = plt.subplots(1, len(OUTPUT_NAMES), figsize=(16, 5.5), sharey=False)
+    for ax, output in zip(axes, OUTPUT_NAMES, strict=True):
+        values = np.mean([np.abs(s.elasticities[output]) for s in result.speeds], axis=0)
+        order = np.argsort(values)[-10:]
+        for k, s in enumerate(result.speeds):
+            e = s.elasticities[output][order]
+            ax.barh(
+                np.arange(order.size) + 0.8 * k / len(result.speeds),
+                e,
+                height=0.8 / len(result.speeds),
+                label=f"{s.impact_speed_kmh:g} km/h",
+            )
+        ax.set_yticks(np.arange(order.size), [names[i] for i in order])
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_title(output)
+        ax.set_xlabel("elasticity d ln y / d ln p")
+    axes[0].legend()
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
+    """Prediction band (plus and minus two standard deviations) at one speed."""
+    s = result.speeds[index]
+    t = s.trajectories
+    fig, (ax_x, ax_a) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    ms = t.time_s * 1e3
+    ax_x.plot(ms, t.x * 100, "C0")
+    ax_x.fill_between(
+        ms,
+        (t.x - 2 * s.band_x_m) * 100,
+        (t.x + 2 * s.band_x_m) * 100,
+        color="C0",
+        alpha=0.3,
+        label="± 2 standard deviations",
+    )
+    ax_a.plot(ms, t.a / STANDARD_GRAVITY, "C1")
+    ax_a.fill_between(
+        ms,
+        (t.a - 2 * s.band_a_mps2) / STANDARD_GRAVITY,
+        (t.a + 2 * s.band_a_mps2) / STANDARD_GRAVITY,
+        color="C1",
+        alpha=0.3,
+    )
+    ax_x.set(ylabel="displacement [cm]", title=f"prediction at {s.impact_speed_kmh:g} km/h")
+    ax_a.set(xlabel="time after impact [ms]", ylabel="acceleration [g]")
+    for ax in (ax_x, ax_a):
+        ax.grid(alpha=0.3)
+    ax_x.legend()
+    save_figure(fig, path)
+
+
+def report_markdown(result: SensitivityResult, document: dict) -> str:
+    """report.md of the analysis."""
+    lines = ["# Sensitivity report", ""]
+    stats = result.statistics
+    if stats is not None:
+        lines += [
+            f"Measurements: {', '.join(result.tests)}; {stats.n_samples} samples, "
+            f"effective {stats.n_effective:.1f} (lag-1 autocorrelation of each test's "
+            f"residuals); sigma = {stats.sigma_m * 1e3:.3g} mm.",
+            "",
+            "Integrated-noise residuals are strongly correlated, so the plain Gauss-Newton "
+            "standard errors are optimistic; the corrected ones are inflated by "
+            f"sqrt(N / N_eff) = {np.sqrt(stats.n_samples / stats.n_effective):.2f}.",
+            "",
+        ]
+    lines += [
+        "## Parameters",
+        "",
+        "| parameter | value | unit | std error | plain std error | note |",
+        "|---|---|---|---|---|---|",
+    ]
+    std, plain, reasons = (
+        document["std_error"],
+        document["std_error_uncorrected"],
+        document["std_error_reason"],
+    )
+    for name in PARAMETER_NAMES:
+        se = "n/a" if std[name] is None else f"{std[name]:.4g}"
+        pe = "n/a" if plain[name] is None else f"{plain[name]:.4g}"
+        lines.append(
+            f"| {name} | {document['values'][name]:.6g} | {PARAMETER_UNITS[name]} | "
+            f"{se} | {pe} | {reasons.get(name, '')} |"
+        )
+    if stats is not None:
+        lines += [
+            "",
+            "## Identifiability",
+            "",
+            "Singular values of the Jacobian scaled by the "
+            "parameter ranges: " + ", ".join(f"{s:.3g}" for s in stats.singular_values),
+            "",
+            "Weakest combinations:",
+            "",
+        ]
+        lines += [f"- {text}" for text in stats.weak_combinations]
+    lines += ["", "## Outputs and elasticities", ""]
+    for s in result.speeds:
+        lines += [
+            f"### {s.impact_speed_kmh:g} km/h",
+            "",
+            "| output | value | three largest elasticities |",
+            "|---|---|---|",
+        ]
+        names = [*PARAMETER_NAMES, "impact_speed_kmh"]
+        for output in OUTPUT_NAMES:
+            e = s.elasticities[output]
+            top = np.argsort(-np.abs(e))[:3]
+            lines.append(
+                f"| {output} | {s.outputs[output]:.5g} | "
+                + ", ".join(f"{names[i]} {e[i]:+.3g}" for i in top)
+                + " |"
+            )
+        lines.append("")
+    lines += [
+        "Figures: correlation.png, sensitivity_trajectories.png, tornado.png, "
+        "band_<speed>.png (the band covers estimable parameters only)."
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: SensitivityResult, out: Path) -> dict:
+    """Write sensitivity.json, report.md and the figures into ``out``."""
+    out = Path(out)
+    document = result.to_dict()
+    if result.statistics is not None:
+        plot_correlation(result, out / "correlation.png")
+    plot_sensitivity_trajectories(result, out / "sensitivity_trajectories.png")
+    plot_tornado(result, out / "tornado.png")
+    for index, s in enumerate(result.speeds):
+        plot_band(result, index, out / f"band_{s.impact_speed_kmh:g}.png")
+    atomic_write_text(out / "report.md", report_markdown(result, document))
+    atomic_write_json(out / "sensitivity.json", document)
+    return document
