@@ -22,7 +22,8 @@ from lpm.vehicle import VehicleModel
 ANALYSIS_SMOOTHING_M = 1e-4
 OUTPUT_NAMES = ("max_crush_m", "time_of_max_crush_s", "peak_deceleration_g", "rebound_speed_kmh")
 SPEED = "impact_speed_kmh"
-NULL_SPACE_TOLERANCE = 1e-9  # singular values below this fraction of the largest are zero
+NULL_SPACE_TOLERANCE = 1e-7  # singular values below this fraction of the largest are zero
+NULL_LOADING = 0.1  # a parameter takes part in a null direction (unit vector) above this
 
 
 @lru_cache(maxsize=64)
@@ -146,7 +147,28 @@ def _describe(vector: np.ndarray, names: list[str], share: float = 0.1) -> str:
     text = " and ".join([", ".join(same)]) + (" move together" if len(same) > 1 else " moves")
     if other:
         text += f" against {', '.join(other)}"
-    return text
+    return text + " without changing the crash"
+
+
+def integrated_noise_covariance(residuals: np.ndarray, dt_s: float) -> np.ndarray:
+    """Covariance of displacement noise that is measured acceleration noise integrated twice.
+
+    The measured displacement comes from integrating a noisy, filtered acceleration (forward
+    Euler from the known impact speed), so its error is C w with
+    C[k, i] = dt^2 (k - 1 - i) for i <= k - 2 and w the acceleration noise, modelled as AR(1)
+    (the CFC filter correlates neighbouring samples). Its variance and lag-1 correlation are
+    estimated from the second differences of the residuals, (r[i+2] - 2 r[i+1] + r[i]) / dt^2.
+    """
+    n = residuals.size
+    second = np.diff(residuals, 2) / dt_s**2
+    if second.size < 3:
+        return np.zeros((n, n))
+    variance = float(np.mean(second**2))
+    rho = float(np.clip(np.mean(second[:-1] * second[1:]) / variance, -0.95, 0.95))
+    lags = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
+    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    integrate = np.where(i <= k - 2, dt_s**2 * (k - 1 - i), 0.0)
+    return variance * integrate @ (rho**lags) @ integrate.T
 
 
 def statistics(
@@ -156,6 +178,8 @@ def statistics(
     free: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    dt_s: float,
+    noise: str = "integrated",
 ) -> Statistics:
     """Fisher information J^T J / sigma^2, covariance, null space and weak combinations.
 
@@ -197,20 +221,35 @@ def statistics(
     null_vectors = vt[null]
     for j, name in enumerate(active_names):
         loadings = np.abs(null_vectors[:, j]) if null_vectors.size else np.zeros(0)
-        if loadings.size and loadings.max() > 1e-3:
+        if loadings.size and loadings.max() > NULL_LOADING:
             k = int(np.argmax(loadings))
             estimable[names.index(name)] = False
-            reasons[name] = (
-                f"not identifiable: {_describe(null_vectors[k], active_names)} "
-                "without changing the crash"
-            )
-    covariance = np.full((N_PARAMETERS, N_PARAMETERS), np.nan)
+            reasons[name] = f"not identifiable: {_describe(null_vectors[k], active_names)}"
+    covariance_plain = np.full((N_PARAMETERS, N_PARAMETERS), np.nan)
+    covariance = covariance_plain.copy()
     index = np.nonzero(estimable)[0]
     if index.size:
-        fisher = jacobian[:, index].T @ jacobian[:, index] / sigma2
-        covariance[np.ix_(index, index)] = np.linalg.pinv(fisher, rcond=1e-14, hermitian=True)
-    covariance_plain = covariance.copy()
-    covariance = covariance * (n / n_eff)
+        block = np.ix_(index, index)
+        # In range-scaled coordinates, where the null-space test was made; back in units below.
+        scale = span[index]
+        j = jacobian[:, index] * scale
+        inverse = np.linalg.inv(j.T @ j) * np.outer(scale, scale)
+        j = jacobian[:, index]
+        covariance_plain[block] = sigma2 * inverse
+        if noise == "ar1":
+            covariance[block] = sigma2 * inverse * (n / n_eff)
+        elif noise == "integrated":
+            # Sandwich: least squares on displacement whose noise is integrated twice.
+            noise_cov = np.zeros((n, n))
+            start = 0
+            for r in residuals:
+                stop = start + r.size
+                noise_cov[start:stop, start:stop] = integrated_noise_covariance(r, dt_s)
+                start = stop
+            sandwich = inverse @ (j.T @ noise_cov @ j) @ inverse
+            covariance[block] = 0.5 * (sandwich + sandwich.T)
+        else:
+            covariance[block] = covariance_plain[block]
     return Statistics(
         float(np.sqrt(sigma2)),
         n,
@@ -250,8 +289,8 @@ def prediction_band(t: Trajectories, covariance: np.ndarray) -> tuple[np.ndarray
     cov = np.nan_to_num(covariance)
     jx, ja = t.dx[:, :N_PARAMETERS], t.da[:, :N_PARAMETERS]
     return (
-        np.sqrt(np.einsum("ij,jk,ik->i", jx, cov, jx)),
-        np.sqrt(np.einsum("ij,jk,ik->i", ja, cov, ja)),
+        np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jx, cov, jx), 0.0)),
+        np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", ja, cov, ja), 0.0)),
     )
 
 
@@ -370,6 +409,7 @@ def analyse(
     eps: float = ANALYSIS_SMOOTHING_M,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     free: np.ndarray | None = None,
+    noise: str = "integrated",
 ) -> SensitivityResult:
     """The full analysis of a model.
 
@@ -382,6 +422,10 @@ def analyse(
     speeds_kmh : sequence of float
         Where to compute outputs, derivatives and prediction bands (default: the measured
         speeds, or the model's scaling speeds).
+    noise : {"integrated", "ar1", "white"}
+        How the corrected covariance treats the correlated residuals: displacement noise as
+        acceleration noise integrated twice (sandwich estimate, the default), an AR(1)
+        effective sample size, or none (the plain, optimistic Gauss-Newton estimate).
     """
     lower, upper = bounds if bounds is not None else default_bounds(model)
     free = free if free is not None else free_parameters(model)
@@ -389,7 +433,7 @@ def analyse(
     test_jacobians = []
     if measured:
         jacobian, residuals = stack_tests(model, [(v, d) for _, v, d in measured], eps)
-        stats = statistics(jacobian, residuals, model.theta, free, lower, upper)
+        stats = statistics(jacobian, residuals, model.theta, free, lower, upper, model.dt_s, noise)
         test_jacobians = [trajectories(model, v, d.size, eps) for _, v, d in measured]
     speeds = list(speeds_kmh) or [v for _, v, _ in measured] or list(model.scaling_speeds_kmh)
     covariance = stats.covariance if stats else np.zeros((N_PARAMETERS, N_PARAMETERS))
