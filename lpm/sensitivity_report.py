@@ -112,8 +112,11 @@ def report_markdown(result: SensitivityResult, document: dict) -> str:
             f"residuals); sigma = {stats.sigma_m * 1e3:.3g} mm.",
             "",
             "Integrated-noise residuals are strongly correlated, so the plain Gauss-Newton "
-            "standard errors are optimistic; the corrected ones are inflated by "
-            f"sqrt(N / N_eff) = {np.sqrt(stats.n_samples / stats.n_effective):.2f}.",
+            "standard errors (independent residuals) are optimistic. The reported ones treat "
+            "the displacement noise as acceleration noise (AR(1), estimated from the second "
+            "differences of the residuals) integrated twice, with the least-squares sandwich "
+            "covariance. Linearised: for poorly determined parameters the true spread can be "
+            "wider.",
             "",
         ]
     lines += [
