@@ -127,18 +127,28 @@ def crash_constants(q, form: Form = "exact"):
     return ca.vertcat(*spring, *damper)
 
 
-def acceleration(x, v, constants, mass_kg, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
-    """Eq. 3 solved for x'': -(c(|x|) x' + k(|x|) x) / m, from :func:`crash_constants`."""
+def crush_of(x, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
+    """|x|, or its smooth form sqrt(x^2 + eps^2)."""
+    return ca.fabs(x) if form == "exact" else ca.sqrt(x * x + eps * eps)
+
+
+def characteristics(crush, constants, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
+    """Spring k(|x|, v0) [N/m] and damper c(|x|, v0) [N s/m] at a crush, from
+    :func:`crash_constants`."""
     if form == "exact":
-        crush = ca.fabs(x)
         spring = _evaluate_segments(crush, [constants[i] for i in range(13)])
         damper = _evaluate_segments(crush, [constants[i] for i in range(13, 26)])
     else:
         q = constants
-        crush = ca.sqrt(x * x + eps * eps)
         nodes_k, nodes_c = [0, q[8], q[9], q[12]], [0, q[10], q[11], q[12]]
         spring = piecewise_linear(crush, nodes_k, [q[i] for i in range(4)], form, eps)
         damper = piecewise_linear(crush, nodes_c, [q[i] for i in range(4, 8)], form, eps)
+    return spring, damper
+
+
+def acceleration(x, v, constants, mass_kg, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
+    """Eq. 3 solved for x'': -(c(|x|) x' + k(|x|) x) / m, from :func:`crash_constants`."""
+    spring, damper = characteristics(crush_of(x, form, eps), constants, form, eps)
     return -(damper * v + spring * x) / mass_kg
 
 
@@ -294,11 +304,16 @@ def simulate(
     """
     total = duration_s if duration_s is not None else max_duration_s
     n_steps = int(round(total / model.dt_s)) + 1
-    sim = simulator(n_steps, form, model.integrator)
-    x, v, a = (
-        np.asarray(out).ravel()
-        for out in sim(model.theta, *model_inputs(model, impact_speed_kmh), eps)
-    )
+    if model.effect is not None:
+        from lpm.effects import simulate_effect
+
+        x, v, a = simulate_effect(model, impact_speed_kmh, n_steps, form, eps)
+    else:
+        sim = simulator(n_steps, form, model.integrator)
+        x, v, a = (
+            np.asarray(out).ravel()
+            for out in sim(model.theta, *model_inputs(model, impact_speed_kmh), eps)
+        )
     note = ""
     if duration_s is None:
         keep, returned = crop_at_return(x)

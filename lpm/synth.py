@@ -98,7 +98,7 @@ class SensorNoise:
         Decay time constant of the ringing [s].
     """
 
-    noise_g: float = 0.5
+    noise_g: float = 0.12  # pre-impact standard deviation of v10146's crossmember channels
     ringing_g: float = 3.0
     ringing_hz: float = 900.0
     ringing_decay_s: float = 0.03

@@ -50,6 +50,10 @@ class VehicleModel:
         Paths of the tests the model was identified from (empty for presets).
     name : str
         A label for reports.
+    effect : str or None
+        A named extension from :data:`lpm.effects.EFFECTS` (None: the paper's model).
+    effect_parameters : dict
+        Its parameters by name.
     """
 
     theta: np.ndarray
@@ -60,6 +64,8 @@ class VehicleModel:
     integrator: Integrator = "euler"
     source_tests: list[str] = field(default_factory=list)
     name: str = "model"
+    effect: str | None = None
+    effect_parameters: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         theta = np.asarray(self.theta, dtype=float)
@@ -74,6 +80,14 @@ class VehicleModel:
         speeds = tuple(float(s) for s in self.scaling_speeds_kmh)
         if len(speeds) != 3 or not speeds[0] < speeds[1] < speeds[2]:
             raise ValueError("scaling_speeds_kmh must be three increasing speeds")
+        if self.effect is not None:
+            from lpm.effects import EFFECTS
+
+            if self.effect not in EFFECTS:
+                raise ValueError(f"unknown effect {self.effect!r}")
+            missing = set(EFFECTS[self.effect].parameter_names) - set(self.effect_parameters)
+            if missing:
+                raise ValueError(f"effect parameters missing: {', '.join(sorted(missing))}")
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "scaling_speeds_kmh", speeds)
 
@@ -98,6 +112,8 @@ class VehicleModel:
             "dt_s": self.dt_s,
             "integrator": self.integrator,
             "source_tests": list(self.source_tests),
+            "effect": self.effect,
+            "effect_parameters": dict(self.effect_parameters),
         }
 
     def save(self, path: Path) -> None:
@@ -118,6 +134,10 @@ class VehicleModel:
                 integrator=data.get("integrator", "euler"),
                 source_tests=list(data.get("source_tests", [])),
                 name=str(data.get("name", "model")),
+                effect=data.get("effect"),
+                effect_parameters={
+                    k: float(v) for k, v in (data.get("effect_parameters") or {}).items()
+                },
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise LpmInputError(source, f"not a valid model file ({exc})") from None

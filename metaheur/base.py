@@ -69,9 +69,17 @@ class Algorithm:
         """Random step at the start (Firefly-type algorithms)."""
         return float(getattr(self.options, "alpha0", 0.0))
 
-    def initial_state(self, task: Task, rng: np.random.Generator) -> State:
-        """Draw the population uniformly in the box and evaluate it (within the budget)."""
+    def initial_state(
+        self, task: Task, rng: np.random.Generator, initial: np.ndarray | None = None
+    ) -> State:
+        """Draw the population uniformly in the box and evaluate it (within the budget).
+
+        ``initial`` (points of the user's box, one per row) replace the first random members.
+        """
         unit = rng.random((self.options.population_size, task.dimension))
+        if initial is not None:
+            given = np.clip(task.to_unit(np.atleast_2d(initial)), 0.0, 1.0)[: unit.shape[0]]
+            unit[: given.shape[0]] = given
         fitness = task.evaluate(unit)
         unit = unit[: fitness.shape[0]]
         state = State(self.name, unit, fitness, self.initial_alpha(), nfev=task.nfev)

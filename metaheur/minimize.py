@@ -117,6 +117,7 @@ def minimize(
     penalty_factor: float = DEFAULT_PENALTY_FACTOR,
     resume: State | str | Path | None = None,
     checkpoint: str | Path | None = None,
+    initial: np.ndarray | None = None,
 ) -> MinimizeResult:
     """Minimise ``fun`` in the box [lb, ub] with Firefly, Harmony Search or their hybrid.
 
@@ -151,6 +152,9 @@ def minimize(
         the same budgets ends exactly as an uninterrupted one).
     checkpoint : path, optional
         Save the state there after every epoch.
+    initial : array_like, optional
+        Points (rows, in the user's box) placed in the initial population, e.g. a previous
+        answer to start from; the rest is drawn at random.
 
     Returns
     -------
@@ -185,7 +189,7 @@ def minimize(
         task.nfev = state.nfev
     else:
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        state = algorithm.initial_state(task, rng)
+        state = algorithm.initial_state(task, rng, initial)
     bar = None
     if progress:
         from tqdm import tqdm

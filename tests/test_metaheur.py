@@ -358,3 +358,22 @@ def test_greedy_moves_never_worsen_the_population():
                 worsened |= bool(np.any(costs > previous + 1e-12))
             previous = costs
         assert worsened == should_worsen
+
+
+def test_initial_points_join_the_first_population():
+    start = np.array([[0.3, -0.2]])
+    recorder = Recorder()
+    metaheur.minimize(
+        recorder, -np.ones(2), np.ones(2), seed=0, max_evals=25, vectorized=True, initial=start
+    )
+    assert np.allclose(recorder.points[0][0], start[0])
+    result = metaheur.minimize(
+        STANDARD["sphere"][0],
+        -np.ones(2),
+        np.ones(2),
+        seed=0,
+        max_epochs=0,
+        vectorized=True,
+        initial=np.zeros((1, 2)),
+    )
+    assert result.fun == 0.0 and np.array_equal(result.x, [0.0, 0.0])

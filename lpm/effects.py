@@ -1,0 +1,188 @@
+"""Candidate effects the paper's model lacks, each a named extension of the CasADi model.
+
+An effect adds parameters (with bounds and a physical meaning) and, where it needs them, states
+to the single-mass model; its step replaces the paper's. The library is a dictionary from name to
+:class:`Effect`: adding an effect is writing one step function and registering it.
+
+- ``unloading_hysteresis``: after the maximum crush the structure unloads along a line
+  ``factor`` times stiffer than the secant stiffness at the maximum crush, towards a permanent
+  crush, and carries no tension, so the car separates from the barrier and flies free.
+- ``second_mass``: an engine (a fraction of the mass) on a mount spring and damper inside the
+  car, stopped by the barrier once it has travelled a gap (contact without tension); the
+  accelerometer and the measured displacement are the body's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from lpm.model import (
+    Form,
+    characteristics,
+    constants_function,
+    crush_of,
+    model_inputs,
+    n_constants,
+)
+from lpm.parameters import N_PARAMETERS
+
+FORCE_SMOOTHING_N_PER_M = 1e6  # smooth no-tension hinge: force width = eps [m] x this
+
+
+@dataclass(frozen=True)
+class EffectParameter:
+    """One parameter of an effect."""
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    start: float
+    meaning: str
+
+
+def _relu(z, form: Form, width):
+    return ca.fmax(z, 0) if form == "exact" else 0.5 * (z + ca.sqrt(z * z + width * width))
+
+
+def _smooth_max(a, b, form: Form, eps):
+    return ca.fmax(a, b) if form == "exact" else 0.5 * (a + b + ca.sqrt((a - b) ** 2 + eps * eps))
+
+
+def _unloading_step(state, q, m, dt, eps, extra, form: Form):
+    """State (x, v, x_max); extra = (factor,)."""
+    x, v, x_max = state[0], state[1], state[2]
+    factor = extra[0]
+    spring_at_max, _ = characteristics(crush_of(x_max, form, eps), q, form, eps)
+    _, damper = characteristics(crush_of(x, form, eps), q, form, eps)
+    # On the loading path x = x_max and this is k(x) x; below the maximum, the steep line.
+    spring_force = spring_at_max * (x_max + factor * (x - x_max))
+    force = _relu(spring_force + damper * v, form, eps * FORCE_SMOOTHING_N_PER_M)
+    a = -force / m
+    x_next = x + dt * v
+    return ca.vertcat(x_next, v + dt * a, _smooth_max(x_max, x_next, form, eps)), a
+
+
+def _second_mass_step(state, q, m, dt, eps, extra, form: Form):
+    """State (x1, v1, x2, v2); extra = (fraction, mount k, mount c, gap, contact k)."""
+    x1, v1, x2, v2 = state[0], state[1], state[2], state[3]
+    fraction, k_mount, c_mount, gap, k_contact = (extra[i] for i in range(5))
+    spring, damper = characteristics(crush_of(x1, form, eps), q, form, eps)
+    structure = damper * v1 + spring * x1
+    mount = k_mount * (x2 - x1) + c_mount * (v2 - v1)
+    contact = k_contact * _relu(x2 - gap, form, eps)
+    a1 = (-structure + mount) / (m * (1 - fraction))
+    a2 = (-mount - contact) / (m * fraction)
+    return ca.vertcat(x1 + dt * v1, v1 + dt * a1, x2 + dt * v2, v2 + dt * a2), a1
+
+
+@dataclass(frozen=True)
+class Effect:
+    """A named extension of the model."""
+
+    name: str
+    description: str
+    parameters: tuple[EffectParameter, ...]
+    n_states: int
+    initial_state: Callable[[float], list[float]]
+    step: Callable
+
+    @property
+    def parameter_names(self) -> list[str]:
+        """Names of the effect's parameters."""
+        return [p.name for p in self.parameters]
+
+    def start_values(self) -> np.ndarray:
+        """Default start values of the effect's parameters."""
+        return np.array([p.start for p in self.parameters])
+
+
+EFFECTS: dict[str, Effect] = {
+    "unloading_hysteresis": Effect(
+        "unloading_hysteresis",
+        "unloading along a steeper line to a permanent crush, no tension (separation)",
+        (
+            EffectParameter(
+                "unloading_factor",
+                "-",
+                1.0,
+                60.0,
+                5.0,
+                "unloading stiffness over the secant stiffness at maximum crush; the "
+                "permanent crush is (1 - 1/factor) of the maximum",
+            ),
+        ),
+        3,
+        lambda v0: [0.0, v0, 0.0],
+        _unloading_step,
+    ),
+    "second_mass": Effect(
+        "second_mass",
+        "an engine mass on a mount, stopped by the barrier after a gap",
+        (
+            EffectParameter("engine_fraction", "-", 0.03, 0.45, 0.15, "engine mass / test mass"),
+            EffectParameter("mount_stiffness_npm", "N/m", 1e4, 5e6, 2e5, "mount spring"),
+            EffectParameter("mount_damping_nspm", "N s/m", 0.0, 5e4, 2e3, "mount damper"),
+            EffectParameter("gap_m", "m", 0.01, 0.8, 0.15, "engine travel before the barrier"),
+            EffectParameter(
+                "contact_stiffness_npm", "N/m", 1e5, 3e7, 3e6, "engine-barrier contact stiffness"
+            ),
+        ),
+        4,
+        lambda v0: [0.0, v0, 0.0, v0],
+        _second_mass_step,
+    ),
+}
+
+
+@lru_cache(maxsize=64)
+def effect_simulator(name: str, n_steps: int, form: Form = "exact") -> ca.Function:
+    """``sim(theta, extra, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a)`` (rows)."""
+    effect = EFFECTS[name]
+    n_q = n_constants(form)
+    augmented = ca.SX.sym("state", effect.n_states + 1)  # the states, then the acceleration
+    q = ca.SX.sym("q", n_q)
+    extra = ca.SX.sym("extra", len(effect.parameters))
+    m, dt, eps = ca.SX.sym("m"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    nxt, acc = effect.step(augmented[: effect.n_states], q, m, dt, eps, extra, form)
+    step = ca.Function("step", [augmented, q, m, dt, eps, extra], [ca.vertcat(nxt, acc)])
+    theta = ca.MX.sym("theta", N_PARAMETERS)
+    extra_mx = ca.MX.sym("extra", len(effect.parameters))
+    v0 = ca.MX.sym("v0_kmh")
+    m_mx, dt_mx, eps_mx = ca.MX.sym("m"), ca.MX.sym("dt"), ca.MX.sym("eps")
+    cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds", 3)
+    q_mx = constants_function(form)(theta, v0, cest, speeds)
+    start = ca.vertcat(
+        *[
+            ca.MX(value) if isinstance(value, float) else value
+            for value in effect.initial_state(v0 / 3.6)
+        ],
+        0,
+    )
+    run = step.mapaccum("run", n_steps)
+    states = run(start, q_mx, m_mx, dt_mx, eps_mx, extra_mx)
+    # Column i holds the state after step i and the acceleration at step i's start.
+    x = ca.horzcat(start[0], states[0, :-1])
+    v = ca.horzcat(start[1], states[1, :-1])
+    a = states[-1, :]
+    return ca.Function(
+        f"sim_{name}_{form}_{n_steps}",
+        [theta, extra_mx, v0, m_mx, cest, speeds, dt_mx, eps_mx],
+        [x, v, a],
+    )
+
+
+def simulate_effect(
+    model, impact_speed_kmh: float, n_steps: int, form: Form = "exact", eps: float = 1e-3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Displacement, velocity and acceleration of a model with an effect (n_steps samples)."""
+    sim = effect_simulator(model.effect, n_steps, form)
+    v0, mass, cest, speeds, dt = model_inputs(model, impact_speed_kmh)
+    extra = np.array([model.effect_parameters[p] for p in EFFECTS[model.effect].parameter_names])
+    x, v, a = sim(model.theta, extra, v0, mass, cest, speeds, dt, eps)
+    return (np.asarray(x).ravel(), np.asarray(v).ravel(), np.asarray(a).ravel())

@@ -1,0 +1,86 @@
+"""The effect library: CasADi extensions of the model against the independent virtual-test
+integrator, and models with an effect in model.json."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from lpm.effects import EFFECTS
+from lpm.model import simulate
+from lpm.synth import SecondMass, Unloading, VirtualTestSpec, simulate_truth
+from lpm.vehicle import VehicleModel, load_model, paper_model
+
+ENGINE = SecondMass(
+    mass_fraction=0.2,
+    mount_stiffness_npm=3e5,
+    mount_damping_nspm=3e3,
+    gap_m=0.18,
+    contact_stiffness_npm=4e6,
+)
+CASES = {
+    "unloading_hysteresis": ({"unloading_factor": 5.0}, {"unloading": Unloading(5.0)}),
+    "second_mass": (
+        {
+            "engine_fraction": 0.2,
+            "mount_stiffness_npm": 3e5,
+            "mount_damping_nspm": 3e3,
+            "gap_m": 0.18,
+            "contact_stiffness_npm": 4e6,
+        },
+        {"second_mass": ENGINE},
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_effect_models_match_the_virtual_test_integrator(name):
+    parameters, hidden = CASES[name]
+    model = replace(paper_model(), effect=name, effect_parameters=parameters, dt_s=2.5e-5)
+    ours = simulate(model, 48.3, duration_s=0.25)
+    truth = simulate_truth(VirtualTestSpec(paper_model(), 48.3, record_s=0.25, **hidden))
+    theirs = np.interp(ours.time_s, truth["time_s"], truth["displacement_m"])
+    assert np.max(np.abs(ours.displacement_m - theirs)) < 1e-3  # Euler vs RK4 at 25 us
+    plain = simulate(replace(model, effect=None, effect_parameters={}), 48.3, duration_s=0.25)
+    assert np.max(np.abs(plain.displacement_m - ours.displacement_m)) > 5e-3  # it matters
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_smooth_effect_tends_to_the_exact_one(name):
+    model = replace(paper_model(), effect=name, effect_parameters=CASES[name][0])
+    exact = simulate(model, 32.4, duration_s=0.2).displacement_m
+    errors = [
+        np.max(
+            np.abs(
+                simulate(model, 32.4, duration_s=0.2, form="smooth", eps=eps).displacement_m - exact
+            )
+        )
+        for eps in (1e-2, 1e-3, 1e-4)
+    ]
+    assert errors[2] < errors[1] < errors[0] and errors[2] < 5e-4
+
+
+def test_unloading_separates_without_tension():
+    model = replace(
+        paper_model(), effect="unloading_hysteresis", effect_parameters={"unloading_factor": 8.0}
+    )
+    pulse = simulate(model, 48.3, duration_s=0.3)
+    after = pulse.time_s > pulse.summary().time_of_max_crush_s + 0.05
+    assert np.all(pulse.acceleration_mps2[after] == 0.0)  # free flight
+    assert np.all(pulse.acceleration_mps2 <= 0.0)  # the wall never pulls
+
+
+def test_model_with_an_effect_round_trips_through_model_json(tmp_path):
+    parameters = CASES["second_mass"][0]
+    model = VehicleModel(paper_model().theta, effect="second_mass", effect_parameters=parameters)
+    model.save(tmp_path / "model.json")
+    loaded = load_model(tmp_path / "model.json")
+    assert loaded.effect == "second_mass" and loaded.effect_parameters == parameters
+    assert np.array_equal(
+        simulate(loaded, 40.0).displacement_m, simulate(model, 40.0).displacement_m
+    )
+    with pytest.raises(ValueError, match="missing"):
+        VehicleModel(paper_model().theta, effect="second_mass", effect_parameters={})
+    assert set(EFFECTS) >= {"unloading_hysteresis", "second_mass"}
