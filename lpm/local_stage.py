@@ -17,7 +17,7 @@ import numpy as np
 from lpm.problem import IdentificationProblem, constraint_matrix
 from lpm.residuals import Residuals
 
-SMOOTHING_STEPS_M = (1e-2, 1e-3, 1e-4)
+SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 # Stop a smoothing step once the objective stagnates: at small widths the discrete-time
 # objective is corrugated (each sample crossing a breakpoint adds a kink), so Ipopt's strict
 # tolerance is rarely met and further iterations only dither.
@@ -39,9 +39,10 @@ class LocalOptions:
     Attributes
     ----------
     smoothing_steps_m : tuple of float
-        Smoothing widths [m] solved in turn (default 1e-2, 1e-3, 1e-4).
+        Smoothing widths [m] solved in turn (default 3e-2, 3e-3, 3e-4).
     max_iter : int
-        Ipopt iterations per smoothing step (default 100).
+        Ipopt iterations per smoothing step (default 60: measured on the embedded series, on
+        clean virtual tests and on v10146, 100 iterations gain nothing at twice the time).
     tol : float
         Ipopt tolerance (default 1e-8).
     hessian : {"gauss-newton", "limited-memory"}
@@ -58,7 +59,7 @@ class LocalOptions:
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
-    max_iter: int = 100
+    max_iter: int = 60
     tol: float = 1e-8
     hessian: str = "gauss-newton"
     damping: float = 1e-4
