@@ -59,6 +59,24 @@ def attract(
     return moved, attracted
 
 
+def sort_and_attract(state: State, options, rng: np.random.Generator):
+    """Sort the population best first (in place) and compute its Firefly moves.
+
+    ``options`` supplies beta0, gamma and normalise_distance (Firefly or hybrid options).
+    """
+    ranked = order(state.fitness)
+    state.positions, state.fitness = state.positions[ranked], state.fitness[ranked]
+    return attract(
+        state.positions,
+        state.fitness,
+        rng,
+        beta0=options.beta0,
+        gamma=options.gamma,
+        alpha=state.alpha,
+        normalise_distance=options.normalise_distance,
+    )
+
+
 def accept(
     state: State, index: np.ndarray, positions: np.ndarray, fitness: np.ndarray, greedy: bool
 ) -> None:
@@ -81,17 +99,7 @@ class FireflyAlgorithm(Algorithm):
     def epoch(self, state: State, task: Task, rng: np.random.Generator) -> None:
         """One epoch: sort, attract, random walk of the unattracted, evaluate, accept."""
         opt = self.options
-        ranked = order(state.fitness)
-        state.positions, state.fitness = state.positions[ranked], state.fitness[ranked]
-        moved, attracted = attract(
-            state.positions,
-            state.fitness,
-            rng,
-            beta0=opt.beta0,
-            gamma=opt.gamma,
-            alpha=state.alpha,
-            normalise_distance=opt.normalise_distance,
-        )
+        moved, attracted = sort_and_attract(state, opt, rng)
         walk = state.alpha * (rng.random(moved.shape) - 0.5)
         moved = np.where(attracted[:, None], moved, np.clip(moved + walk, 0.0, 1.0))
         fitness = task.evaluate(moved)

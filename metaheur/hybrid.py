@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from metaheur.base import Algorithm, State, improvise, replace_worst
-from metaheur.firefly import accept, attract
+from metaheur.firefly import accept, sort_and_attract
 from metaheur.options import HybridOptions
-from metaheur.task import Task, better_rows, order
+from metaheur.task import Task, better_rows
 
 
 class HybridFireflyHarmony(Algorithm):
@@ -39,17 +39,7 @@ class HybridFireflyHarmony(Algorithm):
     def epoch(self, state: State, task: Task, rng: np.random.Generator) -> None:
         """One epoch: attraction, HS mutation of superior fireflies, evaluation, selection."""
         opt = self.options
-        ranked = order(state.fitness)
-        state.positions, state.fitness = state.positions[ranked], state.fitness[ranked]
-        moved, attracted = attract(
-            state.positions,
-            state.fitness,
-            rng,
-            beta0=opt.beta0,
-            gamma=opt.gamma,
-            alpha=state.alpha,
-            normalise_distance=opt.normalise_distance,
-        )
+        moved, attracted = sort_and_attract(state, opt, rng)
         # Sorted best first: firefly i is superior to some other exactly when it beats the last.
         mutated = np.nonzero(better_rows(state.fitness, state.fitness[-1]))[0]
         mutants = improvise(

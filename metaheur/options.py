@@ -15,6 +15,11 @@ def _check_probability(name: str, value: float) -> None:
         raise ValueError(f"{name} must be in [0, 1], got {value}")
 
 
+def _check_population(size: int) -> None:
+    if int(size) != size or size < 2:
+        raise ValueError(f"population_size must be an integer >= 2, got {size}")
+
+
 def _check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:
     if not (value >= 0.0 if allow_zero else value > 0.0):
         bound = "non-negative" if allow_zero else "positive"
@@ -56,8 +61,7 @@ class FireflyOptions:
     greedy: bool = False
 
     def __post_init__(self) -> None:
-        if int(self.population_size) != self.population_size or self.population_size < 2:
-            raise ValueError(f"population_size must be an integer >= 2, got {self.population_size}")
+        _check_population(self.population_size)
         _check_positive("beta0", self.beta0, allow_zero=True)
         _check_positive("gamma", self.gamma, allow_zero=True)
         _check_positive("alpha0", self.alpha0, allow_zero=True)
@@ -92,8 +96,7 @@ class HarmonyOptions:
     improvisations_per_epoch: int | None = None
 
     def __post_init__(self) -> None:
-        if int(self.population_size) != self.population_size or self.population_size < 2:
-            raise ValueError(f"population_size must be an integer >= 2, got {self.population_size}")
+        _check_population(self.population_size)
         _check_probability("hmcr", self.hmcr)
         _check_probability("par", self.par)
         _check_positive("bw", self.bw, allow_zero=True)

@@ -100,3 +100,22 @@ def test_csv_reader(tmp_path, virtual_export):
     assert a.max_crush_m == pytest.approx(b.max_crush_m)
     with pytest.raises(LpmInputError, match="--v0"):
         read_test(path, mass_kg=1591)
+
+
+def test_onset_detector_finds_a_late_impact(tmp_path, virtual_export):
+    test = read_test(virtual_export)
+    reference = preprocess(test).native.summary()
+    shifted = tmp_path / "late.csv"
+    # The same pulse with its clock 12 ms early: t = 0 of the file is before the impact.
+    pd.DataFrame(
+        {
+            "time [s]": test.time_s + 0.02 - 0.008,
+            "acceleration [g]": test.acceleration_mps2 / 9.80665,
+        }
+    ).to_csv(shifted, index=False)
+    late = read_test(shifted, impact_speed_kmh=32.4, mass_kg=1591)
+    naive = preprocess(late).native.summary()
+    found = preprocess(late, PreprocessOptions(detect_onset=True)).native.summary()
+    assert abs(naive.max_crush_m - reference.max_crush_m) > 0.05  # 12 ms of flight too much
+    assert found.max_crush_m == pytest.approx(reference.max_crush_m, abs=0.005)
+    assert found.time_of_max_crush_s == pytest.approx(reference.time_of_max_crush_s, abs=0.002)
