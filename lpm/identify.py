@@ -141,7 +141,7 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
             f"identified with spring and damper heights up to {upper[0]:.4g} (the Table 1 "
             "height bound times the largest scaling bound, 13.41)"
         )
-    elif len(ordered) == 3:
+    elif len(ordered) == 3 and len(set(ordered)) == 3:
         scaling_speeds = tuple(ordered)
     else:
         scaling_speeds = (ordered[0], float(np.median(ordered)), ordered[-1])
