@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from lpm.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
+from lpm.effects import EFFECTS
 from lpm.errors import LpmInputError
 from lpm.model import simulate
 from lpm.plots import plot_pulse
@@ -16,10 +17,6 @@ from lpm.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preproc
 from lpm.pulse import CrashSummary
 from lpm.reader import read_test
 from lpm.vehicle import load_model
-
-RESERVED = {
-    "discover": "discrepancy workflow: find, name and add the missing effect",
-}
 
 
 def _positive(text: str) -> float:
@@ -148,6 +145,35 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_discover(args: argparse.Namespace) -> int:
+    """``lpm discover``: find the gap, name the missing effect, add it, show the gap shrink."""
+    from lpm.discover import discover
+    from lpm.discover_report import write_outputs
+
+    tests = args.tests or [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    verify = (
+        args.verify
+        if args.verify is not None
+        else ([] if args.tests else [str(p) for p in default_tests(DEFAULT_VERIFICATION)])
+    )
+    result = discover(tests, verify, seed=args.seed, effects=args.effects)
+    document = write_outputs(result, Path(args.out))
+    print(f"effect: {document['effect']}")
+    print(
+        f"gap (identification Etot): {document['gap_before']:.5g} -> {document['gap_after']:.5g}"
+        f" ({100 * document['gap_shrink']:.1f} % smaller)"
+    )
+    for before, after in zip(
+        document["verification_before"], document["verification_after"], strict=True
+    ):
+        print(f"verification {before['test']}: E {before['E']:.5g} -> {after['E']:.5g}")
+    print(f"largest share of the gap: {document['where']['largest']}")
+    for note in result.notes:
+        print(f"  {note}")
+    print(f"written {args.out}/discovery.json, model.json, report.md and figures")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="lpm", description=__doc__)
@@ -213,10 +239,25 @@ def build_parser() -> argparse.ArgumentParser:
     sen.add_argument("--out", required=True, help="output folder")
     sen.set_defaults(run=run_sensitivity)
 
-    for name, text in RESERVED.items():
-        reserved = commands.add_parser(name, help=f"{text} (not in this version yet)")
-        reserved.add_argument("rest", nargs=argparse.REMAINDER)
-        reserved.set_defaults(run=None)
+    dis = commands.add_parser("discover", help="find, name and add the missing effect")
+    dis.add_argument(
+        "tests",
+        nargs="*",
+        metavar="TEST",
+        help="identification tests (default: the embedded virtual Taurus series)",
+    )
+    dis.add_argument("--verify", nargs="*", metavar="TEST", help="verification tests")
+    dis.add_argument("--out", required=True, help="output folder")
+    dis.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    dis.add_argument(
+        "--effects",
+        nargs="*",
+        metavar="NAME",
+        choices=sorted(EFFECTS),
+        help=f"candidate effects (default: all of {', '.join(sorted(EFFECTS))})",
+    )
+    dis.set_defaults(run=run_discover)
+
     return parser
 
 
@@ -224,9 +265,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``lpm``; bad input gives one line on stderr and exit status 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.run is None:
-        print(f"lpm {args.command}: not available in this version yet", file=sys.stderr)
-        return 2
     try:
         return args.run(args)
     except LpmInputError as exc:

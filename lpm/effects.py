@@ -32,6 +32,10 @@ from lpm.model import (
 from lpm.parameters import N_PARAMETERS
 
 FORCE_SMOOTHING_N_PER_M = 1e6  # smooth no-tension hinge: force width = eps [m] x this
+# The running maximum crush is smoothed far less than the curves: a smooth max adds up to half
+# its width at every step near the peak, which at the curves' width (up to centimetres) would
+# shift the whole unloading path. Its argument is far from 0 except for a few steps.
+MEMORY_SMOOTHING_FRACTION = 1e-2
 
 
 @dataclass(frozen=True)
@@ -65,7 +69,8 @@ def _unloading_step(state, q, m, dt, eps, extra, form: Form):
     force = _relu(spring_force + damper * v, form, eps * FORCE_SMOOTHING_N_PER_M)
     a = -force / m
     x_next = x + dt * v
-    return ca.vertcat(x_next, v + dt * a, _smooth_max(x_max, x_next, form, eps)), a
+    memory = _smooth_max(x_max, x_next, form, eps * MEMORY_SMOOTHING_FRACTION)
+    return ca.vertcat(x_next, v + dt * a, memory), a
 
 
 def _second_mass_step(state, q, m, dt, eps, extra, form: Form):

@@ -1,0 +1,265 @@
+"""The discrepancy workflow: find where the model and the measurement disagree, name the missing
+effect, add it, refit, and show the gap shrink.
+
+1. The baseline is the two-stage identification.
+2. The disagreement is located by crash phase (loading to the maximum crush, unloading to the
+   separation, after separation) and test, and the signatures that point to a cause are measured
+   on the force-crush loop (-m a against x): energy returned, force after separation, secondary
+   peaks, a residual oscillation.
+3. Every candidate of :data:`lpm.effects.EFFECTS` is refitted from the baseline.
+4. A candidate counts only if it is significant on residuals that are honest about correlation:
+   the second differences of the displacement residuals (acceleration residuals, nearly white,
+   unlike the integrated displacement), scored by the change in the Bayesian information
+   criterion, and, with a verification test, only if it predicts that test better. The largest
+   significant improvement wins; otherwise the answer is ``none``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from lpm.effect_fit import EffectFitResult, fit_effect
+from lpm.effects import EFFECTS
+from lpm.identify import IdentificationResult, TestData, identify
+from lpm.model import displacement_error, simulate
+from lpm.pulse import Pulse
+
+SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
+SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barrier
+
+
+@dataclass
+class Candidate:
+    """One refitted effect and its evidence."""
+
+    effect: str
+    fit: EffectFitResult | None
+    objective: float
+    score: float
+    verification: list[float]
+    parameters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class DiscoveryResult:
+    """What the workflow found."""
+
+    baseline: IdentificationResult
+    candidates: list[Candidate]
+    chosen: Candidate | None
+    where: dict
+    signatures: dict
+    notes: list[str]
+
+    @property
+    def effect(self) -> str:
+        """The chosen effect's name, or ``none``."""
+        return self.chosen.effect if self.chosen else "none"
+
+    @property
+    def model(self):
+        """The chosen model (the baseline when the answer is ``none``)."""
+        return self.chosen.fit.model if self.chosen else self.baseline.model
+
+
+def simulate_over(model, data: TestData) -> Pulse:
+    """A model's crash over the span of a measured test."""
+    measured = data.done.pulse
+    return simulate(
+        model, data.done.test.impact_speed_kmh, duration_s=(measured.time_s.size - 1) * model.dt_s
+    )
+
+
+def phases(pulse: Pulse) -> dict[str, slice]:
+    """Loading (to the maximum crush), unloading (to separation), after separation."""
+    force = -pulse.acceleration_mps2
+    i_max = int(np.argmax(pulse.displacement_m))
+    low = np.nonzero(force[i_max:] < SEPARATION_FORCE * force.max())[0]
+    i_sep = i_max + int(low[0]) if low.size else force.size
+    return {
+        "loading": slice(0, i_max + 1),
+        "unloading": slice(i_max + 1, i_sep),
+        "after_separation": slice(i_sep, force.size),
+    }
+
+
+def locate(result: IdentificationResult, model=None) -> dict:
+    """Where the squared displacement error lives: share per test and phase, with the RMS of the
+    displacement, velocity and acceleration residuals in each."""
+    model = model or result.model
+    rows, total = [], 0.0
+    for data in result.identification:
+        measured = data.done.pulse
+        simulated = simulate_over(model, data)
+        for phase, part in phases(measured).items():
+            rx = simulated.displacement_m[part] - measured.displacement_m[part]
+            squared = float(np.sum(rx**2)) / measured.time_s.size * 1000
+            total += squared
+            rows.append(
+                {
+                    "test": data.name,
+                    "phase": phase,
+                    "samples": int(rx.size),
+                    "E": squared,
+                    "rms_displacement_mm": float(np.sqrt(np.mean(rx**2)) * 1e3) if rx.size else 0.0,
+                    "rms_velocity_kmh": float(
+                        np.sqrt(
+                            np.mean(
+                                (simulated.velocity_mps[part] - measured.velocity_mps[part]) ** 2
+                            )
+                        )
+                        * 3.6
+                    )
+                    if rx.size
+                    else 0.0,
+                    "rms_acceleration_g": float(
+                        np.sqrt(
+                            np.mean(
+                                (simulated.acceleration_g[part] - measured.acceleration_g[part])
+                                ** 2
+                            )
+                        )
+                    )
+                    if rx.size
+                    else 0.0,
+                }
+            )
+    for row in rows:
+        row["share"] = row["E"] / total if total > 0 else 0.0
+    worst = max(rows, key=lambda row: row["E"])
+    return {
+        "rows": rows,
+        "largest": f"{worst['test']}, {worst['phase']}",
+        "largest_share": worst["share"],
+    }
+
+
+def _loop_energy(pulse: Pulse, mass_kg: float) -> tuple[float, float]:
+    """Energy absorbed while loading and returned while unloading [J], from -m a against x."""
+    force = -mass_kg * pulse.acceleration_mps2
+    x = pulse.displacement_m
+    i_max = int(np.argmax(x))
+    absorbed = float(np.trapezoid(force[: i_max + 1], x[: i_max + 1]))
+    returned = float(-np.trapezoid(force[i_max:], x[i_max:]))
+    return absorbed, returned
+
+
+def signatures(result: IdentificationResult) -> dict:
+    """Measured against baseline: energy returned, force after separation, secondary peaks, and
+    the dominant frequency of the acceleration residual."""
+    found = {}
+    for data in result.identification:
+        measured = data.done.pulse
+        simulated = simulate_over(result.model, data)
+        mass = result.model.mass_kg
+        m_abs, m_ret = _loop_energy(measured, mass)
+        s_abs, s_ret = _loop_energy(simulated, mass)
+        after = phases(measured)["after_separation"]
+        peak = float(np.max(-mass * measured.acceleration_mps2))
+        model_force = -mass * simulated.acceleration_mps2[after]
+
+        def peaks(pulse: Pulse) -> int:
+            deceleration = -pulse.acceleration_g
+            return int(find_peaks(deceleration, prominence=0.2 * deceleration.max())[0].size)
+
+        residual = simulated.acceleration_g - measured.acceleration_g
+        spectrum = np.abs(np.fft.rfft(residual - residual.mean()))
+        freqs = np.fft.rfftfreq(residual.size, result.model.dt_s)
+        band = (freqs >= 5) & (freqs <= 150)
+        k = int(np.argmax(np.where(band, spectrum, 0)))
+        found[data.name] = {
+            "energy_returned_measured": m_ret / m_abs if m_abs > 0 else 0.0,
+            "energy_returned_model": s_ret / s_abs if s_abs > 0 else 0.0,
+            "model_tension_after_separation_kn": float(max(0.0, -model_force.min()) / 1e3)
+            if model_force.size
+            else 0.0,
+            "measured_force_after_separation_share": float(
+                np.max(np.abs(-mass * measured.acceleration_mps2[after])) / peak
+            )
+            if after.stop > after.start
+            else 0.0,
+            "secondary_peaks_measured": peaks(measured) - 1,
+            "secondary_peaks_model": peaks(simulated) - 1,
+            "residual_oscillation_hz": float(freqs[k]),
+            "residual_oscillation_share": float(spectrum[k] ** 2 / np.sum(spectrum[band] ** 2))
+            if np.any(band)
+            else 0.0,
+        }
+    return found
+
+
+def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> float:
+    """BIC on the second differences of the displacement residuals of every test."""
+    parts = []
+    for data in result.identification:
+        measured = data.done.pulse.displacement_m
+        simulated = simulate_over(model, data).displacement_m
+        parts.append(np.diff(simulated - measured, 2))
+    r = np.concatenate(parts)
+    return float(r.size * np.log(np.mean(r**2)) + n_parameters * np.log(r.size))
+
+
+def verification_errors(result: IdentificationResult, model) -> list[float]:
+    """E of every verification test for a model (with or without an effect)."""
+    return [
+        displacement_error(
+            simulate_over(model, data).displacement_m, data.done.pulse.displacement_m
+        )
+        for data in result.verification
+    ]
+
+
+def discover(
+    identification_paths: Sequence[str],
+    verification_paths: Sequence[str] = (),
+    *,
+    seed: int | None = 0,
+    effects: Sequence[str] | None = None,
+    epochs: int = 268,
+    effect_epochs: int = 150,
+) -> DiscoveryResult:
+    """Run the workflow; see the module docstring."""
+    names = list(effects) if effects else list(EFFECTS)
+    unknown = [name for name in names if name not in EFFECTS]
+    if unknown:
+        raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(EFFECTS)}")
+    baseline = identify(identification_paths, verification_paths, seed=seed, epochs=epochs)
+    n_base = int(baseline.problem.free.sum())
+    bic_base = decorrelated_bic(baseline, baseline.model, n_base)
+    verify_base = verification_errors(baseline, baseline.model)
+    candidates = []
+    for name in names:
+        fit = fit_effect(baseline.problem, baseline.model, name, seed=seed, epochs=effect_epochs)
+        score = decorrelated_bic(baseline, fit.model, n_base + len(EFFECTS[name].parameters))
+        candidates.append(
+            Candidate(
+                name,
+                fit,
+                fit.objective,
+                score - bic_base,
+                verification_errors(baseline, fit.model),
+                dict(fit.model.effect_parameters),
+            )
+        )
+    notes = []
+    base_total = float(np.sum(baseline.per_test_errors()))
+
+    def significant(c: Candidate) -> bool:
+        predicts = not verify_base or sum(c.verification) < sum(verify_base)
+        return c.score < SIGNIFICANCE and c.objective < base_total and predicts
+
+    good = [c for c in candidates if significant(c)]
+    chosen = min(good, key=lambda c: c.objective) if good else None
+    for c in candidates:
+        verdict = "chosen" if c is chosen else ("significant" if c in good else "not significant")
+        notes.append(
+            f"{c.effect}: Etot {c.objective:.4g} (baseline {base_total:.4g}), "
+            f"BIC change {c.score:+.1f} on decorrelated residuals, {verdict}"
+        )
+    return DiscoveryResult(
+        baseline, candidates, chosen, locate(baseline), signatures(baseline), notes
+    )
