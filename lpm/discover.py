@@ -10,8 +10,8 @@ effect, add it, refit, and show the gap shrink.
 4. A candidate counts only if it is significant on residuals that are honest about correlation:
    the second differences of the displacement residuals (acceleration residuals, nearly white,
    unlike the integrated displacement), scored by the change in the Bayesian information
-   criterion, and, with a verification test, only if it predicts that test better. The largest
-   significant improvement wins; otherwise the answer is ``none``.
+   criterion; if it closes at least 70 % of the gap; and, with a verification test, only if it
+   predicts that test better. The largest significant improvement wins; otherwise ``none``.
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ from lpm.pulse import Pulse
 
 SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
 SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barrier
+# A missing effect, once added, closes most of the gap; an extension that only trims it is
+# fitting noise and scheme error (measured: 54 % on clean virtual tests for second_mass, 99 %
+# on hidden unloading and hidden second mass).
+MIN_SHRINK = 0.7
 
 
 @dataclass
@@ -250,7 +254,8 @@ def discover(
 
     def significant(c: Candidate) -> bool:
         predicts = not verify_base or sum(c.verification) < sum(verify_base)
-        return c.score < SIGNIFICANCE and c.objective < base_total and predicts
+        shrink = 1.0 - c.objective / base_total if base_total > 0 else 0.0
+        return c.score < SIGNIFICANCE and shrink >= MIN_SHRINK and predicts
 
     good = [c for c in candidates if significant(c)]
     chosen = min(good, key=lambda c: c.objective) if good else None
