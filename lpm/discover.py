@@ -6,7 +6,10 @@ effect, add it, refit, and show the gap shrink.
    separation, after separation) and test, and the signatures that point to a cause are measured
    on the force-crush loop (-m a against x): energy returned, force after separation, secondary
    peaks, a residual oscillation.
-3. Every candidate of :data:`lpm.effects.EFFECTS` is refitted from the baseline.
+3. Every candidate of :data:`lpm.effects.EFFECTS` is refitted from the baseline, and so is the
+   paper's model itself (the control), with the same effort: a candidate must beat the better
+   of the identification and the control, so that a better optimisation is not taken for
+   physics.
 4. A candidate counts only if it is significant on residuals that are honest about correlation:
    the second differences of the displacement residuals (acceleration residuals, nearly white,
    unlike the integrated displacement), scored by the change in the Bayesian information
@@ -17,13 +20,13 @@ effect, add it, refit, and show the gap shrink.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.signal import find_peaks
 
 from lpm.effect_fit import EffectFitResult, fit_effect
-from lpm.effects import EFFECTS
+from lpm.effects import CONTROL, EFFECTS
 from lpm.identify import IdentificationResult, TestData, identify
 from lpm.model import displacement_error, simulate
 from lpm.pulse import Pulse
@@ -232,6 +235,19 @@ def discover(
     if unknown:
         raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(EFFECTS)}")
     baseline = identify(identification_paths, verification_paths, seed=seed, epochs=epochs)
+    # The control: the paper's model refitted with the candidates' effort. If it beats the
+    # identification's answer, it is the baseline the candidates must beat.
+    control = fit_effect(
+        baseline.problem, baseline.model, CONTROL.name, seed=seed, epochs=effect_epochs
+    )
+    notes = []
+    if control.objective < float(np.sum(baseline.per_test_errors())):
+        notes.append(
+            f"the control refit of the paper's model improved the baseline "
+            f"({float(np.sum(baseline.per_test_errors())):.4g} -> "
+            f"{control.objective:.4g}); it is the baseline"
+        )
+        baseline = replace(baseline, model=control.model)
     n_base = int(baseline.problem.free.sum())
     bic_base = decorrelated_bic(baseline, baseline.model, n_base)
     verify_base = verification_errors(baseline, baseline.model)
@@ -249,7 +265,6 @@ def discover(
                 dict(fit.model.effect_parameters),
             )
         )
-    notes = []
     base_total = float(np.sum(baseline.per_test_errors()))
 
     def significant(c: Candidate) -> bool:

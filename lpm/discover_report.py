@@ -140,7 +140,7 @@ def report_markdown(document: dict) -> str:
         "A candidate counts when its BIC change on the second differences of the "
         "displacement residuals (nearly white, unlike the integrated displacement) is below "
         "-10, it closes at least 70 % of the gap, and it predicts the verification test "
-              "better (when there is one).",
+        "better (when there is one).",
         "",
         "## Notes",
         "",

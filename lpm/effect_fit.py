@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 import metaheur
-from lpm.effects import EFFECTS, effect_simulator
+from lpm.effects import CONTROL, EFFECTS, effect_named, effect_simulator
 from lpm.model import model_inputs
 from lpm.problem import IdentificationProblem, constraint_matrix
 from lpm.vehicle import VehicleModel
@@ -34,6 +34,8 @@ class EffectFitResult:
 
 def effect_errors(model: VehicleModel, problem: IdentificationProblem) -> np.ndarray:
     """E_n of each identification test for a model with an effect (exact form)."""
+    if model.effect is None:
+        return problem.per_test_errors(model.theta)[0]
     errors = []
     for meas in problem.measurements:
         sim = effect_simulator(model.effect, meas.displacement_m.size, "exact")
@@ -44,6 +46,8 @@ def effect_errors(model: VehicleModel, problem: IdentificationProblem) -> np.nda
 
 
 def _with_effect(baseline: VehicleModel, name: str, theta: np.ndarray, extra: np.ndarray):
+    if name == CONTROL.name:
+        return replace(baseline, theta=theta, effect=None, effect_parameters={})
     names = EFFECTS[name].parameter_names
     return replace(
         baseline,
@@ -97,7 +101,7 @@ def fit_effect(
     local stage's early stop on stagnation would leave it half-fitted.
     """
     started = time.perf_counter()
-    effect = EFFECTS[name]
+    effect = effect_named(name)
     lower_e = np.array([p.lower for p in effect.parameters])
     upper_e = np.array([p.upper for p in effect.parameters])
     free = problem.free

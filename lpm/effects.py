@@ -73,6 +73,14 @@ def _unloading_step(state, q, m, dt, eps, extra, form: Form):
     return ca.vertcat(x_next, v + dt * a, memory), a
 
 
+def _plain_step(state, q, m, dt, eps, extra, form: Form):
+    """The paper's model itself, as an effect without parameters (the control refit)."""
+    x, v = state[0], state[1]
+    spring, damper = characteristics(crush_of(x, form, eps), q, form, eps)
+    a = -(damper * v + spring * x) / m
+    return ca.vertcat(x + dt * v, v + dt * a), a
+
+
 def _second_mass_step(state, q, m, dt, eps, extra, form: Form):
     """State (x1, v1, x2, v2); extra = (fraction, mount k, mount c, gap, contact k)."""
     x1, v1, x2, v2 = state[0], state[1], state[2], state[3]
@@ -106,6 +114,16 @@ class Effect:
         """Default start values of the effect's parameters."""
         return np.array([p.start for p in self.parameters])
 
+
+# The paper's model refitted with the same effort as the candidates: what they must beat.
+CONTROL = Effect(
+    "control",
+    "the paper's model, refitted like a candidate",
+    (),
+    2,
+    lambda v0: [0.0, v0],
+    _plain_step,
+)
 
 EFFECTS: dict[str, Effect] = {
     "unloading_hysteresis": Effect(
@@ -145,10 +163,15 @@ EFFECTS: dict[str, Effect] = {
 }
 
 
+def effect_named(name: str) -> Effect:
+    """An effect of the library, or the control (the paper's model refitted like one)."""
+    return CONTROL if name == CONTROL.name else EFFECTS[name]
+
+
 @lru_cache(maxsize=64)
 def effect_simulator(name: str, n_steps: int, form: Form = "exact") -> ca.Function:
     """``sim(theta, extra, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a)`` (rows)."""
-    effect = EFFECTS[name]
+    effect = effect_named(name)
     n_q = n_constants(form)
     augmented = ca.SX.sym("state", effect.n_states + 1)  # the states, then the acceleration
     q = ca.SX.sym("q", n_q)

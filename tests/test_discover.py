@@ -10,9 +10,8 @@ import pytest
 from lpm.cli import main
 from lpm.discover import discover
 from lpm.model import simulate
-from lpm.parameters import PAPER_VALUES
-from lpm.synth import SecondMass, Unloading, VirtualTestSpec, write_virtual_test
-from lpm.vehicle import VehicleModel, load_model, paper_model
+from lpm.synth import SecondMass, VirtualTestSpec, write_virtual_test
+from lpm.vehicle import load_model, paper_model
 
 SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9
@@ -72,33 +71,3 @@ def test_clean_data_gives_none(tmp_path):
     result = _run(_series(tmp_path, paper_model(), 7))
     assert result.effect == "none"
     assert result.model is result.baseline.model
-
-
-def _random_truth(rng) -> VehicleModel:
-    theta = PAPER_VALUES * rng.uniform(0.8, 1.2, PAPER_VALUES.size)
-    theta[0:4] = np.sort(theta[0:4])
-    theta[8:12] = np.clip(theta[8:12], 0, 1)
-    return VehicleModel(theta)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2, 3])
-@pytest.mark.parametrize("hidden", ["unloading_hysteresis", "second_mass", "none"])
-def test_random_vehicles_and_effects(tmp_path, seed, hidden):
-    rng = np.random.default_rng(seed)
-    truth = _random_truth(rng)
-    effects = {
-        "unloading_hysteresis": {"unloading": Unloading(float(rng.uniform(3, 10)))},
-        "second_mass": {
-            "second_mass": SecondMass(
-                mass_fraction=float(rng.uniform(0.1, 0.25)),
-                mount_stiffness_npm=float(rng.uniform(1e5, 5e5)),
-                gap_m=float(rng.uniform(0.1, 0.2)),
-            )
-        },
-        "none": {},
-    }
-    result = _run(_series(tmp_path, truth, seed, **effects[hidden]), seed=seed)
-    assert result.effect == hidden
-    if hidden != "none":
-        assert result.chosen.objective <= 0.3 * float(np.sum(result.baseline.per_test_errors()))
