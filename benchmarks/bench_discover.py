@@ -2,11 +2,11 @@
 
     python benchmarks/bench_discover.py [--seeds 1 2 3]
 
-For each seed, a random in-family vehicle (the paper's values times U(0.8, 1.2), spring kept
-non-decreasing) is crashed at 15.5, 32.4, 48.3 km/h (identification) and 29.9 km/h
-(verification) with unloading hidden, with a second mass hidden, and clean. Prints the effect
-found, the gap before and after, and the verification E before and after, as a Markdown table,
-then the share of correct answers. Takes about 40 s a case.
+For each seed, a random in-family vehicle (the paper's values times U(0.8, 1.2), kept inside
+the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5, 32.4 and 48.3 km/h
+(identification) and 29.9 km/h (verification), with unloading hidden, with a second mass
+hidden, and clean. Prints the effect found, the gap and the verification E before and after as
+a Markdown table, then the share of correct answers. About 40 s a case.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from lpm.discover import discover, verification_errors
-from lpm.parameters import PAPER_VALUES
+from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from lpm.synth import SecondMass, Unloading, VirtualTestSpec, write_virtual_test
 from lpm.vehicle import VehicleModel
 
@@ -30,8 +30,8 @@ def random_case(seed: int, hidden: str) -> tuple[VehicleModel, dict]:
     """A random vehicle and the hidden effect's settings for one seed."""
     rng = np.random.default_rng(seed)
     theta = PAPER_VALUES * rng.uniform(0.8, 1.2, PAPER_VALUES.size)
+    theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)  # in family: inside Table 1
     theta[0:4] = np.sort(theta[0:4])
-    theta[8:12] = np.clip(theta[8:12], 0, 1)
     effects = {
         "unloading_hysteresis": {"unloading": Unloading(float(rng.uniform(3, 10)))},
         "second_mass": {

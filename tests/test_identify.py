@@ -11,7 +11,7 @@ from lpm import local_stage
 from lpm.cli import main
 from lpm.identify import identify, verification_error
 from lpm.model import displacement_error, simulate
-from lpm.parameters import PAPER_VALUES, PARAMETER_NAMES
+from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.synth import VirtualTestSpec, write_virtual_test
 from lpm.vehicle import VehicleModel, load_model
 
@@ -24,8 +24,8 @@ def truth() -> VehicleModel:
     """An in-family truth inside the Table 1 bounds: the paper's values, perturbed."""
     rng = np.random.default_rng(42)
     theta = PAPER_VALUES * rng.uniform(0.85, 1.15, PAPER_VALUES.size)
+    theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)
     theta[0:4] = np.sort(theta[0:4])
-    theta[8:12] = np.clip(theta[8:12], 0, 1)
     return VehicleModel(theta=theta, name="truth")
 
 
