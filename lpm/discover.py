@@ -13,8 +13,9 @@ effect, add it, refit, and show the gap shrink.
 4. A candidate counts only if it is significant on residuals that are honest about correlation:
    the second differences of the displacement residuals (acceleration residuals, nearly white,
    unlike the integrated displacement), scored by the change in the Bayesian information
-   criterion; if it closes at least 70 % of the gap; and, with a verification test, only if it
-   predicts that test better. The largest significant improvement wins; otherwise ``none``.
+   criterion; if it closes at least 70 % of the gap; with a verification test, only if it
+   predicts that test better; and only if the baseline is above twice the noise floor that the
+   records before impact imply. The largest significant improvement wins; otherwise ``none``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barr
 # fitting noise and scheme error (measured: 54 % on clean virtual tests for second_mass, 99 %
 # on hidden unloading and hidden second mass).
 MIN_SHRINK = 0.7
+# Below this multiple of the noise floor the baseline leaves nothing for an effect to explain.
+FLOOR_MARGIN = 2.0
+MIN_PRE_IMPACT_SAMPLES = 20
 
 
 @dataclass
@@ -199,6 +203,26 @@ def signatures(result: IdentificationResult) -> dict:
     return found
 
 
+def noise_floor(result: IdentificationResult) -> float | None:
+    """Etot that sensor noise alone would leave, from the records before impact.
+
+    The raw acceleration before t = 0 is noise; integrated twice from the impact (the filter
+    keeps its low frequencies, which drive the drift), white noise of variance s^2 sampled every
+    h gives a displacement variance s^2 h t^3 / 3 at time t. Its mean over each test's samples,
+    times 1000, is that test's floor. None when a test has no record before impact.
+    """
+    total = 0.0
+    for data in result.identification:
+        test = data.done.test
+        before = test.acceleration_mps2[test.time_s < 0]
+        if before.size < MIN_PRE_IMPACT_SAMPLES:
+            return None
+        variance = float(np.var(before))
+        t = data.done.pulse.time_s
+        total += 1000 * variance * test.sample_interval_s * float(np.mean(t**3)) / 3
+    return total
+
+
 def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> float:
     """BIC on the second differences of the displacement residuals of every test."""
     parts = []
@@ -266,11 +290,18 @@ def discover(
             )
         )
     base_total = float(np.sum(baseline.per_test_errors()))
+    floor = noise_floor(baseline)
+    at_floor = floor is not None and base_total < FLOOR_MARGIN * floor
+    if floor is not None:
+        notes.append(
+            f"noise floor from the records before impact: Etot {floor:.3g}"
+            + ("; the baseline is within twice of it, nothing left to explain" if at_floor else "")
+        )
 
     def significant(c: Candidate) -> bool:
         predicts = not verify_base or sum(c.verification) < sum(verify_base)
         shrink = 1.0 - c.objective / base_total if base_total > 0 else 0.0
-        return c.score < SIGNIFICANCE and shrink >= MIN_SHRINK and predicts
+        return c.score < SIGNIFICANCE and shrink >= MIN_SHRINK and predicts and not at_floor
 
     good = [c for c in candidates if significant(c)]
     chosen = min(good, key=lambda c: c.objective) if good else None
