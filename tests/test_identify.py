@@ -176,3 +176,20 @@ def test_single_speed_real_test(nhtsa_dir):
     assert result.model.cest.c == pytest.approx(0.747, abs=0.002) and result.model.cest.a == 0
     assert float(np.sum(result.per_test_errors())) < 1e-3
     assert any("single impact speed" in note for note in result.notes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_noise_floor_on_random_in_family_vehicles(tmp_path, seed):
+    rng = np.random.default_rng(seed)
+    theta = PAPER_VALUES * rng.uniform(0.8, 1.2, PAPER_VALUES.size)
+    theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)
+    theta[0:4] = np.sort(theta[0:4])
+    model = VehicleModel(theta=theta, name="truth")
+    paths = [
+        str(write_virtual_test(VirtualTestSpec(model, s), tmp_path / f"t{s}", seed=seed))
+        for s in SPEEDS
+    ]
+    result = identify(paths, seed=seed)
+    truth_total = sum(_truth_error(model, data) for data in result.identification)
+    assert float(np.sum(result.per_test_errors())) <= 1.5 * truth_total
