@@ -15,7 +15,7 @@ from lpm.model import simulate
 from lpm.plots import plot_pulse
 from lpm.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
 from lpm.pulse import CrashSummary
-from lpm.reader import read_test
+from lpm.reader import read_test, test_name
 from lpm.vehicle import load_model
 
 
@@ -34,10 +34,26 @@ def _print_summary(label: str, summary: CrashSummary, note: str = "") -> None:
         print(f"  note: {note}")
 
 
-def _test_name(path: str) -> str:
-    """The name a test's outputs take: the folder's name, or the file's name less its suffix."""
-    location = Path(path)
-    return location.name if location.is_dir() else location.stem
+def _series(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """Identification and verification tests: as given, or the embedded series by default."""
+    if args.tests:
+        return list(args.tests), list(args.verify or [])
+    default_verify = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]
+    identification = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    return identification, args.verify if args.verify is not None else default_verify
+
+
+def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
+    """TEST ..., --verify, --out and --seed, shared by identify and discover."""
+    parser.add_argument(
+        "tests",
+        nargs="*",
+        metavar="TEST",
+        help="identification tests (default: the embedded virtual Taurus series)",
+    )
+    parser.add_argument("--verify", nargs="*", metavar="TEST", help="verification tests")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
 
 
 def run_preprocess(args: argparse.Namespace) -> int:
@@ -49,7 +65,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
     results = []
     for path in paths:  # read and check everything before writing anything
         test = read_test(path, channels=args.channel, impact_speed_kmh=args.v0, mass_kg=args.mass)
-        results.append((_test_name(path), test, preprocess(test, options)))
+        results.append((test_name(path), test, preprocess(test, options)))
     out = Path(args.out)
     for name, test, done in results:
         done.pulse.write_csv(out / f"{name}.csv")
@@ -97,12 +113,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.identify import identify
     from lpm.report import summary_lines, write_outputs
 
-    tests = args.tests or [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
-    verify = (
-        args.verify
-        if args.verify is not None
-        else ([] if args.tests else [str(p) for p in default_tests(DEFAULT_VERIFICATION)])
-    )
+    tests, verify = _series(args)
     result = identify(
         tests,
         verify,
@@ -130,7 +141,7 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     measured = []
     for path in paths:
         done = preprocess(read_test(path), options)
-        measured.append((_test_name(path), done.test.impact_speed_kmh, done.pulse.displacement_m))
+        measured.append((test_name(path), done.test.impact_speed_kmh, done.pulse.displacement_m))
     result = analyse(model, measured, args.v0 or [])
     document = write_outputs(result, Path(args.out))
     std = document["std_error"]
@@ -150,12 +161,7 @@ def run_discover(args: argparse.Namespace) -> int:
     from lpm.discover import discover
     from lpm.discover_report import write_outputs
 
-    tests = args.tests or [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
-    verify = (
-        args.verify
-        if args.verify is not None
-        else ([] if args.tests else [str(p) for p in default_tests(DEFAULT_VERIFICATION)])
-    )
+    tests, verify = _series(args)
     result = discover(tests, verify, seed=args.seed, effects=args.effects)
     document = write_outputs(result, Path(args.out))
     print(f"effect: {document['effect']}")
@@ -205,15 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(run=run_simulate)
 
     ide = commands.add_parser("identify", help="two-stage identification (Firefly/HS, Ipopt)")
-    ide.add_argument(
-        "tests",
-        nargs="*",
-        metavar="TEST",
-        help="identification tests (default: the embedded virtual Taurus series)",
-    )
-    ide.add_argument("--verify", nargs="*", metavar="TEST", help="verification tests")
-    ide.add_argument("--out", required=True, help="output folder")
-    ide.add_argument("--seed", type=int, default=0, help="random seed of the global stage (0)")
+    _add_series_arguments(ide)
     ide.add_argument(
         "--stage",
         choices=("both", "global", "local"),
@@ -240,15 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     sen.set_defaults(run=run_sensitivity)
 
     dis = commands.add_parser("discover", help="find, name and add the missing effect")
-    dis.add_argument(
-        "tests",
-        nargs="*",
-        metavar="TEST",
-        help="identification tests (default: the embedded virtual Taurus series)",
-    )
-    dis.add_argument("--verify", nargs="*", metavar="TEST", help="verification tests")
-    dis.add_argument("--out", required=True, help="output folder")
-    dis.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    _add_series_arguments(dis)
     dis.add_argument(
         "--effects",
         nargs="*",

@@ -28,8 +28,7 @@ from scipy.signal import find_peaks
 
 from lpm.effect_fit import EffectFitResult, fit_effect
 from lpm.effects import CONTROL, EFFECTS
-from lpm.identify import IdentificationResult, TestData, identify
-from lpm.model import displacement_error, simulate
+from lpm.identify import IdentificationResult, identify, simulate_like, verification_error
 from lpm.pulse import Pulse
 
 SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
@@ -77,14 +76,6 @@ class DiscoveryResult:
         return self.chosen.fit.model if self.chosen else self.baseline.model
 
 
-def simulate_over(model, data: TestData) -> Pulse:
-    """A model's crash over the span of a measured test."""
-    measured = data.done.pulse
-    return simulate(
-        model, data.done.test.impact_speed_kmh, duration_s=(measured.time_s.size - 1) * model.dt_s
-    )
-
-
 def phases(pulse: Pulse) -> dict[str, slice]:
     """Loading (to the maximum crush), unloading (to separation), after separation."""
     force = -pulse.acceleration_mps2
@@ -105,7 +96,7 @@ def locate(result: IdentificationResult, model=None) -> dict:
     rows, total = [], 0.0
     for data in result.identification:
         measured = data.done.pulse
-        simulated = simulate_over(model, data)
+        simulated = simulate_like(model, data)
         for phase, part in phases(measured).items():
             rx = simulated.displacement_m[part] - measured.displacement_m[part]
             squared = float(np.sum(rx**2)) / measured.time_s.size * 1000
@@ -165,7 +156,7 @@ def signatures(result: IdentificationResult) -> dict:
     found = {}
     for data in result.identification:
         measured = data.done.pulse
-        simulated = simulate_over(result.model, data)
+        simulated = simulate_like(result.model, data)
         mass = result.model.mass_kg
         m_abs, m_ret = _loop_energy(measured, mass)
         s_abs, s_ret = _loop_energy(simulated, mass)
@@ -228,7 +219,7 @@ def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> 
     parts = []
     for data in result.identification:
         measured = data.done.pulse.displacement_m
-        simulated = simulate_over(model, data).displacement_m
+        simulated = simulate_like(model, data).displacement_m
         parts.append(np.diff(simulated - measured, 2))
     r = np.concatenate(parts)
     return float(r.size * np.log(np.mean(r**2)) + n_parameters * np.log(r.size))
@@ -236,12 +227,7 @@ def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> 
 
 def verification_errors(result: IdentificationResult, model) -> list[float]:
     """E of every verification test for a model (with or without an effect)."""
-    return [
-        displacement_error(
-            simulate_over(model, data).displacement_m, data.done.pulse.displacement_m
-        )
-        for data in result.verification
-    ]
+    return [verification_error(model, data) for data in result.verification]
 
 
 def discover(

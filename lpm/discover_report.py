@@ -7,8 +7,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from lpm.discover import DiscoveryResult, simulate_over, verification_errors
+from lpm.discover import DiscoveryResult, verification_errors
 from lpm.fileio import atomic_write_json, atomic_write_text
+from lpm.identify import simulate_like
 from lpm.plots import plot_comparison, save_figure
 
 
@@ -69,7 +70,7 @@ def plot_loops(result: DiscoveryResult, path: Path) -> None:
         if result.chosen:
             models.append((result.effect, result.model))
         for name, model in models:
-            sim = simulate_over(model, data)
+            sim = simulate_like(model, data)
             ax.plot(sim.displacement_m * 100, -mass * sim.acceleration_mps2 / 1e3, label=name)
         ax.set(xlabel="crush [cm]", ylabel="force -m a [kN]", title=data.name)
         ax.grid(alpha=0.3)
@@ -154,9 +155,9 @@ def write_outputs(result: DiscoveryResult, out: Path) -> dict:
     document = discovery_document(result)
     baseline = result.baseline
     for data in baseline.identification + baseline.verification:
-        models = [("baseline", simulate_over(baseline.model, data))]
+        models = [("baseline", simulate_like(baseline.model, data))]
         if result.chosen:
-            models.append((result.effect, simulate_over(result.model, data)))
+            models.append((result.effect, simulate_like(result.model, data)))
         plot_comparison(
             data.done.pulse,
             models,

@@ -36,13 +36,8 @@ def effect_errors(model: VehicleModel, problem: IdentificationProblem) -> np.nda
     """E_n of each identification test for a model with an effect (exact form)."""
     if model.effect is None:
         return problem.per_test_errors(model.theta)[0]
-    errors = []
-    for meas in problem.measurements:
-        sim = effect_simulator(model.effect, meas.displacement_m.size, "exact")
-        extra = [model.effect_parameters[n] for n in EFFECTS[model.effect].parameter_names]
-        x, _, _ = sim(model.theta, extra, *model_inputs(model, meas.impact_speed_kmh), 0.0)
-        errors.append(float(np.mean((np.asarray(x).ravel() - meas.displacement_m) ** 2)) * 1000)
-    return np.array(errors)
+    extra = [model.effect_parameters[n] for n in EFFECTS[model.effect].parameter_names]
+    return batch_errors(problem, model, model.effect, model.theta[None, :], np.array([extra]))[0]
 
 
 def _with_effect(baseline: VehicleModel, name: str, theta: np.ndarray, extra: np.ndarray):
@@ -70,17 +65,18 @@ def batch_errors(
     theta: np.ndarray,
     extra: np.ndarray,
 ) -> np.ndarray:
-    """Etot of many candidates (rows of theta (P, 18) and extra (P, e)), exact model."""
-    total = np.zeros(theta.shape[0])
-    for meas in problem.measurements:
+    """E_n of many candidates (rows of theta (P, 18) and extra (P, e)), exact model: (P, tests),
+    +inf where a simulation is not finite."""
+    errors = np.zeros((theta.shape[0], len(problem.measurements)))
+    for column, meas in enumerate(problem.measurements):
         n = meas.displacement_m.size
         x, _, _ = _batch_simulator(name, n)(
             theta.T, extra.T, *model_inputs(baseline, meas.impact_speed_kmh), 0.0
         )
         x = np.asarray(x).reshape(theta.shape[0], n)
         with np.errstate(over="ignore", invalid="ignore"):
-            total += np.mean((x - meas.displacement_m) ** 2, axis=1) * 1000
-    return np.where(np.isfinite(total), total, np.inf)
+            errors[:, column] = np.mean((x - meas.displacement_m) ** 2, axis=1) * 1000
+    return np.where(np.isfinite(errors), errors, np.inf)
 
 
 def fit_effect(
@@ -114,7 +110,7 @@ def fit_effect(
         return problem.full(values[:, :n_free]), values[:, n_free:]
 
     def objective(values: np.ndarray) -> np.ndarray:
-        return batch_errors(problem, baseline, name, *split(values))
+        return np.sum(batch_errors(problem, baseline, name, *split(values)), axis=1)
 
     def physics(values: np.ndarray) -> np.ndarray:
         return problem.violations(split(values)[0], problem.physics)
@@ -181,12 +177,12 @@ def fit_effect(
                 current = candidate
         candidates.append(lower + span * current)
 
-    feasible = [c for c in candidates if np.all(physics(c) <= 1e-9 * 1e5)]
-    errors = [float(objective(c)[0]) for c in feasible or candidates]
-    best = (feasible or candidates)[int(np.argmin(errors))]
-    theta_fit, extra_fit = split(best)
+    pool = [c for c in candidates if np.all(physics(c) <= 1e-9 * 1e5)] or candidates
+    per_tests = [batch_errors(problem, baseline, name, *split(c))[0] for c in pool]
+    best = int(np.argmin([np.sum(e) for e in per_tests]))
+    theta_fit, extra_fit = split(pool[best])
     model = _with_effect(baseline, name, theta_fit[0], extra_fit[0])
-    per_test = effect_errors(model, problem)
+    per_test = per_tests[best]
     return EffectFitResult(
         model,
         float(np.sum(per_test)),

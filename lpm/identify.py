@@ -13,7 +13,6 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -27,7 +26,8 @@ from lpm.objective import Measurement
 from lpm.parameters import PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
 from lpm.problem import IdentificationProblem
-from lpm.reader import read_test
+from lpm.pulse import Pulse
+from lpm.reader import read_test, test_name
 from lpm.vehicle import VehicleModel
 
 Stage = Literal["both", "global", "local"]
@@ -76,17 +76,19 @@ class IdentificationResult:
         return [verification_error(self.model, data) for data in self.verification]
 
 
+def simulate_like(model: VehicleModel, data: TestData) -> Pulse:
+    """A model's crash (with or without an effect) over the time span of a measured test."""
+    measured = data.done.pulse
+    return simulate(
+        model, data.done.test.impact_speed_kmh, duration_s=(measured.time_s.size - 1) * model.dt_s
+    )
+
+
 def verification_error(model: VehicleModel, data: TestData) -> float:
     """E (Eq. 9) of a test the model was not identified from."""
-    measured = data.done.pulse.displacement_m
-    duration = (measured.size - 1) * model.dt_s
-    simulated = simulate(model, data.done.test.impact_speed_kmh, duration_s=duration)
-    return displacement_error(simulated.displacement_m, measured)
-
-
-def _test_name(path: str) -> str:
-    location = Path(path)
-    return location.name if location.is_dir() else location.stem
+    return displacement_error(
+        simulate_like(model, data).displacement_m, data.done.pulse.displacement_m
+    )
 
 
 def load_tests(paths: Sequence[str], options: PreprocessOptions, role: str) -> list[TestData]:
@@ -101,7 +103,7 @@ def load_tests(paths: Sequence[str], options: PreprocessOptions, role: str) -> l
                 f"test type {test.test_type} is not a rigid-barrier test (VTB); the "
                 f"single-mass barrier model cannot be {role} from it",
             )
-        tests.append(TestData(_test_name(path), str(path), done))
+        tests.append(TestData(test_name(path), str(path), done))
     names = [t.name for t in tests]
     if len(set(names)) != len(names):
         raise LpmInputError(paths[0], "two tests have the same name")

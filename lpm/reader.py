@@ -11,6 +11,12 @@ from lpm.csvtest import read_csv_test
 from lpm.ev5 import read_ev5
 
 
+def test_name(path: str | Path) -> str:
+    """The name a test's outputs take: the folder's name, or the file's name less its suffix."""
+    location = Path(path)
+    return location.name if location.is_dir() else location.stem
+
+
 def read_test(
     path: str | Path,
     *,

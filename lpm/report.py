@@ -13,11 +13,10 @@ import numpy as np
 from lpm.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
 from lpm.fileio import atomic_write_json, atomic_write_text
 from lpm.filters import cfc_filter, check_rate
-from lpm.identify import IdentificationResult, TestData
-from lpm.model import constants_function, simulate
+from lpm.identify import IdentificationResult, simulate_like
+from lpm.model import constants_function
 from lpm.parameters import PARAMETER_NAMES, PARAMETER_UNITS
 from lpm.plots import plot_comparison, save_figure
-from lpm.pulse import Pulse
 from lpm.vehicle import VehicleModel
 
 
@@ -30,14 +29,6 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             versions[name] = "unknown"
     return versions
-
-
-def simulate_like(model: VehicleModel, data: TestData) -> Pulse:
-    """The model's crash over the same time span as a measured test."""
-    measured = data.done.pulse
-    return simulate(
-        model, data.done.test.impact_speed_kmh, duration_s=(measured.time_s.size - 1) * model.dt_s
-    )
 
 
 def barrier_comparisons(result: IdentificationResult) -> dict[str, tuple]:
