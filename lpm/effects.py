@@ -91,7 +91,13 @@ def _second_mass_step(state, q, m, dt, eps, extra, form: Form):
     contact = k_contact * _relu(x2 - gap, form, eps)
     a1 = (-structure + mount) / (m * (1 - fraction))
     a2 = (-mount - contact) / (m * fraction)
-    return ca.vertcat(x1 + dt * v1, v1 + dt * a1, x2 + dt * v2, v2 + dt * a2), a1
+    # The body steps as the paper's model does (forward Euler); the engine semi-implicitly
+    # (velocity first, then position with the new velocity). Its mount and contact ring at
+    # 30-150 rad/s, where forward Euler at a millisecond step gains energy every cycle: on a
+    # virtual test with a known engine, the true parameters gave Etot 0.38 with forward Euler
+    # for the engine and 0.040 with this step.
+    v2_next = v2 + dt * a2
+    return ca.vertcat(x1 + dt * v1, v1 + dt * a1, x2 + dt * v2_next, v2_next), a1
 
 
 @dataclass(frozen=True)
@@ -168,16 +174,54 @@ def effect_named(name: str) -> Effect:
     return CONTROL if name == CONTROL.name else EFFECTS[name]
 
 
+@lru_cache(maxsize=16)
+def effect_step_function(name: str, form: Form = "exact") -> ca.Function:
+    """SX function ``step(state, constants, mass_kg, dt, eps, extra) -> (next state, x'')``,
+    the acceleration being the body's at the step's start."""
+    effect = effect_named(name)
+    state = ca.SX.sym("state", effect.n_states)
+    q = ca.SX.sym("constants", n_constants(form))
+    extra = ca.SX.sym("extra", len(effect.parameters))
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    nxt, acc = effect.step(state, q, m, dt, eps, extra, form)
+    return ca.Function(f"step_{name}_{form}", [state, q, m, dt, eps, extra], [nxt, acc])
+
+
+@lru_cache(maxsize=16)
+def effect_sensitivity_step(name: str, form: Form = "smooth") -> ca.Function:
+    """One step of an effect's states and of their forward sensitivity.
+
+    ``sens(aug, constants, mass_kg, dt, eps, extra) -> next aug`` with ``aug = (s, vec(S))``,
+    s the effect's states and S = ds/d(constants, extra) (column-major): exact derivatives of
+    one step by CasADi's algorithmic differentiation, as
+    :func:`lpm.model.sensitivity_step_function` does for the paper's model.
+    """
+    effect = effect_named(name)
+    n_s, n_p = effect.n_states, n_constants(form) + len(effect.parameters)
+    aug = ca.SX.sym("aug", n_s + n_s * n_p)
+    q = ca.SX.sym("constants", n_constants(form))
+    extra = ca.SX.sym("extra", len(effect.parameters))
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    state, sens = aug[:n_s], ca.reshape(aug[n_s:], n_s, n_p)
+    nxt = effect_step_function(name, form)(state, q, m, dt, eps, extra)[0]
+    wrt = ca.vertcat(q, extra)
+    sens_next = ca.mtimes(ca.jacobian(nxt, state), sens) + ca.jacobian(nxt, wrt)
+    return ca.Function(
+        f"sens_{name}_{form}",
+        [aug, q, m, dt, eps, extra],
+        [ca.vertcat(nxt, ca.vec(sens_next))],
+    )
+
+
 @lru_cache(maxsize=64)
 def effect_simulator(name: str, n_steps: int, form: Form = "exact") -> ca.Function:
     """``sim(theta, extra, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a)`` (rows)."""
     effect = effect_named(name)
-    n_q = n_constants(form)
     augmented = ca.SX.sym("state", effect.n_states + 1)  # the states, then the acceleration
-    q = ca.SX.sym("q", n_q)
+    q = ca.SX.sym("constants", n_constants(form))
     extra = ca.SX.sym("extra", len(effect.parameters))
-    m, dt, eps = ca.SX.sym("m"), ca.SX.sym("dt"), ca.SX.sym("eps")
-    nxt, acc = effect.step(augmented[: effect.n_states], q, m, dt, eps, extra, form)
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    nxt, acc = effect_step_function(name, form)(augmented[: effect.n_states], q, m, dt, eps, extra)
     step = ca.Function("step", [augmented, q, m, dt, eps, extra], [ca.vertcat(nxt, acc)])
     theta = ca.MX.sym("theta", N_PARAMETERS)
     extra_mx = ca.MX.sym("extra", len(effect.parameters))

@@ -9,11 +9,14 @@ starting from the previous answer; the answer is then judged on the exact model.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from lpm.effects import effect_named
+from lpm.parameters import N_PARAMETERS
 from lpm.problem import IdentificationProblem, constraint_matrix
 from lpm.residuals import Residuals
 
@@ -82,6 +85,7 @@ class LocalRun:
     iterations: int
     statuses: list[str]
     seconds: float
+    extra: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def succeeded(self) -> bool:
@@ -112,32 +116,46 @@ class LocalResult:
 
 
 class _Evaluator:
-    """Residuals and Jacobian in the unit-scaled decision variables, remembered per point."""
+    """Residuals and Jacobian in the unit-scaled decision variables (the free parameters, then
+    an effect's), remembered per point."""
 
-    def __init__(self, problem: IdentificationProblem, offset: np.ndarray, span: np.ndarray):
+    def __init__(
+        self,
+        problem: IdentificationProblem,
+        offset: np.ndarray,
+        span: np.ndarray,
+        effect: str | None,
+    ):
         self.problem = problem
         self.offset, self.span = offset, span
-        self.residuals = Residuals(problem.template, problem.measurements, "smooth")
+        self.n_free = int(problem.free.sum())
+        self.columns = np.concatenate(
+            [np.nonzero(problem.free)[0], N_PARAMETERS + np.arange(span.size - self.n_free)]
+        )
+        self.residuals = Residuals(problem.template, problem.measurements, "smooth", effect)
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
 
-    def theta(self, z: np.ndarray) -> np.ndarray:
-        """The full parameter vector of unit-scaled decision variables."""
-        return self.problem.full(self.offset + self.span * z)[0]
+    def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The full parameter vector and the effect's parameters of decision variables."""
+        values = self.offset + self.span * z
+        return self.problem.full(values[: self.n_free])[0], values[self.n_free :]
 
     def value(self, z: np.ndarray, eps: float) -> np.ndarray:
         """Residuals alone (line-search trial points need no Jacobian)."""
         key = (z.tobytes(), float(eps))
         if key == self._key:
             return self._value[0]
-        return self.residuals.residuals(self.theta(z), eps)
+        theta, extra = self.split(z)
+        return self.residuals.residuals(theta, eps, extra)
 
     def __call__(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Residuals and their Jacobian in z."""
         key = (z.tobytes(), float(eps))
         if key != self._key:
-            r, jac = self.residuals(self.theta(z), eps)
-            self._key, self._value = key, (r, jac[:, self.problem.free] * self.span)
+            theta, extra = self.split(z)
+            r, jac = self.residuals(theta, eps, extra)
+            self._key, self._value = key, (r, jac[:, self.columns] * self.span)
         return self._value
 
 
@@ -248,23 +266,51 @@ class _GaussNewtonHessian(_Callback):
 
 
 class LocalSolver:
-    """The NLP of stage 2, built once and solved from several starts."""
+    """The NLP of stage 2, built once and solved from several starts.
 
-    def __init__(self, problem: IdentificationProblem, options: LocalOptions | None = None):
+    Parameters
+    ----------
+    problem : IdentificationProblem
+        Measurements, bounds, fixed parameters and physics constraints.
+    options : LocalOptions, optional
+        Settings (default :class:`LocalOptions`).
+    effect : str, optional
+        An effect of :mod:`lpm.effects` (or ``"control"``): its parameters, within their
+        bounds, become decision variables after the free ones.
+    judge : callable, optional
+        ``judge(theta, extra) -> Etot`` on the exact model; default the problem's own (the
+        paper's model).
+    """
+
+    def __init__(
+        self,
+        problem: IdentificationProblem,
+        options: LocalOptions | None = None,
+        effect: str | None = None,
+        judge: Callable[[np.ndarray, np.ndarray], float] | None = None,
+    ):
         self.problem = problem
         self.options = options or LocalOptions()
         free = problem.free
-        self.offset = problem.lower[free]
-        self.span = problem.upper[free] - problem.lower[free]
-        size = int(free.sum())
-        self.evaluator = _Evaluator(problem, self.offset, self.span)
+        described = effect_named(effect).parameters if effect else ()
+        lower = np.concatenate([problem.lower[free], [p.lower for p in described]])
+        upper = np.concatenate([problem.upper[free], [p.upper for p in described]])
+        self.offset, self.span = lower, upper - lower
+        self.n_free = int(free.sum())
+        size = self.offset.size
+        self.judge = judge or (lambda theta, extra: float(problem.total_error(theta)[0]))
+        self.evaluator = _Evaluator(problem, self.offset, self.span, effect)
         self.objective = _Objective(self.evaluator, size)
         z = ca.MX.sym("z", size)
         eps = ca.MX.sym("eps")
         rows = constraint_matrix(problem.physics)
-        # A theta <= 0 with theta_free = offset + span z, the fixed entries constant.
-        fixed_part = rows[:, ~free] @ problem.template.theta[~free] + rows[:, free] @ self.offset
-        g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
+        # A theta <= 0 with theta_free = offset + span z, the fixed entries constant; an
+        # effect's parameters take no part.
+        offset = self.offset[: self.n_free]
+        fixed_part = rows[:, ~free] @ problem.template.theta[~free] + rows[:, free] @ offset
+        matrix = np.zeros((rows.shape[0], size))
+        matrix[:, : self.n_free] = rows[:, free] * self.span[: self.n_free]
+        g = ca.mtimes(ca.DM(matrix), z) + ca.DM(fixed_part)
         nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
         ipopt = {
             "print_level": 0,
@@ -286,14 +332,17 @@ class LocalSolver:
             solver_options["hess_lag"] = self.hessian
         self.solver = ca.nlpsol("local", "ipopt", nlp, solver_options)
 
-    def to_unit(self, theta: np.ndarray) -> np.ndarray:
-        """Decision variables of a full parameter vector (clipped into the bounds)."""
-        return np.clip((theta[self.problem.free] - self.offset) / self.span, 0.0, 1.0)
+    def to_unit(self, theta: np.ndarray, extra: np.ndarray = ()) -> np.ndarray:
+        """Decision variables of a full parameter vector and an effect's parameters (clipped
+        into the bounds)."""
+        values = np.concatenate([theta[self.problem.free], np.asarray(extra, dtype=float)])
+        return np.clip((values - self.offset) / self.span, 0.0, 1.0)
 
-    def solve(self, start: np.ndarray) -> LocalRun:
-        """Refine from a full parameter vector through every smoothing step."""
+    def solve(self, start: np.ndarray, start_extra: np.ndarray = ()) -> LocalRun:
+        """Refine from a full parameter vector (and an effect's parameters) through every
+        smoothing step."""
         started = time.perf_counter()
-        z = self.to_unit(start)
+        z = self.to_unit(start, start_extra)
         statuses, iterations = [], 0
         for eps in self.options.smoothing_steps_m:
             solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
@@ -303,11 +352,15 @@ class LocalSolver:
             candidate = np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0)
             if np.all(np.isfinite(candidate)):
                 z = candidate
-        theta = self.problem.full(self.offset + self.span * z)[0]
-        objective = float(self.problem.total_error(theta)[0])
-        start_objective = float(self.problem.total_error(start)[0])
+        theta, extra = self.evaluator.split(z)
         return LocalRun(
-            start_objective, theta, objective, iterations, statuses, time.perf_counter() - started
+            self.judge(start, np.asarray(start_extra, dtype=float)),
+            theta,
+            self.judge(theta, extra),
+            iterations,
+            statuses,
+            time.perf_counter() - started,
+            extra,
         )
 
 

@@ -8,8 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lpm.effects import EFFECTS
-from lpm.model import simulate
+from lpm.effects import EFFECTS, effect_simulator
+from lpm.model import model_inputs, simulate
+from lpm.objective import Measurement
+from lpm.residuals import Residuals
 from lpm.synth import SecondMass, Unloading, VirtualTestSpec, simulate_truth
 from lpm.vehicle import VehicleModel, load_model, paper_model
 
@@ -84,3 +86,33 @@ def test_model_with_an_effect_round_trips_through_model_json(tmp_path):
     with pytest.raises(ValueError, match="missing"):
         VehicleModel(paper_model().theta, effect="second_mass", effect_parameters={})
     assert set(EFFECTS) >= {"unloading_hysteresis", "second_mass"}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_compiled_effect_residuals_and_jacobian(name):
+    """Residuals of a model with an effect against its simulator, and their Jacobian in
+    (theta, effect parameters) against central differences."""
+    parameters = CASES[name][0]
+    extra = np.array([parameters[p] for p in EFFECTS[name].parameter_names])
+    model = paper_model()
+    measured = 0.9 * simulate(model, 32.4, duration_s=0.15).displacement_m
+    residuals = Residuals(model, [Measurement("t", 32.4, measured)], "smooth", name)
+    r, jac = residuals(model.theta, 1e-3, extra)
+    x, _, _ = effect_simulator(name, measured.size, "smooth")(
+        model.theta, extra, *model_inputs(model, 32.4), 1e-3
+    )
+    expected = (np.asarray(x).ravel() - measured) * np.sqrt(1000 / measured.size)
+    assert np.allclose(r, expected, rtol=0, atol=1e-12)
+    point = np.concatenate([model.theta, extra])
+    assert jac.shape == (measured.size, point.size)
+    for k in range(point.size):
+        step = 1e-6 * abs(point[k])
+        up, down = point.copy(), point.copy()
+        up[k] += step
+        down[k] -= step
+        difference = (
+            residuals.residuals(up[:18], 1e-3, up[18:])
+            - residuals.residuals(down[:18], 1e-3, down[18:])
+        ) / (2 * step)
+        scale = max(np.max(np.abs(jac[:, k])), 1e-12)
+        assert np.max(np.abs(difference - jac[:, k])) < 1e-4 * scale, k

@@ -87,14 +87,14 @@ def test_same_seed_same_result(series):
 
 
 def test_a_failed_refinement_never_replaces_the_global_answer(series, monkeypatch):
-    def broken(self, theta, eps):
-        r, jac = original(self, theta, eps)
+    def broken(self, theta, eps, extra=()):
+        r, jac = original(self, theta, eps, extra)
         return np.full_like(r, np.nan), jac
 
     original = local_stage.Residuals.__call__
     monkeypatch.setattr(local_stage.Residuals, "__call__", broken)
     monkeypatch.setattr(
-        local_stage.Residuals, "residuals", lambda self, theta, eps: np.full(10, np.nan)
+        local_stage.Residuals, "residuals", lambda self, theta, eps, extra=(): np.full(10, np.nan)
     )
     result = identify([series[s] for s in SPEEDS], seed=1, epochs=20, starts=1)
     assert result.chosen_stage == "global"
