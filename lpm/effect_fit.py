@@ -19,8 +19,7 @@ from lpm.problem import IdentificationProblem
 from lpm.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
-DESIGN_STARTS = 9  # Ipopt starts from the baseline with the effect's parameters spread
-REFINED = 3  # screened runs carried on through the narrower smoothing widths
+DESIGN_STARTS = 8  # Ipopt starts from the baseline with the effect's parameters spread
 
 
 @dataclass
@@ -81,10 +80,18 @@ def batch_errors(
     return np.where(np.isfinite(errors), errors, np.inf)
 
 
-def _design(rng: np.random.Generator, count: int, size: int) -> np.ndarray:
-    """A Latin hypercube of ``count`` points in the unit box of ``size`` dimensions."""
-    strata = np.stack([rng.permutation(count) for _ in range(size)], axis=1)
-    return (strata + rng.uniform(size=(count, size))) / count
+def spread_starts(
+    rng: np.random.Generator, count: int, lower: np.ndarray, upper: np.ndarray
+) -> np.ndarray:
+    """A Latin hypercube of ``count`` points between the bounds (rows), spread evenly in the
+    logarithm where the bounds are positive and span two orders of magnitude or more (a mount
+    stiffness from 1e4 to 5e6 N/m), else linearly."""
+    strata = np.stack([rng.permutation(count) for _ in range(lower.size)], axis=1)
+    unit = (strata + rng.uniform(size=(count, lower.size))) / count
+    logarithmic = (lower > 0) & (upper >= 100 * lower)
+    safe_lower = np.where(logarithmic, lower, 1.0)
+    geometric = safe_lower * (upper / safe_lower) ** unit
+    return np.where(logarithmic, geometric, lower + (upper - lower) * unit)
 
 
 def fit_effect(
@@ -102,12 +109,14 @@ def fit_effect(
     Stage 1 (hybrid Firefly/HS) searches every parameter, with the baseline and the effect's
     start values in the first population (``use_baseline``). Stage 2 is the identification's
     Ipopt stage (``local_options``, default :class:`lpm.local_stage.LocalOptions`) over the
-    free and the effect's parameters. It screens many starts at the widest smoothing width:
-    the best distinct members of the final population, and the baseline's parameters with the
-    effect's spread over a Latin hypercube of its bounds (an effect's parameters are poorly
-    known a priori, and a start in the wrong basin, say an engine gap past the maximum crush,
-    stays there). The best :data:`REFINED` screened runs go on through the narrower widths,
-    and the answer is judged on the exact model. Compiled residuals and exact Jacobians
+    free and the effect's parameters, from many starts: the best distinct members of the final
+    population, the baseline with the effect's start values, and the baseline with the
+    effect's parameters spread over a Latin hypercube of their bounds (an effect's parameters
+    are poorly known a priori, and a start in the wrong basin, say an engine gap past the
+    maximum crush, stays there). Every start runs the whole smoothing schedule and, again, the
+    schedule without its widest width: measured on two virtual tests with a hidden engine, each
+    reached the true basin (Etot 1e-4 against a baseline of 0.1-0.16) only with one of them.
+    The answer is judged on the exact model. Compiled residuals and exact Jacobians
     (:class:`lpm.residuals.Residuals`) make the starts affordable.
 
     The schedule matters: measured on a virtual test with hidden unloading, Ipopt at widths
@@ -150,8 +159,8 @@ def fit_effect(
     ranked = np.lexsort((search.state.fitness[:, 1], search.state.fitness[:, 0]))
     starts = [split(row) for row in distinct_starts(search.state.positions[ranked], GLOBAL_STARTS)]
     if effect.parameters:
-        spread = lower_e + (upper_e - lower_e) * _design(rng, DESIGN_STARTS, lower_e.size)
-        starts += [(baseline.theta[None, :], row[None, :]) for row in spread]
+        spread = spread_starts(rng, DESIGN_STARTS, lower_e, upper_e)
+        starts += [(baseline.theta[None, :], e[None, :]) for e in (start[n_free:], *spread)]
 
     def judge(theta: np.ndarray, extra: np.ndarray) -> float:
         return float(np.sum(batch_errors(problem, baseline, name, theta[None], extra[None])))
@@ -164,21 +173,18 @@ def fit_effect(
         )
 
     widths = options.smoothing_steps_m
-    screened = [solver(widths[:1]).solve(theta[0], extra[0]) for theta, extra in starts]
-    usable = sorted((run for run in screened if run.usable), key=lambda run: run.objective)
-    refined = []
-    if len(widths) > 1:
-        refine = solver(widths[1:])
-        refined = [refine.solve(run.theta, run.extra) for run in usable[:REFINED]]
+    runs = [
+        local.solve(theta[0], extra[0])
+        for local in [solver(widths[first:]) for first in range(min(2, len(widths)))]
+        for theta, extra in starts
+    ]
     pool = [(search.x[:n_free], search.x[n_free:])]
-    pool += [(run.theta[free], run.extra) for run in usable + refined if run.usable]
+    pool += [(run.theta[free], run.extra) for run in runs if run.usable]
     pool = [values for values in pool if np.all(physics(np.concatenate(values)) <= 1e-4)] or pool
     per_tests = [batch_errors(problem, baseline, name, *split(np.concatenate(v)))[0] for v in pool]
     best = int(np.argmin([np.sum(e) for e in per_tests]))
     theta_fit, extra_fit = split(np.concatenate(pool[best]))
-    statuses = [f"global: {search.message}"]
-    statuses += [f"screen: {run.statuses[-1]}" for run in screened]
-    statuses += [f"refine: {', '.join(run.statuses)}" for run in refined]
+    statuses = [f"global: {search.message}", *(", ".join(run.statuses) for run in runs)]
     return EffectFitResult(
         _with_effect(baseline, name, theta_fit[0], extra_fit[0]),
         float(np.sum(per_tests[best])),
