@@ -14,8 +14,9 @@ effect, add it, refit, and show the gap shrink.
    the second differences of the displacement residuals (acceleration residuals, nearly white,
    unlike the integrated displacement), scored by the change in the Bayesian information
    criterion; if it closes at least 70 % of the gap; with a verification test, only if it
-   predicts that test better; and only if the baseline is above twice the noise floor that the
-   records before impact imply. The largest significant improvement wins; otherwise ``none``.
+   predicts that test no worse than 1.5 times the baseline; and only if the baseline is above
+   twice the noise floor that the records before impact imply. The largest significant
+   improvement wins; otherwise ``none``.
 """
 
 from __future__ import annotations
@@ -40,6 +41,12 @@ MIN_SHRINK = 0.7
 # Below this multiple of the noise floor the baseline leaves nothing for an effect to explain.
 FLOOR_MARGIN = 2.0
 MIN_PRE_IMPACT_SAMPLES = 20
+# A candidate must predict the verification tests no worse than this factor times the
+# baseline. The trap it guards against costs tens of times the baseline (measured: E 0.11
+# against 0.004 for a non-predictive unloading refit); on the other hand a refit that found the
+# hidden unloading factor (4.21 for a true 4.24, Etot 0.0042 -> 2.6e-5) predicted the
+# verification crash with E 0.0016 against the baseline's 0.0012, both near the scheme's error.
+VERIFICATION_TOLERANCE = 1.5
 
 
 @dataclass
@@ -285,7 +292,9 @@ def discover(
         )
 
     def significant(c: Candidate) -> bool:
-        predicts = not verify_base or sum(c.verification) < sum(verify_base)
+        predicts = not verify_base or sum(c.verification) <= VERIFICATION_TOLERANCE * sum(
+            verify_base
+        )
         shrink = 1.0 - c.objective / base_total if base_total > 0 else 0.0
         return c.score < SIGNIFICANCE and shrink >= MIN_SHRINK and predicts and not at_floor
 
