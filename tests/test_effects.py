@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from lpm.effect_fit import spread_starts
 from lpm.effects import EFFECTS, effect_simulator
 from lpm.model import model_inputs, simulate
 from lpm.objective import Measurement
@@ -116,3 +117,19 @@ def test_compiled_effect_residuals_and_jacobian(name):
         ) / (2 * step)
         scale = max(np.max(np.abs(jac[:, k])), 1e-12)
         assert np.max(np.abs(difference - jac[:, k])) < 1e-4 * scale, k
+
+
+def test_effect_starts_are_a_latin_hypercube_in_log_where_bounds_span_decades():
+    lower, upper = np.array([0.0, 1e4, 0.03]), np.array([5e4, 5e6, 0.45])
+    points = spread_starts(np.random.default_rng(3), 8, lower, upper)
+    assert points.shape == (8, 3)
+    assert np.all(points >= lower) and np.all(points <= upper)
+    unit = np.column_stack(
+        [
+            points[:, 0] / 5e4,  # from 0: linear
+            np.log(points[:, 1] / 1e4) / np.log(500),  # two decades and more: logarithmic
+            (points[:, 2] - 0.03) / 0.42,  # a factor 15: linear
+        ]
+    )
+    for column in unit.T:  # one point in each eighth of every axis
+        assert sorted(np.floor(column * 8).astype(int)) == list(range(8))
