@@ -7,7 +7,14 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from lpm.discover import DiscoveryResult, verification_errors
+from lpm.discover import (
+    FLOOR_MARGIN,
+    MIN_SHRINK,
+    SIGNIFICANCE,
+    VERIFICATION_TOLERANCE,
+    DiscoveryResult,
+    verification_errors,
+)
 from lpm.fileio import atomic_write_json, atomic_write_text
 from lpm.identify import simulate_like
 from lpm.plots import plot_comparison, save_figure
@@ -139,9 +146,11 @@ def report_markdown(document: dict) -> str:
     lines += [
         "",
         "A candidate counts when its BIC change on the second differences of the "
-        "displacement residuals (nearly white, unlike the integrated displacement) is below "
-        "-10, it closes at least 70 % of the gap, and it predicts the verification test "
-        "better (when there is one).",
+        f"displacement residuals (nearly white, unlike the integrated displacement) is below "
+        f"{SIGNIFICANCE:g}, it closes at least {MIN_SHRINK * 100:.0f} % of the gap, it predicts the "
+        f"verification tests no worse than {VERIFICATION_TOLERANCE:g} times the baseline "
+        f"(when there are any), and the baseline is above {FLOOR_MARGIN:g} times the noise "
+        "floor.",
         "",
         "## Notes",
         "",
