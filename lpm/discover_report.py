@@ -146,9 +146,9 @@ def report_markdown(document: dict) -> str:
     lines += [
         "",
         "A candidate counts when its BIC change on the second differences of the "
-        f"displacement residuals (nearly white, unlike the integrated displacement) is below "
-        f"{SIGNIFICANCE:g}, it closes at least {MIN_SHRINK * 100:.0f} % of the gap, it predicts the "
-        f"verification tests no worse than {VERIFICATION_TOLERANCE:g} times the baseline "
+        "displacement residuals (nearly white, unlike the integrated displacement) is below "
+        f"{SIGNIFICANCE:g}, it closes at least {MIN_SHRINK * 100:.0f} % of the gap, it predicts "
+        f"the verification tests no worse than {VERIFICATION_TOLERANCE:g} times the baseline "
         f"(when there are any), and the baseline is above {FLOOR_MARGIN:g} times the noise "
         "floor.",
         "",
