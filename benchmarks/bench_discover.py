@@ -1,12 +1,17 @@
 """How often ``lpm discover`` names the hidden effect on random virtual vehicles.
 
-    python benchmarks/bench_discover.py [--seeds 1 2 3]
+    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide]
 
-For each seed, a random in-family vehicle (the paper's values times U(0.8, 1.2), kept inside
-the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5, 32.4 and 48.3 km/h
-(identification) and 29.9 km/h (verification), with unloading hidden, with a second mass
-hidden, and clean. Prints the effect found, the gap and the verification E before and after as
-a Markdown table, then the share of correct answers. About 40 s a case.
+``paper`` (default): for each seed, a random in-family vehicle (the paper's values times
+U(0.8, 1.2), kept inside the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5,
+32.4 and 48.3 km/h (identification) and 29.9 km/h (verification), with unloading hidden
+(factor U(3, 10)), with a second mass hidden (fraction U(0.1, 0.25), mount U(1e5, 5e5) N/m, gap
+U(0.1, 0.2) m) and clean. ``wide``: cases unlike those the workflow was developed on: the
+paper's values times U(0.7, 1.3), crashes at 20, 35 and 56 km/h with verification at 40 km/h,
+sampled at 10 kHz with 0.25 g noise; unloading factor U(2, 15); engine fraction U(0.08, 0.3),
+mount log-U(5e4, 1e6) N/m, mount damping U(500, 5000) N s/m, gap U(0.05, 0.3) m, contact
+log-U(1e6, 1e7) N/m. Prints the effect found, the gap and the verification E before and after
+as a Markdown table, then the share of correct answers. About a minute a case.
 """
 
 from __future__ import annotations
@@ -19,44 +24,65 @@ import numpy as np
 
 from lpm.discover import discover, verification_errors
 from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
-from lpm.synth import SecondMass, Unloading, VirtualTestSpec, write_virtual_test
+from lpm.synth import SecondMass, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
 from lpm.vehicle import VehicleModel
 
-SPEEDS = (15.5, 32.4, 48.3)
-VERIFY = 29.9
+FAMILIES = {
+    "paper": {"speeds": (15.5, 32.4, 48.3), "verify": 29.9, "spread": 0.2},
+    "wide": {"speeds": (20.0, 35.0, 56.0), "verify": 40.0, "spread": 0.3},
+}
 
 
-def random_case(seed: int, hidden: str) -> tuple[VehicleModel, dict]:
-    """A random vehicle and the hidden effect's settings for one seed."""
+def _log_uniform(rng: np.random.Generator, low: float, high: float) -> float:
+    return float(np.exp(rng.uniform(np.log(low), np.log(high))))
+
+
+def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleModel, dict]:
+    """A random vehicle and the virtual tests' settings (hidden effect, recording) for a seed."""
     rng = np.random.default_rng(seed)
-    theta = PAPER_VALUES * rng.uniform(0.8, 1.2, PAPER_VALUES.size)
+    spread = FAMILIES[family]["spread"]
+    theta = PAPER_VALUES * rng.uniform(1 - spread, 1 + spread, PAPER_VALUES.size)
     theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)  # in family: inside Table 1
     theta[0:4] = np.sort(theta[0:4])
+    if family == "paper":
+        unloading = Unloading(float(rng.uniform(3, 10)))
+        engine = SecondMass(
+            mass_fraction=float(rng.uniform(0.1, 0.25)),
+            mount_stiffness_npm=float(rng.uniform(1e5, 5e5)),
+            gap_m=float(rng.uniform(0.1, 0.2)),
+        )
+        recording = {}
+    else:
+        unloading = Unloading(float(rng.uniform(2, 15)))
+        engine = SecondMass(
+            mass_fraction=float(rng.uniform(0.08, 0.3)),
+            mount_stiffness_npm=_log_uniform(rng, 5e4, 1e6),
+            mount_damping_nspm=float(rng.uniform(500, 5000)),
+            gap_m=float(rng.uniform(0.05, 0.3)),
+            contact_stiffness_npm=_log_uniform(rng, 1e6, 1e7),
+        )
+        recording = {"sample_rate_hz": 10000.0, "noise": SensorNoise(noise_g=0.25)}
     effects = {
-        "unloading_hysteresis": {"unloading": Unloading(float(rng.uniform(3, 10)))},
-        "second_mass": {
-            "second_mass": SecondMass(
-                mass_fraction=float(rng.uniform(0.1, 0.25)),
-                mount_stiffness_npm=float(rng.uniform(1e5, 5e5)),
-                gap_m=float(rng.uniform(0.1, 0.2)),
-            )
-        },
+        "unloading_hysteresis": {"unloading": unloading},
+        "second_mass": {"second_mass": engine},
         "none": {},
     }
-    return VehicleModel(theta), effects[hidden]
+    return VehicleModel(theta), {**effects[hidden], **recording}
 
 
 def main() -> None:
     """Run every case and print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--family", choices=list(FAMILIES), default="paper")
     args = parser.parse_args()
+    speeds, verify = FAMILIES[args.family]["speeds"], FAMILIES[args.family]["verify"]
     print("| hidden | seed | found | gap before | gap after | verification before | after |")
     print("|---|---|---|---|---|---|---|")
     correct = 0
     cases = [(h, s) for h in ("unloading_hysteresis", "second_mass", "none") for s in args.seeds]
     for hidden, seed in cases:
-        truth, settings = random_case(seed, hidden)
+        truth, settings = random_case(seed, hidden, args.family)
         with tempfile.TemporaryDirectory() as root:
             paths = {
                 v: str(
@@ -66,9 +92,9 @@ def main() -> None:
                         seed=seed + int(v * 10),
                     )
                 )
-                for v in (*SPEEDS, VERIFY)
+                for v in (*speeds, verify)
             }
-            result = discover([paths[v] for v in SPEEDS], [paths[VERIFY]], seed=seed)
+            result = discover([paths[v] for v in speeds], [paths[verify]], seed=seed)
         before = float(np.sum(result.baseline.per_test_errors()))
         after = result.chosen.objective if result.chosen else before
         v_before = verification_errors(result.baseline, result.baseline.model)[0]
