@@ -7,11 +7,13 @@ U(0.8, 1.2), kept inside the Table 1 bounds, spring kept non-decreasing) is cras
 32.4 and 48.3 km/h (identification) and 29.9 km/h (verification), with unloading hidden
 (factor U(3, 10)), with a second mass hidden (fraction U(0.1, 0.25), mount U(1e5, 5e5) N/m, gap
 U(0.1, 0.2) m) and clean. ``wide``: cases unlike those the workflow was developed on: the
-paper's values times U(0.7, 1.3), crashes at 20, 35 and 56 km/h with verification at 40 km/h,
+paper's values times U(0.7, 1.3) (the scaling's knots at the new speeds, Cest the paper's),
+crashes at 20, 35 and 56 km/h with verification at 40 km/h,
 sampled at 10 kHz with 0.25 g noise; unloading factor U(2, 15); engine fraction U(0.08, 0.3),
 mount log-U(5e4, 1e6) N/m, mount damping U(500, 5000) N s/m, gap U(0.05, 0.3) m, contact
 log-U(1e6, 1e7) N/m. Prints the effect found, the gap and the verification E before and after
-as a Markdown table, then the share of correct answers. About a minute a case.
+as a Markdown table with the largest shrink any candidate reached (how near a wrong answer
+was), then the share of correct answers. About a minute a case.
 """
 
 from __future__ import annotations
@@ -67,7 +69,9 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
         "second_mass": {"second_mass": engine},
         "none": {},
     }
-    return VehicleModel(theta), {**effects[hidden], **recording}
+    # The scaling functions' knots are the identification speeds, as identification assumes.
+    truth = VehicleModel(theta, scaling_speeds_kmh=FAMILIES[family]["speeds"])
+    return truth, {**effects[hidden], **recording}
 
 
 def main() -> None:
@@ -77,8 +81,11 @@ def main() -> None:
     parser.add_argument("--family", choices=list(FAMILIES), default="paper")
     args = parser.parse_args()
     speeds, verify = FAMILIES[args.family]["speeds"], FAMILIES[args.family]["verify"]
-    print("| hidden | seed | found | gap before | gap after | verification before | after |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| hidden | seed | found | gap before | gap after | verification before | after "
+        "| largest shrink (candidate) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     correct = 0
     cases = [(h, s) for h in ("unloading_hysteresis", "second_mass", "none") for s in args.seeds]
     for hidden, seed in cases:
@@ -100,9 +107,11 @@ def main() -> None:
         v_before = verification_errors(result.baseline, result.baseline.model)[0]
         v_after = result.chosen.verification[0] if result.chosen else v_before
         correct += result.effect == hidden
+        best = min(result.candidates, key=lambda c: c.objective)
         print(
             f"| {hidden} | {seed} | {result.effect} | {before:.4g} | {after:.4g} | "
-            f"{v_before:.4g} | {v_after:.4g} |",
+            f"{v_before:.4g} | {v_after:.4g} | {1 - best.objective / before:.0%} "
+            f"({best.effect}) |",
             flush=True,
         )
     print(f"\n{correct} of {len(cases)} correct")

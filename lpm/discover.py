@@ -7,9 +7,9 @@ effect, add it, refit, and show the gap shrink.
    on the force-crush loop (-m a against x): energy returned, force after separation, secondary
    peaks, a residual oscillation.
 3. Every candidate of :data:`lpm.effects.EFFECTS` is refitted from the baseline, and so is the
-   paper's model itself (the control), with the same effort: a candidate must beat the better
-   of the identification and the control, so that a better optimisation is not taken for
-   physics.
+   paper's model itself (the control), with the same effort and from the candidates' answers as
+   well: a candidate must beat the better of the identification and the control, so that a
+   better optimisation is not taken for physics.
 4. A candidate counts only if it is significant on residuals that are honest about correlation:
    the second differences of the displacement residuals (acceleration residuals, nearly white,
    unlike the integrated displacement), scored by the change in the Bayesian information
@@ -25,12 +25,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
 from lpm.effect_fit import EffectFitResult, fit_effect
 from lpm.effects import CONTROL, EFFECTS
 from lpm.identify import IdentificationResult, identify, simulate_like, verification_error
 from lpm.pulse import Pulse
+from lpm.residuals import Residuals
 
 SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
 SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barrier
@@ -41,6 +43,7 @@ MIN_SHRINK = 0.7
 # Below this multiple of the noise floor the baseline leaves nothing for an effect to explain.
 FLOOR_MARGIN = 2.0
 MIN_PRE_IMPACT_SAMPLES = 20
+FLOOR_SMOOTHING_M = 3e-4  # the Jacobian of the floor: the last width of the Ipopt stage
 # A candidate must predict the verification tests no worse than this factor times the
 # baseline. The trap it guards against costs tens of times the baseline (measured: E 0.11
 # against 0.004 for a non-predictive unloading refit); on the other hand a refit that found the
@@ -201,24 +204,45 @@ def signatures(result: IdentificationResult) -> dict:
     return found
 
 
+def integrated_noise_covariance(time_s: np.ndarray, density: float) -> np.ndarray:
+    """Covariance of white acceleration noise integrated twice from t = 0 [m^2].
+
+    ``density`` is the noise variance times its sample interval [m^2/s^3]; then
+    cov(x(t), x(u)) = density (t u m - (t + u) m^2 / 2 + m^3 / 3) with m = min(t, u), whose
+    diagonal is density t^3 / 3.
+    """
+    t, u = np.meshgrid(time_s, time_s, indexing="ij")
+    m = np.minimum(t, u)
+    return density * (t * u * m - (t + u) * m**2 / 2 + m**3 / 3)
+
+
 def noise_floor(result: IdentificationResult) -> float | None:
-    """Etot that sensor noise alone would leave, from the records before impact.
+    """Etot that sensor noise alone would leave after the fit, from the records before impact.
 
     The raw acceleration before t = 0 is noise; integrated twice from the impact (the filter
     keeps its low frequencies, which drive the drift), white noise of variance s^2 sampled every
-    h gives a displacement variance s^2 h t^3 / 3 at time t. Its mean over each test's samples,
-    times 1000, is that test's floor. None when a test has no record before impact.
+    h has the covariance of :func:`integrated_noise_covariance`. A fit absorbs the part of it
+    that the model's parameters can follow: nearly all of it, since a twice-integrated random
+    walk is mostly one smooth bend. The floor is the expected squared noise left outside the
+    span of the baseline's residual Jacobian (weighted as Eq. 9), trace((I - P) S). None when a
+    test has no record before impact.
     """
-    total = 0.0
+    model = result.model
+    blocks = []
     for data in result.identification:
         test = data.done.test
         before = test.acceleration_mps2[test.time_s < 0]
         if before.size < MIN_PRE_IMPACT_SAMPLES:
             return None
-        variance = float(np.var(before))
         t = data.done.pulse.time_s
-        total += 1000 * variance * test.sample_interval_s * float(np.mean(t**3)) / 3
-    return total
+        density = float(np.var(before)) * test.sample_interval_s
+        blocks.append(integrated_noise_covariance(t, density) * 1000 / t.size)
+    covariance = block_diag(*blocks)
+    residuals = Residuals(model, result.problem.measurements, "smooth")
+    _, jac = residuals(model.theta, FLOOR_SMOOTHING_M)
+    u, singular, _ = np.linalg.svd(jac[:, result.problem.free], full_matrices=False)
+    basis = u[:, singular > singular[0] * 1e-10]
+    return float(np.trace(covariance) - np.trace(basis.T @ covariance @ basis))
 
 
 def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> float:
@@ -252,10 +276,20 @@ def discover(
     if unknown:
         raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(EFFECTS)}")
     baseline = identify(identification_paths, verification_paths, seed=seed, epochs=epochs)
-    # The control: the paper's model refitted with the candidates' effort. If it beats the
-    # identification's answer, it is the baseline the candidates must beat.
+    fits = {
+        name: fit_effect(baseline.problem, baseline.model, name, seed=seed, epochs=effect_epochs)
+        for name in names
+    }
+    # The control: the paper's model refitted with the candidates' effort, from their answers
+    # too (an extension can lead the optimiser out of a poor basin of the paper's model). If it
+    # beats the identification's answer, it is the baseline the candidates must beat.
     control = fit_effect(
-        baseline.problem, baseline.model, CONTROL.name, seed=seed, epochs=effect_epochs
+        baseline.problem,
+        baseline.model,
+        CONTROL.name,
+        seed=seed,
+        epochs=effect_epochs,
+        theta_starts=[fit.model.theta for fit in fits.values()],
     )
     notes = []
     if control.objective < float(np.sum(baseline.per_test_errors())):
@@ -269,8 +303,7 @@ def discover(
     bic_base = decorrelated_bic(baseline, baseline.model, n_base)
     verify_base = verification_errors(baseline, baseline.model)
     candidates = []
-    for name in names:
-        fit = fit_effect(baseline.problem, baseline.model, name, seed=seed, epochs=effect_epochs)
+    for name, fit in fits.items():
         score = decorrelated_bic(baseline, fit.model, n_base + len(EFFECTS[name].parameters))
         candidates.append(
             Candidate(

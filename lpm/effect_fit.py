@@ -5,6 +5,7 @@ compiled, Gauss-Newton Hessian), judged on the exact model."""
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
@@ -103,6 +104,7 @@ def fit_effect(
     epochs: int = 150,
     local_options: LocalOptions | None = None,
     use_baseline: bool = True,
+    theta_starts: Sequence[np.ndarray] = (),
 ) -> EffectFitResult:
     """Refit with effect ``name``.
 
@@ -113,7 +115,8 @@ def fit_effect(
     population, the baseline with the effect's start values, and the baseline with the
     effect's parameters spread over a Latin hypercube of their bounds (an effect's parameters
     are poorly known a priori, and a start in the wrong basin, say an engine gap past the
-    maximum crush, stays there). Every start runs the whole smoothing schedule and, again, the
+    maximum crush, stays there), and any ``theta_starts`` (full parameter vectors, with the
+    effect's start values). Every start runs the whole smoothing schedule and, again, the
     schedule without its widest width: measured on two virtual tests with a hidden engine, each
     reached the true basin (Etot 1e-4 against a baseline of 0.1-0.16) only with one of them.
     The answer is judged on the exact model. Compiled residuals and exact Jacobians
@@ -161,6 +164,7 @@ def fit_effect(
     if effect.parameters:
         spread = spread_starts(rng, DESIGN_STARTS, lower_e, upper_e)
         starts += [(baseline.theta[None, :], e[None, :]) for e in (start[n_free:], *spread)]
+    starts += [(np.asarray(t)[None, :], start[None, n_free:]) for t in theta_starts]
 
     def judge(theta: np.ndarray, extra: np.ndarray) -> float:
         return float(np.sum(batch_errors(problem, baseline, name, theta[None], extra[None])))
