@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lpm.cli import main
-from lpm.discover import discover
+from lpm.discover import discover, integrated_noise_covariance
 from lpm.model import simulate
 from lpm.synth import SecondMass, VirtualTestSpec, write_virtual_test
 from lpm.vehicle import load_model, paper_model
@@ -71,3 +71,17 @@ def test_clean_data_gives_none(tmp_path):
     result = _run(_series(tmp_path, paper_model(), 7))
     assert result.effect == "none"
     assert result.model is result.baseline.model
+
+
+def test_twice_integrated_noise_covariance_matches_monte_carlo():
+    h, sigma, n = 1e-3, 2.0, 200
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0.0, sigma, (4000, n))
+    velocity = np.cumsum(noise, axis=1) * h
+    displacement = np.cumsum(velocity, axis=1) * h  # x(t_k), t_k = (k + 1) h
+    time_s = (np.arange(n) + 1) * h
+    expected = integrated_noise_covariance(time_s, sigma**2 * h)
+    picks = slice(39, n, 40)  # from 40 steps on, where the sums approximate the integrals
+    sampled = np.cov(displacement[:, picks].T)
+    assert np.allclose(sampled, expected[picks, picks], rtol=0.1, atol=0)
+    assert np.allclose(np.diag(expected), sigma**2 * h * time_s**3 / 3)
