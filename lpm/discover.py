@@ -14,7 +14,7 @@ effect, add it, refit, and show the gap shrink.
    the second differences of the displacement residuals (acceleration residuals, nearly white,
    unlike the integrated displacement), scored by the change in the Bayesian information
    criterion; if it closes at least 70 % of the gap; with a verification test, only if it
-   predicts that test no worse than 1.5 times the baseline; and only if the baseline is above
+   predicts that test no worse than twice the baseline; and only if the baseline is above
    twice the noise floor that the records before impact imply. The largest significant
    improvement wins; otherwise ``none``.
 """
@@ -45,11 +45,11 @@ FLOOR_MARGIN = 2.0
 MIN_PRE_IMPACT_SAMPLES = 20
 FLOOR_SMOOTHING_M = 3e-4  # the Jacobian of the floor: the last width of the Ipopt stage
 # A candidate must predict the verification tests no worse than this factor times the
-# baseline. The trap it guards against costs tens of times the baseline (measured: E 0.11
-# against 0.004 for a non-predictive unloading refit); on the other hand a refit that found the
-# hidden unloading factor (4.21 for a true 4.24, Etot 0.0042 -> 2.6e-5) predicted the
-# verification crash with E 0.0016 against the baseline's 0.0012, both near the scheme's error.
-VERIFICATION_TOLERANCE = 1.5
+# baseline: the trap it guards against (GUIDE section 7) misses by centimetres, tens of times
+# the baseline's E (measured: 0.11 against 0.004 for a non-predictive unloading refit), while
+# refits that found a hidden unloading predicted a verification crash with E 0.0016 against
+# the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way.
+VERIFICATION_TOLERANCE = 2.0
 
 
 @dataclass

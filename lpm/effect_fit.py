@@ -21,6 +21,7 @@ from lpm.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
 DESIGN_STARTS = 8  # Ipopt starts from the baseline with the effect's parameters spread
+EQUAL_FIT_SHARE = 0.02  # fits this close to the best one's improvement are equally good
 
 
 @dataclass
@@ -119,7 +120,13 @@ def fit_effect(
     effect's start values). Every start runs the whole smoothing schedule and, again, the
     schedule without its widest width: measured on two virtual tests with a hidden engine, each
     reached the true basin (Etot 1e-4 against a baseline of 0.1-0.16) only with one of them.
-    The answer is judged on the exact model. Compiled residuals and exact Jacobians
+    Every answer is judged on the exact model; among those that are equally good (within
+    :data:`EQUAL_FIT_SHARE` of the best one's improvement on the baseline) the one that changes
+    the baseline's parameters least (unit-scaled by their bounds) is taken. Equally good fits
+    can predict other crashes very differently (GUIDE section 7); measured on two virtual
+    series with hidden unloading, the lowest Etot predicted the verification crash with E
+    0.113 and 0.046, the least change with 0.014 and 0.019 (baselines: 0.027 and 0.016).
+    Compiled residuals and exact Jacobians
     (:class:`lpm.residuals.Residuals`) make the starts affordable.
 
     The schedule matters: measured on a virtual test with hidden unloading, Ipopt at widths
@@ -186,7 +193,14 @@ def fit_effect(
     pool += [(run.theta[free], run.extra) for run in runs if run.usable]
     pool = [values for values in pool if np.all(physics(np.concatenate(values)) <= 1e-4)] or pool
     per_tests = [batch_errors(problem, baseline, name, *split(np.concatenate(v)))[0] for v in pool]
-    best = int(np.argmin([np.sum(e) for e in per_tests]))
+    totals = np.array([np.sum(e) for e in per_tests])
+    # Equally good fits (within EQUAL_FIT_SHARE of the best one's improvement on the baseline):
+    # the one that changes the baseline least.
+    reference = float(np.sum(effect_errors(baseline, problem)))
+    tolerance = EQUAL_FIT_SHARE * max(reference - float(totals.min()), 0.0)
+    span = problem.upper[free] - problem.lower[free]
+    change = [np.linalg.norm((theta - baseline.theta[free]) / span) for theta, _ in pool]
+    best = min(np.nonzero(totals <= totals.min() + tolerance)[0], key=lambda i: change[i])
     theta_fit, extra_fit = split(np.concatenate(pool[best]))
     statuses = [f"global: {search.message}", *(", ".join(run.statuses) for run in runs)]
     return EffectFitResult(
