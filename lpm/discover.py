@@ -15,7 +15,8 @@ effect, add it, refit, and show the gap shrink.
    unlike the integrated displacement), scored by the change in the Bayesian information
    criterion; if it closes at least 70 % of the gap; with a verification test, only if it
    predicts that test no worse than twice the baseline; and only if the baseline is above
-   twice the noise floor that the records before impact imply. The largest significant
+   twice the floor of the fit (:func:`fit_floor`: what sensor noise and the paper's scheme
+   would leave, had the model the right physics). The largest significant
    improvement wins; otherwise ``none``.
 """
 
@@ -31,6 +32,7 @@ from scipy.signal import find_peaks
 from lpm.effect_fit import EffectFitResult, fit_effect
 from lpm.effects import CONTROL, EFFECTS
 from lpm.identify import IdentificationResult, identify, simulate_like, verification_error
+from lpm.model import simulate
 from lpm.pulse import Pulse
 from lpm.residuals import Residuals
 
@@ -40,16 +42,32 @@ SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barr
 # fitting noise and scheme error (measured: 54 % on clean virtual tests for second_mass, 99 %
 # on hidden unloading and hidden second mass).
 MIN_SHRINK = 0.7
-# Below this multiple of the noise floor the baseline leaves nothing for an effect to explain.
+# Below this multiple of the fit's floor the baseline leaves nothing for an effect to explain.
 FLOOR_MARGIN = 2.0
 MIN_PRE_IMPACT_SAMPLES = 20
 FLOOR_SMOOTHING_M = 3e-4  # the Jacobian of the floor: the last width of the Ipopt stage
+SCHEME_SUBSTEPS = 10  # the continuous crash of the floor: RK4 at a tenth of the model step
 # A candidate must predict the verification tests no worse than this factor times the
 # baseline: the trap it guards against (GUIDE section 7) misses by centimetres, tens of times
 # the baseline's E (measured: 0.11 against 0.004 for a non-predictive unloading refit), while
 # refits that found a hidden unloading predicted a verification crash with E 0.0016 against
 # the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way.
 VERIFICATION_TOLERANCE = 2.0
+
+
+@dataclass
+class Floor:
+    """What a fit of the right physics would still leave, as Etot: the sensor noise and the
+    paper's scheme (forward Euler at the model step) outside the span of the baseline's
+    residual Jacobian, which a fit absorbs. ``noise`` is None without records before impact."""
+
+    noise: float | None
+    scheme: float
+
+    @property
+    def total(self) -> float:
+        """Noise and scheme together."""
+        return self.scheme + (self.noise or 0.0)
 
 
 @dataclass
@@ -74,6 +92,7 @@ class DiscoveryResult:
     where: dict
     signatures: dict
     notes: list[str]
+    floor: Floor
 
     @property
     def effect(self) -> str:
@@ -216,33 +235,51 @@ def integrated_noise_covariance(time_s: np.ndarray, density: float) -> np.ndarra
     return density * (t * u * m - (t + u) * m**2 / 2 + m**3 / 3)
 
 
-def noise_floor(result: IdentificationResult) -> float | None:
-    """Etot that sensor noise alone would leave after the fit, from the records before impact.
+def _outside(basis: np.ndarray, covariance: np.ndarray) -> float:
+    """trace((I - P) S (I - P)) for the projection P onto an orthonormal ``basis``."""
+    return float(np.trace(covariance) - np.trace(basis.T @ covariance @ basis))
 
-    The raw acceleration before t = 0 is noise; integrated twice from the impact (the filter
-    keeps its low frequencies, which drive the drift), white noise of variance s^2 sampled every
-    h has the covariance of :func:`integrated_noise_covariance`. A fit absorbs the part of it
-    that the model's parameters can follow: nearly all of it, since a twice-integrated random
-    walk is mostly one smooth bend. The floor is the expected squared noise left outside the
-    span of the baseline's residual Jacobian (weighted as Eq. 9), trace((I - P) S). None when a
-    test has no record before impact.
+
+def fit_floor(result: IdentificationResult) -> Floor:
+    """The floor of the baseline's fit (see :class:`Floor`).
+
+    Noise: the raw acceleration before t = 0 is noise; integrated twice from the impact (the
+    filter keeps its low frequencies, which drive the drift), white noise of variance s^2
+    sampled every h has the covariance of :func:`integrated_noise_covariance`, nearly all of
+    which a fit absorbs (a twice-integrated random walk is mostly one smooth bend). Scheme: the
+    baseline simulated with forward Euler at its step against the same parameters with RK4 at a
+    tenth of it (a continuous crash); the paper's model, fitted to a crash it describes, still
+    leaves the part of that difference its parameters cannot follow. Measured on clean virtual
+    series: 5e-5 to 9e-5, where the baselines reached 9e-5 to 4e-4 and a second mass trimmed up
+    to 90 % of a 9e-5 baseline; with hidden effects the baselines were 100 to 1000 times their
+    floor. Both parts weigh the residuals as Eq. 9.
     """
     model = result.model
+    measurements = result.problem.measurements
+    _, jac = Residuals(model, measurements, "smooth")(model.theta, FLOOR_SMOOTHING_M)
+    u, singular, _ = np.linalg.svd(jac[:, result.problem.free], full_matrices=False)
+    basis = u[:, singular > singular[0] * 1e-10]
+    fine = replace(model, dt_s=model.dt_s / SCHEME_SUBSTEPS, integrator="rk4")
+    scheme = []
+    for meas in measurements:
+        length = meas.displacement_m.size
+        duration = (length - 1) * model.dt_s
+        coarse = simulate(model, meas.impact_speed_kmh, duration_s=duration).displacement_m
+        exact = simulate(fine, meas.impact_speed_kmh, duration_s=duration).displacement_m
+        scheme.append((exact[::SCHEME_SUBSTEPS][:length] - coarse) * np.sqrt(1000 / length))
+    difference = np.concatenate(scheme)
     blocks = []
     for data in result.identification:
         test = data.done.test
         before = test.acceleration_mps2[test.time_s < 0]
         if before.size < MIN_PRE_IMPACT_SAMPLES:
-            return None
+            blocks = None
+            break
         t = data.done.pulse.time_s
         density = float(np.var(before)) * test.sample_interval_s
         blocks.append(integrated_noise_covariance(t, density) * 1000 / t.size)
-    covariance = block_diag(*blocks)
-    residuals = Residuals(model, result.problem.measurements, "smooth")
-    _, jac = residuals(model.theta, FLOOR_SMOOTHING_M)
-    u, singular, _ = np.linalg.svd(jac[:, result.problem.free], full_matrices=False)
-    basis = u[:, singular > singular[0] * 1e-10]
-    return float(np.trace(covariance) - np.trace(basis.T @ covariance @ basis))
+    noise = _outside(basis, block_diag(*blocks)) if blocks else None
+    return Floor(noise, _outside(basis, np.outer(difference, difference)))
 
 
 def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> float:
@@ -316,13 +353,17 @@ def discover(
             )
         )
     base_total = float(np.sum(baseline.per_test_errors()))
-    floor = noise_floor(baseline)
-    at_floor = floor is not None and base_total < FLOOR_MARGIN * floor
-    if floor is not None:
-        notes.append(
-            f"noise floor from the records before impact: Etot {floor:.3g}"
-            + ("; the baseline is within twice of it, nothing left to explain" if at_floor else "")
+    floor = fit_floor(baseline)
+    at_floor = base_total < FLOOR_MARGIN * floor.total
+    noise = "no record before impact" if floor.noise is None else f"{floor.noise:.2g}"
+    notes.append(
+        f"floor of the fit: Etot {floor.total:.3g} (scheme {floor.scheme:.2g}, noise {noise})"
+        + (
+            f"; the baseline is within {FLOOR_MARGIN:g} times of it, nothing left to explain"
+            if at_floor
+            else ""
         )
+    )
 
     def significant(c: Candidate) -> bool:
         predicts = not verify_base or sum(c.verification) <= VERIFICATION_TOLERANCE * sum(
@@ -340,5 +381,5 @@ def discover(
             f"BIC change {c.score:+.1f} on decorrelated residuals, {verdict}"
         )
     return DiscoveryResult(
-        baseline, candidates, chosen, locate(baseline), signatures(baseline), notes
+        baseline, candidates, chosen, locate(baseline), signatures(baseline), notes, floor
     )

@@ -42,6 +42,11 @@ def discovery_document(result: DiscoveryResult) -> dict:
         ],
         "where": result.where,
         "signatures": result.signatures,
+        "floor": {
+            "total": result.floor.total,
+            "scheme": result.floor.scheme,
+            "noise": result.floor.noise,
+        },
         "candidates": [
             {
                 "effect": c.effect,
@@ -149,8 +154,8 @@ def report_markdown(document: dict) -> str:
         "displacement residuals (nearly white, unlike the integrated displacement) is below "
         f"{SIGNIFICANCE:g}, it closes at least {MIN_SHRINK * 100:.0f} % of the gap, it predicts "
         f"the verification tests no worse than {VERIFICATION_TOLERANCE:g} times the baseline "
-        f"(when there are any), and the baseline is above {FLOOR_MARGIN:g} times the noise "
-        "floor.",
+        f"(when there are any), and the baseline is above {FLOOR_MARGIN:g} times the floor of "
+        "the fit (what sensor noise and the paper's scheme would leave with the right physics).",
         "",
         "## Notes",
         "",
