@@ -11,8 +11,8 @@ effect, add it, refit, and show the gap shrink.
    well: a candidate must beat the better of the identification and the control, so that a
    better optimisation is not taken for physics.
 4. A candidate counts only if it is significant on residuals that are honest about correlation:
-   the second differences of the displacement residuals (acceleration residuals, nearly white,
-   unlike the integrated displacement), scored by the change in the Bayesian information
+   the second differences of the displacement residuals every 5 ms (white for twice-integrated
+   noise, unlike the displacement itself), scored by the change in the Bayesian information
    criterion; if it closes at least 70 % of the gap; with a verification test, only if it
    predicts that test no worse than twice the baseline; and only if the baseline is above
    twice the floor of the fit (:func:`fit_floor`: what sensor noise and the paper's scheme
@@ -37,6 +37,7 @@ from lpm.pulse import Pulse
 from lpm.residuals import Residuals
 
 SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
+BIC_SPACING_S = 5e-3  # spacing of the second differences the BIC is computed on
 SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barrier
 # A missing effect, once added, closes most of the gap; an extension that only trims it is
 # fitting noise and scheme error (measured: 54 % on clean virtual tests for second_mass, 99 %
@@ -283,12 +284,21 @@ def fit_floor(result: IdentificationResult) -> Floor:
 
 
 def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> float:
-    """BIC on the second differences of the displacement residuals of every test."""
+    """BIC on the second differences of the displacement residuals of every test, taken every
+    :data:`BIC_SPACING_S`.
+
+    Second differences of twice-integrated white noise are white at any spacing. At the model
+    step they weigh the acceleration's high frequencies (noise, structural ringing, contact
+    spikes), where no effect lives: measured there, a hidden engine whose refit closed 97 % of
+    the gap scored -8.6, and an unloading refit 32 % worse than the baseline scored -20.7; every
+    5 ms, -23.9 and -1.5.
+    """
+    spacing = max(1, round(BIC_SPACING_S / model.dt_s))
     parts = []
     for data in result.identification:
         measured = data.done.pulse.displacement_m
         simulated = simulate_like(model, data).displacement_m
-        parts.append(np.diff(simulated - measured, 2))
+        parts.append(np.diff((simulated - measured)[::spacing], 2))
     r = np.concatenate(parts)
     return float(r.size * np.log(np.mean(r**2)) + n_parameters * np.log(r.size))
 
