@@ -154,7 +154,8 @@ def report_markdown(document: dict) -> str:
         "A candidate counts when its BIC change on the second differences of the "
         f"displacement residuals every {BIC_SPACING_S * 1e3:g} ms (white for twice-integrated "
         f"noise) is below {SIGNIFICANCE:g}, it closes at least {MIN_SHRINK * 100:.0f} % of the "
-        "gap, it predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} times the baseline "
+        f"gap, it predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} "
+        "times the baseline "
         f"(when there are any), and the baseline is above {FLOOR_MARGIN:g} times the floor of "
         "the fit (what sensor noise and the paper's scheme would leave with the right physics).",
         "",
