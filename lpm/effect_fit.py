@@ -176,17 +176,11 @@ def fit_effect(
     def judge(theta: np.ndarray, extra: np.ndarray) -> float:
         return float(np.sum(batch_errors(problem, baseline, name, theta[None], extra[None])))
 
-    options = local_options or LocalOptions()
-
-    def solver(widths: tuple[float, ...]) -> LocalSolver:
-        return LocalSolver(
-            problem, replace(options, smoothing_steps_m=widths), effect=name, judge=judge
-        )
-
-    widths = options.smoothing_steps_m
+    local = LocalSolver(problem, local_options, effect=name, judge=judge)
+    widths = local.options.smoothing_steps_m
     runs = [
-        local.solve(theta[0], extra[0])
-        for local in [solver(widths[first:]) for first in range(min(2, len(widths)))]
+        local.solve(theta[0], extra[0], widths[first:])
+        for first in range(min(2, len(widths)))
         for theta, extra in starts
     ]
     pool = [(search.x[:n_free], search.x[n_free:])]

@@ -338,13 +338,19 @@ class LocalSolver:
         values = np.concatenate([theta[self.problem.free], np.asarray(extra, dtype=float)])
         return np.clip((values - self.offset) / self.span, 0.0, 1.0)
 
-    def solve(self, start: np.ndarray, start_extra: np.ndarray = ()) -> LocalRun:
+    def solve(
+        self,
+        start: np.ndarray,
+        start_extra: np.ndarray = (),
+        smoothing_steps_m: tuple[float, ...] | None = None,
+    ) -> LocalRun:
         """Refine from a full parameter vector (and an effect's parameters) through every
-        smoothing step."""
+        smoothing step (default the options'; the width is a parameter of the NLP, so one
+        solver serves any schedule)."""
         started = time.perf_counter()
         z = self.to_unit(start, start_extra)
         statuses, iterations = [], 0
-        for eps in self.options.smoothing_steps_m:
+        for eps in smoothing_steps_m or self.options.smoothing_steps_m:
             solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
             stats = self.solver.stats()
             statuses.append(str(stats.get("return_status", "unknown")))
