@@ -15,6 +15,7 @@ from lpm.objective import Measurement
 from lpm.residuals import Residuals
 from lpm.synth import SecondMass, Unloading, VirtualTestSpec, simulate_truth
 from lpm.vehicle import VehicleModel, load_model, paper_model
+from tests.differences import central_difference
 
 ENGINE = SecondMass(
     mass_fraction=0.2,
@@ -107,14 +108,9 @@ def test_compiled_effect_residuals_and_jacobian(name):
     point = np.concatenate([model.theta, extra])
     assert jac.shape == (measured.size, point.size)
     for k in range(point.size):
-        step = 1e-6 * abs(point[k])
-        up, down = point.copy(), point.copy()
-        up[k] += step
-        down[k] -= step
-        difference = (
-            residuals.residuals(up[:18], 1e-3, up[18:])
-            - residuals.residuals(down[:18], 1e-3, down[18:])
-        ) / (2 * step)
+        difference = central_difference(
+            lambda p: residuals.residuals(p[:18], 1e-3, p[18:]), point, k, 1e-6 * abs(point[k])
+        )
         scale = max(np.max(np.abs(jac[:, k])), 1e-12)
         assert np.max(np.abs(difference - jac[:, k])) < 1e-4 * scale, k
 

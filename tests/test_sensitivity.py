@@ -24,6 +24,7 @@ from lpm.sensitivity import (
     trajectories,
 )
 from lpm.vehicle import VehicleModel, paper_model
+from tests.differences import central_difference
 
 EPS = 1e-3
 
@@ -46,23 +47,15 @@ def test_trajectory_jacobians_match_central_differences():
     model = paper_model()
     t = trajectories(model, 32.4, 150, EPS)
     point = np.append(model.theta, 32.4)
+
+    def pulse(p):
+        shifted = simulate(
+            model.with_theta(p[:18]), p[18], duration_s=149 * model.dt_s, form="smooth", eps=EPS
+        )
+        return np.stack([shifted.displacement_m, shifted.acceleration_mps2])
+
     for j in range(point.size):
-        h = 1e-6 * max(1.0, abs(point[j]))
-        shifted = []
-        for sign in (1, -1):
-            p = point.copy()
-            p[j] += sign * h
-            shifted.append(
-                simulate(
-                    model.with_theta(p[:18]),
-                    p[18],
-                    duration_s=149 * model.dt_s,
-                    form="smooth",
-                    eps=EPS,
-                )
-            )
-        fd_x = (shifted[0].displacement_m - shifted[1].displacement_m) / (2 * h)
-        fd_a = (shifted[0].acceleration_mps2 - shifted[1].acceleration_mps2) / (2 * h)
+        fd_x, fd_a = central_difference(pulse, point, j, 1e-6 * max(1.0, abs(point[j])))
         scale_x = max(np.max(np.abs(t.dx[:, j])), 1e-12)
         scale_a = max(np.max(np.abs(t.da[:, j])), 1e-12)
         assert np.max(np.abs(fd_x - t.dx[:, j])) <= 1e-5 * scale_x + 1e-14, j
@@ -73,18 +66,15 @@ def test_output_derivatives_match_central_differences():
     model = paper_model()
     values, grads = crash_outputs(trajectories(model, 29.9, 241, EPS))
     point = np.append(model.theta, 29.9)
+
+    def outputs(p):
+        found = crash_outputs(trajectories(model.with_theta(p[:18]), p[18], 241, EPS))[0]
+        return np.array([found[name] for name in OUTPUT_NAMES])
+
     for j in range(point.size):
-        h = 1e-6 * max(1.0, abs(point[j]))
-        results = []
-        for sign in (1, -1):
-            p = point.copy()
-            p[j] += sign * h
-            results.append(
-                crash_outputs(trajectories(model.with_theta(p[:18]), p[18], 241, EPS))[0]
-            )
-        for name in OUTPUT_NAMES:
-            fd = (results[0][name] - results[1][name]) / (2 * h)
-            assert fd == pytest.approx(grads[name][j], rel=1e-4, abs=1e-9 * abs(values[name]))
+        fd = central_difference(outputs, point, j, 1e-6 * max(1.0, abs(point[j])))
+        for k, name in enumerate(OUTPUT_NAMES):
+            assert fd[k] == pytest.approx(grads[name][j], rel=1e-4, abs=1e-9 * abs(values[name]))
 
 
 def _noisy(x_true: np.ndarray, dt_s: float, noise_g: float, rng) -> np.ndarray:
