@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lpm.discover import discover, verification_errors
-from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from lpm.analysis.discover import discover, verification_errors
+from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from lpm.model.vehicle import VehicleModel
 from lpm.synth import SecondMass, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
-from lpm.vehicle import VehicleModel
 
 FAMILIES = {
     "paper": {"speeds": (15.5, 32.4, 48.3), "verify": 29.9, "spread": 0.2},

@@ -12,8 +12,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from lpm.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
-from lpm.identify import identify
+from lpm.fit.identify import identify
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 
 
 def main() -> None:

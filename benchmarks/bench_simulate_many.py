@@ -13,8 +13,8 @@ import time
 import numpy as np
 from numpy_reference import simulate_many_numpy
 
-from lpm.fastsim import simulate_many
-from lpm.parameters import LOWER_BOUNDS, UPPER_BOUNDS
+from lpm.model.fastsim import simulate_many
+from lpm.model.parameters import LOWER_BOUNDS, UPPER_BOUNDS
 
 
 def best_time(function, repeats: int) -> float:

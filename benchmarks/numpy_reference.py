@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lpm.parameters import PAPER_CEST, PAPER_SCALING_SPEEDS_KMH, Cest
+from lpm.model.parameters import PAPER_CEST, PAPER_SCALING_SPEEDS_KMH, Cest
 
 
 def simulate_many_numpy(

@@ -1,9 +1,9 @@
 """lpm: lumped-parameter crash models identified from NHTSA crash-test exports."""
 
-from lpm.model import simulate
-from lpm.parameters import PARAMETER_NAMES, Cest
-from lpm.pulse import CrashSummary, Pulse
-from lpm.vehicle import VehicleModel, load_model, paper_model
+from lpm.model.equations import simulate
+from lpm.model.parameters import PARAMETER_NAMES, Cest
+from lpm.model.vehicle import VehicleModel, load_model, paper_model
+from lpm.signal.pulse import CrashSummary, Pulse
 
 __version__ = "0.1.0"
 

@@ -8,15 +8,15 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from lpm.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
-from lpm.effects import EFFECTS
 from lpm.errors import LpmInputError
-from lpm.model import simulate
-from lpm.plots import plot_pulse
-from lpm.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
-from lpm.pulse import CrashSummary
-from lpm.reader import read_test, test_name
-from lpm.vehicle import load_model
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
+from lpm.io.reader import read_test, test_name
+from lpm.model.effects import EFFECTS
+from lpm.model.equations import simulate
+from lpm.model.vehicle import load_model
+from lpm.reports.plots import plot_pulse
+from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
+from lpm.signal.pulse import CrashSummary
 
 
 def _positive(text: str) -> float:
@@ -110,8 +110,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def run_identify(args: argparse.Namespace) -> int:
     """``lpm identify``: the two-stage identification; result.json, model.json, report, figures."""
-    from lpm.identify import identify
-    from lpm.report import summary_lines, write_outputs
+    from lpm.fit.identify import identify
+    from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
     result = identify(
@@ -132,8 +132,8 @@ def run_identify(args: argparse.Namespace) -> int:
 
 def run_sensitivity(args: argparse.Namespace) -> int:
     """``lpm sensitivity``: derivatives, standard errors, identifiability, prediction bands."""
-    from lpm.sensitivity import analyse
-    from lpm.sensitivity_report import write_outputs
+    from lpm.analysis.sensitivity import analyse
+    from lpm.reports.sensitivity import write_outputs
 
     model = load_model(args.model)
     paths = args.tests if args.tests is not None else model.source_tests
@@ -158,8 +158,8 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
 def run_discover(args: argparse.Namespace) -> int:
     """``lpm discover``: find the gap, name the missing effect, add it, show the gap shrink."""
-    from lpm.discover import discover
-    from lpm.discover_report import write_outputs
+    from lpm.analysis.discover import discover
+    from lpm.reports.discover import write_outputs
 
     tests, verify = _series(args)
     result = discover(tests, verify, seed=args.seed, effects=args.effects)

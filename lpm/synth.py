@@ -13,7 +13,7 @@ effects the single-mass model lacks can be switched on:
 
 The truth (model, effects, noise, seed) is written beside the export as ``truth.json``.
 
-This integrator is written independently of :mod:`lpm.model` (plain Python with
+This integrator is written independently of :mod:`lpm.model.equations` (plain Python with
 ``numpy.interp`` for the curves), so virtual tests also check the model code.
 """
 
@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lpm.fileio import atomic_write_json, atomic_write_text
-from lpm.pulse import STANDARD_GRAVITY
-from lpm.vehicle import VehicleModel, paper_model
+from lpm.io.atomic import atomic_write_json, atomic_write_text
+from lpm.model.vehicle import VehicleModel, paper_model
+from lpm.units import STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from lpm.model.vehicle import paper_model
 from lpm.synth import SensorNoise, VirtualTestSpec, write_virtual_test
-from lpm.vehicle import paper_model
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 

@@ -58,7 +58,7 @@ def test_simulate_paper_and_an_edited_model(capsys, tmp_path):
     ]
     assert frame["displacement [m]"].max() == pytest.approx(0.377, abs=1e-3)
     assert out.with_suffix(".png").exists()
-    from lpm.vehicle import paper_model
+    from lpm.model.vehicle import paper_model
 
     data = paper_model().to_dict()
     data["parameters"]["k4_s"] *= 2

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from lpm.analysis.discover import discover, integrated_noise_covariance
 from lpm.cli import main
-from lpm.discover import discover, integrated_noise_covariance
-from lpm.model import simulate
+from lpm.model.equations import simulate
+from lpm.model.vehicle import load_model, paper_model
 from lpm.synth import SecondMass, VirtualTestSpec, write_virtual_test
-from lpm.vehicle import load_model, paper_model
 
 SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9

@@ -8,13 +8,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lpm.effect_fit import spread_starts
-from lpm.effects import EFFECTS, effect_simulator
-from lpm.model import model_inputs, simulate
-from lpm.objective import Measurement
-from lpm.residuals import Residuals
+from lpm.fit.effect_fit import spread_starts
+from lpm.fit.objective import Measurement
+from lpm.fit.residuals import Residuals
+from lpm.model.effects import EFFECTS, effect_simulator
+from lpm.model.equations import model_inputs, simulate
+from lpm.model.vehicle import VehicleModel, load_model, paper_model
 from lpm.synth import SecondMass, Unloading, VirtualTestSpec, simulate_truth
-from lpm.vehicle import VehicleModel, load_model, paper_model
 from tests.differences import central_difference
 
 ENGINE = SecondMass(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpm.fastsim import simulate_many
-from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from lpm.model.fastsim import simulate_many
+from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from tests.test_model import _reference_euler
 
 

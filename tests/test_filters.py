@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpm.filters import cfc_coefficients, cfc_filter
+from lpm.signal.filters import cfc_coefficients, cfc_filter
 
 
 def test_coefficients_match_the_j211_check_values():

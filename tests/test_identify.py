@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from lpm import local_stage
 from lpm.cli import main
-from lpm.identify import identify, verification_error
-from lpm.model import displacement_error, simulate
-from lpm.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.fit import local_stage
+from lpm.fit.identify import identify, verification_error
+from lpm.model.equations import displacement_error, simulate
+from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.vehicle import VehicleModel, load_model
 from lpm.synth import VirtualTestSpec, write_virtual_test
-from lpm.vehicle import VehicleModel, load_model
 
 SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9

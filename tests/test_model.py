@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpm.model import displacement_error, simulate
-from lpm.objective import CrashObjective, Measurement
-from lpm.parameters import PAPER_VALUES
-from lpm.vehicle import VehicleModel, paper_model
+from lpm.fit.objective import CrashObjective, Measurement
+from lpm.model.equations import displacement_error, simulate
+from lpm.model.parameters import PAPER_VALUES
+from lpm.model.vehicle import VehicleModel, paper_model
 
 # GUIDE section 1: independent implementation, exact model, forward Euler at 1.25 ms.
 PAPER_FIGURES = [(15.5, 0.178, 7.6), (29.9, 0.234, 23.7), (32.4, 0.242, 27.1), (48.3, 0.377, 37.4)]

@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 
 from lpm.errors import LpmInputError
-from lpm.preprocess import PreprocessOptions, preprocess
-from lpm.reader import read_test
+from lpm.io.reader import read_test
+from lpm.model.vehicle import paper_model
+from lpm.signal.preprocess import PreprocessOptions, preprocess
 from lpm.synth import VirtualTestSpec, simulate_truth
-from lpm.vehicle import paper_model
 
 
 def test_v10146_barrier_test(nhtsa_dir):

@@ -8,14 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from lpm.cli import main
-from lpm.filters import cfc_filter
-from lpm.model import simulate
-from lpm.objective import Measurement
-from lpm.parameters import PAPER_VALUES, PARAMETER_NAMES, Cest
-from lpm.preprocess import integrate_euler
-from lpm.residuals import Residuals
-from lpm.sensitivity import (
+from lpm.analysis.sensitivity import (
     OUTPUT_NAMES,
     analyse,
     crash_outputs,
@@ -23,7 +16,14 @@ from lpm.sensitivity import (
     free_parameters,
     trajectories,
 )
-from lpm.vehicle import VehicleModel, paper_model
+from lpm.cli import main
+from lpm.fit.objective import Measurement
+from lpm.fit.residuals import Residuals
+from lpm.model.equations import simulate
+from lpm.model.parameters import PAPER_VALUES, PARAMETER_NAMES, Cest
+from lpm.model.vehicle import VehicleModel, paper_model
+from lpm.signal.filters import cfc_filter
+from lpm.signal.preprocess import integrate_euler
 from tests.differences import central_difference
 
 EPS = 1e-3

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lpm.model.vehicle import paper_model
 from lpm.synth import SecondMass, SensorNoise, Unloading, VirtualTestSpec, record, simulate_truth
-from lpm.vehicle import paper_model
 
 
 def test_clean_truth_matches_the_model_equation():

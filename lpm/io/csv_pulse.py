@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lpm.crashtest import CrashTest
 from lpm.errors import LpmInputError
-from lpm.pulse import STANDARD_GRAVITY
+from lpm.io.crashtest import CrashTest
+from lpm.units import STANDARD_GRAVITY
 
 ACCELERATION_COLUMNS = {"acceleration [g]": STANDARD_GRAVITY, "acceleration [m/s^2]": 1.0}
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from lpm.discover import (
+from lpm.analysis.discover import (
     BIC_SPACING_S,
     FLOOR_MARGIN,
     MIN_SHRINK,
@@ -16,9 +16,9 @@ from lpm.discover import (
     DiscoveryResult,
     verification_errors,
 )
-from lpm.fileio import atomic_write_json, atomic_write_text
-from lpm.identify import simulate_like
-from lpm.plots import plot_comparison, save_figure
+from lpm.fit.identify import simulate_like
+from lpm.io.atomic import atomic_write_json, atomic_write_text
+from lpm.reports.plots import plot_comparison, save_figure
 
 
 def discovery_document(result: DiscoveryResult) -> dict:

@@ -8,9 +8,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lpm.model import DEFAULT_SMOOTHING_M, Form, displacement_error, model_inputs, simulator
-from lpm.parameters import N_PARAMETERS
-from lpm.vehicle import VehicleModel
+from lpm.model.equations import (
+    DEFAULT_SMOOTHING_M,
+    Form,
+    displacement_error,
+    model_inputs,
+    simulator,
+)
+from lpm.model.parameters import N_PARAMETERS
+from lpm.model.vehicle import VehicleModel
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """Two-stage identification: Firefly/HS global start, Ipopt refinement with true constraints.
 
 The identification tests are preprocessed as in the paper; Cest is fitted through their
-measured maximum crushes; stage 1 is the paper's method (:mod:`lpm.global_stage`); stage 2
-refines from the best and from the K best distinct fireflies (:mod:`lpm.local_stage`). The
+measured maximum crushes; stage 1 is the paper's method (:mod:`lpm.fit.global_stage`); stage 2
+refines from the best and from the K best distinct fireflies (:mod:`lpm.fit.local_stage`). The
 answer is the best of the candidates that satisfy every constraint of the local stage, judged
 by Etot on the exact model: a failed or worse refinement never replaces a better stage-1
 answer.
@@ -17,18 +17,18 @@ from typing import Literal
 
 import numpy as np
 
-from lpm.cest import fit_cest
 from lpm.errors import LpmInputError
-from lpm.global_stage import PAPER_EPOCHS, GlobalResult, run_global
-from lpm.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
-from lpm.model import displacement_error, simulate
-from lpm.objective import Measurement
-from lpm.parameters import PARAMETER_NAMES, UPPER_BOUNDS
-from lpm.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
-from lpm.problem import IdentificationProblem
-from lpm.pulse import Pulse
-from lpm.reader import read_test, test_name
-from lpm.vehicle import VehicleModel
+from lpm.fit.cest import fit_cest
+from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
+from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
+from lpm.fit.objective import Measurement
+from lpm.fit.problem import IdentificationProblem
+from lpm.io.reader import read_test, test_name
+from lpm.model.equations import displacement_error, simulate
+from lpm.model.parameters import PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.vehicle import VehicleModel
+from lpm.signal.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
+from lpm.signal.pulse import Pulse
 
 Stage = Literal["both", "global", "local"]
 SCALING = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d", "h1_k", "h2_k", "h3_k")]

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from lpm.effects import effect_named
-from lpm.parameters import N_PARAMETERS
-from lpm.problem import IdentificationProblem, constraint_matrix
-from lpm.residuals import Residuals
+from lpm.fit.problem import IdentificationProblem, constraint_matrix
+from lpm.fit.residuals import Residuals
+from lpm.model.effects import effect_named
+from lpm.model.parameters import N_PARAMETERS
 
 SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 # Stop a smoothing step once the objective stagnates: at small widths the discrete-time
@@ -275,7 +275,7 @@ class LocalSolver:
     options : LocalOptions, optional
         Settings (default :class:`LocalOptions`).
     effect : str, optional
-        An effect of :mod:`lpm.effects` (or ``"control"``): its parameters, within their
+        An effect of :mod:`lpm.model.effects` (or ``"control"``): its parameters, within their
         bounds, become decision variables after the free ones.
     judge : callable, optional
         ``judge(theta, extra) -> Etot`` on the exact model; default the problem's own (the

@@ -2,12 +2,12 @@
 
 ``sum(r^2) = Etot`` with r the stacked ``(x_sim - x_meas) sqrt(1000 / L)`` of every test. The
 Jacobian dr/dtheta comes from forward sensitivities along the simulation
-(:func:`lpm.model.sensitivity_step_function`) times the Jacobian of the per-crash constants,
-both exact derivatives by CasADi. The whole function is generated as C and compiled once per
-set of test lengths (the measured data are inputs, not constants, so the cache serves any data
-of the same lengths).
+(:func:`lpm.model.equations.sensitivity_step_function`) times the Jacobian of the per-crash
+constants, both exact derivatives by CasADi. The whole function is generated as C and compiled
+once per set of test lengths (the measured data are inputs, not constants, so the cache serves any
+data of the same lengths).
 
-With an effect of :mod:`lpm.effects`, the residuals are those of the extended model and the
+With an effect of :mod:`lpm.model.effects`, the residuals are those of the extended model and the
 Jacobian has a column for each of the effect's parameters after the 18 of theta.
 """
 
@@ -18,9 +18,10 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from lpm.compiled import compiled_function
-from lpm.effects import effect_named, effect_sensitivity_step, effect_step_function
-from lpm.model import (
+from lpm.fit.objective import Measurement
+from lpm.model.compiled import compiled_function
+from lpm.model.effects import effect_named, effect_sensitivity_step, effect_step_function
+from lpm.model.equations import (
     Form,
     constants_function,
     model_inputs,
@@ -28,9 +29,8 @@ from lpm.model import (
     sensitivity_step_function,
     step_function,
 )
-from lpm.objective import Measurement
-from lpm.parameters import N_PARAMETERS
-from lpm.vehicle import VehicleModel
+from lpm.model.parameters import N_PARAMETERS
+from lpm.model.vehicle import VehicleModel
 
 
 def _step(form: Form, integrator: str, effect: str | None, with_jacobian: bool):
@@ -105,7 +105,7 @@ class Residuals:
     form : {"smooth", "exact"}
         Model form (the exact form's Jacobian exists almost everywhere).
     effect : str, optional
-        An effect of :mod:`lpm.effects` (or ``"control"``) extending the model.
+        An effect of :mod:`lpm.model.effects` (or ``"control"``) extending the model.
     """
 
     def __init__(

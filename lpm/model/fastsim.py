@@ -5,8 +5,8 @@
     a_i = -(c(|x_i|) v_i + k(|x_i|) x_i) / m,  x_{i+1} = x_i + dt v_i,  v_{i+1} = v_i + dt a_i,
 
 for a whole population of parameter vectors. The model equations are the CasADi functions of
-:mod:`lpm.model`, turned into C by CasADi's code generator; a small C loop around them runs
-the population over the available cores (OpenMP). The shared library is compiled once and
+:mod:`lpm.model.equations`, turned into C by CasADi's code generator; a small C loop around
+them runs the population over the available cores (OpenMP). The shared library is compiled once and
 cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``). Without a C compiler the same
 CasADi functions run in CasADi's virtual machine, mapped over threads.
 """
@@ -21,10 +21,16 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from lpm.compiled import CompileError, compile_cached
-from lpm.model import acceleration_function, constants_function, model_inputs, simulator
-from lpm.parameters import N_PARAMETERS, PAPER_CEST, PAPER_MASS_KG, PAPER_SCALING_SPEEDS_KMH, Cest
-from lpm.vehicle import VehicleModel
+from lpm.model.compiled import CompileError, compile_cached
+from lpm.model.equations import acceleration_function, constants_function, model_inputs, simulator
+from lpm.model.parameters import (
+    N_PARAMETERS,
+    PAPER_CEST,
+    PAPER_MASS_KG,
+    PAPER_SCALING_SPEEDS_KMH,
+    Cest,
+)
+from lpm.model.vehicle import VehicleModel
 
 _DRIVER = r"""
 /* Written in C89 so that CasADi's min/max/abs helpers compile to plain comparisons

@@ -6,9 +6,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from lpm.crashtest import CrashTest
-from lpm.csvtest import read_csv_test
-from lpm.ev5 import read_ev5
+from lpm.io.crashtest import CrashTest
+from lpm.io.csv_pulse import read_csv_test
+from lpm.io.ev5 import read_ev5
 
 
 def test_name(path: str | Path) -> str:

@@ -13,11 +13,11 @@ import casadi as ca
 import numpy as np
 
 import metaheur
-from lpm.effects import CONTROL, EFFECTS, effect_named, effect_simulator
-from lpm.local_stage import LocalOptions, LocalSolver, distinct_starts
-from lpm.model import model_inputs
-from lpm.problem import IdentificationProblem
-from lpm.vehicle import VehicleModel
+from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
+from lpm.fit.problem import IdentificationProblem
+from lpm.model.effects import CONTROL, EFFECTS, effect_named, effect_simulator
+from lpm.model.equations import model_inputs
+from lpm.model.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
 DESIGN_STARTS = 8  # Ipopt starts from the baseline with the effect's parameters spread
@@ -111,7 +111,7 @@ def fit_effect(
 
     Stage 1 (hybrid Firefly/HS) searches every parameter, with the baseline and the effect's
     start values in the first population (``use_baseline``). Stage 2 is the identification's
-    Ipopt stage (``local_options``, default :class:`lpm.local_stage.LocalOptions`) over the
+    Ipopt stage (``local_options``, default :class:`lpm.fit.local_stage.LocalOptions`) over the
     free and the effect's parameters, from many starts: the best distinct members of the final
     population, the baseline with the effect's start values, and the baseline with the
     effect's parameters spread over a Latin hypercube of their bounds (an effect's parameters
@@ -127,7 +127,7 @@ def fit_effect(
     series with hidden unloading, the lowest Etot predicted the verification crash with E
     0.113 and 0.046, the least change with 0.014 and 0.019 (baselines: 0.027 and 0.016).
     Compiled residuals and exact Jacobians
-    (:class:`lpm.residuals.Residuals`) make the starts affordable.
+    (:class:`lpm.fit.residuals.Residuals`) make the starts affordable.
 
     The schedule matters: measured on a virtual test with hidden unloading, Ipopt at widths
     1e-2 and 1e-3 to its strict tolerance reached Etot 3.7e-4 but predicted the verification

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lpm.crashtest import CrashTest
-from lpm.ev5 import read_export_channel
-from lpm.filters import cfc_filter
-from lpm.pulse import Pulse
+from lpm.io.crashtest import CrashTest
+from lpm.io.ev5 import read_export_channel
+from lpm.signal.filters import cfc_filter
+from lpm.signal.pulse import Pulse
 
 BARRIER_CFC = 60
 

@@ -7,10 +7,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lpm.fastsim import simulate_many
-from lpm.objective import Measurement
-from lpm.parameters import LOWER_BOUNDS, PARAMETER_NAMES, UPPER_BOUNDS
-from lpm.vehicle import VehicleModel
+from lpm.fit.objective import Measurement
+from lpm.model.fastsim import simulate_many
+from lpm.model.parameters import LOWER_BOUNDS, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.vehicle import VehicleModel
 
 # Eq. 10-11 of the paper: p2_s >= p1_s and p4_s >= p3_s.
 PAPER_CONSTRAINTS = (("p1_s", "p2_s"), ("p3_s", "p4_s"))

@@ -10,14 +10,14 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from lpm.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
-from lpm.fileio import atomic_write_json, atomic_write_text
-from lpm.filters import cfc_filter, check_rate
-from lpm.identify import IdentificationResult, simulate_like
-from lpm.model import constants_function
-from lpm.parameters import PARAMETER_NAMES, PARAMETER_UNITS
-from lpm.plots import plot_comparison, save_figure
-from lpm.vehicle import VehicleModel
+from lpm.fit.identify import IdentificationResult, simulate_like
+from lpm.io.atomic import atomic_write_json, atomic_write_text
+from lpm.model.equations import constants_function
+from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
+from lpm.model.vehicle import VehicleModel
+from lpm.reports.plots import plot_comparison, save_figure
+from lpm.signal.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
+from lpm.signal.filters import cfc_filter, check_rate
 
 
 def package_versions() -> dict[str, str]:

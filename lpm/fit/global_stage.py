@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import metaheur
-from lpm.problem import PAPER_CONSTRAINTS, IdentificationProblem
+from lpm.fit.problem import PAPER_CONSTRAINTS, IdentificationProblem
 
 PAPER_EPOCHS = 268
 

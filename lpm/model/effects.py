@@ -21,7 +21,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from lpm.model import (
+from lpm.model.equations import (
     Form,
     characteristics,
     constants_function,
@@ -29,7 +29,7 @@ from lpm.model import (
     model_inputs,
     n_constants,
 )
-from lpm.parameters import N_PARAMETERS
+from lpm.model.parameters import N_PARAMETERS
 
 FORCE_SMOOTHING_N_PER_M = 1e6  # smooth no-tension hinge: force width = eps [m] x this
 # The running maximum crush is smoothed far less than the curves: a smooth max adds up to half
@@ -194,7 +194,7 @@ def effect_sensitivity_step(name: str, form: Form = "smooth") -> ca.Function:
     ``sens(aug, constants, mass_kg, dt, eps, extra) -> next aug`` with ``aug = (s, vec(S))``,
     s the effect's states and S = ds/d(constants, extra) (column-major): exact derivatives of
     one step by CasADi's algorithmic differentiation, as
-    :func:`lpm.model.sensitivity_step_function` does for the paper's model.
+    :func:`lpm.model.equations.sensitivity_step_function` does for the paper's model.
     """
     effect = effect_named(name)
     n_s, n_p = effect.n_states, n_constants(form) + len(effect.parameters)

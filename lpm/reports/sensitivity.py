@@ -7,11 +7,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from lpm.fileio import atomic_write_json, atomic_write_text
-from lpm.parameters import PARAMETER_NAMES, PARAMETER_UNITS
-from lpm.plots import save_figure
-from lpm.pulse import STANDARD_GRAVITY
-from lpm.sensitivity import OUTPUT_NAMES, SensitivityResult, correlation
+from lpm.analysis.sensitivity import OUTPUT_NAMES, SensitivityResult, correlation
+from lpm.io.atomic import atomic_write_json, atomic_write_text
+from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
+from lpm.reports.plots import save_figure
+from lpm.units import STANDARD_GRAVITY
 
 
 def plot_correlation(result: SensitivityResult, path: Path) -> None:

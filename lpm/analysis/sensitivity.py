@@ -14,10 +14,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from lpm.model import Form, model_inputs, simulator
-from lpm.parameters import LOWER_BOUNDS, N_PARAMETERS, PARAMETER_NAMES, UPPER_BOUNDS
-from lpm.pulse import STANDARD_GRAVITY
-from lpm.vehicle import VehicleModel
+from lpm.model.equations import Form, model_inputs, simulator
+from lpm.model.parameters import LOWER_BOUNDS, N_PARAMETERS, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.vehicle import VehicleModel
+from lpm.units import STANDARD_GRAVITY
 
 ANALYSIS_SMOOTHING_M = 1e-4
 OUTPUT_NAMES = ("max_crush_m", "time_of_max_crush_s", "peak_deceleration_g", "rebound_speed_kmh")

@@ -13,8 +13,8 @@ from typing import Any, Literal
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fileio import atomic_write_json
-from lpm.parameters import (
+from lpm.io.atomic import atomic_write_json
+from lpm.model.parameters import (
     PAPER_CEST,
     PAPER_MASS_KG,
     PAPER_SCALING_SPEEDS_KMH,
@@ -51,7 +51,7 @@ class VehicleModel:
     name : str
         A label for reports.
     effect : str or None
-        A named extension from :data:`lpm.effects.EFFECTS` (None: the paper's model).
+        A named extension from :data:`lpm.model.effects.EFFECTS` (None: the paper's model).
     effect_parameters : dict
         Its parameters by name.
     """
@@ -81,7 +81,7 @@ class VehicleModel:
         if len(speeds) != 3 or not speeds[0] < speeds[1] < speeds[2]:
             raise ValueError("scaling_speeds_kmh must be three increasing speeds")
         if self.effect is not None:
-            from lpm.effects import EFFECTS
+            from lpm.model.effects import EFFECTS
 
             if self.effect not in EFFECTS:
                 raise ValueError(f"unknown effect {self.effect!r}")

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lpm.crashtest import ChannelInfo, CrashTest
 from lpm.errors import LpmInputError
-from lpm.pulse import STANDARD_GRAVITY
+from lpm.io.crashtest import ChannelInfo, CrashTest
+from lpm.units import STANDARD_GRAVITY
 
 SECTION = re.compile(r"^-+\s*([A-Z0-9 ]+?)\s*-+$")
 UNIT_TO_MPS2 = {

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from lpm.parameters import PAPER_CEST, Cest
+from lpm.model.parameters import PAPER_CEST, Cest
 
 
 def fit_cest(

@@ -10,8 +10,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from lpm.fileio import atomic_write  # noqa: E402
-from lpm.pulse import Pulse  # noqa: E402
+from lpm.io.atomic import atomic_write  # noqa: E402
+from lpm.signal.pulse import Pulse  # noqa: E402
 
 
 def save_figure(fig: plt.Figure, path: Path) -> None:

@@ -20,14 +20,14 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from lpm.parameters import (
+from lpm.model.parameters import (
     BREAKPOINTS,
     DAMPER,
     N_PARAMETERS,
     SPRING,
 )
-from lpm.pulse import Pulse, crop_at_return
-from lpm.vehicle import VehicleModel
+from lpm.model.vehicle import VehicleModel
+from lpm.signal.pulse import Pulse, crop_at_return
 
 Form = Literal["exact", "smooth"]
 N_COEFFICIENTS = 13  # scaled spring heights (4), damper heights (4), breakpoints (4), Cest
@@ -305,7 +305,7 @@ def simulate(
     total = duration_s if duration_s is not None else max_duration_s
     n_steps = int(round(total / model.dt_s)) + 1
     if model.effect is not None:
-        from lpm.effects import simulate_effect
+        from lpm.model.effects import simulate_effect
 
         x, v, a = simulate_effect(model, impact_speed_kmh, n_steps, form, eps)
     else:

@@ -12,7 +12,7 @@ DEFAULT_VERIFICATION = ("taurus_29.9",)
 def data_dir() -> Path:
     """The embedded data folder (``$LPM_DATA_DIR`` overrides)."""
     override = os.environ.get("LPM_DATA_DIR")
-    return Path(override) if override else Path(__file__).resolve().parent.parent / "data"
+    return Path(override) if override else Path(__file__).resolve().parents[2] / "data"
 
 
 def default_tests(names: tuple[str, ...]) -> list[Path]:

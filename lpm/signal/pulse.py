@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lpm.fileio import atomic_write_text
+from lpm.io.atomic import atomic_write_text
+from lpm.units import STANDARD_GRAVITY
 
-STANDARD_GRAVITY = 9.80665  # m/s^2 per g
 PULSE_COLUMNS = (
     "time [s]",
     "acceleration [m/s^2]",

@@ -7,10 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lpm.crashtest import CrashTest
 from lpm.errors import LpmInputError
-from lpm.filters import cfc_filter, check_rate
-from lpm.pulse import STANDARD_GRAVITY, Pulse, crop_at_return
+from lpm.io.crashtest import CrashTest
+from lpm.signal.filters import cfc_filter, check_rate
+from lpm.signal.pulse import Pulse, crop_at_return
+from lpm.units import STANDARD_GRAVITY
 
 DEFAULT_CFC = 180
 DEFAULT_DT_S = 1.25e-3

@@ -6,7 +6,7 @@ effect, add it, refit, and show the gap shrink.
    separation, after separation) and test, and the signatures that point to a cause are measured
    on the force-crush loop (-m a against x): energy returned, force after separation, secondary
    peaks, a residual oscillation.
-3. Every candidate of :data:`lpm.effects.EFFECTS` is refitted from the baseline, and so is the
+3. Every candidate of :data:`lpm.model.effects.EFFECTS` is refitted from the baseline, and so is the
    paper's model itself (the control), with the same effort and from the candidates' answers as
    well: a candidate must beat the better of the identification and the control, so that a
    better optimisation is not taken for physics.
@@ -29,12 +29,12 @@ import numpy as np
 from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
-from lpm.effect_fit import EffectFitResult, fit_effect
-from lpm.effects import CONTROL, EFFECTS
-from lpm.identify import IdentificationResult, identify, simulate_like, verification_error
-from lpm.model import simulate
-from lpm.pulse import Pulse
-from lpm.residuals import Residuals
+from lpm.fit.effect_fit import EffectFitResult, fit_effect
+from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
+from lpm.fit.residuals import Residuals
+from lpm.model.effects import CONTROL, EFFECTS
+from lpm.model.equations import simulate
+from lpm.signal.pulse import Pulse
 
 SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
 BIC_SPACING_S = 5e-3  # spacing of the second differences the BIC is computed on

@@ -1,0 +1,1 @@
+"""Layer 5, analysis: sensitivity and discovery."""

@@ -1,0 +1,1 @@
+"""Layer 6, reports: markdown documents and figures of every command."""
