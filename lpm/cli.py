@@ -11,12 +11,15 @@ from pathlib import Path
 from lpm.errors import LpmInputError
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import read_test, test_name
+from lpm.model.dynamics import MAX_STEPS
 from lpm.model.effects import EFFECTS
-from lpm.model.equations import simulate
-from lpm.model.vehicle import load_model
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.plots import plot_pulse
 from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
 from lpm.signal.pulse import CrashSummary
+
+MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 
 
 def _positive(text: str) -> float:
@@ -88,22 +91,53 @@ def run_preprocess(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_simulation(model: VehicleModel, impact_speed_kmh: float, duration_s: float) -> None:
+    """Refuse a step the scheme cannot take at the model's stiffest point, or a simulation too
+    long to hold; warn (on stderr) when the speed is one the model was not identified at."""
+    limit = model.step_limit_s(impact_speed_kmh)
+    if model.dt_s > limit:
+        raise LpmInputError(
+            "--dt",
+            f"a step of {model.dt_s:g} s is above the {model.integrator} stability limit of this "
+            f"model, {limit:.3g} s at its stiffest point at {impact_speed_kmh:g} km/h",
+        )
+    steps = duration_s / model.dt_s
+    if steps > MAX_STEPS:
+        raise LpmInputError(
+            "--dt",
+            f"{duration_s:g} s in steps of {model.dt_s:g} s is {steps:.3g} steps "
+            f"(at most {MAX_STEPS:,}); use a larger step or a shorter --duration",
+        )
+    warning = model.extrapolation_warning(impact_speed_kmh)
+    if warning:
+        print(f"lpm: warning: {warning}", file=sys.stderr)
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     """``lpm simulate``: one crash of a model at an impact speed; CSV + plot."""
     model = load_model(args.model)
     overrides = {"dt_s": args.dt, "integrator": args.integrator}
-    model = replace(model, **{key: value for key, value in overrides.items() if value is not None})
-    pulse = simulate(model, args.v0, duration_s=args.duration)
+    try:
+        model = replace(model, **{k: v for k, v in overrides.items() if v is not None})
+    except ValueError as exc:  # a scheme one of the model's effects does not offer
+        raise LpmInputError(args.model, str(exc)) from None
+    _check_simulation(model, args.v0, args.duration or MAX_DURATION_S)
+    pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
     out = Path(args.out)
     pulse.write_csv(out, ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"))
     plot_path = out.with_suffix(".png")
+    effects = ", ".join(model.effect_names) or "none"
     plot_pulse(
         pulse,
-        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s)",
+        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, "
+        f"effects: {effects})",
         plot_path,
     )
     _print_summary(
-        f"{model.name} at {args.v0:g} km/h: written {out}, {plot_path}", pulse.summary(), pulse.note
+        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, effects: "
+        f"{effects}): written {out}, {plot_path}",
+        pulse.summary(),
+        pulse.note,
     )
     return 0
 
@@ -142,6 +176,10 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     for path in paths:
         done = preprocess(read_test(path), options)
         measured.append((test_name(path), done.test.impact_speed_kmh, done.pulse.displacement_m))
+    for speed in args.v0 or []:
+        warning = model.extrapolation_warning(speed)
+        if warning:
+            print(f"lpm: warning: {warning}", file=sys.stderr)
     result = analyse(model, measured, args.v0 or [])
     document = write_outputs(result, Path(args.out))
     std = document["std_error"]

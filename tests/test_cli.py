@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,9 @@ import pandas as pd
 import pytest
 
 from lpm.cli import main
+from lpm.fit.identify import single_speed_info
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import paper_model
 
 
 def run(capsys, *argv):
@@ -178,4 +182,93 @@ def test_bad_model_file(capsys, tmp_path):
     code, _, stderr = run(
         capsys, "simulate", str(bad), "--v0", "30", "--out", str(tmp_path / "x.csv")
     )
-    assert code == 2 and "not a valid model file" in stderr
+    assert code == 2 and "missing key parameters.k2_s" in stderr
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("k3_s", -70000, "k3_s = -70000: a spring height must be non-negative"),
+        ("c2_s", -1.0, "c2_s = -1: a damper height must be non-negative"),
+        ("p1_s", 1.5, "p1_s = 1.5: a breakpoint fraction must be in [0, 1]"),
+        ("p1_s", 0.6, "p1_s = 0.6 > p2_s = 0.459: the breakpoints must be in order"),
+        ("h2_k", -2.0, "h2_k = -2: a scaling must be non-negative"),
+        ("k3_s", "70000", 'parameters.k3_s must be a number, got "70000"'),
+        ("k3_s", True, "parameters.k3_s must be a number, got true"),
+        ("mass_kg", 0, "mass_kg = 0 must be positive"),
+        ("mass_kg", "1591", 'mass_kg must be a number, got "1591"'),
+        ("effects", ["no_such_effect"], "unknown effect 'no_such_effect'"),
+    ],
+)
+def test_unphysical_model_values_are_refused_naming_file_and_key(
+    capsys, tmp_path, key, value, expected
+):
+    document = paper_model().to_dict()
+    if key in document["parameters"]:
+        document["parameters"][key] = value
+    else:
+        document[key] = value
+    bad = tmp_path / "model.json"
+    bad.write_text(json.dumps(document))
+    code, out, stderr = run(
+        capsys, "simulate", str(bad), "--v0", "30", "--out", str(tmp_path / "x.csv")
+    )
+    assert code == 2 and not out
+    assert stderr.count("\n") == 1 and str(bad) in stderr and expected in stderr, stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("options", "expected"),
+    [
+        (["--dt", "0.05"], "above the euler stability limit of this model"),
+        (["--dt", "0.08", "--integrator", "rk4"], "above the rk4 stability limit of this model"),
+        (["--dt", "1e-7"], "steps (at most 1,000,000)"),
+    ],
+)
+def test_simulate_refuses_a_step_the_scheme_cannot_take(capsys, tmp_path, options, expected):
+    out = tmp_path / "x.csv"
+    code, stdout, stderr = run(
+        capsys, "simulate", "paper", "--v0", "48.3", "--out", str(out), *options
+    )
+    assert code == 2 and not stdout and stderr.count("\n") == 1
+    assert stderr.startswith("lpm: error: --dt: ") and expected in stderr, stderr
+    assert not out.exists()
+
+
+def test_the_stability_limit_is_where_forward_euler_blows_up(tmp_path):
+    """Just below the limit the crash is bounded; well above it forward Euler diverges (the
+    limit is a property of the scheme, computed independently of a simulation)."""
+    model = paper_model()
+    limit = model.step_limit_s(48.3)
+    below = simulate(replace(model, dt_s=0.9 * limit), 48.3, duration_s=1.0)
+    above = simulate(replace(model, dt_s=1.5 * limit), 48.3, duration_s=1.0)
+    assert np.max(np.abs(below.displacement_m)) < 2.0
+    assert np.max(np.abs(above.displacement_m)) > 100 * np.max(np.abs(below.displacement_m))
+
+
+def test_simulate_warns_when_extrapolating(capsys, tmp_path):
+    code, _, stderr = run(
+        capsys, "simulate", "paper", "--v0", "60", "--out", str(tmp_path / "a.csv")
+    )
+    assert code == 0 and "extrapolating" in stderr and "15.5-48.3 km/h" in stderr
+    code, _, stderr = run(
+        capsys, "simulate", "paper", "--v0", "30", "--out", str(tmp_path / "b.csv")
+    )
+    assert code == 0 and "extrapolating" not in stderr
+    single = replace(
+        paper_model(),
+        scaling_speeds_kmh=(56.09, 57.09, 58.09),
+        parameter_info=single_speed_info(57.09),
+    )
+    single.save(tmp_path / "single.json")
+    code, _, stderr = run(
+        capsys,
+        "simulate",
+        str(tmp_path / "single.json"),
+        "--v0",
+        "30",
+        "--out",
+        str(tmp_path / "c.csv"),
+    )
+    assert code == 0 and "extrapolating" in stderr and "57.09 km/h only" in stderr

@@ -9,7 +9,7 @@ import pytest
 
 from lpm.analysis.discover import discover, integrated_noise_covariance
 from lpm.cli import main
-from lpm.model.equations import simulate
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
 from lpm.synth import SecondMass, VirtualTestSpec, write_virtual_test
 
@@ -54,7 +54,7 @@ def test_embedded_series_reveals_unloading(tmp_path, capsys):
         assert s["model_tension_after_separation_kn"] > 5
         assert s["measured_force_after_separation_share"] < 0.05
     model = load_model(out / "model.json")
-    assert model.effect == "unloading_hysteresis"
+    assert model.effect_names == ["unloading_hysteresis"]
     assert simulate(model, 40.0).summary().max_crush_m > 0.2
     for name in ("report.md", "force_crush_loops.png", "before_after_taurus_29.9.png"):
         assert (out / name).exists(), name

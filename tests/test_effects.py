@@ -3,6 +3,7 @@ integrator, and models with an effect in model.json."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -11,8 +12,9 @@ import pytest
 from lpm.fit.effect_fit import spread_starts
 from lpm.fit.objective import Measurement
 from lpm.fit.residuals import Residuals
-from lpm.model.effects import EFFECTS, effect_simulator
-from lpm.model.equations import model_inputs, simulate
+from lpm.model.dynamics import simulator
+from lpm.model.effects import EFFECTS
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model, paper_model
 from lpm.synth import SecondMass, Unloading, VirtualTestSpec, simulate_truth
 from tests.differences import central_difference
@@ -40,20 +42,40 @@ CASES = {
 
 
 @pytest.mark.parametrize("name", list(CASES))
-def test_effect_models_match_the_virtual_test_integrator(name):
-    parameters, hidden = CASES[name]
-    model = replace(paper_model(), effect=name, effect_parameters=parameters, dt_s=2.5e-5)
+def _with(name: str, **settings) -> VehicleModel:
+    model = paper_model().with_effects((EFFECTS[name],), CASES[name][0])
+    return replace(model, **settings)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+@pytest.mark.parametrize("name", list(CASES))
+def test_effect_models_match_the_virtual_test_integrator(name, integrator):
+    hidden = CASES[name][1]
+    model = _with(name, dt_s=2.5e-5, integrator=integrator)
     ours = simulate(model, 48.3, duration_s=0.25)
     truth = simulate_truth(VirtualTestSpec(paper_model(), 48.3, record_s=0.25, **hidden))
     theirs = np.interp(ours.time_s, truth["time_s"], truth["displacement_m"])
-    assert np.max(np.abs(ours.displacement_m - theirs)) < 1e-3  # Euler vs RK4 at 25 us
-    plain = simulate(replace(model, effect=None, effect_parameters={}), 48.3, duration_s=0.25)
+    assert np.max(np.abs(ours.displacement_m - theirs)) < 1e-3  # at 25 us against RK4 at 1 us
+    plain = simulate(model.with_effects(()), 48.3, duration_s=0.25)
     assert np.max(np.abs(plain.displacement_m - ours.displacement_m)) > 5e-3  # it matters
 
 
 @pytest.mark.parametrize("name", list(CASES))
+def test_rk4_with_an_effect_is_rk4_and_nearer_a_fine_step_reference(name):
+    reference = simulate(_with(name, dt_s=1e-5, integrator="rk4"), 48.3, duration_s=0.15)
+    coarse = {
+        scheme: simulate(_with(name, integrator=scheme), 48.3, duration_s=0.15)
+        for scheme in ("euler", "rk4")
+    }
+    fine = reference.displacement_m[::125]
+    errors = {s: np.max(np.abs(p.displacement_m - fine)) for s, p in coarse.items()}
+    # Measured: Euler misses by 5-10 mm at the model step, RK4 by well under a millimetre.
+    assert errors["rk4"] < 0.2 * errors["euler"], errors
+
+
+@pytest.mark.parametrize("name", list(CASES))
 def test_smooth_effect_tends_to_the_exact_one(name):
-    model = replace(paper_model(), effect=name, effect_parameters=CASES[name][0])
+    model = _with(name)
     exact = simulate(model, 32.4, duration_s=0.2).displacement_m
     errors = [
         np.max(
@@ -67,8 +89,8 @@ def test_smooth_effect_tends_to_the_exact_one(name):
 
 
 def test_unloading_separates_without_tension():
-    model = replace(
-        paper_model(), effect="unloading_hysteresis", effect_parameters={"unloading_factor": 8.0}
+    model = paper_model().with_effects(
+        (EFFECTS["unloading_hysteresis"],), {"unloading_factor": 8.0}
     )
     pulse = simulate(model, 48.3, duration_s=0.3)
     after = pulse.time_s > pulse.summary().time_of_max_crush_s + 0.05
@@ -76,40 +98,57 @@ def test_unloading_separates_without_tension():
     assert np.all(pulse.acceleration_mps2 <= 0.0)  # the wall never pulls
 
 
-def test_model_with_an_effect_round_trips_through_model_json(tmp_path):
-    parameters = CASES["second_mass"][0]
-    model = VehicleModel(paper_model().theta, effect="second_mass", effect_parameters=parameters)
+def test_model_with_effects_round_trips_through_model_json(tmp_path):
+    both = (EFFECTS["unloading_hysteresis"], EFFECTS["second_mass"])
+    values = {**CASES["unloading_hysteresis"][0], **CASES["second_mass"][0]}
+    model = paper_model().with_effects(both, values)
     model.save(tmp_path / "model.json")
+    document = json.loads((tmp_path / "model.json").read_text())
+    assert document["effects"] == ["unloading_hysteresis", "second_mass"]
+    assert document["parameter_info"]["gap_m"]["upper"] == 0.8
     loaded = load_model(tmp_path / "model.json")
-    assert loaded.effect == "second_mass" and loaded.effect_parameters == parameters
+    assert loaded.effects == both and loaded.effect_parameters == values
     assert np.array_equal(
         simulate(loaded, 40.0).displacement_m, simulate(model, 40.0).displacement_m
     )
+    # Both effects act: the model differs from each with one of them alone.
+    for name in CASES:
+        alone = simulate(_with(name), 40.0, duration_s=0.2).displacement_m
+        assert np.max(np.abs(alone - simulate(model, 40.0, duration_s=0.2).displacement_m)) > 1e-3
     with pytest.raises(ValueError, match="missing"):
-        VehicleModel(paper_model().theta, effect="second_mass", effect_parameters={})
-    assert set(EFFECTS) >= {"unloading_hysteresis", "second_mass"}
+        VehicleModel(paper_model().theta, effects=(EFFECTS["second_mass"],))
+
+
+def test_a_model_json_of_the_one_effect_format_still_loads(tmp_path):
+    document = paper_model().to_dict()
+    for key in ("effects", "parameter_info"):
+        del document[key]
+    document["effect"] = "unloading_hysteresis"
+    document["effect_parameters"] = {"unloading_factor": 4.0}
+    (tmp_path / "old.json").write_text(json.dumps(document))
+    loaded = load_model(tmp_path / "old.json")
+    assert loaded.effect_names == ["unloading_hysteresis"]
+    assert loaded.effect_parameters == {"unloading_factor": 4.0}
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_compiled_effect_residuals_and_jacobian(name):
-    """Residuals of a model with an effect against its simulator, and their Jacobian in
-    (theta, effect parameters) against central differences."""
-    parameters = CASES[name][0]
-    extra = np.array([parameters[p] for p in EFFECTS[name].parameter_names])
-    model = paper_model()
-    measured = 0.9 * simulate(model, 32.4, duration_s=0.15).displacement_m
-    residuals = Residuals(model, [Measurement("t", 32.4, measured)], "smooth", name)
-    r, jac = residuals(model.theta, 1e-3, extra)
-    x, _, _ = effect_simulator(name, measured.size, "smooth")(
-        model.theta, extra, *model_inputs(model, 32.4), 1e-3
+    """Residuals of a model with an effect against its simulator, and their Jacobian in every
+    parameter (the 18, then the effect's) against central differences."""
+    model = _with(name)
+    measured = 0.9 * simulate(paper_model(), 32.4, duration_s=0.15).displacement_m
+    residuals = Residuals(model, [Measurement("t", 32.4, measured)], "smooth")
+    r, jac = residuals(model.values, 1e-3)
+    x, _, _ = simulator(measured.size, model.effects, "smooth")(
+        model.theta, model.effect_vector, *model.crash_inputs(32.4), 1e-3
     )
     expected = (np.asarray(x).ravel() - measured) * np.sqrt(1000 / measured.size)
     assert np.allclose(r, expected, rtol=0, atol=1e-12)
-    point = np.concatenate([model.theta, extra])
+    point = model.values
     assert jac.shape == (measured.size, point.size)
     for k in range(point.size):
         difference = central_difference(
-            lambda p: residuals.residuals(p[:18], 1e-3, p[18:]), point, k, 1e-6 * abs(point[k])
+            lambda p: residuals.residuals(p, 1e-3), point, k, 1e-6 * abs(point[k])
         )
         scale = max(np.max(np.abs(jac[:, k])), 1e-12)
         assert np.max(np.abs(difference - jac[:, k])) < 1e-4 * scale, k

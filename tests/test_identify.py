@@ -10,8 +10,9 @@ import pytest
 from lpm.cli import main
 from lpm.fit import local_stage
 from lpm.fit.identify import identify, verification_error
-from lpm.model.equations import displacement_error, simulate
+from lpm.fit.objective import displacement_error
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.synth import VirtualTestSpec, write_virtual_test
 
@@ -83,22 +84,22 @@ def test_same_seed_same_result(series):
     b = identify(paths, seed=5, epochs=15, starts=0)
     c = identify(paths, seed=6, epochs=15, starts=0, stage="global")
     assert np.array_equal(a.model.theta, b.model.theta)
-    assert not np.array_equal(a.global_result.theta, c.global_result.theta)
+    assert not np.array_equal(a.global_result.values, c.global_result.values)
 
 
 def test_a_failed_refinement_never_replaces_the_global_answer(series, monkeypatch):
-    def broken(self, theta, eps, extra=()):
-        r, jac = original(self, theta, eps, extra)
+    def broken(self, values, eps):
+        r, jac = original(self, values, eps)
         return np.full_like(r, np.nan), jac
 
     original = local_stage.Residuals.__call__
     monkeypatch.setattr(local_stage.Residuals, "__call__", broken)
     monkeypatch.setattr(
-        local_stage.Residuals, "residuals", lambda self, theta, eps, extra=(): np.full(10, np.nan)
+        local_stage.Residuals, "residuals", lambda self, values, eps: np.full(10, np.nan)
     )
     result = identify([series[s] for s in SPEEDS], seed=1, epochs=20, starts=1)
     assert result.chosen_stage == "global"
-    assert np.array_equal(result.model.theta, result.global_result.theta)
+    assert np.array_equal(result.model.theta, result.global_result.values)
     statuses = [s for run in result.local_result.runs for s in run.statuses]
     assert statuses and not any(run.succeeded for run in result.local_result.runs)
     assert any("beat" in note for note in result.notes)

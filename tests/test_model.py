@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpm.fit.objective import CrashObjective, Measurement
-from lpm.model.equations import displacement_error, simulate
+from lpm.fit.objective import Measurement, displacement_error
+from lpm.fit.problem import IdentificationProblem
+from lpm.fit.residuals import Residuals
 from lpm.model.parameters import PAPER_VALUES
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, paper_model
 
 # GUIDE section 1: independent implementation, exact model, forward Euler at 1.25 ms.
@@ -75,11 +77,11 @@ def test_objective_is_eq_8_9_for_both_forms():
         Measurement(f"t{s}", s, simulate(model, s, duration_s=0.15).displacement_m + 0.01 * i)
         for i, s in enumerate((15.5, 32.4, 48.3))
     ]
-    exact = CrashObjective(model, measured, "exact")
-    per_test = exact.per_test(PAPER_VALUES)
+    problem = IdentificationProblem(model, measured)
+    per_test = problem.per_test_errors(PAPER_VALUES)[0]
     # Offsets of 0, 1 and 2 cm: E = offset^2 * 1000.
     assert per_test == pytest.approx([0.0, 0.1, 0.4], abs=1e-12)
-    assert exact(PAPER_VALUES) == pytest.approx(0.5)
-    smooth = CrashObjective(model, measured, "smooth")
-    assert smooth(PAPER_VALUES, 1e-5) == pytest.approx(0.5, rel=1e-2)
+    assert problem.total_error(PAPER_VALUES)[0] == pytest.approx(0.5)
+    r = Residuals(model, measured, "smooth").residuals(PAPER_VALUES, 1e-5)
+    assert r @ r == pytest.approx(0.5, rel=1e-2)
     assert displacement_error(np.ones(4), np.zeros(4)) == pytest.approx(1000.0)

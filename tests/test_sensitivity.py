@@ -11,17 +11,16 @@ from scipy.optimize import least_squares
 from lpm.analysis.sensitivity import (
     OUTPUT_NAMES,
     analyse,
-    crash_outputs,
-    default_bounds,
-    free_parameters,
     trajectories,
 )
 from lpm.cli import main
+from lpm.fit.identify import single_speed_info
 from lpm.fit.objective import Measurement
 from lpm.fit.residuals import Residuals
-from lpm.model.equations import simulate
+from lpm.model.effects import EFFECTS
 from lpm.model.parameters import PAPER_VALUES, PARAMETER_NAMES, Cest
-from lpm.model.vehicle import VehicleModel, paper_model
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import VehicleModel, load_model, paper_model
 from lpm.signal.filters import cfc_filter
 from lpm.signal.preprocess import integrate_euler
 from tests.differences import central_difference
@@ -39,7 +38,10 @@ def _single_speed_truth(
     probe = VehicleModel(theta, cest=Cest.constant(0.3), scaling_speeds_kmh=(39, 40, 41))
     crush = simulate(probe, 40.0).summary().max_crush_m
     return VehicleModel(
-        theta, cest=Cest.constant(cest_factor * crush), scaling_speeds_kmh=(39, 40, 41)
+        theta,
+        cest=Cest.constant(cest_factor * crush),
+        scaling_speeds_kmh=(39, 40, 41),
+        parameter_info=single_speed_info(40.0),
     )
 
 
@@ -62,19 +64,33 @@ def test_trajectory_jacobians_match_central_differences():
         assert np.max(np.abs(fd_a - t.da[:, j])) <= 1e-5 * scale_a + 1e-10, j
 
 
-def test_output_derivatives_match_central_differences():
-    model = paper_model()
-    values, grads = crash_outputs(trajectories(model, 29.9, 241, EPS))
-    point = np.append(model.theta, 29.9)
+@pytest.mark.parametrize(
+    "model",
+    [
+        paper_model(),
+        paper_model().with_effects((EFFECTS["unloading_hysteresis"],), {"unloading_factor": 5.96}),
+    ],
+    ids=["paper", "unloading"],
+)
+def test_output_derivatives_match_central_differences_of_simulate(model):
+    """The outputs are lpm.simulate's, and their derivatives (every parameter, the effect's
+    included, and the impact speed) match central differences of lpm.simulate's summary."""
+    analysis = analyse(model, speeds_kmh=[29.9]).speeds[0]
+    summary = simulate(model, 29.9).summary()
+    assert analysis.outputs == {name: getattr(summary, name) for name in OUTPUT_NAMES}
+    point = np.append(model.values, 29.9)
 
     def outputs(p):
-        found = crash_outputs(trajectories(model.with_theta(p[:18]), p[18], 241, EPS))[0]
-        return np.array([found[name] for name in OUTPUT_NAMES])
+        found = simulate(model.with_values(p[:-1]), p[-1]).summary()
+        return np.array([getattr(found, name) for name in OUTPUT_NAMES])
 
     for j in range(point.size):
-        fd = central_difference(outputs, point, j, 1e-6 * max(1.0, abs(point[j])))
+        fd = central_difference(outputs, point, j, 1e-4 * max(1.0, abs(point[j])))
         for k, name in enumerate(OUTPUT_NAMES):
-            assert fd[k] == pytest.approx(grads[name][j], rel=1e-4, abs=1e-9 * abs(values[name]))
+            # The smooth form's width (0.01 mm) against the exact model: 1 % measured.
+            assert analysis.gradients[name][j] == pytest.approx(
+                fd[k], rel=2e-2, abs=1e-6 * abs(analysis.outputs[name])
+            ), (model.parameter_names + ["v0"])[j]
 
 
 def _noisy(x_true: np.ndarray, dt_s: float, noise_g: float, rng) -> np.ndarray:
@@ -92,8 +108,6 @@ def test_standard_errors_cover_the_truth_after_the_correction():
     x_true = simulate(
         truth, 40.0, duration_s=(n - 1) * truth.dt_s, form="smooth", eps=EPS
     ).displacement_m
-    lower, upper = default_bounds(truth)
-    free = free_parameters(truth)
     corrected, plain = [], []
     for draw in range(20):
         measured = _noisy(x_true, truth.dt_s, 0.02, np.random.default_rng(draw))
@@ -118,8 +132,6 @@ def test_standard_errors_cover_the_truth_after_the_correction():
             [("t", 40.0, measured)],
             [40.0],
             eps=EPS,
-            bounds=(lower, upper),
-            free=free,
         )
         error = np.abs(fit.x - truth.theta[:12])
         se = result.std_error(True)
@@ -229,3 +241,25 @@ def test_cli_writes_the_documented_fields(tmp_path, virtual_export, capsys):
     assert set(doc["derivatives"]) == {"29.9", "48.3"}
     assert set(doc["derivatives"]["48.3"]["rebound_speed_kmh"]) >= set(PARAMETER_NAMES)
     assert "std error" in capsys.readouterr().out
+
+
+def test_sensitivity_of_a_model_with_an_effect_is_of_what_simulate_runs(tmp_path, capsys):
+    model = paper_model().with_effects(
+        (EFFECTS["unloading_hysteresis"],), {"unloading_factor": 5.96}
+    )
+    path = tmp_path / "model.json"
+    model.save(path)
+    assert main(["simulate", str(path), "--v0", "29.9", "--out", str(tmp_path / "s.csv")]) == 0
+    assert "effects: unloading_hysteresis" in capsys.readouterr().out
+    simulated = np.genfromtxt(tmp_path / "s.csv", delimiter=",", names=True)
+    assert main(["sensitivity", str(path), "--v0", "29.9", "--out", str(tmp_path / "a")]) == 0
+    doc = json.loads((tmp_path / "a" / "sensitivity.json").read_text())
+    assert doc["effects"] == ["unloading_hysteresis"]
+    assert "unloading_factor" in doc["parameters"]
+    assert doc["outputs"]["max_crush_m"] == pytest.approx(simulated["displacement_m"].max())
+    rebound = -simulated["velocity_ms"].min() * 3.6
+    assert doc["outputs"]["rebound_speed_kmh"] == pytest.approx(rebound)
+    assert doc["outputs"] == {
+        name: getattr(simulate(load_model(path), 29.9).summary(), name) for name in OUTPUT_NAMES
+    }
+    assert doc["derivatives"]["rebound_speed_kmh"]["unloading_factor"] < 0  # stiffer: less

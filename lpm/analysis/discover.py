@@ -31,9 +31,10 @@ from scipy.signal import find_peaks
 
 from lpm.fit.effect_fit import EffectFitResult, fit_effect
 from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
+from lpm.fit.objective import residual_weight
 from lpm.fit.residuals import Residuals
-from lpm.model.effects import CONTROL, EFFECTS
-from lpm.model.equations import simulate
+from lpm.model.effects import EFFECTS
+from lpm.model.simulate import simulate
 from lpm.signal.pulse import Pulse
 
 SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
@@ -129,7 +130,7 @@ def locate(result: IdentificationResult, model=None) -> dict:
         simulated = simulate_like(model, data)
         for phase, part in phases(measured).items():
             rx = simulated.displacement_m[part] - measured.displacement_m[part]
-            squared = float(np.sum(rx**2)) / measured.time_s.size * 1000
+            squared = float(np.sum((rx * residual_weight(measured.time_s.size)) ** 2))
             total += squared
             rows.append(
                 {
@@ -257,7 +258,7 @@ def fit_floor(result: IdentificationResult) -> Floor:
     """
     model = result.model
     measurements = result.problem.measurements
-    _, jac = Residuals(model, measurements, "smooth")(model.theta, FLOOR_SMOOTHING_M)
+    _, jac = Residuals(model, measurements, "smooth")(model.values, FLOOR_SMOOTHING_M)
     u, singular, _ = np.linalg.svd(jac[:, result.problem.free], full_matrices=False)
     basis = u[:, singular > singular[0] * 1e-10]
     fine = replace(model, dt_s=model.dt_s / SCHEME_SUBSTEPS, integrator="rk4")
@@ -267,7 +268,7 @@ def fit_floor(result: IdentificationResult) -> Floor:
         duration = (length - 1) * model.dt_s
         coarse = simulate(model, meas.impact_speed_kmh, duration_s=duration).displacement_m
         exact = simulate(fine, meas.impact_speed_kmh, duration_s=duration).displacement_m
-        scheme.append((exact[::SCHEME_SUBSTEPS][:length] - coarse) * np.sqrt(1000 / length))
+        scheme.append((exact[::SCHEME_SUBSTEPS][:length] - coarse) * residual_weight(length))
     difference = np.concatenate(scheme)
     blocks = []
     for data in result.identification:
@@ -278,7 +279,7 @@ def fit_floor(result: IdentificationResult) -> Floor:
             break
         t = data.done.pulse.time_s
         density = float(np.var(before)) * test.sample_interval_s
-        blocks.append(integrated_noise_covariance(t, density) * 1000 / t.size)
+        blocks.append(integrated_noise_covariance(t, density) * residual_weight(t.size) ** 2)
     noise = _outside(basis, block_diag(*blocks)) if blocks else None
     return Floor(noise, _outside(basis, np.outer(difference, difference)))
 
@@ -324,7 +325,9 @@ def discover(
         raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(EFFECTS)}")
     baseline = identify(identification_paths, verification_paths, seed=seed, epochs=epochs)
     fits = {
-        name: fit_effect(baseline.problem, baseline.model, name, seed=seed, epochs=effect_epochs)
+        name: fit_effect(
+            baseline.problem, baseline.model, (EFFECTS[name],), seed=seed, epochs=effect_epochs
+        )
         for name in names
     }
     # The control: the paper's model refitted with the candidates' effort, from their answers
@@ -333,7 +336,7 @@ def discover(
     control = fit_effect(
         baseline.problem,
         baseline.model,
-        CONTROL.name,
+        (),
         seed=seed,
         epochs=effect_epochs,
         theta_starts=[fit.model.theta for fit in fits.values()],
@@ -351,7 +354,7 @@ def discover(
     verify_base = verification_errors(baseline, baseline.model)
     candidates = []
     for name, fit in fits.items():
-        score = decorrelated_bic(baseline, fit.model, n_base + len(EFFECTS[name].parameters))
+        score = decorrelated_bic(baseline, fit.model, int(fit.model.free.sum()))
         candidates.append(
             Candidate(
                 name,

@@ -1,8 +1,12 @@
 """Sensitivity and Jacobian analysis of a model: how much to trust each parameter, and what each
 one does to the crash.
 
-Every derivative is an exact CasADi derivative of the smooth model (width ``eps``); finite
-differences appear only in the tests, as the independent check.
+The model is the one ``lpm simulate`` runs, effects included: the outputs are those of its exact
+simulation (the numbers of :meth:`lpm.signal.pulse.Pulse.summary`), every derivative an exact
+CasADi derivative of its smooth form (width ``eps``) with respect to every parameter (the 18,
+then the effects') and the impact speed. Which parameters are free, and their bounds, come from
+the model's parameter description. Finite differences appear only in the tests, as the
+independent check.
 """
 
 from __future__ import annotations
@@ -14,12 +18,19 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from lpm.model.equations import Form, model_inputs, simulator
-from lpm.model.parameters import LOWER_BOUNDS, N_PARAMETERS, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.dynamics import Effects, simulator
+from lpm.model.equations import Form
+from lpm.model.parameters import N_PARAMETERS
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
+from lpm.signal.pulse import Pulse, velocity_crossing
 from lpm.units import STANDARD_GRAVITY
 
-ANALYSIS_SMOOTHING_M = 1e-4
+# The smoothing width of the derivatives [m]. Measured against central differences of the exact
+# simulation at 29.9 km/h: at 0.01 mm every output derivative of the paper's model and of one with
+# unloading_hysteresis agrees within 1 %; at 0.1 mm the unloading model's rebound-speed
+# derivatives were off by up to 8 %.
+ANALYSIS_SMOOTHING_M = 1e-5
 OUTPUT_NAMES = ("max_crush_m", "time_of_max_crush_s", "peak_deceleration_g", "rebound_speed_kmh")
 SPEED = "impact_speed_kmh"
 NULL_SPACE_TOLERANCE = 1e-7  # singular values below this fraction of the largest are zero
@@ -27,22 +38,28 @@ NULL_LOADING = 0.1  # a parameter takes part in a null direction (unit vector) a
 
 
 @lru_cache(maxsize=64)
-def trajectory_jacobian_function(n_steps: int, form: Form = "smooth", integrator: str = "euler"):
-    """``f(theta, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a, dx, dv, da)``, the d* being
-    Jacobians (n_steps x 19) with respect to the 18 parameters and the impact speed."""
+def trajectory_jacobian_function(
+    n_steps: int, effects: Effects = (), form: Form = "smooth", integrator: str = "euler"
+):
+    """``f(theta, p, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a, dx, dv, da)``, the d*
+    being Jacobians (n_steps x (18 + len(p) + 1)) with respect to the 18 parameters, the
+    effects' parameters ``p`` and the impact speed."""
+    sim = simulator(n_steps, effects, form, integrator)
     theta = ca.MX.sym("theta", N_PARAMETERS)
+    p = ca.MX.sym("p", sim.size1_in(1))
     v0 = ca.MX.sym("v0_kmh")
     m, dt, eps = ca.MX.sym("mass_kg"), ca.MX.sym("dt"), ca.MX.sym("eps")
     cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds_kmh", 3)
-    x, v, a = simulator(n_steps, form, integrator)(theta, v0, m, cest, speeds, dt, eps)
-    wrt = ca.vertcat(theta, v0)
+    x, v, a = sim(theta, p, v0, m, cest, speeds, dt, eps)
+    wrt = ca.vertcat(theta, p, v0)
     outputs = [x.T, v.T, a.T] + [ca.jacobian(y.T, wrt) for y in (x, v, a)]
-    return ca.Function("trajectory_jacobian", [theta, v0, m, cest, speeds, dt, eps], outputs)
+    return ca.Function("trajectory_jacobian", [theta, p, v0, m, cest, speeds, dt, eps], outputs)
 
 
 @dataclass
 class Trajectories:
-    """A simulated crash and its exact sensitivities (columns: 18 parameters, impact speed)."""
+    """A simulated crash (smooth form) and its exact sensitivities (columns: every parameter of
+    the model, then the impact speed)."""
 
     impact_speed_kmh: float
     time_s: np.ndarray
@@ -58,8 +75,8 @@ def trajectories(
     model: VehicleModel, impact_speed_kmh: float, n_steps: int, eps: float = ANALYSIS_SMOOTHING_M
 ) -> Trajectories:
     """Simulate the smooth model and its Jacobians."""
-    function = trajectory_jacobian_function(n_steps, "smooth", model.integrator)
-    out = function(model.theta, *model_inputs(model, impact_speed_kmh), eps)
+    function = trajectory_jacobian_function(n_steps, model.effects, "smooth", model.integrator)
+    out = function(model.theta, model.effect_vector, *model.crash_inputs(impact_speed_kmh), eps)
     x, v, a, dx, dv, da = (np.asarray(o) for o in out)
     return Trajectories(
         impact_speed_kmh,
@@ -73,40 +90,39 @@ def trajectories(
     )
 
 
-def crash_outputs(t: Trajectories) -> tuple[dict[str, float], dict[str, np.ndarray]]:
-    """The four outputs and their gradients (19 entries: parameters, impact speed).
+def crash_outputs(exact: Pulse, t: Trajectories) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """The four outputs of the exact crash (:meth:`Pulse.summary`) and their gradients
+    (every parameter, then the impact speed) from the smooth trajectories on the same grid.
 
-    Maximum crush and peak deceleration are taken at the sample where they occur (the discrete
-    maximum; its derivative is that sample's). The time of maximum crush is where the velocity,
-    interpolated linearly between samples, crosses 0: a smooth function of the parameters.
-    The rebound speed is the largest speed away from the barrier, at its sample.
+    Maximum crush, peak deceleration and rebound speed are taken at the sample where they
+    occur (the discrete extremum; its derivative is that sample's). The time of maximum crush
+    is where the velocity, interpolated linearly between samples, crosses 0: a smooth function
+    of the parameters.
     """
-    i_x = int(np.argmax(t.x))
-    i_a = int(np.argmin(t.a))
-    i_v = int(np.argmin(t.v))
+    summary = exact.summary()
+    i_x = int(np.argmax(exact.displacement_m))
+    i_a = int(np.argmin(exact.acceleration_mps2))
+    i_v = int(np.argmin(exact.velocity_mps))
     dt = t.time_s[1] - t.time_s[0]
-    crossing = np.nonzero((t.v[:-1] > 0) & (t.v[1:] <= 0))[0]
-    values = {
-        "max_crush_m": float(t.x[i_x]),
-        "peak_deceleration_g": float(-t.a[i_a] / STANDARD_GRAVITY),
-        "rebound_speed_kmh": float(max(0.0, -t.v[i_v]) * 3.6),
-    }
+    zero = np.zeros(t.dv.shape[1])
     grads = {
         "max_crush_m": t.dx[i_x],
-        "peak_deceleration_g": -t.da[i_a] / STANDARD_GRAVITY,
-        "rebound_speed_kmh": -t.dv[i_v] * 3.6 if t.v[i_v] < 0 else np.zeros(t.dv.shape[1]),
+        "peak_deceleration_g": -t.da[i_a] / STANDARD_GRAVITY
+        if exact.acceleration_mps2[i_a] < 0
+        else zero,
+        "rebound_speed_kmh": -t.dv[i_v] * 3.6 if exact.velocity_mps[i_v] < 0 else zero,
     }
-    if crossing.size:
-        j = int(crossing[0])
-        v_j, v_k = t.v[j], t.v[j + 1]
-        values["time_of_max_crush_s"] = float(t.time_s[j] + dt * v_j / (v_j - v_k))
+    crossing = velocity_crossing(exact.velocity_mps)
+    if crossing is None:
+        grads["time_of_max_crush_s"] = zero
+    else:
+        j = crossing[0]
+        v_j, v_k = exact.velocity_mps[j], exact.velocity_mps[j + 1]
         # d/dv_j [v_j / (v_j - v_k)] = -v_k / (v_j - v_k)^2 ; d/dv_k = v_j / (v_j - v_k)^2
         denominator = (v_j - v_k) ** 2
         grads["time_of_max_crush_s"] = dt * (-v_k * t.dv[j] + v_j * t.dv[j + 1]) / denominator
-    else:
-        values["time_of_max_crush_s"] = float(t.time_s[i_x])
-        grads["time_of_max_crush_s"] = np.zeros(t.dv.shape[1])
-    return {k: values[k] for k in OUTPUT_NAMES}, {k: grads[k] for k in OUTPUT_NAMES}
+    values = {name: float(getattr(summary, name)) for name in OUTPUT_NAMES}
+    return values, {name: grads[name] for name in OUTPUT_NAMES}
 
 
 def effective_sample_size(residuals: np.ndarray) -> float:
@@ -174,11 +190,7 @@ def integrated_noise_covariance(residuals: np.ndarray, dt_s: float) -> np.ndarra
 def statistics(
     jacobian: np.ndarray,
     residuals: list[np.ndarray],
-    theta: np.ndarray,
-    free: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    dt_s: float,
+    model: VehicleModel,
     noise: str = "integrated",
 ) -> Statistics:
     """Fisher information J^T J / sigma^2, covariance, null space and weak combinations.
@@ -188,15 +200,18 @@ def statistics(
     scaled Jacobian) are named and their parameters get no standard error either. The plain
     covariance assumes independent residuals; integrated-noise residuals are strongly
     correlated, so the corrected covariance is inflated by N / N_eff (effective sample size of
-    each test's residuals, lag-1 autocorrelation).
+    each test's residuals, lag-1 autocorrelation). Which parameters are free, and their bounds,
+    are the model's (its parameter description); ``jacobian`` has a column for each.
     """
-    names = list(PARAMETER_NAMES)
+    names = model.parameter_names
+    theta, free, lower, upper = model.values, model.free, model.lower, model.upper
+    n_all = len(names)
     span = np.where(upper > lower, upper - lower, 1.0)
     reasons: dict[str, str] = {}
-    on_bound = np.zeros(N_PARAMETERS, dtype=bool)
-    for i, name in enumerate(names):
+    on_bound = np.zeros(n_all, dtype=bool)
+    for i, (name, info) in enumerate(zip(names, model.parameter_info, strict=True)):
         if not free[i]:
-            reasons[name] = "fixed, not identified"
+            reasons[name] = f"fixed, not identified: {info.why}" if info.why else "fixed"
         elif theta[i] <= lower[i] + 1e-6 * span[i]:
             reasons[name] = "at its lower bound: the uncertainty cannot be estimated"
             on_bound[i] = True
@@ -225,7 +240,7 @@ def statistics(
             k = int(np.argmax(loadings))
             estimable[names.index(name)] = False
             reasons[name] = f"not identifiable: {_describe(null_vectors[k], active_names)}"
-    covariance_plain = np.full((N_PARAMETERS, N_PARAMETERS), np.nan)
+    covariance_plain = np.full((n_all, n_all), np.nan)
     covariance = covariance_plain.copy()
     index = np.nonzero(estimable)[0]
     if index.size:
@@ -244,7 +259,7 @@ def statistics(
             start = 0
             for r in residuals:
                 stop = start + r.size
-                noise_cov[start:stop, start:stop] = integrated_noise_covariance(r, dt_s)
+                noise_cov[start:stop, start:stop] = integrated_noise_covariance(r, model.dt_s)
                 start = stop
             sandwich = inverse @ (j.T @ noise_cov @ j) @ inverse
             covariance[block] = 0.5 * (sandwich + sandwich.T)
@@ -273,11 +288,11 @@ def correlation(covariance: np.ndarray) -> np.ndarray:
 def elasticities(
     values: dict[str, float],
     grads: dict[str, np.ndarray],
-    theta: np.ndarray,
+    values_of_parameters: np.ndarray,
     impact_speed_kmh: float,
 ) -> dict[str, np.ndarray]:
     """d ln y / d ln p for every output and parameter (and the impact speed)."""
-    point = np.append(theta, impact_speed_kmh)
+    point = np.append(values_of_parameters, impact_speed_kmh)
     return {
         name: np.where(values[name] != 0, grads[name] * point / values[name], 0.0)
         for name in values
@@ -287,27 +302,12 @@ def elasticities(
 def prediction_band(t: Trajectories, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Delta-method standard deviation of displacement and acceleration over time."""
     cov = np.nan_to_num(covariance)
-    jx, ja = t.dx[:, :N_PARAMETERS], t.da[:, :N_PARAMETERS]
+    n = cov.shape[0]
+    jx, ja = t.dx[:, :n], t.da[:, :n]
     return (
         np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jx, cov, jx), 0.0)),
         np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", ja, cov, ja), 0.0)),
     )
-
-
-def default_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
-    """Table 1 bounds, widened for heights when the scaling is fixed at 1 (single speed)."""
-    upper = UPPER_BOUNDS.copy()
-    if np.all(model.theta[12:] == 1.0):
-        upper[0:8] = UPPER_BOUNDS[0:8] * UPPER_BOUNDS[12:].max()
-    return LOWER_BOUNDS.copy(), upper
-
-
-def free_parameters(model: VehicleModel) -> np.ndarray:
-    """Which parameters were identified (all, unless the scaling is fixed at exactly 1)."""
-    free = np.ones(N_PARAMETERS, dtype=bool)
-    if np.all(model.theta[12:] == 1.0):
-        free[12:] = False
-    return free
 
 
 def stack_tests(
@@ -315,11 +315,12 @@ def stack_tests(
     measured: Sequence[tuple[float, np.ndarray]],
     eps: float = ANALYSIS_SMOOTHING_M,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Jacobian of the displacement (all tests stacked, parameters only) and the residuals."""
+    """Jacobian of the displacement (all tests stacked, every parameter; not the impact speed)
+    and the residuals."""
     blocks, residuals = [], []
     for speed, displacement in measured:
         t = trajectories(model, speed, displacement.size, eps)
-        blocks.append(t.dx[:, :N_PARAMETERS])
+        blocks.append(t.dx[:, :-1])
         residuals.append(t.x - displacement)
     return np.vstack(blocks), residuals
 
@@ -349,13 +350,13 @@ class SensitivityResult:
 
     def std_error(self, corrected: bool = True) -> dict[str, float | None]:
         """Standard error per parameter, None where it cannot be estimated."""
+        names = self.model.parameter_names
         if self.statistics is None:
-            return dict.fromkeys(PARAMETER_NAMES)
+            return dict.fromkeys(names)
         cov = self.statistics.covariance if corrected else self.statistics.covariance_uncorrected
         std = np.sqrt(np.diag(cov))
         return {
-            name: (float(s) if np.isfinite(s) else None)
-            for name, s in zip(PARAMETER_NAMES, std, strict=True)
+            name: (float(s) if np.isfinite(s) else None) for name, s in zip(names, std, strict=True)
         }
 
     def _per_speed(self, pick) -> dict:
@@ -368,21 +369,24 @@ class SensitivityResult:
         def clean(matrix: np.ndarray) -> list:
             return [[None if not np.isfinite(v) else float(v) for v in row] for row in matrix]
 
-        names = [*PARAMETER_NAMES, SPEED]
+        parameter_names = self.model.parameter_names
+        names = [*parameter_names, SPEED]
 
         def mapping(vector: np.ndarray) -> dict[str, float]:
             return {name: float(value) for name, value in zip(names, vector, strict=True)}
 
         stats = self.statistics
         document = {
-            "parameters": list(PARAMETER_NAMES),
-            "values": self.model.parameters,
+            "parameters": parameter_names,
+            "values": dict(zip(parameter_names, map(float, self.model.values), strict=True)),
+            "effects": self.model.effect_names,
+            "units": {info.name: info.unit for info in self.model.parameter_info},
             "tests": self.tests,
             "std_error": self.std_error(True),
             "std_error_uncorrected": self.std_error(False),
             "std_error_reason": stats.reasons
             if stats
-            else dict.fromkeys(PARAMETER_NAMES, "no measurements given: nothing to estimate from"),
+            else dict.fromkeys(parameter_names, "no measurements given: nothing to estimate from"),
             "covariance": clean(stats.covariance) if stats else None,
             "correlation": clean(correlation(stats.covariance)) if stats else None,
             "singular_values": [float(s) for s in stats.singular_values] if stats else [],
@@ -407,8 +411,6 @@ def analyse(
     measured: Sequence[tuple[str, float, np.ndarray]] = (),
     speeds_kmh: Sequence[float] = (),
     eps: float = ANALYSIS_SMOOTHING_M,
-    bounds: tuple[np.ndarray, np.ndarray] | None = None,
-    free: np.ndarray | None = None,
     noise: str = "integrated",
 ) -> SensitivityResult:
     """The full analysis of a model.
@@ -416,7 +418,8 @@ def analyse(
     Parameters
     ----------
     model : VehicleModel
-        The model, usually identified.
+        The model, usually identified, with its effects and its parameter description (which
+        parameters are free, their bounds).
     measured : sequence of (name, impact speed [km/h], displacement on the model grid)
         The measurements for the statistics (none: derivatives only).
     speeds_kmh : sequence of float
@@ -427,21 +430,20 @@ def analyse(
         acceleration noise integrated twice (sandwich estimate, the default), an AR(1)
         effective sample size, or none (the plain, optimistic Gauss-Newton estimate).
     """
-    lower, upper = bounds if bounds is not None else default_bounds(model)
-    free = free if free is not None else free_parameters(model)
     stats = None
     test_jacobians = []
     if measured:
         jacobian, residuals = stack_tests(model, [(v, d) for _, v, d in measured], eps)
-        stats = statistics(jacobian, residuals, model.theta, free, lower, upper, model.dt_s, noise)
+        stats = statistics(jacobian, residuals, model, noise)
         test_jacobians = [trajectories(model, v, d.size, eps) for _, v, d in measured]
     speeds = list(speeds_kmh) or [v for _, v, _ in measured] or list(model.scaling_speeds_kmh)
-    covariance = stats.covariance if stats else np.zeros((N_PARAMETERS, N_PARAMETERS))
+    n_all = len(model.parameter_names)
+    covariance = stats.covariance if stats else np.zeros((n_all, n_all))
     analyses = []
     for speed in speeds:
-        n_steps = int(round(0.3 / model.dt_s)) + 1
-        t = trajectories(model, speed, n_steps, eps)
-        values, grads = crash_outputs(t)
+        exact = simulate(model, speed)  # what ``lpm simulate`` runs, until x returns to 0
+        t = trajectories(model, speed, max(exact.time_s.size, 2), eps)
+        values, grads = crash_outputs(exact, t)
         band_x, band_a = prediction_band(t, covariance)
         analyses.append(
             SpeedAnalysis(
@@ -449,7 +451,7 @@ def analyse(
                 t,
                 values,
                 grads,
-                elasticities(values, grads, model.theta, speed),
+                elasticities(values, grads, model.values, speed),
                 band_x,
                 band_a,
             )

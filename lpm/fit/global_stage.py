@@ -19,12 +19,12 @@ class GlobalResult:
 
     Attributes
     ----------
-    theta : numpy.ndarray
-        Best parameter vector (18).
+    values : numpy.ndarray
+        Best parameter vector (every parameter of the model).
     objective : float
         Its Etot on the exact model (penalty excluded: the best is feasible for Eq. 10-11).
     population : numpy.ndarray
-        Final fireflies (P, 18), best first.
+        Final fireflies (P, parameters), best first.
     population_objective : numpy.ndarray
         Their penalised objective.
     evaluations, epochs : int
@@ -35,7 +35,7 @@ class GlobalResult:
         How the search ended.
     """
 
-    theta: np.ndarray
+    values: np.ndarray
     objective: float
     population: np.ndarray
     population_objective: np.ndarray
@@ -52,18 +52,22 @@ def run_global(
     epochs: int = PAPER_EPOCHS,
     progress: bool = False,
     options: metaheur.HybridOptions | None = None,
+    constraints: tuple[tuple[str, str], ...] = PAPER_CONSTRAINTS,
+    initial: np.ndarray | None = None,
 ) -> GlobalResult:
-    """Hybrid Firefly / HS with the paper's settings, Table 1 bounds and the paper's penalty for
-    p2 >= p1 and p4 >= p3; the population is evaluated with one ``simulate_many`` per test and
-    epoch."""
+    """Hybrid Firefly / HS with the paper's settings over the free parameters within their
+    bounds, with the paper's penalty for the ``constraints`` (default the paper's own, p2 >= p1
+    and p4 >= p3); the population is evaluated in one batch per test and epoch
+    (``simulate_many`` for the paper's model). ``initial``: full parameter vectors (rows) put
+    into the first population."""
     started = time.perf_counter()
     free = problem.free
 
     def objective(values: np.ndarray) -> np.ndarray:
         return problem.total_error(problem.full(values))
 
-    def paper_constraints(values: np.ndarray) -> np.ndarray:
-        return problem.violations(problem.full(values), PAPER_CONSTRAINTS)
+    def violations(values: np.ndarray) -> np.ndarray:
+        return problem.violations(problem.full(values), constraints)
 
     result = metaheur.minimize(
         objective,
@@ -72,20 +76,21 @@ def run_global(
         method="hybrid",
         seed=seed,
         max_epochs=epochs,
-        constraints=[paper_constraints],
+        constraints=[violations],
         vectorized=True,
         progress=progress,
         options=options,
+        initial=None if initial is None else np.atleast_2d(initial)[:, free],
     )
     state = result.state
     ranked = np.lexsort((state.fitness[:, 1], state.fitness[:, 0]))
     population = problem.full(
         problem.lower[free] + state.positions[ranked] * (problem.upper[free] - problem.lower[free])
     )
-    theta = problem.full(result.x)[0]
+    best = problem.full(result.x)[0]
     return GlobalResult(
-        theta=theta,
-        objective=float(problem.total_error(theta)[0]),
+        values=best,
+        objective=float(problem.total_error(best)[0]),
         population=population,
         population_objective=state.fitness[ranked, 1],
         evaluations=result.nfev,

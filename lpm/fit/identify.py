@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -21,11 +21,11 @@ from lpm.errors import LpmInputError
 from lpm.fit.cest import fit_cest
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
-from lpm.fit.objective import Measurement
+from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem
 from lpm.io.reader import read_test, test_name
-from lpm.model.equations import displacement_error, simulate
-from lpm.model.parameters import PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.parameters import PARAMETER_NAMES, UPPER_BOUNDS, ParameterInfo, table1_info
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
 from lpm.signal.pulse import Pulse
@@ -69,7 +69,7 @@ class IdentificationResult:
 
     def per_test_errors(self) -> np.ndarray:
         """E_n of the identification tests for the answer (exact model)."""
-        return self.problem.per_test_errors(self.model.theta)[0]
+        return self.problem.errors_of(self.model)
 
     def verification_errors(self) -> list[float]:
         """E of each verification test for the answer (exact model)."""
@@ -110,6 +110,29 @@ def load_tests(paths: Sequence[str], options: PreprocessOptions, role: str) -> l
     return tests
 
 
+def single_speed_info(impact_speed_kmh: float) -> tuple[ParameterInfo, ...]:
+    """The parameter description of a single-speed identification: the speed scaling fixed
+    (at 1), and the spring and damper heights bounded by the Table 1 height bound times the
+    largest scaling bound, since no scaling carries that factor."""
+    info = list(table1_info())
+    height_bound = float(UPPER_BOUNDS[HEIGHTS].max() * UPPER_BOUNDS[SCALING].max())
+    for i in SCALING:
+        info[i] = replace(
+            info[i],
+            free=False,
+            why=f"single impact speed ({impact_speed_kmh:g} km/h): the speed scaling is not "
+            "identifiable and is fixed at 1",
+        )
+    for i in range(len(PARAMETER_NAMES))[HEIGHTS]:
+        info[i] = replace(
+            info[i],
+            upper=height_bound,
+            why="single impact speed: the Table 1 height bound times the largest scaling bound "
+            "(13.41), since no scaling carries that factor",
+        )
+    return tuple(info)
+
+
 def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationProblem, str]:
     """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values."""
     speeds = [t.done.test.impact_speed_kmh for t in tests]
@@ -129,18 +152,17 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
     cest, cest_note = fit_cest(speeds, crushes)
     ordered = sorted(speeds)
     theta = np.zeros(len(PARAMETER_NAMES))
-    free = np.ones(len(PARAMETER_NAMES), dtype=bool)
-    upper = UPPER_BOUNDS.copy()
+    info = table1_info()
     if len(set(ordered)) == 1:
         v = ordered[0]
         scaling_speeds = (v - 1.0, v, v + 1.0)
         theta[SCALING] = 1.0
-        free[SCALING] = False
-        upper[HEIGHTS] = UPPER_BOUNDS[HEIGHTS] * UPPER_BOUNDS[SCALING].max()
+        info = single_speed_info(v)
+        height_bound = info[0].upper
         notes.append(
             "single impact speed: the scaling functions are not identifiable and are fixed at "
             "1, Cest is the measured maximum crush, and the 12 setpoint parameters are "
-            f"identified with spring and damper heights up to {upper[0]:.4g} (the Table 1 "
+            f"identified with spring and damper heights up to {height_bound:.4g} (the Table 1 "
             "height bound times the largest scaling bound, 13.41)"
         )
     elif len(ordered) == 3 and len(set(ordered)) == 3:
@@ -163,18 +185,17 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
         dt_s=dt_s,
         source_tests=[t.path for t in tests],
         name="identified",
+        parameter_info=info,
     )
-    problem = IdentificationProblem(
-        template, [t.measurement for t in tests], upper=upper, free=free, notes=notes
-    )
+    problem = IdentificationProblem(template, [t.measurement for t in tests], notes=notes)
     return problem, cest_note
 
 
-def feasible(problem: IdentificationProblem, theta: np.ndarray) -> bool:
+def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
     """Inside the bounds and every local-stage constraint holds."""
-    inside = np.all(theta >= problem.lower - 1e-12) and np.all(theta <= problem.upper + 1e-9)
-    violation = problem.violations(theta, problem.physics).max(initial=-np.inf)
-    scale = max(1.0, float(np.max(np.abs(theta))))
+    inside = np.all(values >= problem.lower - 1e-12) and np.all(values <= problem.upper + 1e-9)
+    violation = problem.violations(values, problem.physics).max(initial=-np.inf)
+    scale = max(1.0, float(np.max(np.abs(values))))
     return bool(inside and violation <= FEASIBILITY_TOLERANCE * scale)
 
 
@@ -218,7 +239,7 @@ def identify(
     candidates: list[tuple[str, np.ndarray]] = []
     if stage in ("both", "global"):
         global_result = run_global(problem, seed=seed, epochs=epochs, progress=progress)
-        candidates.append(("global", global_result.theta))
+        candidates.append(("global", global_result.values))
     if stage in ("both", "local"):
         if global_result is not None:
             starts_theta = distinct_starts(global_result.population, starts + 1)
@@ -228,29 +249,21 @@ def identify(
             middle = 0.5 * (problem.lower + problem.upper)
             starts_theta = [problem.full(middle[problem.free])[0]]
         local_result = run_local(problem, starts_theta, local_options)
-        candidates += [("local", run.theta) for run in local_result.runs if run.usable]
+        candidates += [("local", run.values) for run in local_result.runs if run.usable]
     notes = list(problem.notes)
-    usable = [(name, theta) for name, theta in candidates if feasible(problem, theta)]
+    usable = [(name, values) for name, values in candidates if feasible(problem, values)]
     if not usable:
         usable = candidates
         notes.append(
             "no candidate satisfies every constraint of the local stage; the best "
             "candidate is reported as it is"
         )
-    errors = [float(problem.total_error(theta)[0]) for _, theta in usable]
+    errors = [float(problem.total_error(values)[0]) for _, values in usable]
     best = int(np.nanargmin(errors))
-    chosen_stage, theta = usable[best]
+    chosen_stage, values = usable[best]
     if stage == "both" and chosen_stage == "global":
         notes.append("no refinement beat the global stage's answer, which is kept")
-    model = VehicleModel(
-        theta=theta,
-        mass_kg=problem.template.mass_kg,
-        cest=problem.template.cest,
-        scaling_speeds_kmh=problem.template.scaling_speeds_kmh,
-        dt_s=dt_s,
-        source_tests=[t.path for t in tests],
-        name="identified",
-    )
+    model = problem.model_at(values)
     return IdentificationResult(
         model,
         problem,

@@ -1,9 +1,10 @@
 """Stage 2: Ipopt through CasADi on the smooth model, exact derivatives, true constraints.
 
-Decision variables are the free parameters mapped to [0, 1] by their bounds (order one). The
-constraints ``A theta <= 0`` (p2 >= p1, p4 >= p3 and a non-decreasing spring) are inequality
-constraints of the NLP, not a penalty. The smoothing width is shrunk in steps, each solve
-starting from the previous answer; the answer is then judged on the exact model.
+Decision variables are the free parameters of the model (the paper's and its effects') mapped
+to [0, 1] by their bounds (order one). The constraints ``A values <= 0`` (p2 >= p1, p4 >= p3
+and a non-decreasing spring) are inequality constraints of the NLP, not a penalty. The
+smoothing width is shrunk in steps, each solve starting from the previous answer; the answer is
+then judged on the exact model.
 """
 
 from __future__ import annotations
@@ -17,8 +18,6 @@ import numpy as np
 
 from lpm.fit.problem import IdentificationProblem, constraint_matrix
 from lpm.fit.residuals import Residuals
-from lpm.model.effects import effect_named
-from lpm.model.parameters import N_PARAMETERS
 
 SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 # Stop a smoothing step once the objective stagnates: at small widths the discrete-time
@@ -80,12 +79,11 @@ class LocalRun:
     """One refinement from one start point."""
 
     start_objective: float
-    theta: np.ndarray
+    values: np.ndarray
     objective: float
     iterations: int
     statuses: list[str]
     seconds: float
-    extra: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def succeeded(self) -> bool:
@@ -97,7 +95,7 @@ class LocalRun:
         """The last step converged or was stopped by a limit, and the answer is finite; a run
         that failed (invalid numbers, step or restoration failure...) is never used."""
         final = self.statuses[-1] if self.statuses else "not run"
-        finite = bool(np.all(np.isfinite(self.theta)) and np.isfinite(self.objective))
+        finite = bool(np.all(np.isfinite(self.values)) and np.isfinite(self.objective))
         return finite and final in ACCEPTED_STATUSES + STOPPED_STATUSES
 
 
@@ -116,47 +114,44 @@ class LocalResult:
 
 
 class _Evaluator:
-    """Residuals and Jacobian in the unit-scaled decision variables (the free parameters, then
-    an effect's), remembered per point."""
+    """Residuals and Jacobian in the unit-scaled decision variables (the free parameters),
+    remembered per point. A Ctrl-C inside an evaluation is remembered too: Ipopt turns an
+    exception in a callback into a failed solve, so the solver re-raises it afterwards."""
 
-    def __init__(
-        self,
-        problem: IdentificationProblem,
-        offset: np.ndarray,
-        span: np.ndarray,
-        effect: str | None,
-    ):
+    def __init__(self, problem: IdentificationProblem, offset: np.ndarray, span: np.ndarray):
         self.problem = problem
         self.offset, self.span = offset, span
-        self.n_free = int(problem.free.sum())
-        self.columns = np.concatenate(
-            [np.nonzero(problem.free)[0], N_PARAMETERS + np.arange(span.size - self.n_free)]
-        )
-        self.residuals = Residuals(problem.template, problem.measurements, "smooth", effect)
+        self.columns = np.nonzero(problem.free)[0]
+        self.residuals = Residuals(problem.template, problem.measurements, "smooth")
+        self.interrupted = False
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
 
-    def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The full parameter vector and the effect's parameters of decision variables."""
-        values = self.offset + self.span * z
-        return self.problem.full(values[: self.n_free])[0], values[self.n_free :]
+    def full(self, z: np.ndarray) -> np.ndarray:
+        """Every parameter's value at decision variables ``z``."""
+        return self.problem.full(self.offset + self.span * z)[0]
 
     def value(self, z: np.ndarray, eps: float) -> np.ndarray:
         """Residuals alone (line-search trial points need no Jacobian)."""
         key = (z.tobytes(), float(eps))
         if key == self._key:
             return self._value[0]
-        theta, extra = self.split(z)
-        return self.residuals.residuals(theta, eps, extra)
+        return self._guarded(lambda: self.residuals.residuals(self.full(z), eps))
 
     def __call__(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Residuals and their Jacobian in z."""
         key = (z.tobytes(), float(eps))
         if key != self._key:
-            theta, extra = self.split(z)
-            r, jac = self.residuals(theta, eps, extra)
+            r, jac = self._guarded(lambda: self.residuals(self.full(z), eps))
             self._key, self._value = key, (r, jac[:, self.columns] * self.span)
         return self._value
+
+    def _guarded(self, evaluate):
+        try:
+            return evaluate()
+        except KeyboardInterrupt:
+            self.interrupted = True
+            raise
 
 
 class _Callback(ca.Callback):
@@ -271,46 +266,35 @@ class LocalSolver:
     Parameters
     ----------
     problem : IdentificationProblem
-        Measurements, bounds, fixed parameters and physics constraints.
+        The model (with its effects), measurements, bounds, fixed parameters and physics
+        constraints.
     options : LocalOptions, optional
         Settings (default :class:`LocalOptions`).
-    effect : str, optional
-        An effect of :mod:`lpm.model.effects` (or ``"control"``): its parameters, within their
-        bounds, become decision variables after the free ones.
     judge : callable, optional
-        ``judge(theta, extra) -> Etot`` on the exact model; default the problem's own (the
-        paper's model).
+        ``judge(values) -> Etot`` on the exact model; default the problem's own.
     """
 
     def __init__(
         self,
         problem: IdentificationProblem,
         options: LocalOptions | None = None,
-        effect: str | None = None,
-        judge: Callable[[np.ndarray, np.ndarray], float] | None = None,
+        judge: Callable[[np.ndarray], float] | None = None,
     ):
         self.problem = problem
         self.options = options or LocalOptions()
         free = problem.free
-        described = effect_named(effect).parameters if effect else ()
-        lower = np.concatenate([problem.lower[free], [p.lower for p in described]])
-        upper = np.concatenate([problem.upper[free], [p.upper for p in described]])
-        self.offset, self.span = lower, upper - lower
-        self.n_free = int(free.sum())
+        self.offset = problem.lower[free]
+        self.span = problem.upper[free] - self.offset
         size = self.offset.size
-        self.judge = judge or (lambda theta, extra: float(problem.total_error(theta)[0]))
-        self.evaluator = _Evaluator(problem, self.offset, self.span, effect)
+        self.judge = judge or (lambda values: float(problem.total_error(values)[0]))
+        self.evaluator = _Evaluator(problem, self.offset, self.span)
         self.objective = _Objective(self.evaluator, size)
         z = ca.MX.sym("z", size)
         eps = ca.MX.sym("eps")
-        rows = constraint_matrix(problem.physics)
-        # A theta <= 0 with theta_free = offset + span z, the fixed entries constant; an
-        # effect's parameters take no part.
-        offset = self.offset[: self.n_free]
-        fixed_part = rows[:, ~free] @ problem.template.theta[~free] + rows[:, free] @ offset
-        matrix = np.zeros((rows.shape[0], size))
-        matrix[:, : self.n_free] = rows[:, free] * self.span[: self.n_free]
-        g = ca.mtimes(ca.DM(matrix), z) + ca.DM(fixed_part)
+        rows = constraint_matrix(problem.physics, problem.names)
+        # A values <= 0 with values_free = offset + span z, the fixed entries constant.
+        fixed_part = rows[:, ~free] @ problem.template.values[~free] + rows[:, free] @ self.offset
+        g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
         nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
         ipopt = {
             "print_level": 0,
@@ -323,8 +307,6 @@ class LocalSolver:
         solver_options: dict = {"print_time": False, "ipopt": ipopt}
         if self.options.hessian == "limited-memory":
             ipopt["hessian_approximation"] = "limited-memory"
-        elif self.options.hessian == "exact":
-            raise ValueError("the compiled local stage offers 'gauss-newton' or 'limited-memory'")
         else:
             self.hessian = _GaussNewtonHessian(
                 self.evaluator, size, rows.shape[0], self.options.damping
@@ -332,41 +314,43 @@ class LocalSolver:
             solver_options["hess_lag"] = self.hessian
         self.solver = ca.nlpsol("local", "ipopt", nlp, solver_options)
 
-    def to_unit(self, theta: np.ndarray, extra: np.ndarray = ()) -> np.ndarray:
-        """Decision variables of a full parameter vector and an effect's parameters (clipped
-        into the bounds)."""
-        values = np.concatenate([theta[self.problem.free], np.asarray(extra, dtype=float)])
-        return np.clip((values - self.offset) / self.span, 0.0, 1.0)
+    def to_unit(self, values: np.ndarray) -> np.ndarray:
+        """Decision variables of a full parameter vector (clipped into the bounds)."""
+        free_values = np.asarray(values, dtype=float)[self.problem.free]
+        return np.clip((free_values - self.offset) / self.span, 0.0, 1.0)
 
     def solve(
-        self,
-        start: np.ndarray,
-        start_extra: np.ndarray = (),
-        smoothing_steps_m: tuple[float, ...] | None = None,
+        self, start: np.ndarray, smoothing_steps_m: tuple[float, ...] | None = None
     ) -> LocalRun:
-        """Refine from a full parameter vector (and an effect's parameters) through every
-        smoothing step (default the options'; the width is a parameter of the NLP, so one
-        solver serves any schedule)."""
+        """Refine from a full parameter vector through every smoothing step (default the
+        options'; the width is a parameter of the NLP, so one solver serves any schedule).
+
+        Raises
+        ------
+        KeyboardInterrupt
+            When Ctrl-C came during a solve (Ipopt itself would only report a failed step).
+        """
         started = time.perf_counter()
-        z = self.to_unit(start, start_extra)
+        z = self.to_unit(start)
         statuses, iterations = [], 0
         for eps in smoothing_steps_m or self.options.smoothing_steps_m:
             solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            if self.evaluator.interrupted:
+                raise KeyboardInterrupt
             stats = self.solver.stats()
             statuses.append(str(stats.get("return_status", "unknown")))
             iterations += int(stats.get("iter_count", 0))
             candidate = np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0)
             if np.all(np.isfinite(candidate)):
                 z = candidate
-        theta, extra = self.evaluator.split(z)
+        values = self.evaluator.full(z)
         return LocalRun(
-            self.judge(start, np.asarray(start_extra, dtype=float)),
-            theta,
-            self.judge(theta, extra),
+            self.judge(np.asarray(start, dtype=float)),
+            values,
+            self.judge(values),
             iterations,
             statuses,
             time.perf_counter() - started,
-            extra,
         )
 
 

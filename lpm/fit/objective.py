@@ -1,22 +1,15 @@
-"""The identification objective of Eq. 8-9 as a CasADi function of the parameter vector."""
+"""The identification objective of Eq. 8-9, the one implementation every consumer uses.
+
+E_n = 1000 / L sum_i (x_sim,i - x_meas,i)^2 over the L samples of test n [m^2 x 1000 / L], and
+Etot = sum_n E_n. As residuals, r = (x_sim - x_meas) sqrt(1000 / L) per test, sum r^2 = Etot.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-
-from lpm.model.equations import (
-    DEFAULT_SMOOTHING_M,
-    Form,
-    displacement_error,
-    model_inputs,
-    simulator,
-)
-from lpm.model.parameters import N_PARAMETERS
-from lpm.model.vehicle import VehicleModel
 
 
 @dataclass(frozen=True)
@@ -38,66 +31,23 @@ class Measurement:
     displacement_m: np.ndarray
 
 
-class CrashObjective:
-    """Etot = sum_n E_n (Eq. 8-9) over measured crashes, for one model form.
+def residual_weight(n_samples: int) -> float:
+    """sqrt(1000 / L): the weight that makes the sum of squared residuals E_n (Eq. 9)."""
+    return float(np.sqrt(1000.0 / n_samples))
 
-    Parameters
-    ----------
-    model : VehicleModel
-        Supplies mass, Cest, scaling speeds, step and integrator; its theta is not used.
-    measurements : sequence of Measurement
-        The crashes to compare with.
-    form : {"exact", "smooth"}
-        Model form.
 
-    Attributes
-    ----------
-    function : casadi.Function
-        ``f(theta, eps) -> (Etot, E)`` with E the per-test errors (a column).
+def displacement_error(simulated_m, measured_m):
+    """E_n of Eq. 9 along the last axis: 1000 / L times the sum of squared displacement
+    errors [m^2].
+
+    Works on numpy arrays (one simulation, or many as rows: returns a float or an array; +inf
+    where a simulation is not finite) and on CasADi expressions (a row or column).
     """
-
-    def __init__(
-        self, model: VehicleModel, measurements: Sequence[Measurement], form: Form = "exact"
-    ) -> None:
-        self.model = model
-        self.measurements = list(measurements)
-        self.form = form
-        theta = ca.MX.sym("theta", N_PARAMETERS)
-        eps = ca.MX.sym("eps")
-        errors = [
-            displacement_error(x, ca.DM(meas.displacement_m).T)
-            for x, meas in zip(self._displacements(theta, eps), self.measurements, strict=True)
-        ]
-        per_test = ca.vertcat(*errors)
-        self.function = ca.Function(
-            "objective",
-            [theta, eps],
-            [ca.sum1(per_test), per_test],
-            ["theta", "eps"],
-            ["total", "per_test"],
-        )
-
-    def _displacements(self, theta, eps) -> list:
-        """Simulated displacement rows of every measurement, as CasADi expressions."""
-        rows = []
-        for meas in self.measurements:
-            sim = simulator(meas.displacement_m.size, self.form, self.model.integrator)
-            x, _, _ = sim(theta, *model_inputs(self.model, meas.impact_speed_kmh), eps)
-            rows.append(x)
-        return rows
-
-    def residual_function(self, theta, eps):
-        """Stacked residuals r with sum(r^2) = Etot: each test's (x - s) * sqrt(1000 / L)."""
-        parts = [
-            (x - ca.DM(meas.displacement_m).T) * np.sqrt(1000.0 / meas.displacement_m.size)
-            for x, meas in zip(self._displacements(theta, eps), self.measurements, strict=True)
-        ]
-        return ca.vertcat(*[ca.vec(part) for part in parts])
-
-    def per_test(self, theta: np.ndarray, eps: float = DEFAULT_SMOOTHING_M) -> np.ndarray:
-        """E_n for each measurement."""
-        return np.asarray(self.function(theta, eps)[1]).ravel()
-
-    def __call__(self, theta: np.ndarray, eps: float = DEFAULT_SMOOTHING_M) -> float:
-        """Etot at ``theta``."""
-        return float(self.function(theta, eps)[0])
+    diff = simulated_m - measured_m
+    if isinstance(diff, ca.MX | ca.SX | ca.DM):
+        return ca.sumsqr(diff) / diff.numel() * 1000
+    diff = np.asarray(diff, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        error = np.mean(diff * diff, axis=-1) * 1000
+    error = np.where(np.isfinite(error), error, np.inf)
+    return float(error) if error.ndim == 0 else error

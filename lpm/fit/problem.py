@@ -1,15 +1,18 @@
-"""The identification problem: measurements, model settings, bounds, fixed parameters and the
-linear inequality constraints A theta <= 0."""
+"""The identification problem: a model (its effects, bounds and fixed parameters), the
+measurements, and the linear inequality constraints A values <= 0."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 
-from lpm.fit.objective import Measurement
+from lpm.fit.objective import Measurement, displacement_error
+from lpm.model.dynamics import Effects, simulator
 from lpm.model.fastsim import simulate_many
-from lpm.model.parameters import LOWER_BOUNDS, PARAMETER_NAMES, UPPER_BOUNDS
+from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
 # Eq. 10-11 of the paper: p2_s >= p1_s and p4_s >= p3_s.
@@ -20,13 +23,20 @@ PAPER_CONSTRAINTS = (("p1_s", "p2_s"), ("p3_s", "p4_s"))
 MONOTONE_SPRING = (("k1_s", "k2_s"), ("k2_s", "k3_s"), ("k3_s", "k4_s"))
 
 
-def constraint_matrix(pairs: tuple[tuple[str, str], ...]) -> np.ndarray:
-    """Rows of A for constraints ``lower <= upper``: ``theta[lower] - theta[upper] <= 0``."""
-    rows = np.zeros((len(pairs), len(PARAMETER_NAMES)))
+def constraint_matrix(pairs: tuple[tuple[str, str], ...], names: list[str]) -> np.ndarray:
+    """Rows of A for constraints ``lower <= upper``: ``v[lower] - v[upper] <= 0``, over the
+    parameters ``names``."""
+    rows = np.zeros((len(pairs), len(names)))
     for row, (lower, upper) in zip(rows, pairs, strict=True):
-        row[PARAMETER_NAMES.index(lower)] = 1.0
-        row[PARAMETER_NAMES.index(upper)] = -1.0
+        row[names.index(lower)] = 1.0
+        row[names.index(upper)] = -1.0
     return rows
+
+
+@lru_cache(maxsize=64)
+def _batch_simulator(effects: Effects, integrator: str, n_steps: int) -> ca.Function:
+    """The exact simulator of a model with effects as SX, for many candidates per call."""
+    return simulator(n_steps, effects, "exact", integrator).expand()
 
 
 @dataclass
@@ -36,13 +46,11 @@ class IdentificationProblem:
     Attributes
     ----------
     template : VehicleModel
-        Mass, Cest, scaling speeds, step and integrator; the parameters of a start point.
+        The model identified: its effects, settings (mass, Cest, scaling speeds, step,
+        integrator), parameter description (bounds, which are free) and the values of the
+        fixed parameters.
     measurements : list of Measurement
         Identification tests on the model grid.
-    lower, upper : numpy.ndarray
-        Bounds of the 18 parameters.
-    free : numpy.ndarray of bool
-        Which parameters are identified (the others keep the template's values).
     physics : tuple of (str, str) pairs
         Constraints ``a <= b`` of the local stage; the global stage uses the paper's only.
     notes : list of str
@@ -51,46 +59,86 @@ class IdentificationProblem:
 
     template: VehicleModel
     measurements: list[Measurement]
-    lower: np.ndarray = field(default_factory=lambda: LOWER_BOUNDS.copy())
-    upper: np.ndarray = field(default_factory=lambda: UPPER_BOUNDS.copy())
-    free: np.ndarray = field(default_factory=lambda: np.ones(len(PARAMETER_NAMES), dtype=bool))
     physics: tuple[tuple[str, str], ...] = PAPER_CONSTRAINTS + MONOTONE_SPRING
     notes: list[str] = field(default_factory=list)
 
     @property
+    def names(self) -> list[str]:
+        """Every parameter's name (the 18, then the effects')."""
+        return self.template.parameter_names
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds of every parameter."""
+        return self.template.lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds of every parameter."""
+        return self.template.upper
+
+    @property
+    def free(self) -> np.ndarray:
+        """Which parameters are identified."""
+        return self.template.free
+
+    @property
     def free_names(self) -> list[str]:
         """Names of the identified parameters."""
-        return [name for name, free in zip(PARAMETER_NAMES, self.free, strict=True) if free]
+        return [name for name, free in zip(self.names, self.free, strict=True) if free]
 
     def full(self, free_values: np.ndarray) -> np.ndarray:
-        """Complete parameter vectors (P, 18) from values of the free parameters (P, F)."""
+        """Complete parameter vectors (P, n) from values of the free parameters (P, F)."""
         free_values = np.atleast_2d(free_values)
-        theta = np.tile(self.template.theta, (free_values.shape[0], 1))
-        theta[:, self.free] = free_values
-        return theta
+        values = np.tile(self.template.values, (free_values.shape[0], 1))
+        values[:, self.free] = free_values
+        return values
 
-    def per_test_errors(self, theta: np.ndarray) -> np.ndarray:
-        """E_n (Eq. 9) of every test for parameter vectors (P, 18), exact model: (P, tests)."""
-        theta = np.atleast_2d(theta)
-        errors = np.empty((theta.shape[0], len(self.measurements)))
+    def model_at(self, values: np.ndarray) -> VehicleModel:
+        """The template with these parameter values."""
+        return self.template.with_values(values)
+
+    def for_model(self, model: VehicleModel) -> IdentificationProblem:
+        """The same measurements and constraints for another model (other effects)."""
+        return replace(self, template=model)
+
+    def per_test_errors(self, values: np.ndarray) -> np.ndarray:
+        """E_n (Eq. 9) of every test for parameter vectors (P, n), exact model: (P, tests).
+
+        The paper's model runs in the compiled ``simulate_many``; a model with effects in
+        CasADi's SX virtual machine, all candidates per call.
+        """
+        values = np.atleast_2d(values)
         model = self.template
+        theta, p = values[:, :N_PARAMETERS], values[:, N_PARAMETERS:]
+        errors = np.empty((values.shape[0], len(self.measurements)))
         for column, meas in enumerate(self.measurements):
-            x = simulate_many(
-                theta,
-                meas.impact_speed_kmh,
-                meas.displacement_m.size,
-                mass_kg=model.mass_kg,
-                dt_s=model.dt_s,
-                cest=model.cest,
-                scaling_speeds_kmh=model.scaling_speeds_kmh,
-            )
-            errors[:, column] = np.mean(np.square(x - meas.displacement_m), axis=1) * 1000
+            n = meas.displacement_m.size
+            if model.effects or model.integrator != "euler":
+                sim = _batch_simulator(model.effects, model.integrator, n)
+                x, _, _ = sim(theta.T, p.T, *model.crash_inputs(meas.impact_speed_kmh), 0.0)
+                x = np.asarray(x).reshape(values.shape[0], n)
+            else:
+                x = simulate_many(
+                    theta,
+                    meas.impact_speed_kmh,
+                    n,
+                    mass_kg=model.mass_kg,
+                    dt_s=model.dt_s,
+                    cest=model.cest,
+                    scaling_speeds_kmh=model.scaling_speeds_kmh,
+                )
+            errors[:, column] = displacement_error(x, meas.displacement_m)
         return errors
 
-    def total_error(self, theta: np.ndarray) -> np.ndarray:
-        """Etot (Eq. 8) for parameter vectors (P, 18), exact model."""
-        return np.sum(self.per_test_errors(theta), axis=1)
+    def total_error(self, values: np.ndarray) -> np.ndarray:
+        """Etot (Eq. 8) for parameter vectors (P, n), exact model."""
+        return np.sum(self.per_test_errors(values), axis=1)
 
-    def violations(self, theta: np.ndarray, pairs: tuple[tuple[str, str], ...]) -> np.ndarray:
-        """A theta for the constraint pairs (feasible where every entry is <= 0): (P, m)."""
-        return np.atleast_2d(theta) @ constraint_matrix(pairs).T
+    def errors_of(self, model: VehicleModel) -> np.ndarray:
+        """E_n of every test for a model (its own effects and values)."""
+        return self.for_model(model).per_test_errors(model.values)[0]
+
+    def violations(self, values: np.ndarray, pairs: tuple[tuple[str, str], ...]) -> np.ndarray:
+        """A values for the constraint pairs (feasible where every entry is <= 0): (P, m)."""
+        return np.atleast_2d(values) @ constraint_matrix(pairs, self.names).T

@@ -1,8 +1,21 @@
-"""Candidate effects the paper's model lacks, each a named extension of the CasADi model.
+"""Effects the paper's model lacks, each an object that extends the equations of motion.
 
-An effect adds parameters (with bounds and a physical meaning) and, where it needs them, states
-to the single-mass model; its step replaces the paper's. The library is a dictionary from name to
-:class:`Effect`: adding an effect is writing one step function and registering it.
+An :class:`Effect` declares its parameters (name, unit, bounds, default, the value at which it
+vanishes), its extra states, and its CasADi contribution to the equations of motion; a
+:class:`lpm.model.vehicle.VehicleModel` holds a list of them, and every consumer (simulation,
+compiled residuals and sensitivities, the local and global stages, the sensitivity analysis,
+the reports) goes through the model, never through an effect's name. Adding an effect is
+writing one subclass and, for the library that ``lpm discover`` tries, registering it in
+:data:`EFFECTS`.
+
+The equations are assembled by :mod:`lpm.model.dynamics`: the structure's force
+``F = c(|x|) x' + k(|x|) x`` is passed through every effect's :meth:`Effect.structure_force` in
+turn, every effect adds a force on the body and may take a share of the mass
+(:meth:`Effect.motion`), and the body moves as ``x'' = (-F + sum f) / (m (1 - sum share))``.
+An effect's own states either follow the rates it returns (integrated by the model's scheme)
+or are *memory*, set after every step by :meth:`Effect.update_memory` (a running maximum).
+
+Library:
 
 - ``unloading_hysteresis``: after the maximum crush the structure unloads along a line
   ``factor`` times stiffer than the secant stiffness at the maximum crush, towards a permanent
@@ -15,21 +28,13 @@ to the single-mass model; its step replaces the paper's. The library is a dictio
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
 
-from lpm.model.equations import (
-    Form,
-    characteristics,
-    constants_function,
-    crush_of,
-    model_inputs,
-    n_constants,
-)
-from lpm.model.parameters import N_PARAMETERS
+from lpm.model.equations import Form
 
 FORCE_SMOOTHING_N_PER_M = 1e6  # smooth no-tension hinge: force width = eps [m] x this
 # The running maximum crush is smoothed far less than the curves: a smooth max adds up to half
@@ -40,221 +45,283 @@ MEMORY_SMOOTHING_FRACTION = 1e-2
 
 @dataclass(frozen=True)
 class EffectParameter:
-    """One parameter of an effect."""
+    """One parameter of an effect.
+
+    Attributes
+    ----------
+    name : str
+        Unique among the parameters of a model.
+    unit : str
+        Its unit.
+    lower, upper : float
+        Physical bounds of an identification.
+    default : float
+        A start value for refits.
+    neutral : float or None
+        The value at which the effect vanishes (the model it extends), None where no value
+        inside the bounds removes it.
+    meaning : str
+        What it is, in words.
+    """
 
     name: str
     unit: str
     lower: float
     upper: float
-    start: float
+    default: float
+    neutral: float | None
     meaning: str
 
 
-def _relu(z, form: Form, width):
-    return ca.fmax(z, 0) if form == "exact" else 0.5 * (z + ca.sqrt(z * z + width * width))
+@dataclass
+class MotionPoint:
+    """What an effect sees of the model at one instant (CasADi expressions).
+
+    Attributes
+    ----------
+    x, v : casadi.SX
+        Body displacement [m] (positive into the barrier) and velocity [m/s].
+    states : dict
+        The effect's own states by name.
+    parameters : dict
+        The effect's parameters by name.
+    mass_kg : casadi.SX
+        Test mass [kg].
+    form : {"exact", "smooth"}
+        Model form.
+    eps : casadi.SX
+        Smoothing width [m] of the smooth form.
+    characteristics : callable
+        ``characteristics(u) -> (k, c)``: the paper's spring [N/m] and damper [N s/m] at the
+        crush ``u`` [m], at this crash's speed.
+    """
+
+    x: Any
+    v: Any
+    states: dict[str, Any]
+    parameters: dict[str, Any]
+    mass_kg: Any
+    form: Form
+    eps: Any
+    characteristics: Callable[[Any], tuple[Any, Any]]
+
+    def relu(self, z, width=None):
+        """max(z, 0), or its smooth form with ``width`` (default the smoothing width)."""
+        if self.form == "exact":
+            return ca.fmax(z, 0)
+        w = self.eps if width is None else width
+        return 0.5 * (z + ca.sqrt(z * z + w * w))
+
+    def maximum(self, a, b, width=None):
+        """max(a, b), or its smooth form with ``width`` (default the smoothing width)."""
+        if self.form == "exact":
+            return ca.fmax(a, b)
+        w = self.eps if width is None else width
+        return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + w * w))
+
+    def crush(self, z):
+        """|z|, or its smooth form."""
+        return ca.fabs(z) if self.form == "exact" else ca.sqrt(z * z + self.eps * self.eps)
 
 
-def _smooth_max(a, b, form: Form, eps):
-    return ca.fmax(a, b) if form == "exact" else 0.5 * (a + b + ca.sqrt((a - b) ** 2 + eps * eps))
+@dataclass
+class Motion:
+    """An effect's contribution to the equations of motion.
+
+    Attributes
+    ----------
+    body_force_n : casadi.SX or float
+        Force on the body, positive into the barrier [N].
+    mass_share : casadi.SX or float
+        Share of the test mass that is not the body's (it moves with the effect's states).
+    rates : dict
+        Time derivatives of the effect's integrated (non-memory) states, by name.
+    """
+
+    body_force_n: Any = 0.0
+    mass_share: Any = 0.0
+    rates: dict[str, Any] = field(default_factory=dict)
 
 
-def _unloading_step(state, q, m, dt, eps, extra, form: Form):
-    """State (x, v, x_max); extra = (factor,)."""
-    x, v, x_max = state[0], state[1], state[2]
-    factor = extra[0]
-    spring_at_max, _ = characteristics(crush_of(x_max, form, eps), q, form, eps)
-    _, damper = characteristics(crush_of(x, form, eps), q, form, eps)
-    # On the loading path x = x_max and this is k(x) x; below the maximum, the steep line.
-    spring_force = spring_at_max * (x_max + factor * (x - x_max))
-    force = _relu(spring_force + damper * v, form, eps * FORCE_SMOOTHING_N_PER_M)
-    a = -force / m
-    x_next = x + dt * v
-    memory = _smooth_max(x_max, x_next, form, eps * MEMORY_SMOOTHING_FRACTION)
-    return ca.vertcat(x_next, v + dt * a, memory), a
-
-
-def _plain_step(state, q, m, dt, eps, extra, form: Form):
-    """The paper's model itself, as an effect without parameters (the control refit)."""
-    x, v = state[0], state[1]
-    spring, damper = characteristics(crush_of(x, form, eps), q, form, eps)
-    a = -(damper * v + spring * x) / m
-    return ca.vertcat(x + dt * v, v + dt * a), a
-
-
-def _second_mass_step(state, q, m, dt, eps, extra, form: Form):
-    """State (x1, v1, x2, v2); extra = (fraction, mount k, mount c, gap, contact k)."""
-    x1, v1, x2, v2 = state[0], state[1], state[2], state[3]
-    fraction, k_mount, c_mount, gap, k_contact = (extra[i] for i in range(5))
-    spring, damper = characteristics(crush_of(x1, form, eps), q, form, eps)
-    structure = damper * v1 + spring * x1
-    mount = k_mount * (x2 - x1) + c_mount * (v2 - v1)
-    contact = k_contact * _relu(x2 - gap, form, eps)
-    a1 = (-structure + mount) / (m * (1 - fraction))
-    a2 = (-mount - contact) / (m * fraction)
-    # The body steps as the paper's model does (forward Euler); the engine semi-implicitly
-    # (velocity first, then position with the new velocity). Its mount and contact ring at
-    # 30-150 rad/s, where forward Euler at a millisecond step gains energy every cycle: on a
-    # virtual test with a known engine, the true parameters gave Etot 0.38 with forward Euler
-    # for the engine and 0.040 with this step.
-    v2_next = v2 + dt * a2
-    return ca.vertcat(x1 + dt * v1, v1 + dt * a1, x2 + dt * v2_next, v2_next), a1
-
-
-@dataclass(frozen=True)
 class Effect:
-    """A named extension of the model."""
+    """Base class of the effects: subclasses set the class attributes and override the hooks.
 
-    name: str
-    description: str
-    parameters: tuple[EffectParameter, ...]
-    n_states: int
-    initial_state: Callable[[float], list[float]]
-    step: Callable
+    Class attributes
+    ----------------
+    name : str
+        Identifier (a Python identifier), the key of ``model.json``'s ``effects``.
+    description : str
+        One line for reports.
+    parameters : tuple of EffectParameter
+        Its parameters.
+    states : tuple of str
+        Its extra states.
+    memory_states : tuple of str
+        Those of ``states`` set after every step by :meth:`update_memory` instead of integrated.
+    semi_implicit : tuple of (str, str)
+        (position, velocity) pairs of ``states`` that forward Euler steps semi-implicitly (the
+        position with the new velocity): an internal oscillator stiffer than the step would
+        gain energy every cycle with forward Euler.
+    integrators : tuple of str
+        The schemes it supports (both by default).
+
+    Effects hold no data (their values live in the model), so all instances of a class are
+    equal.
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    parameters: ClassVar[tuple[EffectParameter, ...]] = ()
+    states: ClassVar[tuple[str, ...]] = ()
+    memory_states: ClassVar[tuple[str, ...]] = ()
+    semi_implicit: ClassVar[tuple[tuple[str, str], ...]] = ()
+    integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4")
+
+    def __eq__(self, other: object) -> bool:
+        return type(self) is type(other)
+
+    def __hash__(self) -> int:
+        return hash(type(self))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
 
     @property
     def parameter_names(self) -> list[str]:
         """Names of the effect's parameters."""
         return [p.name for p in self.parameters]
 
-    def start_values(self) -> np.ndarray:
-        """Default start values of the effect's parameters."""
-        return np.array([p.start for p in self.parameters])
+    def defaults(self) -> dict[str, float]:
+        """Start values of the effect's parameters."""
+        return {p.name: p.default for p in self.parameters}
+
+    def initial_state(self, impact_speed_mps: float) -> dict[str, float]:
+        """The effect's states at impact (default all 0)."""
+        return dict.fromkeys(self.states, 0.0)
+
+    def structure_force(self, point: MotionPoint, force_n):
+        """The structure's force on the body, resisting (positive against x) [N], given the
+        force so far (default: unchanged)."""
+        return force_n
+
+    def motion(self, point: MotionPoint) -> Motion:
+        """Forces on the body, mass share and state rates (default: none)."""
+        return Motion()
+
+    def update_memory(self, point: MotionPoint) -> dict[str, Any]:
+        """New values of the memory states at the point after a step."""
+        return {}
 
 
-# The paper's model refitted with the same effort as the candidates: what they must beat.
-CONTROL = Effect(
-    "control",
-    "the paper's model, refitted like a candidate",
-    (),
-    2,
-    lambda v0: [0.0, v0],
-    _plain_step,
-)
+class UnloadingHysteresis(Effect):
+    """Unloading along a steeper line to a permanent crush, no tension (separation).
+
+    Rebound in rigid-barrier tests is far smaller than an elastic spring returns: the structure
+    is crushed plastically and unloads along a steep line (Huang, *Vehicle Crash Mechanics*,
+    2002, ch. 2; the loading/unloading spring of Kamal's lumped-mass model). The force below the
+    maximum crush ``x_max`` is ``k(x_max) (x_max + factor (x - x_max))``: the loading curve's
+    secant stiffness at ``x_max`` times ``factor``; the permanent crush is
+    ``(1 - 1/factor) x_max``; the barrier never pulls.
+    """
+
+    name = "unloading_hysteresis"
+    description = "unloading along a steeper line to a permanent crush, no tension (separation)"
+    parameters = (
+        EffectParameter(
+            "unloading_factor",
+            "-",
+            1.0,
+            60.0,
+            5.0,
+            None,
+            "unloading stiffness over the secant stiffness at maximum crush; the permanent "
+            "crush is (1 - 1/factor) of the maximum",
+        ),
+    )
+    states = ("x_max",)
+    memory_states = ("x_max",)
+
+    def _memory(self, point: MotionPoint, x):
+        return point.maximum(point.states["x_max"], x, point.eps * MEMORY_SMOOTHING_FRACTION)
+
+    def structure_force(self, point: MotionPoint, force_n):
+        x_max = self._memory(point, point.x)
+        spring_at_max, _ = point.characteristics(point.crush(x_max))
+        _, damper = point.characteristics(point.crush(point.x))
+        factor = point.parameters["unloading_factor"]
+        # On the loading path x = x_max and this is k(x) x; below the maximum, the steep line.
+        spring_force = spring_at_max * (x_max + factor * (point.x - x_max))
+        return point.relu(spring_force + damper * point.v, point.eps * FORCE_SMOOTHING_N_PER_M)
+
+    def update_memory(self, point: MotionPoint) -> dict[str, Any]:
+        return {"x_max": self._memory(point, point.x)}
+
+
+class SecondMass(Effect):
+    """An engine mass on a mount, stopped by the barrier after a gap.
+
+    The two-mass frontal model of Kamal (1970) and its descendants (Huang, *Vehicle Crash
+    Mechanics*, 2002, ch. 5): the engine, a share of the test mass, rides on a mount spring and
+    damper and strikes the barrier once it has travelled ``gap_m`` (contact without tension).
+    The accelerometer and the measured displacement are the body's.
+    """
+
+    name = "second_mass"
+    description = "an engine mass on a mount, stopped by the barrier after a gap"
+    parameters = (
+        EffectParameter("engine_fraction", "-", 0.03, 0.45, 0.15, None, "engine mass / test mass"),
+        EffectParameter("mount_stiffness_npm", "N/m", 1e4, 5e6, 2e5, None, "mount spring"),
+        EffectParameter("mount_damping_nspm", "N s/m", 0.0, 5e4, 2e3, None, "mount damper"),
+        EffectParameter("gap_m", "m", 0.01, 0.8, 0.15, None, "engine travel before the barrier"),
+        EffectParameter(
+            "contact_stiffness_npm", "N/m", 1e5, 3e7, 3e6, None, "engine-barrier contact stiffness"
+        ),
+    )
+    states = ("engine_x", "engine_v")
+    # The engine's mount and contact ring at 30-150 rad/s, where forward Euler at a
+    # millisecond step gains energy every cycle: on a virtual test with a known engine, the
+    # true parameters gave Etot 0.38 with forward Euler for the engine and 0.040 stepped
+    # semi-implicitly.
+    semi_implicit = (("engine_x", "engine_v"),)
+
+    def initial_state(self, impact_speed_mps: float) -> dict[str, float]:
+        return {"engine_x": 0.0, "engine_v": impact_speed_mps}
+
+    def motion(self, point: MotionPoint) -> Motion:
+        p, s = point.parameters, point.states
+        fraction = p["engine_fraction"]
+        mount = p["mount_stiffness_npm"] * (s["engine_x"] - point.x) + p["mount_damping_nspm"] * (
+            s["engine_v"] - point.v
+        )
+        contact = p["contact_stiffness_npm"] * point.relu(s["engine_x"] - p["gap_m"])
+        return Motion(
+            body_force_n=mount,
+            mass_share=fraction,
+            rates={
+                "engine_x": s["engine_v"],
+                "engine_v": (-mount - contact) / (point.mass_kg * fraction),
+            },
+        )
+
 
 EFFECTS: dict[str, Effect] = {
-    "unloading_hysteresis": Effect(
-        "unloading_hysteresis",
-        "unloading along a steeper line to a permanent crush, no tension (separation)",
-        (
-            EffectParameter(
-                "unloading_factor",
-                "-",
-                1.0,
-                60.0,
-                5.0,
-                "unloading stiffness over the secant stiffness at maximum crush; the "
-                "permanent crush is (1 - 1/factor) of the maximum",
-            ),
-        ),
-        3,
-        lambda v0: [0.0, v0, 0.0],
-        _unloading_step,
-    ),
-    "second_mass": Effect(
-        "second_mass",
-        "an engine mass on a mount, stopped by the barrier after a gap",
-        (
-            EffectParameter("engine_fraction", "-", 0.03, 0.45, 0.15, "engine mass / test mass"),
-            EffectParameter("mount_stiffness_npm", "N/m", 1e4, 5e6, 2e5, "mount spring"),
-            EffectParameter("mount_damping_nspm", "N s/m", 0.0, 5e4, 2e3, "mount damper"),
-            EffectParameter("gap_m", "m", 0.01, 0.8, 0.15, "engine travel before the barrier"),
-            EffectParameter(
-                "contact_stiffness_npm", "N/m", 1e5, 3e7, 3e6, "engine-barrier contact stiffness"
-            ),
-        ),
-        4,
-        lambda v0: [0.0, v0, 0.0, v0],
-        _second_mass_step,
-    ),
+    effect.name: effect for effect in (UnloadingHysteresis(), SecondMass())
 }
 
 
 def effect_named(name: str) -> Effect:
-    """An effect of the library, or the control (the paper's model refitted like one)."""
-    return CONTROL if name == CONTROL.name else EFFECTS[name]
+    """An effect of the library by name.
 
-
-@lru_cache(maxsize=16)
-def effect_step_function(name: str, form: Form = "exact") -> ca.Function:
-    """SX function ``step(state, constants, mass_kg, dt, eps, extra) -> (next state, x'')``,
-    the acceleration being the body's at the step's start."""
-    effect = effect_named(name)
-    state = ca.SX.sym("state", effect.n_states)
-    q = ca.SX.sym("constants", n_constants(form))
-    extra = ca.SX.sym("extra", len(effect.parameters))
-    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
-    nxt, acc = effect.step(state, q, m, dt, eps, extra, form)
-    return ca.Function(f"step_{name}_{form}", [state, q, m, dt, eps, extra], [nxt, acc])
-
-
-@lru_cache(maxsize=16)
-def effect_sensitivity_step(name: str, form: Form = "smooth") -> ca.Function:
-    """One step of an effect's states and of their forward sensitivity.
-
-    ``sens(aug, constants, mass_kg, dt, eps, extra) -> next aug`` with ``aug = (s, vec(S))``,
-    s the effect's states and S = ds/d(constants, extra) (column-major): exact derivatives of
-    one step by CasADi's algorithmic differentiation, as
-    :func:`lpm.model.equations.sensitivity_step_function` does for the paper's model.
+    Raises
+    ------
+    KeyError
+        For a name the library does not hold (the message lists the known ones).
     """
-    effect = effect_named(name)
-    n_s, n_p = effect.n_states, n_constants(form) + len(effect.parameters)
-    aug = ca.SX.sym("aug", n_s + n_s * n_p)
-    q = ca.SX.sym("constants", n_constants(form))
-    extra = ca.SX.sym("extra", len(effect.parameters))
-    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
-    state, sens = aug[:n_s], ca.reshape(aug[n_s:], n_s, n_p)
-    nxt = effect_step_function(name, form)(state, q, m, dt, eps, extra)[0]
-    wrt = ca.vertcat(q, extra)
-    sens_next = ca.mtimes(ca.jacobian(nxt, state), sens) + ca.jacobian(nxt, wrt)
-    return ca.Function(
-        f"sens_{name}_{form}",
-        [aug, q, m, dt, eps, extra],
-        [ca.vertcat(nxt, ca.vec(sens_next))],
-    )
+    if name not in EFFECTS:
+        raise KeyError(f"unknown effect {name!r}; known: {', '.join(EFFECTS)}")
+    return EFFECTS[name]
 
 
-@lru_cache(maxsize=64)
-def effect_simulator(name: str, n_steps: int, form: Form = "exact") -> ca.Function:
-    """``sim(theta, extra, v0_kmh, mass, cest, speeds, dt, eps) -> (x, v, a)`` (rows)."""
-    effect = effect_named(name)
-    augmented = ca.SX.sym("state", effect.n_states + 1)  # the states, then the acceleration
-    q = ca.SX.sym("constants", n_constants(form))
-    extra = ca.SX.sym("extra", len(effect.parameters))
-    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
-    nxt, acc = effect_step_function(name, form)(augmented[: effect.n_states], q, m, dt, eps, extra)
-    step = ca.Function("step", [augmented, q, m, dt, eps, extra], [ca.vertcat(nxt, acc)])
-    theta = ca.MX.sym("theta", N_PARAMETERS)
-    extra_mx = ca.MX.sym("extra", len(effect.parameters))
-    v0 = ca.MX.sym("v0_kmh")
-    m_mx, dt_mx, eps_mx = ca.MX.sym("m"), ca.MX.sym("dt"), ca.MX.sym("eps")
-    cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds", 3)
-    q_mx = constants_function(form)(theta, v0, cest, speeds)
-    start = ca.vertcat(
-        *[
-            ca.MX(value) if isinstance(value, float) else value
-            for value in effect.initial_state(v0 / 3.6)
-        ],
-        0,
-    )
-    run = step.mapaccum("run", n_steps)
-    states = run(start, q_mx, m_mx, dt_mx, eps_mx, extra_mx)
-    # Column i holds the state after step i and the acceleration at step i's start.
-    x = ca.horzcat(start[0], states[0, :-1])
-    v = ca.horzcat(start[1], states[1, :-1])
-    a = states[-1, :]
-    return ca.Function(
-        f"sim_{name}_{form}_{n_steps}",
-        [theta, extra_mx, v0, m_mx, cest, speeds, dt_mx, eps_mx],
-        [x, v, a],
-    )
-
-
-def simulate_effect(
-    model, impact_speed_kmh: float, n_steps: int, form: Form = "exact", eps: float = 1e-3
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Displacement, velocity and acceleration of a model with an effect (n_steps samples)."""
-    sim = effect_simulator(model.effect, n_steps, form)
-    v0, mass, cest, speeds, dt = model_inputs(model, impact_speed_kmh)
-    extra = np.array([model.effect_parameters[p] for p in EFFECTS[model.effect].parameter_names])
-    x, v, a = sim(model.theta, extra, v0, mass, cest, speeds, dt, eps)
-    return (np.asarray(x).ravel(), np.asarray(v).ravel(), np.asarray(a).ravel())
+def parameter_vector(effects: tuple[Effect, ...], values: dict[str, float]) -> np.ndarray:
+    """The effects' parameters in their order, from a name-to-value mapping."""
+    return np.array([float(values[n]) for e in effects for n in e.parameter_names], dtype=float)

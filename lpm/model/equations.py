@@ -1,4 +1,6 @@
-"""The paper's single-mass model (Eq. 3-7) as CasADi functions, exact and smooth.
+"""The paper's single-mass model (Eq. 3-7) as CasADi expressions, exact and smooth: the
+speed-scaled spring and damper curves. The equations of motion that use them, with or without
+effects, are in :mod:`lpm.model.dynamics`.
 
 m x'' + c(|x|, v0) x' + k(|x|, v0) x = 0 with piecewise-linear setpoint functions
 (Fig. 2b) scaled by piecewise-linear functions of the impact speed (Fig. 2c).
@@ -18,7 +20,6 @@ from functools import lru_cache
 from typing import Literal
 
 import casadi as ca
-import numpy as np
 
 from lpm.model.parameters import (
     BREAKPOINTS,
@@ -26,8 +27,6 @@ from lpm.model.parameters import (
     N_PARAMETERS,
     SPRING,
 )
-from lpm.model.vehicle import VehicleModel
-from lpm.signal.pulse import Pulse, crop_at_return
 
 Form = Literal["exact", "smooth"]
 N_COEFFICIENTS = 13  # scaled spring heights (4), damper heights (4), breakpoints (4), Cest
@@ -146,29 +145,9 @@ def characteristics(crush, constants, form: Form = "exact", eps=DEFAULT_SMOOTHIN
     return spring, damper
 
 
-def acceleration(x, v, constants, mass_kg, form: Form = "exact", eps=DEFAULT_SMOOTHING_M):
-    """Eq. 3 solved for x'': -(c(|x|) x' + k(|x|) x) / m, from :func:`crash_constants`."""
-    spring, damper = characteristics(crush_of(x, form, eps), constants, form, eps)
-    return -(damper * v + spring * x) / mass_kg
-
-
 def n_constants(form: Form) -> int:
     """Length of the per-crash constants of a form."""
     return N_SEGMENT_CONSTANTS if form == "exact" else N_COEFFICIENTS
-
-
-@lru_cache(maxsize=8)
-def acceleration_function(form: Form = "exact") -> ca.Function:
-    """SX function ``acc(x, v, constants, mass_kg, eps) -> x''``."""
-    x, v, m, eps = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "eps"))
-    constants = ca.SX.sym("constants", n_constants(form))
-    return ca.Function(
-        f"acc_{form}",
-        [x, v, constants, m, eps],
-        [acceleration(x, v, constants, m, form, eps)],
-        ["x", "v", "constants", "mass_kg", "eps"],
-        ["a"],
-    )
 
 
 @lru_cache(maxsize=4)
@@ -186,150 +165,3 @@ def constants_function(form: Form = "exact") -> ca.Function:
         ["theta", "v0_kmh", "cest", "speeds_kmh"],
         ["constants"],
     )
-
-
-@lru_cache(maxsize=8)
-def step_function(form: Form = "exact", integrator: str = "euler") -> ca.Function:
-    """SX function ``step(state, constants, mass_kg, dt, eps) -> next state``, state (x, v)."""
-    state = ca.SX.sym("state", 2)
-    q = ca.SX.sym("constants", n_constants(form))
-    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
-    acc = acceleration_function(form)
-
-    def rate(s):
-        return ca.vertcat(s[1], acc(s[0], s[1], q, m, eps))
-
-    if integrator == "euler":
-        nxt = state + dt * rate(state)
-    elif integrator == "rk4":
-        r1 = rate(state)
-        r2 = rate(state + 0.5 * dt * r1)
-        r3 = rate(state + 0.5 * dt * r2)
-        r4 = rate(state + dt * r3)
-        nxt = state + dt / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
-    else:
-        raise ValueError(f"unknown integrator {integrator!r}")
-    return ca.Function(f"step_{form}_{integrator}", [state, q, m, dt, eps], [nxt])
-
-
-@lru_cache(maxsize=8)
-def sensitivity_step_function(form: Form = "smooth", integrator: str = "euler") -> ca.Function:
-    """One step of the state and of its forward sensitivity to the per-crash constants.
-
-    ``sens(aug, constants, mass_kg, dt, eps) -> next aug`` with ``aug = (x, v, vec(S))``,
-    S = d(x, v)/d(constants) (2 x n, column-major), S_next = (d step/d state) S
-    + d step/d constants: exact derivatives of the step, by CasADi's algorithmic
-    differentiation of one step only.
-    """
-    n = n_constants(form)
-    aug = ca.SX.sym("aug", 2 + 2 * n)
-    q = ca.SX.sym("constants", n)
-    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
-    state, sens = aug[:2], ca.reshape(aug[2:], 2, n)
-    nxt = step_function(form, integrator)(state, q, m, dt, eps)
-    sens_next = ca.mtimes(ca.jacobian(nxt, state), sens) + ca.jacobian(nxt, q)
-    return ca.Function(
-        f"sens_{form}_{integrator}", [aug, q, m, dt, eps], [ca.vertcat(nxt, ca.vec(sens_next))]
-    )
-
-
-@lru_cache(maxsize=32)
-def simulator(n_steps: int, form: Form = "exact", integrator: str = "euler") -> ca.Function:
-    """CasADi function simulating one crash for ``n_steps`` samples.
-
-    ``sim(theta, v0_kmh, mass_kg, cest, speeds_kmh, dt, eps) -> (x, v, a)``, each a
-    1 x n_steps row starting at impact (x = 0, v = v0).
-    """
-    if n_steps < 2:
-        raise ValueError("n_steps must be at least 2")
-    theta = ca.MX.sym("theta", N_PARAMETERS)
-    v0 = ca.MX.sym("v0_kmh")
-    m, dt, eps = ca.MX.sym("mass_kg"), ca.MX.sym("dt"), ca.MX.sym("eps")
-    cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds_kmh", 3)
-    q = constants_function(form)(theta, v0, cest, speeds)
-    start = ca.vertcat(0, v0 / 3.6)
-    run = step_function(form, integrator).mapaccum("run", n_steps - 1)
-    states = ca.horzcat(start, run(start, q, m, dt, eps))
-    acc = acceleration_function(form).map(n_steps)
-    a = acc(states[0, :], states[1, :], q, m, eps)
-    return ca.Function(
-        f"sim_{form}_{integrator}_{n_steps}",
-        [theta, v0, m, cest, speeds, dt, eps],
-        [states[0, :], states[1, :], a],
-        ["theta", "v0_kmh", "mass_kg", "cest", "speeds_kmh", "dt", "eps"],
-        ["x", "v", "a"],
-    )
-
-
-def model_inputs(model: VehicleModel, impact_speed_kmh: float) -> list:
-    """The fixed inputs of :func:`simulator` for a model at an impact speed (after theta)."""
-    return [
-        impact_speed_kmh,
-        model.mass_kg,
-        model.cest.as_array(),
-        np.array(model.scaling_speeds_kmh),
-        model.dt_s,
-    ]
-
-
-def simulate(
-    model: VehicleModel,
-    impact_speed_kmh: float,
-    *,
-    duration_s: float | None = None,
-    form: Form = "exact",
-    eps: float = DEFAULT_SMOOTHING_M,
-    max_duration_s: float = 2.0,
-) -> Pulse:
-    """Simulate a rigid-barrier crash.
-
-    Parameters
-    ----------
-    model : VehicleModel
-        The model and its settings (step, integrator).
-    impact_speed_kmh : float
-        Impact speed [km/h].
-    duration_s : float, optional
-        Fixed duration [s]. Without it the crash runs until x returns to 0 after the maximum
-        crush (at most ``max_duration_s``).
-    form : {"exact", "smooth"}
-        Model form.
-    eps : float
-        Smoothing width [m] of the smooth form.
-
-    Returns
-    -------
-    Pulse
-        Time, acceleration, velocity and displacement from impact.
-    """
-    total = duration_s if duration_s is not None else max_duration_s
-    n_steps = int(round(total / model.dt_s)) + 1
-    if model.effect is not None:
-        from lpm.model.effects import simulate_effect
-
-        x, v, a = simulate_effect(model, impact_speed_kmh, n_steps, form, eps)
-    else:
-        sim = simulator(n_steps, form, model.integrator)
-        x, v, a = (
-            np.asarray(out).ravel()
-            for out in sim(model.theta, *model_inputs(model, impact_speed_kmh), eps)
-        )
-    note = ""
-    if duration_s is None:
-        keep, returned = crop_at_return(x)
-        if not returned:
-            note = f"x did not return to 0 within {max_duration_s} s"
-        x, v, a = x[:keep], v[:keep], a[:keep]
-    return Pulse(np.arange(x.size) * model.dt_s, a, v, x, note)
-
-
-def displacement_error(simulated_m, measured_m):
-    """E_n of Eq. 9: the sum of squared displacement errors [m^2] over L samples, / L * 1000.
-
-    Works on numpy arrays (returns a float) and on CasADi expressions.
-    """
-    diff = simulated_m - measured_m
-    if isinstance(diff, ca.MX | ca.SX | ca.DM):
-        return ca.sumsqr(diff) / diff.numel() * 1000
-    diff = np.asarray(diff, dtype=float)
-    return float(np.sum(diff * diff)) / diff.size * 1000

@@ -22,7 +22,8 @@ import casadi as ca
 import numpy as np
 
 from lpm.model.compiled import CompileError, compile_cached
-from lpm.model.equations import acceleration_function, constants_function, model_inputs, simulator
+from lpm.model.dynamics import rates, simulator
+from lpm.model.equations import constants_function, n_constants
 from lpm.model.parameters import (
     N_PARAMETERS,
     PAPER_CEST,
@@ -76,8 +77,16 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
 _FLAGS = ["-std=gnu89", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared", "-fopenmp"]
 
 
+def _acceleration_function() -> ca.Function:
+    """``acc(x, v, constants, mass_kg, eps) -> x''`` of the paper's model (no effects)."""
+    x, v, m, eps = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "eps"))
+    constants = ca.SX.sym("constants", n_constants("exact"))
+    _, acc = rates((), ca.vertcat(x, v), constants, m, eps, ca.SX(0, 1), "exact")
+    return ca.Function("acc_exact", [x, v, constants, m, eps], [acc])
+
+
 def _generated_source() -> str:
-    acc, coef = acceleration_function("exact"), constants_function("exact")
+    acc, coef = _acceleration_function(), constants_function("exact")
     for function in (acc, coef):
         if function.sz_w() > 64 or function.sz_iw() > 8:
             raise RuntimeError(f"work vector of {function.name()} exceeds the driver's buffers")
@@ -193,7 +202,9 @@ def _simulate_many_vm(theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, spe
     model = VehicleModel(
         theta=theta[0], mass_kg=mass_kg, cest=cest, scaling_speeds_kmh=speeds, dt_s=dt_s
     )
-    sim = simulator(max(n_steps, 2), "exact", "euler")
+    sim = simulator(max(n_steps, 2), (), "exact", "euler")
     batch = sim.map(theta.shape[0], "thread", os.cpu_count() or 1)
-    x, _, _ = batch(theta.T, *model_inputs(model, impact_speed_kmh), 0.0)
+    x, _, _ = batch(
+        theta.T, np.zeros((0, theta.shape[0])), *model.crash_inputs(impact_speed_kmh), 0.0
+    )
     return np.asarray(x).reshape(theta.shape[0], -1)[:, :n_steps]

@@ -120,6 +120,50 @@ class Cest:
 PAPER_CEST = Cest(0.04992, 0.1288, 0.09263, r2=1.0)
 
 
+@dataclass(frozen=True)
+class ParameterInfo:
+    """What a model says about one of its parameters: the description ``model.json`` records.
+
+    Attributes
+    ----------
+    name : str
+        The parameter's name (Table 1, or an effect's).
+    unit : str
+        Its unit.
+    lower, upper : float
+        Bounds of the identification.
+    free : bool
+        Identified (True) or held at its value (False).
+    why : str
+        Why it is fixed, or where its bounds come from ("" when Table 1 says it all).
+    """
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    free: bool = True
+    why: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        """The JSON form (without the name, which keys it)."""
+        return {
+            "unit": self.unit,
+            "lower": self.lower,
+            "upper": self.upper,
+            "free": self.free,
+            "why": self.why,
+        }
+
+
+def table1_info() -> tuple[ParameterInfo, ...]:
+    """The 18 parameters with their Table 1 bounds, all free."""
+    return tuple(
+        ParameterInfo(name, PARAMETER_UNITS[name], float(low), float(high))
+        for name, low, high in zip(PARAMETER_NAMES, LOWER_BOUNDS, UPPER_BOUNDS, strict=True)
+    )
+
+
 def theta_from_mapping(values: Mapping[str, float]) -> np.ndarray:
     """The parameter vector in Table 1 order from a name-to-value mapping.
 

@@ -9,7 +9,6 @@ import numpy as np
 
 from lpm.analysis.sensitivity import OUTPUT_NAMES, SensitivityResult, correlation
 from lpm.io.atomic import atomic_write_json, atomic_write_text
-from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
 from lpm.reports.plots import save_figure
 from lpm.units import STANDARD_GRAVITY
 
@@ -17,10 +16,11 @@ from lpm.units import STANDARD_GRAVITY
 def plot_correlation(result: SensitivityResult, path: Path) -> None:
     """Heat map of the parameter correlations (blank where undefined)."""
     corr = correlation(result.statistics.covariance)
+    names = result.model.parameter_names
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     image = ax.imshow(np.ma.masked_invalid(corr), cmap="RdBu_r", vmin=-1, vmax=1)
-    ax.set_xticks(range(len(PARAMETER_NAMES)), PARAMETER_NAMES, rotation=90)
-    ax.set_yticks(range(len(PARAMETER_NAMES)), PARAMETER_NAMES)
+    ax.set_xticks(range(len(names)), names, rotation=90)
+    ax.set_yticks(range(len(names)), names)
     ax.set_title("parameter correlation (blank: no standard error)")
     fig.colorbar(image, ax=ax, shrink=0.8)
     fig.tight_layout()
@@ -32,10 +32,10 @@ def plot_sensitivity_trajectories(result: SensitivityResult, path: Path, count: 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     first = result.speeds[0]
     t = first.trajectories
-    scaled = t.dx[:, : len(PARAMETER_NAMES)] * result.model.theta
+    scaled = t.dx[:, :-1] * result.model.values
     strongest = np.argsort(-np.linalg.norm(scaled, axis=0))[:count]
     for i in strongest:
-        ax.plot(t.time_s * 1e3, scaled[:, i] * 100, label=PARAMETER_NAMES[i])
+        ax.plot(t.time_s * 1e3, scaled[:, i] * 100, label=result.model.parameter_names[i])
     ax.set(
         xlabel="time after impact [ms]",
         ylabel="p dx/dp [cm]",
@@ -48,7 +48,7 @@ def plot_sensitivity_trajectories(result: SensitivityResult, path: Path, count: 
 
 def plot_tornado(result: SensitivityResult, path: Path) -> None:
     """Elasticities of every output at each speed, largest first."""
-    names = [*PARAMETER_NAMES, "impact_speed_kmh"]
+    names = [*result.model.parameter_names, "impact_speed_kmh"]
     fig, axes = plt.subplots(1, len(OUTPUT_NAMES), figsize=(16, 5.5), sharey=False)
     for ax, output in zip(axes, OUTPUT_NAMES, strict=True):
         values = np.mean([np.abs(s.elasticities[output]) for s in result.speeds], axis=0)
@@ -103,7 +103,8 @@ def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
 
 def report_markdown(result: SensitivityResult, document: dict) -> str:
     """report.md of the analysis."""
-    lines = ["# Sensitivity report", ""]
+    effects = ", ".join(result.model.effect_names) or "none (the paper's model)"
+    lines = ["# Sensitivity report", "", f"Model: {result.model.name}; effects: {effects}.", ""]
     stats = result.statistics
     if stats is not None:
         lines += [
@@ -130,11 +131,11 @@ def report_markdown(result: SensitivityResult, document: dict) -> str:
         document["std_error_uncorrected"],
         document["std_error_reason"],
     )
-    for name in PARAMETER_NAMES:
+    for name in document["parameters"]:
         se = "n/a" if std[name] is None else f"{std[name]:.4g}"
         pe = "n/a" if plain[name] is None else f"{plain[name]:.4g}"
         lines.append(
-            f"| {name} | {document['values'][name]:.6g} | {PARAMETER_UNITS[name]} | "
+            f"| {name} | {document['values'][name]:.6g} | {document['units'][name]} | "
             f"{se} | {pe} | {reasons.get(name, '')} |"
         )
     if stats is not None:
@@ -157,7 +158,7 @@ def report_markdown(result: SensitivityResult, document: dict) -> str:
             "| output | value | three largest elasticities |",
             "|---|---|---|",
         ]
-        names = [*PARAMETER_NAMES, "impact_speed_kmh"]
+        names = [*document["parameters"], "impact_speed_kmh"]
         for output in OUTPUT_NAMES:
             e = s.elasticities[output]
             top = np.argsort(-np.abs(e))[:3]

@@ -29,7 +29,8 @@ class CrashSummary:
     max_crush_m : float
         Maximum dynamic crush (largest displacement into the barrier) [m].
     time_of_max_crush_s : float
-        Time of the maximum crush after impact [s].
+        Time of the maximum crush after impact [s]: where the velocity, interpolated linearly
+        between samples, first crosses 0 (the sample of the maximum if it never does).
     peak_deceleration_g : float
         Largest deceleration (positive number) [g].
     rebound_speed_kmh : float
@@ -80,9 +81,15 @@ class Pulse:
     def summary(self) -> CrashSummary:
         """Maximum crush, its time, peak deceleration and rebound speed."""
         i_max = int(np.argmax(self.displacement_m))
+        crossing = velocity_crossing(self.velocity_mps)
+        if crossing is None:
+            time_of_max = float(self.time_s[i_max])
+        else:
+            j, fraction = crossing
+            time_of_max = float(self.time_s[j] + fraction * (self.time_s[j + 1] - self.time_s[j]))
         return CrashSummary(
             max_crush_m=float(self.displacement_m[i_max]),
-            time_of_max_crush_s=float(self.time_s[i_max]),
+            time_of_max_crush_s=time_of_max,
             peak_deceleration_g=float(max(0.0, -np.min(self.acceleration_g))),
             rebound_speed_kmh=float(max(0.0, -np.min(self.velocity_mps)) * 3.6),
         )
@@ -102,6 +109,18 @@ class Pulse:
     def write_csv(self, path: Path, columns: tuple[str, ...] = PULSE_COLUMNS) -> None:
         """Write the chosen columns to a CSV file atomically."""
         atomic_write_text(path, self.to_frame()[list(columns)].to_csv(index=False))
+
+
+def velocity_crossing(velocity_mps: np.ndarray) -> tuple[int, float] | None:
+    """Where the velocity first falls from positive to 0 or below: the sample j before it and
+    the fraction v_j / (v_j - v_{j+1}) of the interval at which the straight line between the
+    two samples crosses 0; None if it never does."""
+    v = np.asarray(velocity_mps)
+    found = np.nonzero((v[:-1] > 0) & (v[1:] <= 0))[0]
+    if found.size == 0:
+        return None
+    j = int(found[0])
+    return j, float(v[j] / (v[j] - v[j + 1]))
 
 
 def crop_at_return(displacement_m: np.ndarray) -> tuple[int, bool]:

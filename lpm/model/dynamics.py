@@ -1,0 +1,258 @@
+"""The equations of motion of a model with its effects, and the schemes that step them.
+
+The state is ``(x, v, s_1, ..., s_n)``: the body's displacement and velocity, then every
+effect's states in the model's order. One step function, one forward-sensitivity step and one
+simulator serve every model, the paper's (no effects) included, for both schemes:
+
+- ``euler``: the paper's forward Euler, ``x+ = x + dt v``, ``v+ = v + dt a``; an effect's
+  (position, velocity) pairs declared semi-implicit take the new velocity.
+- ``rk4``: classical Runge-Kutta on the integrated states.
+
+Memory states (a running maximum) are held during a step and set after it.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from lpm.model.effects import Effect, MotionPoint
+from lpm.model.equations import (
+    Form,
+    characteristics,
+    constants_function,
+    crush_of,
+    n_constants,
+)
+from lpm.model.parameters import N_PARAMETERS
+
+MAX_STEPS = 1_000_000  # a simulation longer than this is refused (memory and time)
+
+Effects = tuple[Effect, ...]
+INTEGRATORS = ("euler", "rk4")
+
+
+def check_integrator(effects: Effects, integrator: str) -> None:
+    """Refuse a scheme the model or one of its effects does not offer.
+
+    Raises
+    ------
+    ValueError
+        With one line naming the scheme and what refuses it.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r} (euler or rk4)")
+    for effect in effects:
+        if integrator not in effect.integrators:
+            raise ValueError(
+                f"the effect {effect.name} offers the integrator(s) "
+                f"{', '.join(effect.integrators)}, not {integrator}"
+            )
+
+
+def n_states(effects: Effects) -> int:
+    """Length of the state vector."""
+    return 2 + sum(len(e.states) for e in effects)
+
+
+def n_effect_parameters(effects: Effects) -> int:
+    """Number of the effects' parameters together."""
+    return sum(len(e.parameters) for e in effects)
+
+
+def initial_state(effects: Effects, impact_speed_mps) -> list:
+    """The state at impact: x = 0, v = v0, then every effect's."""
+    state = [0.0, impact_speed_mps]
+    for effect in effects:
+        start = effect.initial_state(impact_speed_mps)
+        state += [start[name] for name in effect.states]
+    return state
+
+
+def _points(effects: Effects, state, q, mass_kg, eps, p, form: Form) -> list[MotionPoint]:
+    """One MotionPoint per effect at a state."""
+    x, v = state[0], state[1]
+
+    def curves(u):
+        return characteristics(u, q, form, eps)
+
+    points, i_state, i_par = [], 2, 0
+    for effect in effects:
+        own = {name: state[i_state + k] for k, name in enumerate(effect.states)}
+        values = {name: p[i_par + k] for k, name in enumerate(effect.parameter_names)}
+        i_state += len(effect.states)
+        i_par += len(effect.parameters)
+        points.append(MotionPoint(x, v, own, values, mass_kg, form, eps, curves))
+    return points
+
+
+def rates(effects: Effects, state, q, mass_kg, eps, p, form: Form):
+    """Time derivative of the state (0 for memory states) and the body's acceleration."""
+    x, v = state[0], state[1]
+    spring, damper = characteristics(crush_of(x, form, eps), q, form, eps)
+    force = damper * v + spring * x
+    points = _points(effects, state, q, mass_kg, eps, p, form)
+    for effect, point in zip(effects, points, strict=True):
+        force = effect.structure_force(point, force)
+    extra_force, share, effect_rates = 0.0, 0.0, []
+    for effect, point in zip(effects, points, strict=True):
+        motion = effect.motion(point)
+        extra_force = extra_force + motion.body_force_n
+        share = share + motion.mass_share
+        effect_rates += [
+            0.0 if name in effect.memory_states else motion.rates[name] for name in effect.states
+        ]
+    acceleration = (-force + extra_force) / (mass_kg * (1 - share))
+    return ca.vertcat(v, acceleration, *effect_rates), acceleration
+
+
+def _with_memory(effects: Effects, state, q, mass_kg, eps, p, form: Form):
+    """The state with every memory state set from the point it describes."""
+    entries = [state[i] for i in range(state.numel())]
+    points = _points(effects, state, q, mass_kg, eps, p, form)
+    start = 2
+    for effect, point in zip(effects, points, strict=True):
+        updated = effect.update_memory(point)
+        for k, name in enumerate(effect.states):
+            if name in effect.memory_states:
+                entries[start + k] = updated[name]
+        start += len(effect.states)
+    return ca.vertcat(*entries)
+
+
+def _semi_implicit_pairs(effects: Effects) -> list[tuple[int, int]]:
+    pairs, start = [], 2
+    for effect in effects:
+        index = {name: start + k for k, name in enumerate(effect.states)}
+        pairs += [(index[pos], index[vel]) for pos, vel in effect.semi_implicit]
+        start += len(effect.states)
+    return pairs
+
+
+@lru_cache(maxsize=64)
+def step_function(effects: Effects = (), form: Form = "exact", integrator: str = "euler"):
+    """SX function ``step(state, constants, mass_kg, dt, eps, p) -> (next state, a)``, ``p``
+    the effects' parameters and ``a`` the body's acceleration at the step's start."""
+    check_integrator(effects, integrator)
+    state = ca.SX.sym("state", n_states(effects))
+    q = ca.SX.sym("constants", n_constants(form))
+    p = ca.SX.sym("p", n_effect_parameters(effects))
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+
+    def f(s):
+        return rates(effects, s, q, m, eps, p, form)
+
+    r1, acceleration = f(state)
+    if integrator == "euler":
+        nxt = state + dt * r1
+        entries = [nxt[i] for i in range(nxt.numel())]
+        for position, velocity in _semi_implicit_pairs(effects):
+            entries[position] = state[position] + dt * nxt[velocity]
+        nxt = ca.vertcat(*entries)
+    else:
+        r2 = f(state + 0.5 * dt * r1)[0]
+        r3 = f(state + 0.5 * dt * r2)[0]
+        r4 = f(state + dt * r3)[0]
+        nxt = state + dt / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
+    if any(e.memory_states for e in effects):
+        nxt = _with_memory(effects, nxt, q, m, eps, p, form)
+    label = "_".join([form, integrator, *(e.name for e in effects)])
+    return ca.Function(f"step_{label}", [state, q, m, dt, eps, p], [nxt, acceleration])
+
+
+@lru_cache(maxsize=64)
+def sensitivity_step_function(
+    effects: Effects = (), form: Form = "smooth", integrator: str = "euler"
+):
+    """One step of the state and of its forward sensitivity to (constants, p).
+
+    ``sens(aug, constants, mass_kg, dt, eps, p) -> next aug`` with ``aug = (s, vec(S))``,
+    ``S = ds/d(constants, p)`` (column-major), ``S+ = (d step/d s) S + d step/d(constants, p)``:
+    exact derivatives of one step by CasADi's algorithmic differentiation.
+    """
+    n_s = n_states(effects)
+    n_w = n_constants(form) + n_effect_parameters(effects)
+    aug = ca.SX.sym("aug", n_s + n_s * n_w)
+    q = ca.SX.sym("constants", n_constants(form))
+    p = ca.SX.sym("p", n_effect_parameters(effects))
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    state, sens = aug[:n_s], ca.reshape(aug[n_s:], n_s, n_w)
+    nxt = step_function(effects, form, integrator)(state, q, m, dt, eps, p)[0]
+    sens_next = ca.mtimes(ca.jacobian(nxt, state), sens) + ca.jacobian(nxt, ca.vertcat(q, p))
+    label = "_".join([form, integrator, *(e.name for e in effects)])
+    return ca.Function(
+        f"sens_{label}", [aug, q, m, dt, eps, p], [ca.vertcat(nxt, ca.vec(sens_next))]
+    )
+
+
+@lru_cache(maxsize=64)
+def simulator(
+    n_steps: int, effects: Effects = (), form: Form = "exact", integrator: str = "euler"
+) -> ca.Function:
+    """CasADi function simulating one crash for ``n_steps`` samples.
+
+    ``sim(theta, p, v0_kmh, mass_kg, cest, speeds_kmh, dt, eps) -> (x, v, a)``, each a
+    1 x n_steps row starting at impact (x = 0, v = v0); ``p`` the effects' parameters.
+    """
+    if n_steps < 2:
+        raise ValueError("n_steps must be at least 2")
+    step = step_function(effects, form, integrator)
+    augmented = ca.SX.sym("state", n_states(effects) + 1)  # the states, then the acceleration
+    q = ca.SX.sym("constants", n_constants(form))
+    p = ca.SX.sym("p", n_effect_parameters(effects))
+    m, dt, eps = ca.SX.sym("mass_kg"), ca.SX.sym("dt"), ca.SX.sym("eps")
+    nxt, acc = step(augmented[:-1], q, m, dt, eps, p)
+    with_acc = ca.Function("step_a", [augmented, q, m, dt, eps, p], [ca.vertcat(nxt, acc)])
+    theta = ca.MX.sym("theta", N_PARAMETERS)
+    p_mx = ca.MX.sym("p", n_effect_parameters(effects))
+    v0 = ca.MX.sym("v0_kmh")
+    m_mx, dt_mx, eps_mx = ca.MX.sym("mass_kg"), ca.MX.sym("dt"), ca.MX.sym("eps")
+    cest, speeds = ca.MX.sym("cest", 3), ca.MX.sym("speeds_kmh", 3)
+    q_mx = constants_function(form)(theta, v0, cest, speeds)
+    start = ca.vertcat(*initial_state(effects, v0 / 3.6), 0)
+    states = with_acc.mapaccum("run", n_steps)(start, q_mx, m_mx, dt_mx, eps_mx, p_mx)
+    # Column i holds the state after step i and the acceleration at step i's start.
+    x = ca.horzcat(start[0], states[0, :-1])
+    v = ca.horzcat(start[1], states[1, :-1])
+    a = states[-1, :]
+    label = "_".join([form, integrator, *(e.name for e in effects), str(n_steps)])
+    return ca.Function(
+        f"sim_{label}",
+        [theta, p_mx, v0, m_mx, cest, speeds, dt_mx, eps_mx],
+        [x, v, a],
+        ["theta", "p", "v0_kmh", "mass_kg", "cest", "speeds_kmh", "dt", "eps"],
+        ["x", "v", "a"],
+    )
+
+
+def fastest_rate(spring_npm: float, damper_nspm: float, mass_kg: float) -> float:
+    """Largest |s| of m s^2 + c s + k = 0 [1/s]: the fastest time scale of the linearised
+    model at a spring and damper value."""
+    a, b = damper_nspm / mass_kg, spring_npm / mass_kg
+    discriminant = a * a - 4 * b
+    return float((a + discriminant**0.5) / 2 if discriminant >= 0 else b**0.5)
+
+
+# Where the stability region of each scheme ends on the negative real axis (|s| dt).
+STABILITY_BOUNDARY = {"euler": 2.0, "rk4": 2.785}
+
+
+def step_limit_s(
+    theta,
+    impact_speed_kmh: float,
+    cest_abc,
+    scaling_speeds_kmh,
+    mass_kg: float,
+    integrator: str = "euler",
+) -> float:
+    """The stability limit of the step at the model's stiffest point for one impact speed [s]:
+    the scheme's boundary (2 for forward Euler, 2.785 for RK4) over |s| of
+    :func:`fastest_rate` with the largest speed-scaled spring and damper heights (the effects'
+    own springs are not counted)."""
+    q = np.asarray(
+        constants_function("smooth")(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh)
+    ).ravel()
+    rate = fastest_rate(float(q[0:4].max()), float(q[4:8].max()), mass_kg)
+    return float("inf") if rate == 0 else STABILITY_BOUNDARY[integrator] / rate
