@@ -3,27 +3,98 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import NoReturn
 
 from lpm.errors import LpmInputError
+from lpm.io.atomic import staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
-from lpm.io.reader import read_test, test_name
+from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.effects import EFFECTS
 from lpm.model.equations import simulate
 from lpm.model.vehicle import load_model
 from lpm.reports.plots import plot_pulse
+from lpm.signal.filters import J211_CLASSES
 from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
 from lpm.signal.pulse import CrashSummary
 
+MAX_SPEED_KMH = 300.0
+INTERRUPTED = 130  # the shell's status for a command stopped by SIGINT
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``lpm: error: ...`` on stderr, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"lpm: error: {message}\n")
+
+
+class _CommandParser(_Parser):
+    """A sub-command's parser: options and positional tests may be intermixed
+    (``identify A --verify B C`` identifies from A and C)."""
+
+    _inside = False
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._inside:  # parse_known_intermixed_args calls back here on Python 3.11
+            return super().parse_known_args(args, namespace)
+        self._inside = True
+        try:
+            return self.parse_known_intermixed_args(args, namespace)
+        finally:
+            self._inside = False
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
 
 def _positive(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {text}")
     return value
+
+
+def _speed_kmh(text: str) -> float:
+    value = _number(text)
+    if not 0 < value <= MAX_SPEED_KMH:
+        raise argparse.ArgumentTypeError(
+            f"impact speed must be in (0, {MAX_SPEED_KMH:g}] km/h, got {text}"
+        )
+    return value
+
+
+def _cfc(text: str) -> float:
+    value = _number(text)
+    if value not in J211_CLASSES:
+        classes = ", ".join(str(c) for c in J211_CLASSES)
+        raise argparse.ArgumentTypeError(f"must be an SAE J211 class ({classes}), got {text}")
+    return value
+
+
+def _at_least(minimum: int):
+    def count(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {text}")
+        return value
+
+    return count
 
 
 def _print_summary(label: str, summary: CrashSummary, note: str = "") -> None:
@@ -32,6 +103,10 @@ def _print_summary(label: str, summary: CrashSummary, note: str = "") -> None:
         print(f"  {line}")
     if note:
         print(f"  note: {note}")
+
+
+def _warn(text: str) -> None:
+    print(f"lpm: warning: {text}", file=sys.stderr)
 
 
 def _series(args: argparse.Namespace) -> tuple[list[str], list[str]]:
@@ -43,17 +118,77 @@ def _series(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     return identification, args.verify if args.verify is not None else default_verify
 
 
+def _add_reading_arguments(
+    parser: argparse.ArgumentParser,
+    speed: str = "--v0",
+    mass: str = "--mass",
+    barrier: bool = True,
+) -> None:
+    """The options of how tests are read: CSV speed and mass, overrides, offset, test type."""
+    parser.add_argument(
+        speed,
+        dest="test_speed_kmh",
+        type=_speed_kmh,
+        metavar="KMH",
+        help="impact speed [km/h] of every CSV pulse (else from its sidecar <pulse>.json)",
+    )
+    parser.add_argument(
+        mass,
+        dest="test_mass_kg",
+        type=_positive,
+        metavar="KG",
+        help="test mass [kg] of every CSV pulse (else from its sidecar <pulse>.json)",
+    )
+    parser.add_argument(
+        "--override-speed",
+        action="store_true",
+        help=f"let {speed} and {mass} replace an export's own impact speed and mass",
+    )
+    parser.add_argument(
+        "--keep-offset",
+        action="store_true",
+        help="keep the acceleration's pre-impact zero level (removed when significant)",
+    )
+    if barrier:
+        parser.add_argument(
+            "--assume-barrier",
+            action="store_true",
+            help="use tests of blank or unknown configuration, and CSV pulses, as rigid-barrier",
+        )
+    parser.set_defaults(speed_option=speed, mass_option=mass)
+
+
+def _read_options(args: argparse.Namespace) -> ReadOptions:
+    return ReadOptions(
+        impact_speed_kmh=args.test_speed_kmh,
+        mass_kg=args.test_mass_kg,
+        channels=tuple(args.channel) if getattr(args, "channel", None) else None,
+        assume_barrier=getattr(args, "assume_barrier", False),
+        keep_offset=args.keep_offset,
+        override_speed=args.override_speed,
+        speed_option=args.speed_option,
+        mass_option=args.mass_option,
+    )
+
+
 def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
-    """TEST ..., --verify, --out and --seed, shared by identify and discover."""
+    """TEST ..., --verify, --out, --seed and the reading options, shared by identify and
+    discover."""
     parser.add_argument(
         "tests",
         nargs="*",
         metavar="TEST",
         help="identification tests (default: the embedded virtual Taurus series)",
     )
-    parser.add_argument("--verify", nargs="*", metavar="TEST", help="verification tests")
+    parser.add_argument(
+        "--verify",
+        action="append",
+        metavar="TEST",
+        help="a verification test (repeat the option for several)",
+    )
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    _add_reading_arguments(parser)
 
 
 def run_preprocess(args: argparse.Namespace) -> int:
@@ -61,49 +196,70 @@ def run_preprocess(args: argparse.Namespace) -> int:
     paths = args.tests or [
         str(p) for p in default_tests(DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION)
     ]
-    options = PreprocessOptions(cfc=args.cfc, dt_s=args.dt, detect_onset=args.onset)
-    results = []
-    for path in paths:  # read and check everything before writing anything
-        test = read_test(path, channels=args.channel, impact_speed_kmh=args.v0, mass_kg=args.mass)
-        results.append((test_name(path), test, preprocess(test, options)))
-    out = Path(args.out)
+    options = PreprocessOptions(
+        cfc=args.cfc, dt_s=args.dt, detect_onset=args.onset, remove_offset=not args.keep_offset
+    )
+    read_options = _read_options(args)
+    target = Path(args.out)
+    with staged_outputs(target) as out:
+        results = []
+        for path in paths:  # read and check everything before writing anything
+            test = read_test(path, read_options)
+            results.append((test_name(path), test, preprocess(test, options)))
+        for name, test, done in results:
+            done.pulse.write_csv(out / f"{name}.csv")
+            title = (
+                f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
+            )
+            plot_pulse(done.native, title, out / f"{name}.png")
     for name, test, done in results:
-        done.pulse.write_csv(out / f"{name}.csv")
-        title = f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
-        plot_pulse(done.native, title, out / f"{name}.png")
         chosen = ", ".join(info.label() for info in test.chosen) or test.choice_note
         flag = (
             ""
-            if test.test_type == "VTB"
-            else f"  [test type {test.test_type}: not a rigid-barrier test]"
+            if test.is_barrier
+            else f"  [test type {test.test_type}: not known to be a rigid-barrier test]"
         )
         print(
             f"{name}: {test.title} ({test.test_type}, {test.impact_speed_kmh:g} km/h, "
             f"{test.mass_kg:g} kg){flag}"
         )
         print(f"  channel(s): {chosen} - {test.choice_note}")
+        print(f"  {done.offset.describe()}")
+        if done.offset.warning:
+            _warn(f"{name}: {done.offset.warning}")
         _print_summary(
-            f"  written {out / name}.csv, {out / name}.png", done.native.summary(), done.native.note
+            f"  written {target / name}.csv, {target / name}.png",
+            done.native.summary(),
+            done.native.note,
         )
     return 0
 
 
 def run_simulate(args: argparse.Namespace) -> int:
     """``lpm simulate``: one crash of a model at an impact speed; CSV + plot."""
-    model = load_model(args.model)
-    overrides = {"dt_s": args.dt, "integrator": args.integrator}
-    model = replace(model, **{key: value for key, value in overrides.items() if value is not None})
-    pulse = simulate(model, args.v0, duration_s=args.duration)
-    out = Path(args.out)
-    pulse.write_csv(out, ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"))
-    plot_path = out.with_suffix(".png")
-    plot_pulse(
-        pulse,
-        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s)",
-        plot_path,
-    )
+    target = Path(args.out)
+    if target.is_dir():
+        raise LpmInputError(f"--out {target}", "is a folder; give the name of a CSV file")
+    with staged_outputs(target.parent, replace_previous=False) as out:
+        model = load_model(args.model)
+        overrides = {"dt_s": args.dt, "integrator": args.integrator}
+        model = replace(
+            model, **{key: value for key, value in overrides.items() if value is not None}
+        )
+        pulse = simulate(model, args.v0, duration_s=args.duration)
+        pulse.write_csv(
+            out / target.name,
+            ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"),
+        )
+        plot_pulse(
+            pulse,
+            f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s)",
+            out / target.with_suffix(".png").name,
+        )
     _print_summary(
-        f"{model.name} at {args.v0:g} km/h: written {out}, {plot_path}", pulse.summary(), pulse.note
+        f"{model.name} at {args.v0:g} km/h: written {target}, {target.with_suffix('.png')}",
+        pulse.summary(),
+        pulse.note,
     )
     return 0
 
@@ -114,17 +270,19 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
-    result = identify(
-        tests,
-        verify,
-        seed=args.seed,
-        stage=args.stage,
-        epochs=args.epochs,
-        starts=args.starts,
-        dt_s=args.dt,
-        progress=True,
-    )
-    document = write_outputs(result, Path(args.out))
+    with staged_outputs(args.out) as out:
+        result = identify(
+            tests,
+            verify,
+            seed=args.seed,
+            stage=args.stage,
+            epochs=args.epochs,
+            starts=args.starts,
+            dt_s=args.dt,
+            progress=True,
+            read_options=_read_options(args),
+        )
+        document = write_outputs(result, out)
     for line in summary_lines(document, Path(args.out)):
         print(line)
     return 0
@@ -135,15 +293,23 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     from lpm.analysis.sensitivity import analyse
     from lpm.reports.sensitivity import write_outputs
 
-    model = load_model(args.model)
-    paths = args.tests if args.tests is not None else model.source_tests
-    options = PreprocessOptions(dt_s=model.dt_s)
-    measured = []
-    for path in paths:
-        done = preprocess(read_test(path), options)
-        measured.append((test_name(path), done.test.impact_speed_kmh, done.pulse.displacement_m))
-    result = analyse(model, measured, args.v0 or [])
-    document = write_outputs(result, Path(args.out))
+    with staged_outputs(args.out) as out:
+        model = load_model(args.model)
+        paths = args.tests if args.tests is not None else model.source_tests
+        read_options = _read_options(args)
+        options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
+        measured, notes = [], []
+        for path in paths:
+            test = read_test(path, read_options)
+            name = test_name(path)
+            note = barrier_note(test, name, read_options, "analysed")
+            done = preprocess(test, options)
+            notes += [note] if note else []
+            if done.offset.removed or done.offset.warning:
+                notes.append(f"{name}: {done.offset.describe()}")
+            measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
+        result = analyse(model, measured, args.v0 or [])
+        document = write_outputs(result, out)
     std = document["std_error"]
     for name in document["parameters"]:
         value = document["values"][name]
@@ -152,6 +318,8 @@ def run_sensitivity(args: argparse.Namespace) -> int:
         print(f"{name:<6} {value:12.5g}  std error {text}")
     for combination in document["weak_combinations"]:
         print(f"weak: {combination}")
+    for note in notes:
+        print(f"note: {note}")
     print(f"written {args.out}/sensitivity.json, report.md and figures")
     return 0
 
@@ -162,8 +330,11 @@ def run_discover(args: argparse.Namespace) -> int:
     from lpm.reports.discover import write_outputs
 
     tests, verify = _series(args)
-    result = discover(tests, verify, seed=args.seed, effects=args.effects)
-    document = write_outputs(result, Path(args.out))
+    with staged_outputs(args.out) as out:
+        result = discover(
+            tests, verify, seed=args.seed, effects=args.effects, read_options=_read_options(args)
+        )
+        document = write_outputs(result, out)
     print(f"effect: {document['effect']}")
     print(
         f"gap (identification Etot): {document['gap_before']:.5g} -> {document['gap_after']:.5g}"
@@ -180,10 +351,20 @@ def run_discover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version() -> str:
+    try:
+        return version("lpm")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
-    parser = argparse.ArgumentParser(prog="lpm", description=__doc__)
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = _Parser(prog="lpm", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"lpm {_version()}")
+    commands = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=_CommandParser
+    )
 
     pre = commands.add_parser("preprocess", help="filter, crop and integrate crash tests")
     pre.add_argument(
@@ -193,17 +374,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="EV5 export folder, .EV5 file, .zip, or CSV (default: embedded series)",
     )
     pre.add_argument("--out", required=True, help="output folder")
-    pre.add_argument("--cfc", type=_positive, default=DEFAULT_CFC, help="SAE J211 class (180)")
+    classes = ", ".join(str(c) for c in J211_CLASSES)
+    pre.add_argument(
+        "--cfc", type=_cfc, default=DEFAULT_CFC, help=f"SAE J211 class: {classes} (180)"
+    )
     pre.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
     pre.add_argument("--channel", type=int, action="append", help="EV5 curve number (repeatable)")
     pre.add_argument("--onset", action="store_true", help="detect the impact instead of t = 0")
-    pre.add_argument("--v0", type=_positive, help="impact speed [km/h] (needed for CSV)")
-    pre.add_argument("--mass", type=_positive, help="test mass [kg] (needed for CSV)")
+    _add_reading_arguments(pre, barrier=False)
     pre.set_defaults(run=run_preprocess)
 
     sim = commands.add_parser("simulate", help="simulate a crash with a model")
     sim.add_argument("model", metavar="MODEL", help="'paper' or a model.json")
-    sim.add_argument("--v0", type=_positive, required=True, help="impact speed [km/h]")
+    sim.add_argument(
+        "--v0",
+        type=_speed_kmh,
+        required=True,
+        help=f"impact speed [km/h], up to {MAX_SPEED_KMH:g}",
+    )
     sim.add_argument("--out", required=True, help="output CSV file (a PNG is written beside it)")
     sim.add_argument("--duration", type=_positive, help="fixed duration [s] (default: until x = 0)")
     sim.add_argument("--dt", type=_positive, help="override the model's step [s]")
@@ -218,16 +406,23 @@ def build_parser() -> argparse.ArgumentParser:
         default="both",
         help="both stages (default), the paper's global search only, or Ipopt only",
     )
-    ide.add_argument("--epochs", type=int, default=268, help="global-stage epochs (268)")
     ide.add_argument(
-        "--starts", type=int, default=2, help="K distinct fireflies refined besides the best (2)"
+        "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"
+    )
+    ide.add_argument(
+        "--starts",
+        type=_at_least(0),
+        default=2,
+        help="K >= 0 distinct fireflies refined besides the best (2)",
     )
     ide.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
     ide.set_defaults(run=run_identify)
 
     sen = commands.add_parser("sensitivity", help="sensitivity and Jacobian analysis")
     sen.add_argument("model", metavar="MODEL", help="a model.json from lpm identify, or 'paper'")
-    sen.add_argument("--v0", type=_positive, nargs="*", help="impact speeds [km/h] to analyse")
+    sen.add_argument(
+        "--v0", type=_speed_kmh, nargs="*", metavar="KMH", help="impact speeds [km/h] to analyse"
+    )
     sen.add_argument(
         "--tests",
         nargs="*",
@@ -235,6 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="measurements for the statistics (default: the model's own tests)",
     )
     sen.add_argument("--out", required=True, help="output folder")
+    _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
     sen.set_defaults(run=run_sensitivity)
 
     dis = commands.add_parser("discover", help="find, name and add the missing effect")
@@ -252,14 +448,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``lpm``; bad input gives one line on stderr and exit status 2."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run ``lpm``; bad input gives one line on stderr and exit status 2, Ctrl-C one line and
+    exit status 130, with no files written in either case."""
     try:
+        args = build_parser().parse_args(argv)
         return args.run(args)
     except LpmInputError as exc:
         print(f"lpm: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("lpm: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -106,7 +106,11 @@ class SensorNoise:
 
 @dataclass(frozen=True)
 class VirtualTestSpec:
-    """What to simulate and how to record it."""
+    """What to simulate and how to record it.
+
+    ``offset_g`` is a mis-zeroed accelerometer: a constant [g] added to every sample of the
+    recorded acceleration, the pre-impact ones included.
+    """
 
     model: VehicleModel
     impact_speed_kmh: float
@@ -117,6 +121,7 @@ class VirtualTestSpec:
     substeps: int = 5
     pre_impact_s: float = 0.02
     record_s: float = 0.3
+    offset_g: float = 0.0
 
 
 def _curves(model: VehicleModel, impact_speed_kmh: float):
@@ -208,7 +213,8 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
 
 
 def record(spec: VirtualTestSpec, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Sample the truth like a data acquisition system: pre-impact quiet, noise, ringing.
+    """Sample the truth like a data acquisition system: pre-impact quiet, noise, ringing (and a
+    zero offset when the spec has one).
 
     Returns sample numbers, times [s], acceleration [g] and barrier force [N].
     """
@@ -231,7 +237,7 @@ def record(spec: VirtualTestSpec, rng: np.random.Generator) -> dict[str, np.ndar
         * np.exp(-time_s[after] / noise.ringing_decay_s)
         * np.sin(2 * math.pi * noise.ringing_hz * time_s[after] + phase)
     )
-    acc = acc + ringing + rng.normal(0.0, noise.noise_g, acc.size)
+    acc = acc + ringing + rng.normal(0.0, noise.noise_g, acc.size) + spec.offset_g
     forces = forces + rng.normal(0.0, 2e3, forces.size)
     return {"samples": samples, "time_s": time_s, "acceleration_g": acc, "barrier_force_n": forces}
 
@@ -336,6 +342,7 @@ def write_virtual_test(
         "internal_step_s": 1.0 / (spec.sample_rate_hz * spec.substeps),
         "pre_impact_s": spec.pre_impact_s,
         "record_s": spec.record_s,
+        **({"offset_g": spec.offset_g} if spec.offset_g else {}),
     }
     atomic_write_json(folder / "truth.json", truth)
     return folder

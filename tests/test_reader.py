@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from lpm.errors import LpmInputError
-from lpm.io.reader import read_test
+from lpm.io.reader import ReadOptions, read_test
 from lpm.model.vehicle import paper_model
 from lpm.signal.preprocess import PreprocessOptions, preprocess
 from lpm.synth import VirtualTestSpec, simulate_truth
@@ -61,10 +61,10 @@ def test_ev5_file_zip_and_channel_override(nhtsa_dir, tmp_path):
     from_zip = read_test(archive)
     from_file = read_test(folder / "v10146.EV5")
     assert np.array_equal(from_zip.acceleration_mps2, from_file.acceleration_mps2)
-    single = read_test(archive, channels=[99])
+    single = read_test(archive, ReadOptions(channels=(99,)))
     assert [info.curve for info in single.chosen] == [99]
     with pytest.raises(LpmInputError, match="channel 96 is marked CF"):
-        read_test(folder, channels=[96])
+        read_test(folder, ReadOptions(channels=(96,)))
 
 
 def test_units_are_converted_from_g(virtual_export):
@@ -93,13 +93,13 @@ def test_csv_reader(tmp_path, virtual_export):
     pd.DataFrame(
         {"time [s]": test.time_s, "acceleration [g]": test.acceleration_mps2 / 9.80665}
     ).to_csv(path, index=False)
-    csv = read_test(path, impact_speed_kmh=32.4, mass_kg=1591)
+    csv = read_test(path, ReadOptions(impact_speed_kmh=32.4, mass_kg=1591))
     assert np.allclose(csv.acceleration_mps2, test.acceleration_mps2)
     a = preprocess(csv, PreprocessOptions()).native.summary()
     b = preprocess(test).native.summary()
     assert a.max_crush_m == pytest.approx(b.max_crush_m)
     with pytest.raises(LpmInputError, match="--v0"):
-        read_test(path, mass_kg=1591)
+        read_test(path, ReadOptions(mass_kg=1591))
 
 
 def test_onset_detector_finds_a_late_impact(tmp_path, virtual_export):
@@ -113,7 +113,7 @@ def test_onset_detector_finds_a_late_impact(tmp_path, virtual_export):
             "acceleration [g]": test.acceleration_mps2 / 9.80665,
         }
     ).to_csv(shifted, index=False)
-    late = read_test(shifted, impact_speed_kmh=32.4, mass_kg=1591)
+    late = read_test(shifted, ReadOptions(impact_speed_kmh=32.4, mass_kg=1591))
     naive = preprocess(late).native.summary()
     found = preprocess(late, PreprocessOptions(detect_onset=True)).native.summary()
     assert abs(naive.max_crush_m - reference.max_crush_m) > 0.05  # 12 ms of flight too much

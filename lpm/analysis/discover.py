@@ -32,6 +32,7 @@ from scipy.signal import find_peaks
 from lpm.fit.effect_fit import EffectFitResult, fit_effect
 from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
 from lpm.fit.residuals import Residuals
+from lpm.io.reader import ReadOptions
 from lpm.model.effects import CONTROL, EFFECTS
 from lpm.model.equations import simulate
 from lpm.signal.pulse import Pulse
@@ -316,13 +317,20 @@ def discover(
     effects: Sequence[str] | None = None,
     epochs: int = 268,
     effect_epochs: int = 150,
+    read_options: ReadOptions | None = None,
 ) -> DiscoveryResult:
-    """Run the workflow; see the module docstring."""
+    """Run the workflow; see the module docstring (``read_options`` as for ``identify``)."""
     names = list(effects) if effects else list(EFFECTS)
     unknown = [name for name in names if name not in EFFECTS]
     if unknown:
         raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(EFFECTS)}")
-    baseline = identify(identification_paths, verification_paths, seed=seed, epochs=epochs)
+    baseline = identify(
+        identification_paths,
+        verification_paths,
+        seed=seed,
+        epochs=epochs,
+        read_options=read_options,
+    )
     fits = {
         name: fit_effect(baseline.problem, baseline.model, name, seed=seed, epochs=effect_epochs)
         for name in names

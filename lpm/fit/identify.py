@@ -23,7 +23,7 @@ from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
 from lpm.fit.objective import Measurement
 from lpm.fit.problem import IdentificationProblem
-from lpm.io.reader import read_test, test_name
+from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.equations import displacement_error, simulate
 from lpm.model.parameters import PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.model.vehicle import VehicleModel
@@ -43,6 +43,16 @@ class TestData:
     name: str
     path: str
     done: PreprocessedTest
+    note: str = ""
+
+    @property
+    def notes(self) -> list[str]:
+        """What was assumed or done in reading and preprocessing it."""
+        offset = self.done.offset
+        reported = offset.removed or offset.significant or offset.offset_g is None
+        lines = [self.note] if self.note else []
+        lines += [f"{self.name}: {offset.describe()}"] if reported else []
+        return lines + ([f"{self.name}: {offset.warning}"] if offset.warning else [])
 
     @property
     def measurement(self) -> Measurement:
@@ -91,19 +101,17 @@ def verification_error(model: VehicleModel, data: TestData) -> float:
     )
 
 
-def load_tests(paths: Sequence[str], options: PreprocessOptions, role: str) -> list[TestData]:
-    """Read and preprocess tests; a non-barrier test is refused for identification."""
+def load_tests(
+    paths: Sequence[str], options: PreprocessOptions, role: str, read_options: ReadOptions
+) -> list[TestData]:
+    """Read and preprocess tests; a test that is not a rigid-barrier test is refused (one of
+    blank or unknown configuration, or a CSV pulse, only without ``assume_barrier``)."""
     tests = []
     for path in paths:
-        done = preprocess(read_test(path), options)
-        test = done.test
-        if test.test_type not in ("VTB", "UNK"):
-            raise LpmInputError(
-                path,
-                f"test type {test.test_type} is not a rigid-barrier test (VTB); the "
-                f"single-mass barrier model cannot be {role} from it",
-            )
-        tests.append(TestData(test_name(path), str(path), done))
+        test = read_test(path, read_options)
+        name = test_name(path)
+        note = barrier_note(test, name, read_options, role)
+        tests.append(TestData(name, str(path), preprocess(test, options), note))
     names = [t.name for t in tests]
     if len(set(names)) != len(names):
         raise LpmInputError(paths[0], "two tests have the same name")
@@ -122,8 +130,7 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
             f"the first, {masses[0]:g} kg, is used"
         )
     for t in tests:
-        if t.done.test.test_type == "UNK":
-            notes.append(f"{t.name}: test type unknown, assumed a rigid-barrier test")
+        notes += t.notes
         if t.done.pulse.note:
             notes.append(f"{t.name}: {t.done.pulse.note}")
     cest, cest_note = fit_cest(speeds, crushes)
@@ -190,6 +197,7 @@ def identify(
     progress: bool = False,
     local_options: LocalOptions | None = None,
     start_theta: np.ndarray | None = None,
+    read_options: ReadOptions | None = None,
 ) -> IdentificationResult:
     """Identify the single-mass model from crash tests.
 
@@ -208,11 +216,15 @@ def identify(
         K: distinct fireflies refined besides the best.
     dt_s : float
         Model step [s].
+    read_options : ReadOptions, optional
+        How the tests are read (speed and mass of CSV pulses, ``assume_barrier``,
+        ``keep_offset``).
     """
     started = time.perf_counter()
-    options = PreprocessOptions(dt_s=dt_s)
-    tests = load_tests(identification_paths, options, "identified")
-    verification = load_tests(verification_paths, options, "verified")
+    read_options = read_options or ReadOptions()
+    options = PreprocessOptions(dt_s=dt_s, remove_offset=not read_options.keep_offset)
+    tests = load_tests(identification_paths, options, "identified", read_options)
+    verification = load_tests(verification_paths, options, "verified", read_options)
     problem, cest_note = build_problem(tests, dt_s)
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []
@@ -229,7 +241,7 @@ def identify(
             starts_theta = [problem.full(middle[problem.free])[0]]
         local_result = run_local(problem, starts_theta, local_options)
         candidates += [("local", run.theta) for run in local_result.runs if run.usable]
-    notes = list(problem.notes)
+    notes = list(problem.notes) + [note for t in verification for note in t.notes]
     usable = [(name, theta) for name, theta in candidates if feasible(problem, theta)]
     if not usable:
         usable = candidates

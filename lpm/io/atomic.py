@@ -1,13 +1,19 @@
-"""Atomic file writing: outputs appear whole or not at all."""
+"""Atomic file writing: outputs appear whole or not at all, a command's outputs together."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from lpm.errors import LpmInputError
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
@@ -39,3 +45,103 @@ def atomic_write_text(path: Path, text: str) -> None:
 def atomic_write_json(path: Path, data: Any) -> None:
     """Write ``data`` as indented JSON to ``path`` atomically."""
     atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+MANIFEST = ".lpm-outputs.json"
+
+
+def _writable_base(target: Path, option: str) -> Path:
+    """The existing folder a target will be created in, checked writable."""
+    where = f"{option} {target}"
+    if target.exists() and not target.is_dir():
+        raise LpmInputError(where, "exists and is not a folder")
+    base = target if target.exists() else target.parent
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise LpmInputError(where, f"goes through {base}, which is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise LpmInputError(where, f"{base} is not writable")
+    return base
+
+
+@contextmanager
+def staged_outputs(
+    target: str | Path, *, option: str = "--out", replace_previous: bool = True
+) -> Iterator[Path]:
+    """Write a command's outputs into a fresh folder and move them into ``target`` at the end.
+
+    The target is checked writable on entry, before any work. The body writes its files into
+    the yielded temporary folder (beside the target, on the same file system); when it ends
+    without an exception the files move into ``target`` (created if needed), and otherwise
+    nothing is left behind. With ``replace_previous`` the files a previous run wrote into
+    ``target`` (listed in its ``.lpm-outputs.json``) are removed first, so the folder never
+    mixes two runs; other files in it are left alone. An interrupt during the final move is
+    held until the move is done.
+
+    Raises
+    ------
+    LpmInputError
+        When ``target`` cannot be written (named with ``option``).
+    """
+    target = Path(target)
+    base = _writable_base(target, option)
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.lpm-", dir=base))
+    except OSError as exc:
+        raise LpmInputError(f"{option} {target}", f"cannot write there ({exc.strerror})") from None
+    try:
+        yield staging
+        with _interrupts_held():
+            _commit(staging, target, replace_previous)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _commit(staging: Path, target: Path, replace_previous: bool) -> None:
+    names = sorted(entry.name for entry in staging.iterdir())
+    target.mkdir(parents=True, exist_ok=True)
+    if replace_previous:
+        for name in set(_previous_outputs(target)) - set(names):
+            old = target / name
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old)
+            else:
+                old.unlink(missing_ok=True)
+    for name in names:
+        destination = target / name
+        if destination.is_dir() and not destination.is_symlink():
+            shutil.rmtree(destination)
+        os.replace(staging / name, destination)
+    if replace_previous:
+        atomic_write_json(target / MANIFEST, {"written_by": "lpm", "outputs": names})
+
+
+def _previous_outputs(target: Path) -> list[str]:
+    """The names a previous run listed in the manifest (only plain names inside ``target``)."""
+    try:
+        data = json.loads((target / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    outputs = data.get("outputs", []) if isinstance(data, dict) else []
+    return [
+        name
+        for name in outputs
+        if isinstance(name, str) and name and Path(name).name == name and name != MANIFEST
+    ]
+
+
+@contextmanager
+def _interrupts_held() -> Iterator[None]:
+    """Delay SIGINT until the block is done (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda number, _frame: received.append(number))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 BARRIER_TEST_TYPES = ("VTB",)
+UNKNOWN_TEST_TYPE = "UNK"  # a blank or unknown configuration, and every CSV pulse
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,8 @@ class CrashTest:
     title : str
         The test title.
     test_type : str
-        Test configuration: ``VTB`` vehicle-to-barrier, ``VTV`` vehicle-to-vehicle, ``UNK``.
+        Test configuration: ``VTB`` vehicle-to-barrier, ``VTV`` vehicle-to-vehicle, ``UNK``
+        blank or unknown (and every CSV pulse).
     impact_speed_kmh : float
         Closing speed [km/h].
     mass_kg : float
@@ -94,13 +96,18 @@ class CrashTest:
 
     @property
     def is_barrier(self) -> bool:
-        """True for a rigid-barrier test (or an unknown type, which is flagged elsewhere)."""
-        return self.test_type in BARRIER_TEST_TYPES or self.test_type == "UNK"
+        """True for a test known to be a rigid-barrier test."""
+        return self.test_type in BARRIER_TEST_TYPES
+
+    @property
+    def is_csv(self) -> bool:
+        """True for a CSV pulse (no export metadata)."""
+        return self.source.lower().endswith(".csv")
 
     @property
     def sample_interval_s(self) -> float:
-        """Sampling interval [s]."""
-        return float(self.time_s[1] - self.time_s[0])
+        """Sampling interval [s]: the median of the time steps (robust to rounded times)."""
+        return float(np.median(np.diff(self.time_s)))
 
     def channel(self, curve: int) -> ChannelInfo:
         """The metadata of curve number ``curve``."""

@@ -1,37 +1,66 @@
-"""Reader for a plain CSV crash pulse: ``time [s]`` and ``acceleration [g]`` or ``[m/s^2]``."""
+"""Reader for a plain CSV crash pulse: ``time [s]`` and ``acceleration [g]`` or ``[m/s^2]``.
+
+The impact speed and the test mass come from the command line or from a sidecar
+``<pulse>.json`` beside the CSV file: ``{"impact_speed_kmh": 56.3, "mass_kg": 1650}``.
+"""
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from lpm.errors import LpmInputError
-from lpm.io.crashtest import CrashTest
+from lpm.io.crashtest import UNKNOWN_TEST_TYPE, CrashTest
 from lpm.units import STANDARD_GRAVITY
 
 ACCELERATION_COLUMNS = {"acceleration [g]": STANDARD_GRAVITY, "acceleration [m/s^2]": 1.0}
+SIDECAR_KEYS = ("impact_speed_kmh", "mass_kg")
 
 
-def read_csv_test(
-    path: str | Path, impact_speed_kmh: float | None, mass_kg: float | None
-) -> CrashTest:
-    """Read a CSV pulse; the impact speed [km/h] and mass [kg] come from the caller.
+def read_sidecar(path: Path) -> dict[str, float | None]:
+    """The impact speed [km/h] and mass [kg] of a sidecar ``<pulse>.json`` (None when absent).
 
     Raises
     ------
     LpmInputError
-        When the file is missing, malformed, non-numeric, unevenly sampled, or the speed or
-        mass is missing.
+        When the sidecar is not JSON, not an object, or a value is not a positive number.
+    """
+    values: dict[str, float | None] = dict.fromkeys(SIDECAR_KEYS)
+    if not path.is_file():
+        return values
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LpmInputError(path, f"not a readable JSON file ({exc.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise LpmInputError(path, "expected a JSON object with impact_speed_kmh and mass_kg")
+    for key in SIDECAR_KEYS:
+        value = data.get(key)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise LpmInputError(path, f"{key} must be a number, got {value!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise LpmInputError(path, f"{key} must be positive and finite, got {value!r}")
+        values[key] = float(value)
+    return values
+
+
+def read_csv_test(path: str | Path, impact_speed_kmh: float, mass_kg: float) -> CrashTest:
+    """Read a CSV pulse with the impact speed [km/h] and test mass [kg] it was run at.
+
+    Raises
+    ------
+    LpmInputError
+        When the file is missing, malformed, non-numeric or unevenly sampled.
     """
     path = Path(path)
     if not path.is_file():
         raise LpmInputError(path, "no such file")
-    if impact_speed_kmh is None or not impact_speed_kmh > 0:
-        raise LpmInputError(path, "a CSV test needs a positive impact speed (--v0 KMH)")
-    if mass_kg is None or not mass_kg > 0:
-        raise LpmInputError(path, "a CSV test needs a positive test mass (--mass KG)")
     try:
         frame = pd.read_csv(path)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -56,7 +85,7 @@ def read_csv_test(
     return CrashTest(
         test_number=path.stem,
         title=f"CSV pulse {path.name}",
-        test_type="UNK",
+        test_type=UNKNOWN_TEST_TYPE,
         impact_speed_kmh=float(impact_speed_kmh),
         mass_kg=float(mass_kg),
         channels=[],

@@ -1,4 +1,5 @@
-"""Where the embedded default data lives: the virtual 1986 Taurus series in ``data/``."""
+"""Where the embedded default data lives: the virtual 1986 Taurus series in ``lpm/data/``,
+installed with the package."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ DEFAULT_VERIFICATION = ("taurus_29.9",)
 def data_dir() -> Path:
     """The embedded data folder (``$LPM_DATA_DIR`` overrides)."""
     override = os.environ.get("LPM_DATA_DIR")
-    return Path(override) if override else Path(__file__).resolve().parents[2] / "data"
+    return Path(override) if override else Path(__file__).resolve().parents[1] / "data"
 
 
 def default_tests(names: tuple[str, ...]) -> list[Path]:

@@ -2,13 +2,47 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from lpm.io.crashtest import CrashTest
-from lpm.io.csv_pulse import read_csv_test
+from lpm.errors import LpmInputError
+from lpm.io.crashtest import BARRIER_TEST_TYPES, UNKNOWN_TEST_TYPE, CrashTest
+from lpm.io.csv_pulse import read_csv_test, read_sidecar
 from lpm.io.ev5 import read_ev5
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """How the user's crash tests are read, as given on the command line.
+
+    Attributes
+    ----------
+    impact_speed_kmh, mass_kg : float, optional
+        Impact speed [km/h] and test mass [kg] for every CSV pulse (a sidecar ``<pulse>.json``
+        gives them otherwise). An EV5 export has its own; a different value is refused unless
+        ``override_speed``.
+    channels : tuple of int, optional
+        EV5 curve numbers to average instead of the automatic choice.
+    assume_barrier : bool
+        Use a test whose configuration is blank or unknown (and every CSV pulse) as a
+        rigid-barrier test, with a note; without it such a test is refused for identification.
+    keep_offset : bool
+        Leave the acceleration's pre-impact zero level in place (preprocessing removes it when
+        it is significant).
+    override_speed : bool
+        Let ``impact_speed_kmh`` and ``mass_kg`` replace a test's own values.
+    speed_option, mass_option : str
+        The command's option names for ``impact_speed_kmh`` and ``mass_kg``, for messages.
+    """
+
+    impact_speed_kmh: float | None = None
+    mass_kg: float | None = None
+    channels: tuple[int, ...] | None = None
+    assume_barrier: bool = False
+    keep_offset: bool = False
+    override_speed: bool = False
+    speed_option: str = "--v0"
+    mass_option: str = "--mass"
 
 
 def test_name(path: str | Path) -> str:
@@ -17,33 +51,115 @@ def test_name(path: str | Path) -> str:
     return location.name if location.is_dir() else location.stem
 
 
-def read_test(
-    path: str | Path,
-    *,
-    channels: Sequence[int] | None = None,
-    impact_speed_kmh: float | None = None,
-    mass_kg: float | None = None,
-) -> CrashTest:
+def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest:
     """Read a crash test: an EV5 export (folder, ``.EV5``, ``.zip``) or a CSV pulse.
 
     Parameters
     ----------
     path : str or Path
         The input.
-    channels : sequence of int, optional
-        EV5 curve numbers to average instead of the automatic choice.
-    impact_speed_kmh, mass_kg : float, optional
-        Needed for a CSV pulse; they override the export's values for an EV5 export.
+    options : ReadOptions, optional
+        Impact speed and mass for CSV pulses, channel choice, overrides.
+
+    Raises
+    ------
+    LpmInputError
+        For malformed input, a CSV pulse without speed or mass, or an option that would
+        silently replace a test's own speed or mass.
     """
+    options = options or ReadOptions()
     path = Path(path)
     if path.suffix.lower() == ".csv":
-        return read_csv_test(path, impact_speed_kmh, mass_kg)
-    test = read_ev5(path, channels)
-    overrides = {}
-    if impact_speed_kmh is not None:
-        overrides["impact_speed_kmh"] = float(impact_speed_kmh)
-    if mass_kg is not None:
-        overrides["mass_kg"] = float(mass_kg)
-    if overrides:
-        test = replace(test, **overrides)
-    return test
+        if not path.is_file():
+            raise LpmInputError(path, "no such file")
+        sidecar = path.with_suffix(".json")
+        values = given_values(path, read_sidecar(sidecar), options, f"the sidecar {sidecar.name}")
+        for key, option, what, unit in (
+            ("impact_speed_kmh", options.speed_option, "impact speed", "KMH"),
+            ("mass_kg", options.mass_option, "test mass", "KG"),
+        ):
+            if key not in values:
+                raise LpmInputError(
+                    path,
+                    f"a CSV pulse needs its {what}: give {option} {unit} or a sidecar "
+                    f"{sidecar.name} with {key}",
+                )
+        return read_csv_test(path, values["impact_speed_kmh"], values["mass_kg"])
+    test = read_ev5(path, options.channels)
+    own = {"impact_speed_kmh": test.impact_speed_kmh, "mass_kg": test.mass_kg}
+    return replace(test, **given_values(path, own, options, "the export"))
+
+
+def given_values(
+    path: Path, own: dict[str, float | None], options: ReadOptions, where: str
+) -> dict[str, float]:
+    """The impact speed and mass a test is read with: its own, or the options' values.
+
+    An option value different from the test's own value is refused unless
+    ``options.override_speed``.
+    """
+    values = {}
+    for key, option, what, unit in (
+        ("impact_speed_kmh", options.speed_option, "an impact speed", "km/h"),
+        ("mass_kg", options.mass_option, "a test mass", "kg"),
+    ):
+        given = getattr(options, key)
+        mine = own[key]
+        if given is None or (mine is not None and abs(given - mine) <= 1e-9 * abs(mine)):
+            if mine is not None:
+                values[key] = float(mine)
+            continue
+        if mine is not None and not options.override_speed:
+            raise LpmInputError(
+                path,
+                f"{where} gives {what} of {mine:g} {unit}; {option} {given:g} would replace it "
+                "(add --override-speed to do so)",
+            )
+        values[key] = float(given)
+    return values
+
+
+def barrier_note(test: CrashTest, name: str, options: ReadOptions, purpose: str) -> str:
+    """Check that a test may be used as a rigid-barrier test; a note when it is assumed one.
+
+    Parameters
+    ----------
+    test : CrashTest
+        The test.
+    name : str
+        Its name in notes.
+    options : ReadOptions
+        ``assume_barrier`` allows a test of blank or unknown configuration (and a CSV pulse).
+    purpose : str
+        What the model is to be made from it, e.g. ``"identified"``, for the message.
+
+    Returns
+    -------
+    str
+        ``""`` for a rigid-barrier test; the note for an assumed one.
+
+    Raises
+    ------
+    LpmInputError
+        For a test of another configuration, or of an unknown one without ``assume_barrier``.
+    """
+    if test.test_type in BARRIER_TEST_TYPES:
+        return ""
+    if test.test_type != UNKNOWN_TEST_TYPE:
+        raise LpmInputError(
+            test.source,
+            f"test type {test.test_type} is not a rigid-barrier test (VTB); the single-mass "
+            f"barrier model cannot be {purpose} from it",
+        )
+    why = (
+        "a CSV pulse does not say how the test was run"
+        if test.is_csv
+        else "the export gives no known test configuration (TEST TSTCNF)"
+    )
+    if not options.assume_barrier:
+        raise LpmInputError(
+            test.source,
+            f"{why}; the single-mass barrier model is {purpose} only from rigid-barrier tests: "
+            "add --assume-barrier if it is one",
+        )
+    return f"{name}: {why}; assumed a rigid-barrier test (--assume-barrier)"

@@ -11,6 +11,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -34,7 +35,8 @@ class CompileError(RuntimeError):
 def compile_cached(source: str, stem: str, flags: list[str]) -> Path:
     """Compile C ``source`` into a shared library, or find it in the cache.
 
-    Returns the library's path.
+    Returns the library's path. A compilation (not a cache hit) is announced in one line on
+    stderr.
 
     Raises
     ------
@@ -49,6 +51,11 @@ def compile_cached(source: str, stem: str, flags: list[str]) -> Path:
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
+    print(
+        f"lpm: compiling C code for {stem} (once; kept in {target.parent})",
+        file=sys.stderr,
+        flush=True,
+    )
     with tempfile.TemporaryDirectory(dir=target.parent) as work:
         c_file = Path(work) / f"{stem}.c"
         c_file.write_text(source)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import os
-import warnings
+import sys
 from functools import lru_cache
 
 import casadi as ca
@@ -99,7 +99,8 @@ def _compiled_library() -> ctypes.CDLL | None:
     try:
         target = compile_cached(_generated_source(), "fastsim", _FLAGS)
     except CompileError as exc:
-        warnings.warn(f"simulate_many runs in CasADi's VM: {exc}", stacklevel=3)
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else "compilation failed"
+        print(f"lpm: note: simulations run in CasADi's VM (slower): {reason}", file=sys.stderr)
         return None
     library = ctypes.CDLL(str(target))
     pointer = ctypes.POINTER(ctypes.c_double)

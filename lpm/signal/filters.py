@@ -11,6 +11,8 @@ from scipy.signal import lfilter, lfilter_zi
 
 CFC_CUTOFF_FACTOR = 2.0775
 MIN_RATE_FACTOR = 10  # the sampling rate must be at least 10 x CFC
+RATE_TOLERANCE = 1e-4  # relative: time stamps rounded in an export do not fail the check
+J211_CLASSES = (60, 180, 600, 1000)
 
 
 def cfc_coefficients(cfc: float, sample_interval_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -25,9 +27,13 @@ def cfc_coefficients(cfc: float, sample_interval_s: float) -> tuple[np.ndarray, 
 
 
 def check_rate(cfc: float, sample_interval_s: float) -> str | None:
-    """A message when the sampling rate is too slow for the class, else None."""
+    """A message when the sampling rate is too slow for the class, else None.
+
+    ``sample_interval_s`` is best the median time step (:attr:`CrashTest.sample_interval_s`);
+    a rate short of 10 x CFC by less than ``RATE_TOLERANCE`` (rounded time stamps) passes.
+    """
     rate_hz = 1.0 / sample_interval_s
-    if rate_hz < MIN_RATE_FACTOR * cfc:
+    if rate_hz * (1 + RATE_TOLERANCE) < MIN_RATE_FACTOR * cfc:
         return (
             f"sampled at {rate_hz:g} Hz, below 10 x CFC{cfc:g} = {MIN_RATE_FACTOR * cfc:g} Hz "
             "needed by the filter"

@@ -3,7 +3,7 @@ resampling onto the model step."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -15,6 +15,9 @@ from lpm.units import STANDARD_GRAVITY
 
 DEFAULT_CFC = 180
 DEFAULT_DT_S = 1.25e-3
+OFFSET_SIGNIFICANCE = 3.0  # standard errors of the pre-impact mean
+OFFSET_WARNING_G = 0.2
+MIN_PRE_IMPACT_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -31,12 +34,16 @@ class PreprocessOptions:
         Find the impact from the signal instead of trusting t = 0 of the export.
     onset_threshold_g : float
         Deceleration [g] whose first crossing marks the pulse in onset detection.
+    remove_offset : bool
+        Remove the acceleration's pre-impact zero level when it is significant
+        (:func:`zero_offset`).
     """
 
     cfc: float = DEFAULT_CFC
     dt_s: float = DEFAULT_DT_S
     detect_onset: bool = False
     onset_threshold_g: float = 2.0
+    remove_offset: bool = True
 
     def __post_init__(self) -> None:
         if not self.cfc > 0:
@@ -45,6 +52,85 @@ class PreprocessOptions:
             raise ValueError("dt_s must be positive")
         if not self.onset_threshold_g > 0:
             raise ValueError("onset_threshold_g must be positive")
+
+
+@dataclass(frozen=True)
+class ZeroOffset:
+    """The pre-impact zero level of an acceleration channel.
+
+    Attributes
+    ----------
+    n_samples : int
+        Pre-impact samples (t < 0) it was estimated from.
+    offset_g : float or None
+        Mean of the pre-impact samples [g]; None with too few of them.
+    standard_error_g : float or None
+        Standard error of that mean [g], from the effective sample size.
+    removed : bool
+        Whether it was subtracted from the whole record.
+    """
+
+    n_samples: int
+    offset_g: float | None = None
+    standard_error_g: float | None = None
+    removed: bool = False
+
+    @property
+    def significant(self) -> bool:
+        """Beyond ``OFFSET_SIGNIFICANCE`` standard errors from zero."""
+        if self.offset_g is None or self.standard_error_g is None:
+            return False
+        return abs(self.offset_g) > OFFSET_SIGNIFICANCE * self.standard_error_g
+
+    @property
+    def warning(self) -> str:
+        """A warning when the offset exceeds ``OFFSET_WARNING_G``, else ``""``."""
+        if self.offset_g is None or abs(self.offset_g) <= OFFSET_WARNING_G:
+            return ""
+        return (
+            f"the acceleration reads {self.offset_g:+.3g} g before impact: the sensor looks "
+            "mis-zeroed; check the channel"
+        )
+
+    def describe(self) -> str:
+        """One line: the zero level and what was done with it."""
+        if self.offset_g is None:
+            return (
+                f"zero offset: not checked, {self.n_samples} pre-impact samples (t < 0) "
+                f"(at least {MIN_PRE_IMPACT_SAMPLES} needed)"
+            )
+        z = abs(self.offset_g) / self.standard_error_g if self.standard_error_g else np.inf
+        level = (
+            f"zero offset {self.offset_g:+.3g} g before impact ({z:.1f} standard errors, "
+            f"{self.n_samples} samples)"
+        )
+        if self.removed:
+            return f"{level}: removed"
+        if self.significant:
+            return f"{level}: kept (--keep-offset)"
+        return f"{level}: not significant, left as it is"
+
+
+def zero_offset(time_s: np.ndarray, acceleration_mps2: np.ndarray) -> ZeroOffset:
+    """Estimate the pre-impact zero level (samples with t < 0) of a raw acceleration.
+
+    The standard error of the mean accounts for correlated noise: the sample size is replaced
+    by the effective size n (1 - r1) / (1 + r1) of an AR(1) process with the pre-impact lag-1
+    autocorrelation r1 (never more than n).
+    """
+    before = acceleration_mps2[time_s < 0] / STANDARD_GRAVITY
+    n = int(before.size)
+    if n < MIN_PRE_IMPACT_SAMPLES:
+        return ZeroOffset(n)
+    mean = float(np.mean(before))
+    deviation = before - mean
+    power = float(np.sum(deviation**2))
+    if power == 0.0:
+        return ZeroOffset(n, mean, 0.0)
+    r1 = max(0.0, float(np.sum(deviation[1:] * deviation[:-1]) / power))
+    n_effective = max(1.0, n * (1 - r1) / (1 + r1))
+    standard_error = float(np.std(before, ddof=1) / np.sqrt(n_effective))
+    return ZeroOffset(n, mean, standard_error)
 
 
 def detect_onset(time_s: np.ndarray, acceleration_g: np.ndarray, threshold_g: float) -> float:
@@ -80,11 +166,14 @@ class PreprocessedTest:
         reported: resampling would clip the peak).
     pulse : Pulse
         The same resampled onto the model step: what identification compares with.
+    offset : ZeroOffset
+        The acceleration's pre-impact zero level and whether it was removed.
     """
 
     test: CrashTest
     native: Pulse
     pulse: Pulse
+    offset: ZeroOffset
 
 
 def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> PreprocessedTest:
@@ -94,7 +183,8 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     -------
     PreprocessedTest
         From impact to the first return of x to 0 after the maximum crush, or to the end of the
-        record (said in the pulses' ``note``), at the native rate and on the model grid.
+        record (said in the pulses' ``note``), at the native rate and on the model grid. A
+        significant pre-impact zero level is removed first (unless ``remove_offset`` is off).
 
     Raises
     ------
@@ -106,7 +196,12 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     problem = check_rate(options.cfc, dt)
     if problem:
         raise LpmInputError(test.source, problem)
-    filtered = cfc_filter(test.acceleration_mps2, dt, options.cfc)
+    offset = zero_offset(test.time_s, test.acceleration_mps2)
+    acceleration = test.acceleration_mps2
+    if options.remove_offset and offset.significant:
+        acceleration = acceleration - offset.offset_g * STANDARD_GRAVITY
+        offset = replace(offset, removed=True)
+    filtered = cfc_filter(acceleration, dt, options.cfc)
     time_s = test.time_s
     t0 = 0.0
     if options.detect_onset:
@@ -121,7 +216,7 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
         "" if returned else "record ended before the displacement returned to 0; cropped at its end"
     )
     native = Pulse(np.arange(keep) * dt, acc[:keep], velocity[:keep], displacement[:keep], note)
-    return PreprocessedTest(test, native, resample(native, options.dt_s))
+    return PreprocessedTest(test, native, resample(native, options.dt_s), offset)
 
 
 def resample(pulse: Pulse, dt_s: float) -> Pulse:
