@@ -128,8 +128,8 @@ class PlainProgress:
         self.postfix = ", ".join(f"{key} {value}" for key, value in values.items())
 
     def close(self) -> None:
-        """The last line."""
-        self._write("done")
+        """The last line: finished (all ``total`` epochs) or stopped (budget, callback, error)."""
+        self._write("finished" if self.total and self.n >= self.total else "stopped")
 
 
 def _progress_bar(total: int | None, initial: int, desc: str):

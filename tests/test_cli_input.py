@@ -1,0 +1,318 @@
+"""Real-world input at the command line: CSV pulses everywhere, test types, options checked
+before any work, output folders that never hold half a run, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import lpm.fit.identify
+from lpm.cli import build_parser, main
+from lpm.io.atomic import MANIFEST
+from lpm.io.reader import ReadOptions, read_test
+from lpm.signal.filters import check_rate
+from tests.test_cli import _edit_ev5
+
+
+def run(capsys, *argv):
+    """Exit status, stdout and stderr of ``lpm argv`` (argparse's exits included)."""
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def assert_refused(code, err, *expected):
+    assert code == 2, err
+    assert err.startswith("lpm: error: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err and "usage:" not in err
+    for text in expected:
+        assert text in err, (text, err)
+
+
+def _csv(path: Path, test, sidecar: dict | None = None) -> Path:
+    pd.DataFrame(
+        {"time [s]": test.time_s, "acceleration [g]": test.acceleration_mps2 / 9.80665}
+    ).to_csv(path, index=False, float_format="%.10g")
+    if sidecar is not None:
+        path.with_suffix(".json").write_text(json.dumps(sidecar))
+    return path
+
+
+# ---- options checked before any work ----------------------------------------------------
+
+BAD_OPTIONS = {
+    "epochs 0": (["identify", "--epochs", "0"], "--epochs", "at least 1"),
+    "epochs -3": (["identify", "--epochs", "-3"], "--epochs", "at least 1"),
+    "starts -1": (["identify", "--starts", "-1"], "--starts", "at least 0"),
+    "cfc 77": (["preprocess", "--cfc", "77"], "--cfc", "60, 180, 600, 1000"),
+    "v0 inf": (["simulate", "paper", "--v0", "inf"], "--v0", "finite"),
+    "v0 nan": (["simulate", "paper", "--v0", "nan"], "--v0", "finite"),
+    "v0 1e9": (["simulate", "paper", "--v0", "1e9"], "--v0", "(0, 300] km/h"),
+    "v0 1000": (["simulate", "paper", "--v0", "1000"], "--v0", "(0, 300] km/h"),
+    "v0 negative": (["identify", "--v0", "-5"], "--v0", "(0, 300] km/h"),
+    "sensitivity v0": (["sensitivity", "paper", "--v0", "30", "400"], "--v0", "300"),
+    "mass 0": (["identify", "--mass", "0"], "--mass", "positive"),
+    "dt 0": (["preprocess", "--dt", "0"], "--dt", "positive"),
+    "unknown option": (["identify", "--bogus"], "--bogus"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_OPTIONS))
+def test_bad_options_are_one_line(case, capsys, tmp_path, monkeypatch):
+    argv, *expected = BAD_OPTIONS[case]
+    out = tmp_path / ("out.csv" if argv[0] == "simulate" else "out")
+    monkeypatch.setattr(lpm.fit.identify, "identify", _no_work)
+    code, _, err = run(capsys, *argv, "--out", out)
+    assert_refused(code, err, *expected)
+    assert not out.exists()
+
+
+def _no_work(*args, **kwargs):
+    raise AssertionError("the work started before the options were checked")
+
+
+def test_verify_takes_one_test_and_repeats():
+    parser = build_parser()
+    args = parser.parse_args(["identify", "--verify", "A", "B", "C", "D", "--out", "x"])
+    assert args.verify == ["A"] and args.tests == ["B", "C", "D"]
+    args = parser.parse_args(["identify", "A", "--verify", "B", "C", "--verify", "D", "--out", "x"])
+    assert args.verify == ["B", "D"] and args.tests == ["A", "C"]
+
+
+def test_sampling_check_uses_the_median_interval_with_a_tolerance():
+    assert check_rate(1000, 1 / 9999.9999999997) is None
+    assert "below 10 x CFC1000" in check_rate(1000, 1 / 9000)
+
+
+def test_cfc1000_on_v10146(capsys, tmp_path, nhtsa_dir):
+    code, stdout, err = run(
+        capsys, "preprocess", nhtsa_dir / "v10146", "--cfc", 1000, "--out", tmp_path
+    )
+    assert code == 0, err
+    peak_1000 = pd.read_csv(tmp_path / "v10146.csv")["acceleration [g]"].abs().max()
+    code, _, _ = run(capsys, "preprocess", nhtsa_dir / "v10146", "--out", tmp_path / "b")
+    peak_180 = pd.read_csv(tmp_path / "b" / "v10146.csv")["acceleration [g]"].abs().max()
+    assert peak_1000 > peak_180  # the wider class passes more of the peak
+
+
+def test_preprocess_speed_of_an_export_is_not_silently_replaced(capsys, tmp_path, virtual_export):
+    out = tmp_path / "o"
+    code, _, err = run(capsys, "preprocess", virtual_export, "--v0", "30", "--out", out)
+    assert_refused(code, err, "32.4 km/h", "--v0 30", "--override-speed")
+    assert not out.exists()
+    code, _, err = run(capsys, "preprocess", virtual_export, "--mass", "1200", "--out", out)
+    assert_refused(code, err, "1591 kg", "--mass 1200", "--override-speed")
+    code, stdout, _ = run(
+        capsys, "preprocess", virtual_export, "--v0", "30", "--override-speed", "--out", out
+    )
+    assert code == 0 and "30 km/h" in stdout
+    assert pd.read_csv(out / "vt.csv")["velocity [m/s]"].iloc[0] == pytest.approx(30 / 3.6)
+
+
+def test_version(capsys):
+    code, stdout, _ = run(capsys, "--version")
+    assert code == 0 and stdout.startswith("lpm ") and stdout.strip() != "lpm"
+
+
+# ---- CSV pulses and test types -----------------------------------------------------------
+
+
+def test_csv_pulses_need_speed_and_mass_naming_existing_options(capsys, tmp_path, virtual_export):
+    pulse = _csv(tmp_path / "pulse.csv", read_test(virtual_export))
+    for command, option in (("identify", "--v0"), ("discover", "--v0")):
+        code, _, err = run(capsys, command, pulse, "--assume-barrier", "--out", tmp_path / "o")
+        assert_refused(code, err, f"{option} KMH", "pulse.json")
+    code, _, err = run(
+        capsys,
+        "sensitivity",
+        "paper",
+        "--tests",
+        pulse,
+        "--assume-barrier",
+        "--out",
+        tmp_path / "o",
+    )
+    assert_refused(code, err, "--test-v0 KMH", "pulse.json")
+    parser = build_parser()
+    for option in ("--v0", "--test-v0", "--mass", "--test-mass"):
+        assert any(
+            option in action.option_strings for p in _commands(parser) for action in p._actions
+        )
+    assert not (tmp_path / "o").exists()
+
+
+def _commands(parser):
+    action = next(a for a in parser._actions if a.dest == "command")
+    return list(action.choices.values())
+
+
+def test_csv_and_blank_configuration_need_assume_barrier(capsys, tmp_path, export_copy):
+    pulse = _csv(
+        tmp_path / "pulse.csv", read_test(export_copy), {"impact_speed_kmh": 32.4, "mass_kg": 1591}
+    )
+    for argv in (
+        ["identify", pulse],
+        ["discover", pulse],
+        ["sensitivity", "paper", "--tests", pulse],
+    ):
+        code, _, err = run(capsys, *argv, "--out", tmp_path / "o")
+        assert_refused(code, err, "CSV pulse", "--assume-barrier")
+    _edit_ev5(export_copy, "TEST", 8, "")
+    code, _, err = run(capsys, "identify", export_copy, "--out", tmp_path / "o")
+    assert_refused(code, err, "no known test configuration", "--assume-barrier")
+    assert not (tmp_path / "o").exists()
+    result = lpm.fit.identify.identify(
+        [str(export_copy)],
+        seed=0,
+        epochs=2,
+        starts=0,
+        read_options=ReadOptions(assume_barrier=True),
+    )
+    assert any("assumed a rigid-barrier test (--assume-barrier)" in n for n in result.notes)
+
+
+def test_sensitivity_refuses_a_vehicle_to_vehicle_test(capsys, tmp_path, nhtsa_dir):
+    code, _, err = run(
+        capsys, "sensitivity", "paper", "--tests", nhtsa_dir / "v07292", "--out", tmp_path / "o"
+    )
+    assert_refused(code, err, "VTV", "not a rigid-barrier test")
+    assert not (tmp_path / "o").exists()
+
+
+def test_raw_csv_of_v10146_identifies_like_the_export(capsys, tmp_path, nhtsa_dir):
+    """The mean of v10146's crossmember channels as a CSV with a sidecar: the same Etot as the
+    EV5 export (same seed, same budget)."""
+    export = read_test(nhtsa_dir / "v10146")
+    pulse = _csv(
+        tmp_path / "v10146.csv",
+        export,
+        {"impact_speed_kmh": export.impact_speed_kmh, "mass_kg": export.mass_kg},
+    )
+    etots = []
+    for argv in ([nhtsa_dir / "v10146"], [pulse, "--assume-barrier"]):
+        out = tmp_path / f"out{len(etots)}"
+        code, _, err = run(capsys, "identify", *argv, "--epochs", 20, "--starts", 0, "--out", out)
+        assert code == 0, err
+        etots.append(json.loads((out / "result.json").read_text())["objective"]["total"])
+    assert etots[1] == pytest.approx(etots[0], rel=0.03)
+    assert etots[0] < 1e-3
+
+
+def test_csv_identify_with_v0_and_mass(capsys, tmp_path, virtual_export):
+    pulse = _csv(tmp_path / "pulse.csv", read_test(virtual_export))
+    out = tmp_path / "o"
+    code, stdout, err = run(
+        capsys,
+        "identify",
+        pulse,
+        "--v0",
+        32.4,
+        "--mass",
+        1591,
+        "--assume-barrier",
+        "--epochs",
+        2,
+        "--starts",
+        0,
+        "--out",
+        out,
+    )
+    assert code == 0, err
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["objective"]["per_test"][0]["impact_speed_kmh"] == 32.4 and doc["mass_kg"] == 1591
+    assert "--assume-barrier" in stdout
+
+
+# ---- output folders ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("where", ["proc", "through a file", "a file"])
+def test_unwritable_out_is_refused_before_the_work(where, capsys, tmp_path, monkeypatch):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    out = {"proc": Path("/proc/x"), "through a file": afile / "x", "a file": afile}[where]
+    monkeypatch.setattr(lpm.fit.identify, "identify", _no_work)
+    code, _, err = run(capsys, "identify", "--out", out)
+    assert_refused(code, err, "--out", str(out))
+    assert afile.read_text() == "mine"
+
+
+def test_a_failed_run_writes_nothing(capsys, tmp_path, virtual_export, monkeypatch):
+    from lpm.reports import plots
+
+    def broken(pulse, title, path):
+        raise OSError("disk full")
+
+    out = tmp_path / "o"
+    monkeypatch.setattr("lpm.cli.plot_pulse", broken)
+    with pytest.raises(OSError):
+        main(["preprocess", str(virtual_export), "--out", str(out)])
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    assert plots.plot_pulse is not broken
+
+
+def test_a_reused_folder_holds_one_run(capsys, tmp_path, virtual_export, export_copy):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "notes.txt").write_text("a user's file")
+    renamed = export_copy.parent / "other"
+    export_copy.rename(renamed)
+    assert run(capsys, "preprocess", virtual_export, "--out", out)[0] == 0
+    assert {p.name for p in out.iterdir()} == {"vt.csv", "vt.png", MANIFEST, "notes.txt"}
+    assert run(capsys, "preprocess", renamed, "--out", out)[0] == 0
+    assert {p.name for p in out.iterdir()} == {"other.csv", "other.png", MANIFEST, "notes.txt"}
+    assert (out / "notes.txt").read_text() == "a user's file"
+
+
+def test_ctrl_c_during_identify_stops_with_130_and_no_files(tmp_path):
+    out = tmp_path / "o"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "lpm.cli",
+            "identify",
+            "--epochs",
+            "100000",
+            "--starts",
+            "0",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        # A shell without job control starts background jobs with SIGINT ignored.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    lines = []
+    for line in process.stderr:  # the global stage has started when its first line appears
+        lines.append(line)
+        if line.startswith("hybrid: start"):
+            break
+    time.sleep(1.0)
+    process.send_signal(signal.SIGINT)
+    stderr = "".join(lines) + process.communicate(timeout=60)[1]
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr and stderr.endswith("lpm: interrupted\n")
+    assert stderr.count("lpm: interrupted") == 1
+    others = [
+        line
+        for line in stderr.splitlines()[:-1]
+        if not line.startswith(("hybrid:", "lpm: compiling"))
+    ]
+    assert others == []
+    assert not out.exists() and list(tmp_path.iterdir()) == []
