@@ -125,7 +125,7 @@ class PlainProgress:
 
     def set_postfix(self, **values: Any) -> None:
         """What the next line reports besides the epoch."""
-        self.postfix = ", ".join(f"{key} {value}" for key, value in values.items())
+        self.postfix = ", ".join(f"{key}={value}" for key, value in values.items())
 
     def close(self) -> None:
         """The last line: finished (all ``total`` epochs) or stopped (budget, callback, error)."""
@@ -253,8 +253,8 @@ def minimize(
             if checkpoint is not None:
                 save_state(state, checkpoint)
             if bar is not None:
-                bar.update(1)
                 bar.set_postfix(best=f"{state.best_fitness[1]:.6g}", nfev=task.nfev)
+                bar.update(1)
             if callback is not None and callback(_result(task, state, "running")):
                 message = "stopped by the callback"
                 break

@@ -27,7 +27,7 @@ def test_progress_off_a_terminal_is_a_few_plain_lines(capsys):
     lines = err.splitlines()
     assert 3 <= len(lines) <= 12
     assert lines[0] == "firefly: start, epoch 0/270"
-    assert lines[-1].startswith("firefly: finished, epoch 270/270, best ")
+    assert lines[-1].startswith("firefly: finished, epoch 270/270, best=")
     assert f"{result.fun:.6g}" in lines[-1]
 
 
