@@ -316,3 +316,12 @@ def test_ctrl_c_during_identify_stops_with_130_and_no_files(tmp_path):
     ]
     assert others == []
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_simulate_out_must_be_a_file_name(capsys, tmp_path):
+    code, _, err = run(capsys, "simulate", "paper", "--v0", 30, "--out", tmp_path)
+    assert_refused(code, err, "--out", "is a folder")
+    assert list(tmp_path.iterdir()) == []
+    code, _, err = run(capsys, "simulate", "paper", "--v0", 30, "--out", tmp_path / "a" / "x.csv")
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["x.csv", "x.png"]
