@@ -1,4 +1,5 @@
-"""Where the embedded default data lives: the virtual 1986 Taurus series in ``data/``."""
+"""Where the embedded default data lives: the virtual 1986 Taurus series, ``data/`` of the
+project, installed with the package as ``lpm/data/``."""
 
 from __future__ import annotations
 
@@ -12,7 +13,11 @@ DEFAULT_VERIFICATION = ("taurus_29.9",)
 def data_dir() -> Path:
     """The embedded data folder (``$LPM_DATA_DIR`` overrides)."""
     override = os.environ.get("LPM_DATA_DIR")
-    return Path(override) if override else Path(__file__).resolve().parents[2] / "data"
+    if override:
+        return Path(override)
+    here = Path(__file__).resolve()
+    installed, checkout = here.parents[1] / "data", here.parents[2] / "data"
+    return installed if installed.is_dir() else checkout
 
 
 def default_tests(names: tuple[str, ...]) -> list[Path]:
