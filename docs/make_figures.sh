@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Regenerates the README's pictures from real outputs of the lpm commands (about two minutes).
-# Usage: bash docs/make_figures.sh   (from the project root, with lpm installed)
+# Usage: bash docs/make_figures.sh   (from the project root; uses .venv/bin/lpm, or $LPM)
 set -euo pipefail
 nhtsa="${LPM_NHTSA_DIR:-../shared/nhtsa}"
+lpm="${LPM:-.venv/bin/lpm}"
 work="$(mktemp -d)"
+lpm() { "$lpm" "$@"; }
 lpm preprocess "$nhtsa/v10146" --out "$work/pre" > /dev/null
 lpm simulate paper --v0 48.3 --out "$work/paper_48.3.csv" > /dev/null
 lpm identify --out "$work/id" > /dev/null 2>&1

@@ -14,6 +14,7 @@ from lpm.fit.objective import displacement_error
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
+from lpm.reports.identify import write_outputs
 from lpm.synth import VirtualTestSpec, write_virtual_test
 
 SPEEDS = (15.5, 32.4, 48.3)
@@ -170,13 +171,24 @@ def test_vehicle_to_vehicle_test_is_refused(nhtsa_dir, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_single_speed_real_test(nhtsa_dir):
+def test_single_speed_real_test(nhtsa_dir, tmp_path):
     result = identify([str(nhtsa_dir / "v10146")], seed=0, epochs=60, starts=0)
     assert result.problem.free_names == list(PARAMETER_NAMES[:12])
     assert np.all(result.model.theta[12:] == 1.0)
     assert result.model.cest.c == pytest.approx(0.747, abs=0.002) and result.model.cest.a == 0
     assert float(np.sum(result.per_test_errors())) < 1e-3
     assert any("single impact speed" in note for note in result.notes)
+    # What was fixed, and why, travels with the model.
+    info = {i.name: i for i in result.model.parameter_info}
+    assert not info["h2_k"].free and "single impact speed" in info["h2_k"].why
+    assert info["k1_s"].upper == pytest.approx(1e5 * 13.41)
+    write_outputs(result, tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    assert "R^2 = None" not in report and "exp(0 v0)" not in report
+    assert "at every speed" in report and "1000 times the mean squared" in report
+    loaded = load_model(tmp_path / "model.json")
+    assert loaded.parameter_info == result.model.parameter_info
+    assert "57.09 km/h only" in loaded.extrapolation_warning(30.0)
 
 
 @pytest.mark.slow

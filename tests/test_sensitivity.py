@@ -21,6 +21,7 @@ from lpm.model.effects import EFFECTS
 from lpm.model.parameters import PAPER_VALUES, PARAMETER_NAMES, Cest
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model, paper_model
+from lpm.reports.sensitivity import write_outputs
 from lpm.signal.filters import cfc_filter
 from lpm.signal.preprocess import integrate_euler
 from tests.differences import central_difference
@@ -263,3 +264,18 @@ def test_sensitivity_of_a_model_with_an_effect_is_of_what_simulate_runs(tmp_path
         name: getattr(simulate(load_model(path), 29.9).summary(), name) for name in OUTPUT_NAMES
     }
     assert doc["derivatives"]["rebound_speed_kmh"]["unloading_factor"] < 0  # stiffer: less
+
+
+def test_the_report_opens_with_a_plain_verdict(tmp_path):
+    truth = _single_speed_truth()
+    x = simulate(truth, 40.0, duration_s=0.1).displacement_m
+    measured = _noisy(x, truth.dt_s, 0.05, np.random.default_rng(4))
+    result = analyse(truth, [("t", 40.0, measured)], [40.0], eps=EPS)
+    write_outputs(result, tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    verdict = report[report.index("## Verdict") : report.index("Measurements:")]
+    assert report.index("## Verdict") < report.index("## Parameters")
+    well = verdict.split("Determined well")[1].split("\n\n")[0]
+    assert "k3_s (spring height)" in well and "k4_s (spring height)" in well  # 3 %, 0.1 %
+    undetermined = verdict.split("Not determined by these tests:")[1]
+    assert "h1_k (spring speed scaling)" in undetermined and "single impact speed" in undetermined

@@ -171,16 +171,25 @@ def plot_characteristics(model: VehicleModel, speeds_kmh: list[float], path: Pat
 
 
 def plot_scaling(model: VehicleModel, path: Path) -> None:
-    """Figure 2c: the scaling functions Sk(v0), Sc(v0)."""
+    """Figure 2c: the scaling functions Sk(v0), Sc(v0), through their knots; a model whose
+    scaling is fixed (a single identification speed) shows that speed alone."""
     speeds = np.array(model.scaling_speeds_kmh)
-    v = np.linspace(speeds[0] * 0.8, speeds[-1] * 1.1, 200)
     theta = model.theta
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(v, np.interp(v, speeds, theta[15:18]), label="Sk (spring)")
-    ax.plot(v, np.interp(v, speeds, theta[12:15]), label="Sc (damper)")
-    ax.plot(speeds, theta[15:18], "o", color="C0")
-    ax.plot(speeds, theta[12:15], "s", color="C1")
-    ax.set(xlabel="impact speed [km/h]", ylabel="scaling [-]", title="scaling functions")
+    if not model.free[12:18].any():
+        ax.plot([speeds[1]], [theta[15]], "o", color="C0", label="Sk (spring), fixed")
+        ax.plot(
+            [speeds[1]], [theta[12]], "s", color="C1", mfc="none", ms=10, label="Sc (damper), fixed"
+        )
+        title = f"scaling fixed at 1: identified at {speeds[1]:g} km/h only"
+    else:
+        v = np.linspace(speeds[0] * 0.8, speeds[-1] * 1.1, 200)
+        ax.plot(v, np.interp(v, speeds, theta[15:18]), label="Sk (spring)")
+        ax.plot(v, np.interp(v, speeds, theta[12:15]), label="Sc (damper)")
+        ax.plot(speeds, theta[15:18], "o", color="C0")
+        ax.plot(speeds, theta[12:15], "s", color="C1")
+        title = "scaling functions"
+    ax.set(xlabel="impact speed [km/h]", ylabel="scaling [-]", title=title)
     ax.grid(alpha=0.3)
     ax.legend()
     save_figure(fig, path)
@@ -234,15 +243,24 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             f"| {problem.upper[i]:g} | {note} |"
         )
     cest = document["cest"]
-    lines += [
-        "",
-        f"Cest(v0) = {cest['a']:.5g} exp({cest['b']:.5g} v0) + {cest['c']:.5g} "
-        f"(v0 in m/s), R^2 = {cest['r2']} ({cest['note']}).",
-        "",
-    ]
+    if cest["a"] == 0.0:
+        cest_line = (
+            f"Cest = {cest['c']:.5g} m at every speed: {cest['note']} (a single speed "
+            "determines no speed dependence)."
+        )
+    else:
+        fit = f", R^2 = {cest['r2']:.4g}" if cest["r2"] is not None else ""
+        cest_line = (
+            f"Cest(v0) = {cest['a']:.5g} exp({cest['b']:.5g} v0) + {cest['c']:.5g} "
+            f"(v0 in m/s){fit} ({cest['note']})."
+        )
+    lines += ["", cest_line, ""]
     objective = document["objective"]
     lines += [
         "## Objective",
+        "",
+        "Etot (Eq. 8) is the sum over the tests of E_n (Eq. 9): 1000 times the mean squared "
+        "displacement error in m^2, so E = 0.001 is an RMS error of 1 mm.",
         "",
         f"Etot = {objective['total']:.6g}",
         "",

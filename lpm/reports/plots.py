@@ -23,18 +23,23 @@ def save_figure(fig: plt.Figure, path: Path) -> None:
 
 
 def plot_pulse(pulse: Pulse, title: str, path: Path) -> None:
-    """The paper's Figure 1: acceleration [g], velocity [km/h] and displacement [cm] over time
-    [ms] on one axis."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    """The paper's Figure 1 in three panels sharing the time axis [ms]: acceleration [g],
+    velocity [km/h] and displacement [cm], each with its own labelled axis."""
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     t_ms = pulse.time_s * 1e3
-    ax.plot(t_ms, pulse.acceleration_g, label="acceleration [g]")
-    ax.plot(t_ms, pulse.velocity_mps * 3.6, label="velocity [km/h]")
-    ax.plot(t_ms, pulse.displacement_m * 100, label="displacement [cm]")
-    ax.axhline(0, color="0.6", lw=0.8)
-    ax.set_xlabel("time after impact [ms]")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
+    rows = (
+        (pulse.acceleration_g, "acceleration [g]", "C0"),
+        (pulse.velocity_mps * 3.6, "velocity [km/h]", "C1"),
+        (pulse.displacement_m * 100, "displacement [cm]", "C2"),
+    )
+    for ax, (values, label, color) in zip(axes, rows, strict=True):
+        ax.plot(t_ms, values, color=color)
+        ax.axhline(0, color="0.6", lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time after impact [ms]")
+    fig.tight_layout()
     save_figure(fig, path)
 
 

@@ -101,10 +101,74 @@ def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
     save_figure(fig, path)
 
 
+WELL_DETERMINED = 0.1  # relative standard error below this: the data determine it well
+POORLY_DETERMINED = 0.5  # above this: the data barely say anything about it
+
+
+def _what(name: str, result: SensitivityResult) -> str:
+    """A parameter in a crash engineer's words."""
+    words = {"k": "spring height", "c": "damper height", "p": "breakpoint"}
+    if name[0] in words and name.endswith("_s"):
+        return f"{name} ({words[name[0]]})"
+    if name.startswith("h") and name[-2:] in ("_k", "_d"):
+        return f"{name} ({'spring' if name.endswith('_k') else 'damper'} speed scaling)"
+    for effect in result.model.effects:
+        for parameter in effect.parameters:
+            if parameter.name == name:
+                return f"{name} ({parameter.meaning}, {effect.name})"
+    return name
+
+
+def verdict_lines(result: SensitivityResult, document: dict) -> list[str]:
+    """The plain verdict the report opens with: which parameters the data determine well,
+    which poorly, and which not at all, and why."""
+    if result.statistics is None:
+        return ["No measurements were given: derivatives only, no uncertainty.", ""]
+    well, poor, middling = [], [], []
+    undetermined: dict[str, list[str]] = {}  # reason -> parameters
+    for name in document["parameters"]:
+        value, se = document["values"][name], document["std_error"][name]
+        if se is None:
+            undetermined.setdefault(document["std_error_reason"][name], []).append(name)
+            continue
+        relative = se / abs(value) if value else float("inf")
+        entry = f"{_what(name, result)} ±{100 * relative:.2g} %"
+        (
+            well
+            if relative < WELL_DETERMINED
+            else poor
+            if relative > POORLY_DETERMINED
+            else middling
+        ).append(entry)
+    lines = ["## Verdict", ""]
+    lines.append(
+        f"Determined well (standard error under {100 * WELL_DETERMINED:.0f} % of the value): "
+        + (", ".join(well) or "none")
+        + "."
+    )
+    if middling:
+        lines.append("")
+        lines.append("Determined roughly: " + ", ".join(middling) + ".")
+    lines.append("")
+    lines.append(
+        f"Determined poorly (over {100 * POORLY_DETERMINED:.0f} %): "
+        + (", ".join(poor) or "none")
+        + "."
+    )
+    if undetermined:
+        lines += ["", "Not determined by these tests:", ""]
+        lines += [
+            f"- {', '.join(_what(n, result) for n in names)}: {reason}"
+            for reason, names in undetermined.items()
+        ]
+    return [*lines, ""]
+
+
 def report_markdown(result: SensitivityResult, document: dict) -> str:
-    """report.md of the analysis."""
+    """report.md of the analysis: the verdict first, then the statistics."""
     effects = ", ".join(result.model.effect_names) or "none (the paper's model)"
     lines = ["# Sensitivity report", "", f"Model: {result.model.name}; effects: {effects}.", ""]
+    lines += verdict_lines(result, document)
     stats = result.statistics
     if stats is not None:
         lines += [
