@@ -206,3 +206,21 @@ def test_noise_floor_on_random_in_family_vehicles(tmp_path, seed):
     result = identify(paths, seed=seed)
     truth_total = sum(_truth_error(model, data) for data in result.identification)
     assert float(np.sum(result.per_test_errors())) <= 1.5 * truth_total
+
+
+def test_ctrl_c_inside_an_ipopt_solve_stops_the_identification(series, monkeypatch):
+    """Ipopt turns an exception in a callback into a failed step and carries on; the local
+    stage must re-raise a Ctrl-C instead of counting it as a failed run."""
+    original = local_stage.Residuals.__call__
+    calls = []
+
+    def interrupted(self, values, eps):
+        calls.append(eps)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return original(self, values, eps)
+
+    monkeypatch.setattr(local_stage.Residuals, "__call__", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        identify([series[s] for s in SPEEDS], seed=1, epochs=5, starts=1)
+    assert len(calls) == 3  # stopped at once: no further evaluation, no further start

@@ -147,6 +147,8 @@ class _Evaluator:
         return self._value
 
     def _guarded(self, evaluate):
+        if self.interrupted:  # Ipopt may call again after a failed evaluation: stop at once
+            raise KeyboardInterrupt
         try:
             return evaluate()
         except KeyboardInterrupt:
@@ -334,7 +336,12 @@ class LocalSolver:
         z = self.to_unit(start)
         statuses, iterations = [], 0
         for eps in smoothing_steps_m or self.options.smoothing_steps_m:
-            solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            try:
+                solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            except RuntimeError:
+                if self.evaluator.interrupted:  # CasADi's report of the refused evaluations
+                    raise KeyboardInterrupt from None
+                raise
             if self.evaluator.interrupted:
                 raise KeyboardInterrupt
             stats = self.solver.stats()
