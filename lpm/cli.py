@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from lpm.errors import LpmInputError
-from lpm.io.atomic import staged_outputs
+from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
@@ -21,8 +21,8 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.plots import plot_pulse
 from lpm.signal.filters import J211_CLASSES
+from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, PulseMetrics, pulse_metrics
 from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
-from lpm.signal.pulse import CrashSummary
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
@@ -99,7 +99,7 @@ def _at_least(minimum: int):
     return count
 
 
-def _print_summary(label: str, summary: CrashSummary, note: str = "") -> None:
+def _print_summary(label: str, summary: PulseMetrics, note: str = "") -> None:
     print(label)
     for line in summary.lines():
         print(f"  {line}")
@@ -210,6 +210,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
             results.append((test_name(path), test, preprocess(test, options)))
         for name, test, done in results:
             done.pulse.write_csv(out / f"{name}.csv")
+            atomic_write_json(out / f"{name}.json", pulse_metrics(done.native).to_dict())
             title = (
                 f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
             )
@@ -230,8 +231,8 @@ def run_preprocess(args: argparse.Namespace) -> int:
         if done.offset.warning:
             _warn(f"{name}: {done.offset.warning}")
         _print_summary(
-            f"  written {target / name}.csv, {target / name}.png",
-            done.native.summary(),
+            f"  written {target / name}.csv, {target / name}.json, {target / name}.png",
+            pulse_metrics(done.native),
             done.native.note,
         )
     return 0
@@ -259,37 +260,79 @@ def _check_simulation(model: VehicleModel, impact_speed_kmh: float, duration_s: 
         print(f"lpm: warning: {warning}", file=sys.stderr)
 
 
+def _assignment(text: str) -> tuple[str, float]:
+    """``NAME=NUMBER`` of ``--set`` and ``--scale``."""
+    name, equals, number = text.partition("=")
+    if not equals or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=NUMBER, got {text!r}")
+    return name.strip(), _number(number)
+
+
+def _metric_table(columns: Sequence[tuple[str, PulseMetrics]]) -> list[str]:
+    """Metrics of several pulses side by side, one metric a line."""
+    head = "".join(f"{label:>16}" for label, _ in columns)
+    lines = [f"  {'':<32}{head}"]
+    for name in METRIC_NAMES:
+        row = "".join(f"{getattr(m, name):>16.5g}" for _, m in columns)
+        lines.append(f"  {METRIC_LABELS[name]:<32}{row}")
+    return lines
+
+
 def run_simulate(args: argparse.Namespace) -> int:
-    """``lpm simulate``: one crash of a model at an impact speed; CSV + plot."""
+    """``lpm simulate``: one crash of a model (or of a variant) at an impact speed; CSV, its
+    metrics as JSON, and a plot."""
+    from lpm.model.variant import apply_changes
+    from lpm.reports.plots import plot_overlay
+
     target = Path(args.out)
     if target.is_dir():
         raise LpmInputError(f"--out {target}", "is a folder; give the name of a CSV file")
     with staged_outputs(target.parent, replace_previous=False) as out:
-        model = load_model(args.model)
+        base = load_model(args.model)
         overrides = {"dt_s": args.dt, "integrator": args.integrator}
         try:
-            model = replace(model, **{k: v for k, v in overrides.items() if v is not None})
+            base = replace(base, **{k: v for k, v in overrides.items() if v is not None})
         except ValueError as exc:  # a scheme one of the model's effects does not offer
             raise LpmInputError(args.model, str(exc)) from None
+        model, changes = apply_changes(base, args.set or [], args.scale or [])
         _check_simulation(model, args.v0, args.duration or MAX_DURATION_S)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
+        metrics = pulse_metrics(pulse)
+        document = metrics.to_dict()
         pulse.write_csv(
             out / target.name,
             ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"),
         )
         effects = ", ".join(model.effect_names) or "none"
-        plot_pulse(
-            pulse,
+        title = (
             f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, "
-            f"effects: {effects})",
-            out / target.with_suffix(".png").name,
+            f"effects: {effects})"
         )
-    _print_summary(
-        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, effects: "
-        f"{effects}): written {target}, {target.with_suffix('.png')}",
-        pulse.summary(),
-        pulse.note,
-    )
+        if changes:
+            base_pulse = simulate(
+                base, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S
+            )
+            base_metrics = pulse_metrics(base_pulse)
+            document["changes"] = [c.to_dict() for c in changes]
+            document["base"] = base_metrics.to_dict()
+            plot_overlay(
+                [(base.name, base_pulse), (model.name, pulse)], title, out / f"{target.stem}.png"
+            )
+        else:
+            plot_pulse(pulse, title, out / f"{target.stem}.png")
+        atomic_write_json(out / f"{target.stem}.json", document)
+    written = f"written {target}, {target.with_suffix('.json')}, {target.with_suffix('.png')}"
+    if changes:
+        units = {info.name: info.unit for info in model.parameter_info}
+        print(f"{title}: {written}")
+        for change in changes:
+            print(f"  changed: {change.describe(units[change.name])}")
+        for line in _metric_table([(base.name, base_metrics), (model.name, metrics)]):
+            print(line)
+        if pulse.note:
+            print(f"  note: {pulse.note}")
+    else:
+        _print_summary(f"{title}: {written}", metrics, pulse.note)
     return 0
 
 
@@ -429,6 +472,20 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=_positive, help="fixed duration [s] (default: until x = 0)")
     sim.add_argument("--dt", type=_positive, help="override the model's step [s]")
     sim.add_argument("--integrator", choices=("euler", "rk4"), help="override the integrator")
+    sim.add_argument(
+        "--set",
+        type=_assignment,
+        action="append",
+        metavar="NAME=VALUE",
+        help="run a variant with a parameter (an effect's too) set to a value (repeatable)",
+    )
+    sim.add_argument(
+        "--scale",
+        type=_assignment,
+        action="append",
+        metavar="NAME=FACTOR",
+        help="run a variant with a parameter scaled by a factor (repeatable)",
+    )
     sim.set_defaults(run=run_simulate)
 
     ide = commands.add_parser("identify", help="two-stage identification (Firefly/HS, Ipopt)")

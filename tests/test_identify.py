@@ -144,6 +144,13 @@ def test_cli_outputs_follow_the_schema(series, tmp_path, capsys):
     assert model.source_tests == [series[s] for s in SPEEDS]
     report = (out / "report.md").read_text()
     assert "Etot" in report and "k1_s" in report and "Verification" in report
+    assert "Pulse metrics, measured against model" in report and "occupant load" in report
+    metrics = doc["metrics"]
+    assert [metrics[n]["role"] for n in metrics] == ["identification"] * 3 + ["verification"]
+    for compared in metrics.values():  # the fit reproduces the crushes it was made from
+        measured, modelled = compared["measured"], compared["model"]
+        assert modelled["max_crush_m"] == pytest.approx(measured["max_crush_m"], rel=0.05)
+        assert modelled["impact_speed_kmh"] == pytest.approx(measured["impact_speed_kmh"])
     for name in (
         "fig3_t15.5.png",
         "fig3_t29.9.png",

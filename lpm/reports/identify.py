@@ -14,10 +14,12 @@ from lpm.fit.identify import IdentificationResult, simulate_like
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
 from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.reports.plots import plot_comparison, save_figure
 from lpm.signal.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
 from lpm.signal.filters import cfc_filter, check_rate
+from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, pulse_metrics
 
 
 def package_versions() -> dict[str, str]:
@@ -100,6 +102,20 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
     return stages
 
 
+def metrics_comparison(result: IdentificationResult) -> dict[str, dict[str, Any]]:
+    """Per test, the pulse metrics measured (at the export's rate) and of the model's crash at
+    the same speed (exact, until x returns to 0)."""
+    compared = {}
+    for data in result.identification + result.verification:
+        speed = data.done.test.impact_speed_kmh
+        compared[data.name] = {
+            "role": "identification" if data in result.identification else "verification",
+            "measured": pulse_metrics(data.done.native).to_dict(),
+            "model": pulse_metrics(simulate(result.model, speed)).to_dict(),
+        }
+    return compared
+
+
 def result_document(result: IdentificationResult, barrier: dict) -> dict[str, Any]:
     """The content of result.json."""
     per_test = result.per_test_errors()
@@ -136,6 +152,7 @@ def result_document(result: IdentificationResult, barrier: dict) -> dict[str, An
         "free_parameters": result.problem.free_names,
         "constraints": [f"{a} <= {b}" for a, b in result.problem.physics],
         "barrier_force": {name: vars(found[0]) for name, found in barrier.items()},
+        "metrics": metrics_comparison(result),
         "notes": result.notes,
         "versions": package_versions(),
     }
@@ -286,6 +303,21 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
                 f"| {run['iterations']} iterations | {run['seconds']:.2f} | "
                 f"{', '.join(run['ipopt_status'])} |"
             )
+    lines += ["", "## Pulse metrics, measured against model", ""]
+    names = list(document["metrics"])
+    lines.append("| metric | " + " | ".join(f"{n} measured | {n} model" for n in names) + " |")
+    lines.append("|---|" + "---|---|" * len(names))
+
+    def number(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:.4g}"
+
+    for metric in METRIC_NAMES:
+        cells = [
+            f"{number(document['metrics'][n]['measured'][metric])} | "
+            f"{number(document['metrics'][n]['model'][metric])}"
+            for n in names
+        ]
+        lines.append(f"| {METRIC_LABELS[metric]} | " + " | ".join(cells) + " |")
     if document["barrier_force"]:
         lines += [
             "",

@@ -38,11 +38,9 @@ def plot_pulse(pulse: Pulse, title: str, path: Path) -> None:
     save_figure(fig, path)
 
 
-def plot_comparison(
-    measured: Pulse, simulated: Sequence[tuple[str, Pulse]], title: str, path: Path
-) -> None:
-    """The paper's Figure 3: simulated against measured displacement [cm], velocity [km/h] and
-    acceleration [g]."""
+def plot_overlay(pulses: Sequence[tuple[str, Pulse]], title: str, path: Path) -> None:
+    """Several pulses on the paper's Figure 3 axes: displacement [cm], velocity [km/h] and
+    acceleration [g]; the first is drawn in black (the measured one, or the base model)."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     rows = (
         (lambda p: p.displacement_m * 100, "displacement [cm]"),
@@ -50,12 +48,20 @@ def plot_comparison(
         (lambda p: p.acceleration_g, "acceleration [g]"),
     )
     for ax, (signal, label) in zip(axes, rows, strict=True):
-        ax.plot(measured.time_s * 1e3, signal(measured), "k", lw=1.5, label="measured")
-        for name, pulse in simulated:
-            ax.plot(pulse.time_s * 1e3, signal(pulse), lw=1.2, label=name)
+        for k, (name, pulse) in enumerate(pulses):
+            style = {"color": "k", "lw": 1.5} if k == 0 else {"lw": 1.2}
+            ax.plot(pulse.time_s * 1e3, signal(pulse), label=name, **style)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].set_title(title)
     axes[0].legend()
     axes[-1].set_xlabel("time after impact [ms]")
     save_figure(fig, path)
+
+
+def plot_comparison(
+    measured: Pulse, simulated: Sequence[tuple[str, Pulse]], title: str, path: Path
+) -> None:
+    """The paper's Figure 3: simulated against measured displacement [cm], velocity [km/h] and
+    acceleration [g]."""
+    plot_overlay([("measured", measured), *simulated], title, path)

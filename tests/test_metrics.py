@@ -1,0 +1,171 @@
+"""Pulse metrics against closed forms and an independent formulation of the OLC."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lpm.cli import main
+from lpm.io.reader import ReadOptions, read_test
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import paper_model
+from lpm.signal.metrics import METRIC_NAMES, occupant_load_criterion, pulse_metrics
+from lpm.signal.preprocess import preprocess
+from lpm.signal.pulse import Pulse
+from lpm.units import STANDARD_GRAVITY as G
+from tests.test_cli_input import assert_refused, run
+
+
+def square_wave(level_g: float, impact_speed_kmh: float, dt_s: float = 1e-5) -> Pulse:
+    """A constant deceleration until the vehicle stops, then at rest (a record of 0.3 s)."""
+    v0, a = impact_speed_kmh / 3.6, level_g * G
+    t = np.arange(0.0, 0.3, dt_s)
+    moving = t < v0 / a
+    v = np.where(moving, v0 - a * t, 0.0)
+    x = np.where(moving, v0 * t - 0.5 * a * t**2, v0**2 / (2 * a))
+    return Pulse(t, np.where(moving, -a, 0.0), v, x)
+
+
+def olc_square_wave(level_g: float, impact_speed_kmh: float, d1: float, d2: float) -> float:
+    """Closed form for a square wave that stops before the occupant has caught up: t1 from
+    a t1^2 / 2 = d1; then v0 t1 + v0 (t2 - t1) / 2 = C + d1 + d2 with C = v0^2 / (2 a)."""
+    v0, a = impact_speed_kmh / 3.6, level_g * G
+    t1 = math.sqrt(2 * d1 / a)
+    crush = v0**2 / (2 * a)
+    restraint_time = 2 * (crush + d1 + d2 - v0 * t1) / v0
+    assert t1 + restraint_time > v0 / a  # the vehicle is at rest when the occupant reaches it
+    return v0 / restraint_time / G
+
+
+def olc_by_deceleration(pulse: Pulse, d1: float, d2: float) -> float:
+    """An independent formulation: bisection on the occupant's constant deceleration, the
+    occupant simulated explicitly, until it meets the vehicle's velocity exactly d1 + d2 ahead
+    of where it started relative to the vehicle."""
+    t, v, x = pulse.time_s, pulse.velocity_mps, pulse.displacement_m
+    v0 = v[0]
+    fine = np.linspace(0, t[-1], 200001)
+    vf, xf = np.interp(fine, t, v), np.interp(fine, t, x)
+    rel = v0 * fine - xf
+    k1 = int(np.nonzero(rel >= d1)[0][0])
+    t1 = fine[k1 - 1] + (fine[k1] - fine[k1 - 1]) * (d1 - rel[k1 - 1]) / (rel[k1] - rel[k1 - 1])
+
+    def relative_at_meeting(decel: float) -> float:
+        tau = np.maximum(fine - t1, 0.0)
+        occupant_v = v0 - decel * tau
+        occupant_x = v0 * fine - 0.5 * decel * tau**2
+        after = (fine > t1) & (occupant_v <= vf)
+        k = int(np.nonzero(after)[0][0])
+        return occupant_x[k] - xf[k]
+
+    low, high = 1.0, 2000.0  # m/s^2: too gentle (travels past d1 + d2), too hard (stops short)
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if relative_at_meeting(mid) > d1 + d2 else (low, mid)
+    return 0.5 * (low + high) / G
+
+
+def test_olc_of_a_square_wave_is_the_closed_form():
+    pulse = square_wave(20.0, 50.0)
+    assert occupant_load_criterion(pulse) == pytest.approx(22.66, abs=0.01)
+    assert occupant_load_criterion(pulse) == pytest.approx(
+        olc_square_wave(20.0, 50.0, 0.065, 0.235), rel=1e-4
+    )
+    # The two distances are options.
+    assert occupant_load_criterion(pulse, 0.05, 0.2) == pytest.approx(
+        olc_square_wave(20.0, 50.0, 0.05, 0.2), rel=1e-4
+    )
+
+
+def test_square_wave_metrics_are_their_definitions():
+    metrics = pulse_metrics(square_wave(20.0, 50.0))
+    v0 = 50 / 3.6
+    assert metrics.max_crush_m == pytest.approx(v0**2 / (2 * 20 * G), rel=1e-5)
+    assert metrics.esw_g == pytest.approx(20.0, rel=1e-4)  # a square wave is its own ESW
+    assert metrics.peak_deceleration_g == pytest.approx(20.0)
+    assert metrics.time_of_max_crush_s == pytest.approx(v0 / (20 * G), rel=1e-4)
+    assert metrics.impact_speed_kmh == pytest.approx(50.0)
+    assert metrics.rebound_speed_kmh == 0 and metrics.restitution == 0
+    assert metrics.delta_v_kmh == pytest.approx(50.0)
+    assert list(metrics.to_dict()) == list(METRIC_NAMES)
+
+
+def test_rebound_metrics_of_a_simulated_crash():
+    pulse = simulate(paper_model(), 48.3)
+    metrics = pulse_metrics(pulse)
+    rebound = -pulse.velocity_mps.min() * 3.6
+    assert rebound > 1
+    assert metrics.rebound_speed_kmh == pytest.approx(rebound)
+    assert metrics.delta_v_kmh == pytest.approx(48.3 + rebound)
+    assert metrics.restitution == pytest.approx(rebound / 48.3)
+    assert metrics.esw_g == pytest.approx((48.3 / 3.6) ** 2 / (2 * G * pulse.displacement_m.max()))
+    assert metrics.olc_g == pytest.approx(olc_by_deceleration(pulse, 0.065, 0.235), rel=1e-4)
+
+
+def test_olc_of_a_real_pulse_against_the_independent_formulation(nhtsa_dir):
+    done = preprocess(read_test(str(nhtsa_dir / "v10146"), ReadOptions()))
+    olc = occupant_load_criterion(done.native)
+    assert 15 < olc < 60
+    assert olc == pytest.approx(olc_by_deceleration(done.native, 0.065, 0.235), rel=1e-4)
+
+
+def test_preprocess_and_simulate_write_the_metrics(tmp_path, virtual_export, capsys):
+    assert main(["preprocess", str(virtual_export), "--out", str(tmp_path / "pre")]) == 0
+    written = json.loads((tmp_path / "pre" / "vt.json").read_text())
+    assert list(written) == list(METRIC_NAMES)
+    assert written["impact_speed_kmh"] == pytest.approx(32.4)
+    target = tmp_path / "sim" / "crash.csv"
+    assert main(["simulate", "paper", "--v0", "40", "--out", str(target)]) == 0
+    simulated = json.loads(target.with_suffix(".json").read_text())
+    expected = pulse_metrics(simulate(paper_model(), 40.0)).to_dict()
+    assert simulated == pytest.approx(expected)
+    assert "occupant load criterion" in capsys.readouterr().out
+
+
+def test_set_and_scale_match_an_edited_model_json(tmp_path, capsys):
+    """A variant by --set/--scale (an effect's parameter included) simulates exactly like the
+    same change made by hand in model.json."""
+    from lpm.model.effects import effect_named
+
+    base = paper_model().with_effects((effect_named("unloading_hysteresis"),))
+    base.save(tmp_path / "model.json")
+    effect_name = base.parameter_names[18]
+    edited = base.to_dict()
+    edited["parameters"]["k2_s"] *= 0.8
+    edited["parameters"]["p1_s"] = 0.2
+    edited["effect_parameters"][effect_name] *= 0.5
+    (tmp_path / "edited.json").write_text(json.dumps(edited))
+    by_hand, by_option = tmp_path / "hand" / "a.csv", tmp_path / "option" / "a.csv"
+    code = main(["simulate", str(tmp_path / "edited.json"), "--v0", "45", "--out", str(by_hand)])
+    assert code == 0
+    args = ["--scale", "k2_s=0.8", "--set", "p1_s=0.2", "--scale", f"{effect_name}=0.5"]
+    code = main(
+        ["simulate", str(tmp_path / "model.json"), "--v0", "45", "--out", str(by_option), *args]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "changed: k2_s" in out and f"changed: {effect_name}" in out
+    assert by_hand.read_text() == by_option.read_text()
+    document = json.loads(by_option.with_suffix(".json").read_text())
+    assert [c["name"] for c in document["changes"]] == ["p1_s", "k2_s", effect_name]
+    base_metrics = pulse_metrics(simulate(base, 45.0)).to_dict()
+    assert document["base"] == pytest.approx(base_metrics)
+    assert document["max_crush_m"] != pytest.approx(base_metrics["max_crush_m"])
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        ("--set=k9_s=1", "--set k9_s: no such parameter"),
+        ("--scale=p2_s=0.1", "p1_s = 0.247 > p2_s"),
+        ("--set=k2_s", "expected NAME=NUMBER"),
+        ("--set=k2_s=nan", "must be finite"),
+    ],
+)
+def test_bad_variants_are_refused(tmp_path, capsys, option, message):
+    target = tmp_path / "o" / "a.csv"
+    code, _, err = run(capsys, "simulate", "paper", "--v0", "40", "--out", target, option)
+    assert_refused(code, err, message)
+    assert not target.parent.exists()
