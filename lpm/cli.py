@@ -21,7 +21,14 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.plots import plot_pulse
 from lpm.signal.filters import J211_CLASSES
-from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, PulseMetrics, pulse_metrics
+from lpm.signal.metrics import (
+    FREE_FLIGHT_M,
+    METRIC_LABELS,
+    METRIC_NAMES,
+    RESTRAINT_M,
+    PulseMetrics,
+    pulse_metrics,
+)
 from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
@@ -360,6 +367,25 @@ def run_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _measurements(model: VehicleModel, args: argparse.Namespace):
+    """The measurements (name, impact speed, displacement on the model grid) of ``--tests``
+    (default: the model's own tests), and the notes of reading them."""
+    paths = args.tests if args.tests is not None else model.source_tests
+    read_options = _read_options(args)
+    options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
+    measured, notes = [], []
+    for path in paths:
+        test = read_test(path, read_options)
+        name = test_name(path)
+        note = barrier_note(test, name, read_options, "analysed")
+        done = preprocess(test, options)
+        notes += [note] if note else []
+        if done.offset.removed or done.offset.warning:
+            notes.append(f"{name}: {done.offset.describe()}")
+        measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
+    return measured, notes
+
+
 def run_sensitivity(args: argparse.Namespace) -> int:
     """``lpm sensitivity``: derivatives, standard errors, identifiability, prediction bands."""
     from lpm.analysis.sensitivity import analyse
@@ -367,23 +393,11 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
     with staged_outputs(args.out) as out:
         model = load_model(args.model)
-        paths = args.tests if args.tests is not None else model.source_tests
-        read_options = _read_options(args)
-        options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
-        measured, notes = [], []
-        for path in paths:
-            test = read_test(path, read_options)
-            name = test_name(path)
-            note = barrier_note(test, name, read_options, "analysed")
-            done = preprocess(test, options)
-            notes += [note] if note else []
-            if done.offset.removed or done.offset.warning:
-                notes.append(f"{name}: {done.offset.describe()}")
-            measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
+        measured, notes = _measurements(model, args)
         for speed in args.v0 or []:
             warning = model.extrapolation_warning(speed)
             if warning:
-                print(f"lpm: warning: {warning}", file=sys.stderr)
+                _warn(warning)
         result = analyse(model, measured, args.v0 or [])
         document = write_outputs(result, out)
     std = document["std_error"]
@@ -397,6 +411,57 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     for note in notes:
         print(f"note: {note}")
     print(f"written {args.out}/sensitivity.json, report.md and figures")
+    return 0
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    """``lpm predict``: every metric at each speed with its 95 % band; CSV, JSON, figure."""
+    from lpm.analysis.predict import predict
+    from lpm.reports.predict import write_outputs
+
+    with staged_outputs(args.out) as out:
+        model = load_model(args.model)
+        for speed in args.v0:
+            _check_simulation(model, speed, MAX_DURATION_S)  # warns when extrapolating
+        measured, notes = _measurements(model, args)
+        result = predict(model, args.v0, measured, args.free_flight, args.restraint)
+        write_outputs(result, out)
+    names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
+    for p in result.predictions:
+        print(f"{p.impact_speed_kmh:g} km/h" + (f"  ({p.warning})" if p.warning else ""))
+        for name in names:
+            value = getattr(p.metrics, name)
+            print(
+                f"  {METRIC_LABELS[name]:<32} {value:10.4g}  "
+                f"[{p.low(name):.4g}, {p.high(name):.4g}]"
+            )
+    for note in notes + result.notes:
+        print(f"note: {note}")
+    print(f"written {args.out}/predictions.csv, predictions.json, predictions.png")
+    return 0
+
+
+def run_design(args: argparse.Namespace) -> int:
+    """``lpm design``: the variant that minimises the peak under a crush limit."""
+    from lpm.analysis.design import design
+    from lpm.reports.design import write_outputs
+
+    with staged_outputs(args.out) as out:
+        model = load_model(args.model)
+        for speed in args.v0:
+            _check_simulation(model, speed, MAX_DURATION_S)
+        result = design(model, args.v0, args.vary, args.max_crush, args.minimize)
+        write_outputs(result, out)
+    print(f"Ipopt: {result.status} ({result.iterations} iterations, {result.seconds:.1f} s)")
+    for change in result.changes:
+        print(f"  changed: {change.describe()}")
+    for speed, before, after in zip(result.speeds_kmh, result.before, result.after, strict=True):
+        print(f"{speed:g} km/h")
+        for line in _metric_table([("base", before), ("design", after)])[1:]:
+            print(line)
+    for note in result.notes:
+        print(f"note: {note}")
+    print(f"written {args.out}/design.json, model.json, design.png")
     return 0
 
 
@@ -522,6 +587,52 @@ def build_parser() -> argparse.ArgumentParser:
     sen.add_argument("--out", required=True, help="output folder")
     _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
     sen.set_defaults(run=run_sensitivity)
+
+    pre_ = commands.add_parser("predict", help="every metric at any speed, with 95 % bands")
+    pre_.add_argument("model", metavar="MODEL", help="a model.json from lpm identify, or 'paper'")
+    pre_.add_argument(
+        "--v0", type=_speed_kmh, nargs="+", required=True, metavar="KMH", help="impact speeds"
+    )
+    pre_.add_argument(
+        "--tests",
+        nargs="*",
+        metavar="TEST",
+        help="measurements for the covariance (default: the model's own tests)",
+    )
+    pre_.add_argument("--out", required=True, help="output folder")
+    pre_.add_argument(
+        "--free-flight",
+        type=_positive,
+        default=FREE_FLIGHT_M,
+        metavar="M",
+        help=f"OLC free-flight distance [m] ({FREE_FLIGHT_M:g})",
+    )
+    pre_.add_argument(
+        "--restraint",
+        type=_positive,
+        default=RESTRAINT_M,
+        metavar="M",
+        help=f"OLC restraint distance [m] ({RESTRAINT_M:g})",
+    )
+    _add_reading_arguments(pre_, speed="--test-v0", mass="--test-mass")
+    pre_.set_defaults(run=run_predict)
+
+    des = commands.add_parser("design", help="the variant with the lowest peak under a crush limit")
+    des.add_argument("model", metavar="MODEL", help="a model.json, or 'paper'")
+    des.add_argument(
+        "--v0", type=_speed_kmh, nargs="+", required=True, metavar="KMH", help="impact speeds"
+    )
+    des.add_argument(
+        "--minimize", choices=("peak",), default="peak", help="what to minimise (peak)"
+    )
+    des.add_argument(
+        "--max-crush", type=_positive, required=True, metavar="M", help="crush limit [m]"
+    )
+    des.add_argument(
+        "--vary", nargs="+", required=True, metavar="NAME", help="parameters the design may change"
+    )
+    des.add_argument("--out", required=True, help="output folder")
+    des.set_defaults(run=run_design)
 
     dis = commands.add_parser("discover", help="find, name and add the missing effect")
     _add_series_arguments(dis)

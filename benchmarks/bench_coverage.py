@@ -1,0 +1,178 @@
+"""How often the 95 % band of ``lpm predict`` covers a crash it was not identified from.
+
+    python benchmarks/bench_coverage.py [--series 24] [--seed 0] [--noise integrated|ar1|white]
+                                        [--figure docs/img/x.png]
+
+For each series, a random in-family vehicle (the paper's values times U(0.8, 1.2), kept inside
+the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5, 32.4 and 48.3 km/h
+(identification) and at 29.9 km/h (held out), as virtual EV5 exports with the default sensor
+noise and ringing; the model is identified from the three (60 epochs, one extra start) and its
+metrics predicted at 29.9 km/h with their bands, estimated from the three identification
+tests. Counted per metric: whether the band holds the held-out crash's measured metric
+(preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
+band's half width relative to the prediction. Prints a Markdown table; with ``--figure``
+writes the standardised errors (measured - predicted) / half width per series. A few seconds a
+series.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lpm.analysis.predict import predict
+from lpm.fit.identify import identify
+from lpm.io.reader import ReadOptions, read_test
+from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import VehicleModel
+from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
+from lpm.signal.preprocess import preprocess
+from lpm.synth import VirtualTestSpec, write_virtual_test
+
+SPEEDS = (15.5, 32.4, 48.3)
+HELD_OUT = 29.9
+STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
+
+
+@dataclass
+class Coverage:
+    """Per metric and series: prediction, half width of the band, held-out and true values."""
+
+    predicted: dict[str, np.ndarray]
+    half_width: dict[str, np.ndarray]
+    measured: dict[str, np.ndarray]
+    true: dict[str, np.ndarray]
+
+    def rate(self, name: str, against: str = "measured") -> float:
+        """Share of series whose band holds the held-out (or true) value."""
+        value = getattr(self, against)[name]
+        return float(np.mean(np.abs(value - self.predicted[name]) <= self.half_width[name]))
+
+    def relative_width(self, name: str) -> float:
+        """Median half width over |prediction|."""
+        return float(np.median(self.half_width[name] / np.abs(self.predicted[name])))
+
+    def pooled_rate(self, names: tuple[str, ...], against: str = "measured") -> float:
+        """Share over every series and the given metrics."""
+        return float(np.mean([self.rate(name, against) for name in names]))
+
+
+def in_family_vehicle(rng: np.random.Generator) -> VehicleModel:
+    """The paper's vehicle with every parameter scaled by U(0.8, 1.2), inside Table 1."""
+    theta = PAPER_VALUES * rng.uniform(0.8, 1.2, PAPER_VALUES.size)
+    theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)
+    theta[0:4] = np.sort(theta[0:4])
+    theta[8:10] = np.sort(theta[8:10])
+    theta[10:12] = np.sort(theta[10:12])
+    return VehicleModel(theta=theta, name="truth")
+
+
+def coverage_study(
+    n_series: int, seed: int = 0, epochs: int = 60, noise: str = "integrated"
+) -> Coverage:
+    """Run the study on ``n_series`` random vehicles (one generator from ``seed``); ``noise``
+    is the covariance estimate of :func:`lpm.analysis.predict.predict`."""
+    rng = np.random.default_rng(seed)
+    rows: dict[str, dict[str, list[float]]] = {
+        key: {name: [] for name in STUDIED}
+        for key in ("predicted", "half_width", "measured", "true")
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(n_series):
+            truth = in_family_vehicle(rng)
+            series_seed = int(rng.integers(2**31))
+            paths = [
+                str(
+                    write_virtual_test(
+                        VirtualTestSpec(truth, speed),
+                        Path(tmp) / f"s{k}_{speed}",
+                        seed=series_seed + i,
+                    )
+                )
+                for i, speed in enumerate((*SPEEDS, HELD_OUT))
+            ]
+            result = identify(paths[:3], seed=series_seed, epochs=epochs, starts=1)
+            measured = [
+                (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+                for d in result.identification
+            ]
+            prediction = predict(result.model, [HELD_OUT], measured, noise=noise).predictions[0]
+            held_out = pulse_metrics(preprocess(read_test(paths[3], ReadOptions())).native)
+            true = pulse_metrics(simulate(truth, HELD_OUT))
+            for name in STUDIED:
+                rows["predicted"][name].append(getattr(prediction.metrics, name))
+                rows["half_width"][name].append(
+                    prediction.high(name) - getattr(prediction.metrics, name)
+                )
+                rows["measured"][name].append(getattr(held_out, name))
+                rows["true"][name].append(getattr(true, name))
+    arrays = {
+        key: {name: np.array(values) for name, values in table.items()}
+        for key, table in rows.items()
+    }
+    return Coverage(**arrays)
+
+
+def plot_coverage(coverage: Coverage, path: Path) -> None:
+    """Standardised errors of every series and metric, the band being [-1, 1]."""
+    from lpm.reports.plots import plt, save_figure
+
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for j, name in enumerate(STUDIED):
+        z = (coverage.measured[name] - coverage.predicted[name]) / coverage.half_width[name]
+        jitter = np.linspace(-0.25, 0.25, z.size)
+        ax.plot(j + jitter, z, "o", ms=4, alpha=0.7)
+        ax.text(
+            j,
+            1.08,
+            f"{100 * coverage.rate(name):.0f} %",
+            ha="center",
+            transform=ax.get_xaxis_transform(),
+            fontsize=9,
+        )
+    ax.axhspan(-1, 1, color="C0", alpha=0.12, label="95 % band")
+    ax.set_xticks(range(len(STUDIED)), STUDIED, rotation=20, fontsize=8)
+    ax.set_ylabel("(held-out - predicted) / band half width")
+    ax.set_ylim(-4, 4)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(
+        f"{coverage.predicted[STUDIED[0]].size} virtual in-family series, held-out crash at "
+        f"{HELD_OUT:g} km/h (coverage above each metric)",
+        pad=22,
+    )
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main() -> None:
+    """Run the study and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--series", type=int, default=24)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--noise", choices=("integrated", "ar1", "white"), default="integrated")
+    parser.add_argument("--figure", type=Path)
+    args = parser.parse_args()
+    coverage = coverage_study(args.series, args.seed, noise=args.noise)
+    print(
+        "| metric | coverage of the held-out crash | coverage of the true value "
+        "| median half width / prediction |"
+    )
+    print("|---|---|---|---|")
+    for name in STUDIED:
+        print(
+            f"| {name} | {100 * coverage.rate(name):.0f} % | "
+            f"{100 * coverage.rate(name, 'true'):.0f} % | "
+            f"{100 * coverage.relative_width(name):.1f} % |"
+        )
+    if args.figure:
+        plot_coverage(coverage, args.figure)
+
+
+if __name__ == "__main__":
+    main()

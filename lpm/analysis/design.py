@@ -1,0 +1,211 @@
+"""Design by optimisation: the parameters of a variant that minimise the peak deceleration
+under a limit on the maximum crush.
+
+Ipopt (through CasADi) on the smooth model with exact derivatives. The decision variables are
+the parameters in ``vary``, scaled to [0, 1] by their bounds, and the epigraph variable s [g]:
+minimise s subject to the deceleration at every step of every given speed being at most s (the
+exact epigraph of the peak, one constraint per step), the displacement at every step being at
+most the crush limit (again one constraint per step), and the physics constraints among the
+varied parameters (p1 <= p2, p3 <= p4, a non-decreasing spring). The design is then simulated
+exactly, as ``lpm simulate`` runs it, and the report says when the exact model breaks the crush
+limit the smooth one met.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from lpm.errors import LpmInputError
+from lpm.fit.problem import MONOTONE_SPRING, PAPER_CONSTRAINTS
+from lpm.model.dynamics import simulator
+from lpm.model.parameters import N_PARAMETERS
+from lpm.model.simulate import simulate
+from lpm.model.variant import Change, model_with_values
+from lpm.model.vehicle import VehicleModel
+from lpm.signal.metrics import PulseMetrics, pulse_metrics
+from lpm.signal.pulse import Pulse
+from lpm.units import STANDARD_GRAVITY
+
+DESIGN_SMOOTHING_M = 1e-4  # smoothing width of the design model [m]
+DURATION_MARGIN = 1.5  # the smooth crash is simulated this many times the base crash's length
+CRUSH_TOLERANCE_M = 1e-4  # the exact design may exceed the limit by this before it is reported
+OBJECTIVES = ("peak",)
+
+
+@dataclass
+class DesignResult:
+    """What :func:`design` found."""
+
+    base: VehicleModel
+    variant: VehicleModel
+    speeds_kmh: list[float]
+    max_crush_m: float
+    objective: str
+    changes: list[Change]
+    before: list[PulseMetrics]
+    after: list[PulseMetrics]
+    pulses_before: list[Pulse]
+    pulses_after: list[Pulse]
+    smooth_peak_g: float
+    status: str
+    converged: bool
+    iterations: int
+    seconds: float
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def crush_violated(self) -> list[float]:
+        """Speeds at which the exact design exceeds the crush limit."""
+        return [
+            speed
+            for speed, m in zip(self.speeds_kmh, self.after, strict=True)
+            if m.max_crush_m > self.max_crush_m + CRUSH_TOLERANCE_M
+        ]
+
+    def to_dict(self) -> dict:
+        """The content of design.json."""
+
+        def at_speeds(metrics: list[PulseMetrics]) -> list[dict]:
+            return [m.to_dict() for m in metrics]
+
+        return {
+            "objective": self.objective,
+            "speeds_kmh": self.speeds_kmh,
+            "max_crush_m": self.max_crush_m,
+            "vary": [c.name for c in self.changes],
+            "before": {"metrics": at_speeds(self.before)},
+            "after": {
+                "metrics": at_speeds(self.after),
+                "parameters_changed": [c.to_dict() for c in self.changes],
+                "smooth_peak_deceleration_g": self.smooth_peak_g,
+            },
+            "ipopt_status": self.status,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "seconds": self.seconds,
+            "exact_crush_violated_at_kmh": self.crush_violated,
+            "tolerance": {"crush_m": CRUSH_TOLERANCE_M, "smoothing_m": DESIGN_SMOOTHING_M},
+            "notes": self.notes,
+        }
+
+
+def design(
+    model: VehicleModel,
+    speeds_kmh: Sequence[float],
+    vary: Sequence[str],
+    max_crush_m: float,
+    objective: str = "peak",
+    max_iterations: int = 300,
+) -> DesignResult:
+    """Find the values of ``vary`` that minimise the largest peak deceleration over
+    ``speeds_kmh`` with the crush at every speed at most ``max_crush_m``.
+
+    Raises
+    ------
+    LpmInputError
+        For an unknown or fixed parameter in ``vary``, or an objective other than ``peak``.
+    """
+    if objective not in OBJECTIVES:
+        raise LpmInputError("--minimize", f"{objective!r} is not offered (choose from peak)")
+    names = model.parameter_names
+    for name in vary:
+        if name not in names:
+            raise LpmInputError(f"--vary {name}", f"no such parameter; the model's are {names}")
+    if len(set(vary)) != len(vary):
+        raise LpmInputError("--vary", "a parameter is named twice")
+    started = time.perf_counter()
+    index = [names.index(n) for n in vary]
+    lower, upper = model.lower[index], model.upper[index]
+    span = upper - lower
+    z = ca.MX.sym("z", len(index))
+    s = ca.MX.sym("s")
+    values = ca.MX(model.values)
+    for j, i in enumerate(index):
+        values[i] = lower[j] + span[j] * z[j]
+    theta, p = values[:N_PARAMETERS], values[N_PARAMETERS:]
+    before_pulses = [simulate(model, v) for v in speeds_kmh]
+    decelerations, crushes = [], []
+    for speed, pulse in zip(speeds_kmh, before_pulses, strict=True):
+        n_steps = int(DURATION_MARGIN * pulse.time_s.size) + 2
+        sim = simulator(n_steps, model.effects, "smooth", model.integrator)
+        x, _, a = sim(theta, p, *model.crash_inputs(speed), DESIGN_SMOOTHING_M)
+        decelerations.append(-a.T / STANDARD_GRAVITY - s)
+        crushes.append(x.T - max_crush_m)
+    physics = [
+        values[names.index(low)] - values[names.index(high)]
+        for low, high in PAPER_CONSTRAINTS + MONOTONE_SPRING
+        if low in vary or high in vary
+    ]
+    g = ca.vertcat(*decelerations, *crushes, *physics)
+    nlp = {"x": ca.vertcat(z, s), "f": s, "g": g}
+    solver = ca.nlpsol(
+        "design",
+        "ipopt",
+        nlp,
+        {
+            "print_time": False,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": max_iterations,
+                "hessian_approximation": "limited-memory",
+                "tol": 1e-8,
+            },
+        },
+    )
+    start_z = (model.values[index] - lower) / np.where(span > 0, span, 1.0)
+    start_s = max(pulse_metrics(p).peak_deceleration_g for p in before_pulses)
+    solution = solver(
+        x0=np.append(start_z, start_s),
+        lbx=np.append(np.zeros(len(index)), 0.0),
+        ubx=np.append(np.ones(len(index)), np.inf),
+        lbg=-np.inf,
+        ubg=0.0,
+    )
+    stats = solver.stats()
+    found = np.asarray(solution["x"]).ravel()
+    chosen = model.values.copy()
+    # Ipopt may end a hair outside a bound (its bound relaxation): back onto the box.
+    chosen[index] = lower + span * np.clip(found[: len(index)], 0.0, 1.0)
+    variant = model_with_values(model, chosen, "lpm design", f"{model.name} design")
+    changes = [
+        Change(n, float(model.values[i]), float(chosen[i]), "designed")
+        for n, i in zip(vary, index, strict=True)
+    ]
+    after_pulses = [simulate(variant, v) for v in speeds_kmh]
+    result = DesignResult(
+        base=model,
+        variant=variant,
+        speeds_kmh=[float(v) for v in speeds_kmh],
+        max_crush_m=float(max_crush_m),
+        objective=objective,
+        changes=changes,
+        before=[pulse_metrics(p) for p in before_pulses],
+        after=[pulse_metrics(p) for p in after_pulses],
+        pulses_before=before_pulses,
+        pulses_after=after_pulses,
+        smooth_peak_g=float(found[-1]),
+        status=str(stats["return_status"]),
+        converged=bool(stats["success"]),
+        iterations=int(stats["iter_count"]),
+        seconds=time.perf_counter() - started,
+    )
+    base_crush = max(m.max_crush_m for m in result.before)
+    if base_crush > max_crush_m:
+        result.notes.append(
+            f"the base model already crushes {base_crush:.4g} m, beyond the limit {max_crush_m:g} m"
+        )
+    if result.crush_violated:
+        result.notes.append(
+            "the exact model exceeds the crush limit the smooth one met at "
+            + ", ".join(f"{v:g}" for v in result.crush_violated)
+            + " km/h"
+        )
+    if not result.converged:
+        result.notes.append(f"Ipopt did not converge ({result.status})")
+    return result

@@ -1,0 +1,190 @@
+"""Predictions of every pulse metric at any impact speed, with 95 % bands.
+
+The prediction is the exact simulation of the model (effects included), its metrics those of
+:func:`lpm.signal.metrics.pulse_metrics`. The band is the delta method: the covariance of the
+parameters from :func:`lpm.analysis.sensitivity.analyse` (the sandwich estimate for integrated
+acceleration noise) carried through each metric's gradient. The gradient of a metric is the
+derivative of that metric's function of the pulse along the exact sensitivities of the
+trajectory (CasADi, smooth form on the exact crash's grid): the pulse is moved by a small
+multiple of d(x, v, a)/d parameter, both ways, and the metric's central difference taken.
+The metric functions are piecewise linear in the samples, so for a small move this is the
+derivative of the metric at the sample where its extremum or crossing lies. Parameters without
+a standard error (fixed, on a bound, or not identifiable) are held at their values: the band
+does not include their uncertainty, and the notes say which they are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lpm.analysis.sensitivity import SensitivityResult, Trajectories, analyse
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import VehicleModel
+from lpm.signal.metrics import (
+    FREE_FLIGHT_M,
+    METRIC_NAMES,
+    RESTRAINT_M,
+    PulseMetrics,
+    pulse_metrics,
+)
+from lpm.signal.pulse import Pulse
+
+Z_95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The metrics of one crash and their 95 % band.
+
+    Attributes
+    ----------
+    impact_speed_kmh : float
+        The impact speed [km/h].
+    metrics : PulseMetrics
+        Of the exact simulation.
+    std : dict of str to float
+        Delta-method standard deviation of each metric.
+    gradients : dict of str to numpy.ndarray
+        Each metric's derivative with respect to every parameter of the model.
+    pulse : Pulse
+        The exact simulation.
+    warning : str or None
+        The model's extrapolation warning at this speed.
+    """
+
+    impact_speed_kmh: float
+    metrics: PulseMetrics
+    std: dict[str, float]
+    gradients: dict[str, np.ndarray]
+    pulse: Pulse
+    warning: str | None
+
+    def low(self, name: str) -> float:
+        """Lower end of the 95 % band of a metric."""
+        return getattr(self.metrics, name) - Z_95 * self.std[name]
+
+    def high(self, name: str) -> float:
+        """Upper end of the 95 % band of a metric."""
+        return getattr(self.metrics, name) + Z_95 * self.std[name]
+
+    def row(self) -> dict[str, float]:
+        """One row of predictions.csv: every metric, ``<metric>_low``, ``<metric>_high``."""
+        row = {}
+        for name in METRIC_NAMES:
+            row[name] = getattr(self.metrics, name)
+            row[f"{name}_low"] = self.low(name)
+            row[f"{name}_high"] = self.high(name)
+        return row
+
+
+@dataclass
+class PredictionResult:
+    """What :func:`predict` found."""
+
+    model: VehicleModel
+    tests: list[tuple[str, float]]
+    predictions: list[Prediction]
+    sensitivity: SensitivityResult
+    notes: list[str] = field(default_factory=list)
+
+
+def metric_gradients(
+    exact: Pulse,
+    t: Trajectories,
+    n_parameters: int,
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+) -> dict[str, np.ndarray]:
+    """Each metric's gradient with respect to the first ``n_parameters`` columns of the
+    trajectory sensitivities ``t`` (computed on the grid of ``exact``)."""
+    n = exact.time_s.size
+    scales = (
+        max(float(np.max(np.abs(exact.displacement_m))), 1e-3),
+        max(float(np.max(np.abs(exact.velocity_mps))), 1e-3),
+        max(float(np.max(np.abs(exact.acceleration_mps2))), 1e-3),
+    )
+    gradients = {name: np.zeros(n_parameters) for name in METRIC_NAMES}
+    for k in range(n_parameters):
+        columns = (t.dx[:n, k], t.dv[:n, k], t.da[:n, k])
+        size = max(np.max(np.abs(c)) / s for c, s in zip(columns, scales, strict=True))
+        if size == 0:
+            continue
+        h = RELATIVE_MOVE / size
+
+        def moved(sign: float, columns=columns, h=h) -> dict[str, float]:
+            dx, dv, da = columns
+            pulse = Pulse(
+                exact.time_s,
+                exact.acceleration_mps2 + sign * h * da,
+                exact.velocity_mps + sign * h * dv,
+                exact.displacement_m + sign * h * dx,
+            )
+            return pulse_metrics(pulse, free_flight_m, restraint_m).to_dict()
+
+        up, down = moved(1.0), moved(-1.0)
+        for name in METRIC_NAMES:
+            if up[name] is not None and down[name] is not None:
+                gradients[name][k] = (up[name] - down[name]) / (2 * h)
+    return gradients
+
+
+def predict(
+    model: VehicleModel,
+    speeds_kmh: Sequence[float],
+    measured: Sequence[tuple[str, float, np.ndarray]] = (),
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+    noise: str = "integrated",
+) -> PredictionResult:
+    """Predict every metric at each speed, with its 95 % band.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        The identified model (its effects, step and scheme are used).
+    speeds_kmh : sequence of float
+        Impact speeds [km/h] to predict at.
+    measured : sequence of (name, impact speed [km/h], displacement on the model grid)
+        The measurements the covariance is estimated from (usually the model's own tests).
+        Without them the band has zero width, which the notes say.
+    free_flight_m, restraint_m : float
+        The OLC's two distances [m].
+    noise : {"integrated", "ar1", "white"}
+        The covariance estimate (:func:`lpm.analysis.sensitivity.analyse`).
+    """
+    sensitivity = analyse(model, measured, speeds_kmh, noise=noise)
+    n_all = len(model.parameter_names)
+    stats = sensitivity.statistics
+    covariance = np.nan_to_num(stats.covariance) if stats else np.zeros((n_all, n_all))
+    notes = []
+    if stats is None:
+        notes.append("no measurements: the bands have zero width (no parameter uncertainty)")
+    else:
+        names, free = model.parameter_names, model.free
+        held = [n for n, e, f in zip(names, stats.estimable, free, strict=True) if f and not e]
+        if held:
+            notes.append("held at their values in the band (no standard error): " + ", ".join(held))
+    predictions = []
+    for speed, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
+        exact = simulate(model, speed)
+        gradients = metric_gradients(
+            exact, analysis.trajectories, n_all, free_flight_m, restraint_m
+        )
+        std = {name: float(np.sqrt(max(g @ covariance @ g, 0.0))) for name, g in gradients.items()}
+        predictions.append(
+            Prediction(
+                float(speed),
+                pulse_metrics(exact, free_flight_m, restraint_m),
+                std,
+                gradients,
+                exact,
+                model.extrapolation_warning(speed),
+            )
+        )
+    return PredictionResult(
+        model, [(name, speed) for name, speed, _ in measured], predictions, sensitivity, notes
+    )

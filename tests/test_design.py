@@ -1,0 +1,77 @@
+"""lpm design: a variant that lowers the peak within the crush limit, reproduced by simulate."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lpm.analysis.design import CRUSH_TOLERANCE_M, design
+from lpm.cli import main
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import load_model, paper_model
+from lpm.signal.metrics import pulse_metrics
+from tests.test_cli_input import assert_refused, run
+
+VARY = ["k1_s", "k2_s", "k3_s", "k4_s", "c1_s", "c2_s"]
+LIMIT_M = 0.46
+
+
+def test_design_lowers_the_peak_within_the_crush_limit():
+    model = paper_model()
+    result = design(model, [40.0, 56.0], VARY, LIMIT_M)
+    assert result.converged
+    before = max(m.peak_deceleration_g for m in result.before)
+    after = max(m.peak_deceleration_g for m in result.after)
+    assert after < 0.8 * before
+    # The exact epigraph: the smooth model's peak is s, and the exact model's is within 0.1 %.
+    assert after == pytest.approx(result.smooth_peak_g, rel=1e-3)
+    # The crush limit is active at 56 km/h (softening the structure is what lowers the peak)
+    # and the exact model meets it within the stated tolerance.
+    crushes = [m.max_crush_m for m in result.after]
+    assert max(crushes) == pytest.approx(LIMIT_M, abs=CRUSH_TOLERANCE_M)
+    assert max(crushes) <= LIMIT_M + CRUSH_TOLERANCE_M and not result.crush_violated
+    # Nothing is better nearby that meets the limit: scaling any varied parameter by 2 %
+    # either raises the peak or breaks the limit.
+    for name in VARY:
+        values = result.variant.values.copy()
+        i = model.parameter_names.index(name)
+        for factor in (0.98, 1.02):
+            trial = values.copy()
+            trial[i] *= factor
+            variant = result.variant.with_values(trial)
+            metrics = [pulse_metrics(simulate(variant, v)) for v in (40.0, 56.0)]
+            peak = max(m.peak_deceleration_g for m in metrics)
+            crush = max(m.max_crush_m for m in metrics)
+            assert peak >= after - 1e-3 or crush > LIMIT_M - 1e-4, (name, factor)
+
+
+def test_cli_design_is_reproduced_by_simulate(tmp_path, capsys):
+    out = tmp_path / "d"
+    args = ["design", "paper", "--v0", "40", "56", "--max-crush", str(LIMIT_M), "--vary", *VARY]
+    assert main([*args, "--out", str(out)]) == 0
+    document = json.loads((out / "design.json").read_text())
+    assert document["converged"] and document["ipopt_status"] == "Solve_Succeeded"
+    assert [c["name"] for c in document["after"]["parameters_changed"]] == VARY
+    assert (out / "design.png").stat().st_size > 20000
+    for k, speed in enumerate((40, 56)):
+        target = tmp_path / f"s{speed}" / "a.csv"
+        code = main(["simulate", str(out / "model.json"), "--v0", str(speed), "--out", str(target)])
+        assert code == 0
+        simulated = json.loads(target.with_suffix(".json").read_text())
+        assert simulated == pytest.approx(document["after"]["metrics"][k], rel=1e-9)
+        base = pulse_metrics(simulate(paper_model(), float(speed))).to_dict()
+        assert document["before"]["metrics"][k] == pytest.approx(base, rel=1e-9)
+    assert load_model(out / "model.json").values[:4] == pytest.approx(
+        [c["after"] for c in document["after"]["parameters_changed"][:4]]
+    )
+
+
+def test_unknown_parameter_is_refused(tmp_path, capsys):
+    code, _, err = run(
+        capsys,
+        "design", "paper", "--v0", "40", "--max-crush", "0.4", "--vary", "k9_s",
+        "--out", tmp_path / "d",
+    )  # fmt: skip
+    assert_refused(code, err, "--vary k9_s: no such parameter")
+    assert not (tmp_path / "d").exists()

@@ -1,0 +1,117 @@
+"""Predictions and their bands: gradients against finite differences of the exact simulation,
+the delta-method spread against Monte Carlo, the CLI's outputs, and the coverage study."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lpm.analysis.predict import Z_95, predict
+from lpm.cli import main
+from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
+from lpm.io.reader import ReadOptions, read_test
+from lpm.model.effects import effect_named
+from lpm.model.simulate import simulate
+from lpm.model.vehicle import paper_model
+from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
+from lpm.signal.preprocess import preprocess
+
+CHECKED = ("max_crush_m", "time_of_max_crush_s", "esw_g", "olc_g", "rebound_speed_kmh")
+
+
+@pytest.fixture(scope="module")
+def embedded():
+    measured = []
+    for path in default_tests(DEFAULT_IDENTIFICATION):
+        test = read_test(str(path), ReadOptions())
+        measured.append((path.name, test.impact_speed_kmh, preprocess(test).pulse.displacement_m))
+    return measured
+
+
+def test_metric_gradients_match_finite_differences_of_the_exact_model():
+    """Effects included: the unloading model's parameter too."""
+    model = paper_model().with_effects((effect_named("unloading_hysteresis"),))
+    prediction = predict(model, [40.0]).predictions[0]
+    values = model.values
+    for k in (1, 5, 13, 18):
+        h = 1e-4 * abs(values[k])
+        up, down = values.copy(), values.copy()
+        up[k] += h
+        down[k] -= h
+        m_up = pulse_metrics(simulate(model.with_values(up), 40.0))
+        m_down = pulse_metrics(simulate(model.with_values(down), 40.0))
+        for name in CHECKED:
+            difference = (getattr(m_up, name) - getattr(m_down, name)) / (2 * h)
+            scale = np.max(np.abs(prediction.gradients[name] * values)) / abs(values[k])
+            assert prediction.gradients[name][k] == pytest.approx(
+                difference, rel=0.02, abs=1e-3 * scale
+            ), (name, k)
+
+
+def test_delta_method_spread_matches_monte_carlo(embedded):
+    """Parameters drawn from a copy of the covariance shrunk until no parameter's spread
+    exceeds 3 % of its value (so that the crash is linear in them), the exact model simulated:
+    the spread of each metric is the delta method's, shrunk alike."""
+    model = paper_model()
+    result = predict(model, [35.0], embedded)
+    prediction = result.predictions[0]
+    covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
+    shrink = 0.03 / np.max(np.sqrt(np.diag(covariance)) / np.abs(model.values))
+    covariance *= shrink**2
+    rng = np.random.default_rng(3)
+    draws = rng.multivariate_normal(model.values, covariance, size=300, method="eigh")
+    samples = {name: [] for name in CHECKED}
+    for values in draws:
+        metrics = pulse_metrics(simulate(model.with_values(values), 35.0))
+        for name in CHECKED:
+            samples[name].append(getattr(metrics, name))
+    for name in CHECKED:
+        assert np.std(samples[name]) == pytest.approx(shrink * prediction.std[name], rel=0.15), name
+
+
+def test_cli_writes_predictions_with_bands(tmp_path, capsys):
+    out = tmp_path / "p"
+    tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    code = main(
+        ["predict", "paper", "--v0", "20", "40", "60", "--tests", *tests, "--out", str(out)]
+    )
+    assert code == 0
+    captured = capsys.readouterr()
+    assert "extrapolating: 60 km/h" in captured.err and "extrapolating: 40" not in captured.err
+    frame = pd.read_csv(out / "predictions.csv")
+    assert list(frame["impact_speed_kmh"]) == pytest.approx([20, 40, 60])
+    for name in METRIC_NAMES:
+        assert {name, f"{name}_low", f"{name}_high"} <= set(frame)
+        assert np.all(frame[f"{name}_low"] <= frame[name] + 1e-12)
+        assert np.all(frame[name] <= frame[f"{name}_high"] + 1e-12)
+    expected = pulse_metrics(simulate(paper_model(), 40.0))
+    assert frame["olc_g"][1] == pytest.approx(expected.olc_g)
+    width = frame["max_crush_m_high"] - frame["max_crush_m"]
+    assert np.all(width > 0)
+    assert (out / "predictions.png").stat().st_size > 20000
+    assert "occupant load criterion" in captured.out
+
+
+def test_band_is_the_delta_method(embedded):
+    result = predict(paper_model(), [30.0], embedded)
+    p = result.predictions[0]
+    covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
+    for name in CHECKED:
+        g = p.gradients[name]
+        half = Z_95 * np.sqrt(g @ covariance @ g)
+        assert p.high(name) - getattr(p.metrics, name) == pytest.approx(half)
+        assert half > 0
+
+
+@pytest.mark.slow
+def test_band_covers_held_out_crashes_at_about_its_nominal_rate():
+    from benchmarks.bench_coverage import STUDIED, coverage_study
+
+    coverage = coverage_study(20, seed=0)
+    assert coverage.predicted["olc_g"].size == 20
+    # At least the nominal rate over every metric (the band may be conservative) ...
+    assert coverage.pooled_rate(STUDIED) >= 0.9
+    # ... and not vacuous: the crush, the ESW and the OLC within a few per cent.
+    for name in ("max_crush_m", "esw_g", "olc_g", "delta_v_kmh"):
+        assert coverage.relative_width(name) < 0.1, name
