@@ -442,7 +442,7 @@ def run_predict(args: argparse.Namespace) -> int:
 
 
 def run_design(args: argparse.Namespace) -> int:
-    """``lpm design``: the variant that minimises the peak under a crush limit."""
+    """``lpm design``: the variant that minimises the peak or the OLC under a crush limit."""
     from lpm.analysis.design import design
     from lpm.reports.design import write_outputs
 
@@ -623,7 +623,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--v0", type=_speed_kmh, nargs="+", required=True, metavar="KMH", help="impact speeds"
     )
     des.add_argument(
-        "--minimize", choices=("peak",), default="peak", help="what to minimise (peak)"
+        "--minimize",
+        choices=("peak", "olc"),
+        default="peak",
+        help="the peak deceleration or the occupant load criterion (peak)",
     )
     des.add_argument(
         "--max-crush", type=_positive, required=True, metavar="M", help="crush limit [m]"

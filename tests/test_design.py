@@ -25,7 +25,7 @@ def test_design_lowers_the_peak_within_the_crush_limit():
     after = max(m.peak_deceleration_g for m in result.after)
     assert after < 0.8 * before
     # The exact epigraph: the smooth model's peak is s, and the exact model's is within 0.1 %.
-    assert after == pytest.approx(result.smooth_peak_g, rel=1e-3)
+    assert after == pytest.approx(result.smooth_objective_g, rel=1e-3)
     # The crush limit is active at 56 km/h (softening the structure is what lowers the peak)
     # and the exact model meets it within the stated tolerance.
     crushes = [m.max_crush_m for m in result.after]
@@ -44,6 +44,21 @@ def test_design_lowers_the_peak_within_the_crush_limit():
             peak = max(m.peak_deceleration_g for m in metrics)
             crush = max(m.max_crush_m for m in metrics)
             assert peak >= after - 1e-3 or crush > LIMIT_M - 1e-4, (name, factor)
+
+
+def test_olc_design_is_the_olc_of_its_exact_crash():
+    """The OLC as an epigraph (the least occupant deceleration that keeps the occupant within
+    the restraint distance at every step) is the OLC of the exact crash of the design."""
+    result = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M, objective="olc")
+    assert result.converged
+    before = max(m.olc_g for m in result.before)
+    after = max(m.olc_g for m in result.after)
+    assert after < 0.8 * before
+    assert after == pytest.approx(result.smooth_objective_g, rel=2e-3)
+    assert max(m.max_crush_m for m in result.after) <= LIMIT_M + CRUSH_TOLERANCE_M
+    # Minimising the OLC is not minimising the peak: the peak design has a higher OLC.
+    peak_design = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M, objective="peak")
+    assert max(m.olc_g for m in peak_design.after) > after + 1
 
 
 def test_cli_design_is_reproduced_by_simulate(tmp_path, capsys):

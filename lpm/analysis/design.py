@@ -1,14 +1,16 @@
-"""Design by optimisation: the parameters of a variant that minimise the peak deceleration
-under a limit on the maximum crush.
+"""Design by optimisation: the parameters of a variant that minimise the peak deceleration or
+the occupant load criterion under a limit on the maximum crush.
 
 Ipopt (through CasADi) on the smooth model with exact derivatives. The decision variables are
 the parameters in ``vary``, scaled to [0, 1] by their bounds, and the epigraph variable s [g]:
 minimise s subject to the deceleration at every step of every given speed being at most s (the
 exact epigraph of the peak, one constraint per step), the displacement at every step being at
 most the crush limit (again one constraint per step), and the physics constraints among the
-varied parameters (p1 <= p2, p3 <= p4, a non-decreasing spring). The design is then simulated
-exactly, as ``lpm simulate`` runs it, and the report says when the exact model breaks the crush
-limit the smooth one met.
+varied parameters (p1 <= p2, p3 <= p4, a non-decreasing spring). For the OLC, s is the
+occupant's deceleration [g] and every step's occupant position is constrained instead, the
+free-flight time t1 of each speed being a variable too. The design is then simulated exactly,
+as ``lpm simulate`` runs it, and the report says when the exact model breaks the crush limit
+the smooth one met.
 """
 
 from __future__ import annotations
@@ -27,14 +29,20 @@ from lpm.model.parameters import N_PARAMETERS
 from lpm.model.simulate import simulate
 from lpm.model.variant import Change, model_with_values
 from lpm.model.vehicle import VehicleModel
-from lpm.signal.metrics import PulseMetrics, pulse_metrics
+from lpm.signal.metrics import (
+    FREE_FLIGHT_M,
+    RESTRAINT_M,
+    PulseMetrics,
+    free_flight_time,
+    pulse_metrics,
+)
 from lpm.signal.pulse import Pulse
 from lpm.units import STANDARD_GRAVITY
 
 DESIGN_SMOOTHING_M = 1e-4  # smoothing width of the design model [m]
 DURATION_MARGIN = 1.5  # the smooth crash is simulated this many times the base crash's length
 CRUSH_TOLERANCE_M = 1e-4  # the exact design may exceed the limit by this before it is reported
-OBJECTIVES = ("peak",)
+OBJECTIVES = ("peak", "olc")
 
 
 @dataclass
@@ -51,7 +59,7 @@ class DesignResult:
     after: list[PulseMetrics]
     pulses_before: list[Pulse]
     pulses_after: list[Pulse]
-    smooth_peak_g: float
+    smooth_objective_g: float
     status: str
     converged: bool
     iterations: int
@@ -82,7 +90,7 @@ class DesignResult:
             "after": {
                 "metrics": at_speeds(self.after),
                 "parameters_changed": [c.to_dict() for c in self.changes],
-                "smooth_peak_deceleration_g": self.smooth_peak_g,
+                f"smooth_{self.objective}_g": self.smooth_objective_g,
             },
             "ipopt_status": self.status,
             "converged": self.converged,
@@ -101,9 +109,12 @@ def design(
     max_crush_m: float,
     objective: str = "peak",
     max_iterations: int = 300,
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
 ) -> DesignResult:
-    """Find the values of ``vary`` that minimise the largest peak deceleration over
-    ``speeds_kmh`` with the crush at every speed at most ``max_crush_m``.
+    """Find the values of ``vary`` that minimise the largest peak deceleration (``"peak"``) or
+    the largest occupant load criterion (``"olc"``, with its two distances) over
+    ``speeds_kmh``, with the crush at every speed at most ``max_crush_m``.
 
     Raises
     ------
@@ -111,7 +122,7 @@ def design(
         For an unknown or fixed parameter in ``vary``, or an objective other than ``peak``.
     """
     if objective not in OBJECTIVES:
-        raise LpmInputError("--minimize", f"{objective!r} is not offered (choose from peak)")
+        raise LpmInputError("--minimize", f"{objective!r} is not offered (peak or olc)")
     names = model.parameter_names
     for name in vary:
         if name not in names:
@@ -129,20 +140,40 @@ def design(
         values[i] = lower[j] + span[j] * z[j]
     theta, p = values[:N_PARAMETERS], values[N_PARAMETERS:]
     before_pulses = [simulate(model, v) for v in speeds_kmh]
-    decelerations, crushes = [], []
-    for speed, pulse in zip(speeds_kmh, before_pulses, strict=True):
+    before = [pulse_metrics(pulse, free_flight_m, restraint_m) for pulse in before_pulses]
+    t1 = ca.MX.sym("t1", len(speeds_kmh) if objective == "olc" else 0)
+    inequalities, equalities = [], []
+    start_t1 = []
+    for k, (speed, pulse) in enumerate(zip(speeds_kmh, before_pulses, strict=True)):
         n_steps = int(DURATION_MARGIN * pulse.time_s.size) + 2
         sim = simulator(n_steps, model.effects, "smooth", model.integrator)
         x, _, a = sim(theta, p, *model.crash_inputs(speed), DESIGN_SMOOTHING_M)
-        decelerations.append(-a.T / STANDARD_GRAVITY - s)
-        crushes.append(x.T - max_crush_m)
+        x, a = x.T, a.T
+        inequalities.append(x - max_crush_m)
+        if objective == "peak":
+            inequalities.append(-a / STANDARD_GRAVITY - s)
+            continue
+        # OLC: the occupant flies freely until it is free_flight_m ahead of the vehicle (t1,
+        # on the linear interpolation of the samples), then decelerates at s [g]; s is the OLC
+        # when it is the least deceleration that keeps the occupant within a further
+        # restraint_m of the vehicle at every step.
+        time_s = np.arange(n_steps) * model.dt_s
+        v0 = speed / 3.6
+        ahead = v0 * time_s - x
+        hats = ca.fmax(0, 1 - ca.fabs(t1[k] - time_s) / model.dt_s)
+        equalities.append(ca.dot(hats, ahead) - free_flight_m)
+        late = ca.fmax(time_s - t1[k], 0)
+        occupant = v0 * time_s - 0.5 * s * STANDARD_GRAVITY * late**2
+        inequalities.append(occupant - x - (free_flight_m + restraint_m))
+        start_t1.append(free_flight_time(pulse, free_flight_m))
     physics = [
         values[names.index(low)] - values[names.index(high)]
         for low, high in PAPER_CONSTRAINTS + MONOTONE_SPRING
         if low in vary or high in vary
     ]
-    g = ca.vertcat(*decelerations, *crushes, *physics)
-    nlp = {"x": ca.vertcat(z, s), "f": s, "g": g}
+    inequality = ca.vertcat(*inequalities, *physics)
+    g = ca.vertcat(inequality, *equalities)
+    nlp = {"x": ca.vertcat(z, s, t1), "f": s, "g": g}
     solver = ca.nlpsol(
         "design",
         "ipopt",
@@ -159,19 +190,25 @@ def design(
         },
     )
     start_z = (model.values[index] - lower) / np.where(span > 0, span, 1.0)
-    start_s = max(pulse_metrics(p).peak_deceleration_g for p in before_pulses)
+    start_s = max(
+        getattr(m, f"{objective}_g" if objective == "olc" else "peak_deceleration_g")
+        for m in before
+    )
+    longest = max(pulse.time_s[-1] for pulse in before_pulses) * DURATION_MARGIN
+    n_in, n_eq = inequality.numel(), len(equalities)
     solution = solver(
-        x0=np.append(start_z, start_s),
-        lbx=np.append(np.zeros(len(index)), 0.0),
-        ubx=np.append(np.ones(len(index)), np.inf),
-        lbg=-np.inf,
-        ubg=0.0,
+        x0=np.concatenate([start_z, [start_s], start_t1]),
+        lbx=np.concatenate([np.zeros(len(index)), [0.0], np.full(len(start_t1), model.dt_s)]),
+        ubx=np.concatenate([np.ones(len(index)), [np.inf], np.full(len(start_t1), longest)]),
+        lbg=np.concatenate([np.full(n_in, -np.inf), np.zeros(n_eq)]),
+        ubg=np.zeros(n_in + n_eq),
     )
     stats = solver.stats()
     found = np.asarray(solution["x"]).ravel()
     chosen = model.values.copy()
     # Ipopt may end a hair outside a bound (its bound relaxation): back onto the box.
     chosen[index] = lower + span * np.clip(found[: len(index)], 0.0, 1.0)
+    smooth_objective_g = float(found[len(index)])
     variant = model_with_values(model, chosen, "lpm design", f"{model.name} design")
     changes = [
         Change(n, float(model.values[i]), float(chosen[i]), "designed")
@@ -185,11 +222,11 @@ def design(
         max_crush_m=float(max_crush_m),
         objective=objective,
         changes=changes,
-        before=[pulse_metrics(p) for p in before_pulses],
-        after=[pulse_metrics(p) for p in after_pulses],
+        before=before,
+        after=[pulse_metrics(pulse, free_flight_m, restraint_m) for pulse in after_pulses],
         pulses_before=before_pulses,
         pulses_after=after_pulses,
-        smooth_peak_g=float(found[-1]),
+        smooth_objective_g=smooth_objective_g,
         status=str(stats["return_status"]),
         converged=bool(stats["success"]),
         iterations=int(stats["iter_count"]),

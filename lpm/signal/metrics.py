@@ -107,6 +107,14 @@ def _first_crossing(time_s: np.ndarray, f: np.ndarray, slope_after: float) -> fl
     return float(time_s[-1] - f[-1] / slope_after)
 
 
+def free_flight_time(pulse: Pulse, free_flight_m: float = FREE_FLIGHT_M) -> float:
+    """The time t1 [s] at which an occupant flying freely at the impact speed is
+    ``free_flight_m`` ahead of the vehicle (interpolated linearly; NaN if never)."""
+    t, v, x = pulse.time_s, pulse.velocity_mps, pulse.displacement_m
+    relative = float(v[0]) * (t - t[0]) - x  # occupant minus vehicle displacement
+    return _first_crossing(t, relative - free_flight_m, float(v[0]) - float(v[-1]))
+
+
 def occupant_load_criterion(
     pulse: Pulse, free_flight_m: float = FREE_FLIGHT_M, restraint_m: float = RESTRAINT_M
 ) -> float:
@@ -121,8 +129,7 @@ def occupant_load_criterion(
     """
     t, v, x = pulse.time_s, pulse.velocity_mps, pulse.displacement_m
     v0 = float(v[0])
-    relative = v0 * (t - t[0]) - x  # occupant minus vehicle displacement in free flight
-    t1 = _first_crossing(t, relative - free_flight_m, v0 - float(v[-1]))
+    t1 = free_flight_time(pulse, free_flight_m)
     if not math.isfinite(t1):
         return math.nan
     x1 = v0 * (t1 - t[0])  # occupant position at t1
