@@ -9,6 +9,7 @@ from lpm.errors import LpmInputError
 from lpm.io.crashtest import BARRIER_TEST_TYPES, UNKNOWN_TEST_TYPE, CrashTest
 from lpm.io.csv_pulse import read_csv_test, read_sidecar
 from lpm.io.ev5 import read_ev5
+from lpm.io.isomme import is_isomme, read_isomme
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,8 @@ def test_name(path: str | Path) -> str:
 
 
 def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest:
-    """Read a crash test: an EV5 export (folder, ``.EV5``, ``.zip``) or a CSV pulse.
+    """Read a crash test: an EV5 export (folder, ``.EV5``, ``.zip``), an ISO-MME test (folder,
+    ``.mme``, ``.zip``) or a CSV pulse.
 
     Parameters
     ----------
@@ -85,7 +87,10 @@ def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest
                     f"{sidecar.name} with {key}",
                 )
         return read_csv_test(path, values["impact_speed_kmh"], values["mass_kg"])
-    test = read_ev5(path, options.channels)
+    if is_isomme(path):
+        test = read_isomme(path, options.channels)
+    else:
+        test = read_ev5(path, options.channels)
     own = {"impact_speed_kmh": test.impact_speed_kmh, "mass_kg": test.mass_kg}
     return replace(test, **given_values(path, own, options, "the export"))
 
