@@ -520,7 +520,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--cfc", type=_cfc, default=DEFAULT_CFC, help=f"SAE J211 class: {classes} (180)"
     )
     pre.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
-    pre.add_argument("--channel", type=int, action="append", help="EV5 curve or ISO-MME channel number (repeatable)")
+    pre.add_argument(
+        "--channel",
+        type=int,
+        action="append",
+        help="EV5 curve or ISO-MME channel number (repeatable)",
+    )
     pre.add_argument("--onset", action="store_true", help="detect the impact instead of t = 0")
     _add_reading_arguments(pre, barrier=False)
     pre.set_defaults(run=run_preprocess)

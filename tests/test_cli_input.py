@@ -269,7 +269,7 @@ def test_a_reused_folder_holds_one_run(capsys, tmp_path, virtual_export, export_
     renamed = export_copy.parent / "other"
     export_copy.rename(renamed)
     assert run(capsys, "preprocess", virtual_export, "--out", out)[0] == 0
-    assert {p.name for p in out.iterdir()} == {"vt.csv", "vt.png", MANIFEST, "notes.txt"}
+    assert {p.name for p in out.iterdir()} == {"vt.csv", "vt.json", "vt.png", MANIFEST, "notes.txt"}
     assert run(capsys, "preprocess", renamed, "--out", out)[0] == 0
     assert {p.name for p in out.iterdir()} == {"other.csv", "other.png", MANIFEST, "notes.txt"}
     assert (out / "notes.txt").read_text() == "a user's file"
@@ -324,4 +324,4 @@ def test_simulate_out_must_be_a_file_name(capsys, tmp_path):
     assert list(tmp_path.iterdir()) == []
     code, _, err = run(capsys, "simulate", "paper", "--v0", 30, "--out", tmp_path / "a" / "x.csv")
     assert code == 0, err
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["x.csv", "x.png"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["x.csv", "x.json", "x.png"]
