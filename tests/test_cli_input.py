@@ -271,7 +271,13 @@ def test_a_reused_folder_holds_one_run(capsys, tmp_path, virtual_export, export_
     assert run(capsys, "preprocess", virtual_export, "--out", out)[0] == 0
     assert {p.name for p in out.iterdir()} == {"vt.csv", "vt.json", "vt.png", MANIFEST, "notes.txt"}
     assert run(capsys, "preprocess", renamed, "--out", out)[0] == 0
-    assert {p.name for p in out.iterdir()} == {"other.csv", "other.png", MANIFEST, "notes.txt"}
+    assert {p.name for p in out.iterdir()} == {
+        "other.csv",
+        "other.json",
+        "other.png",
+        MANIFEST,
+        "notes.txt",
+    }
     assert (out / "notes.txt").read_text() == "a user's file"
 
 
