@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates the README's pictures from real outputs of the lpm commands (about two minutes).
+# Regenerates the README's pictures from real outputs of the lpm commands (about ten minutes, most of it the coverage study).
 # Usage: bash docs/make_figures.sh   (from the project root, with lpm installed)
 set -euo pipefail
 nhtsa="${LPM_NHTSA_DIR:-../shared/nhtsa}"
@@ -10,10 +10,21 @@ lpm identify --out "$work/id" > /dev/null 2>&1
 lpm identify "$nhtsa/v10146" --out "$work/real" > /dev/null 2>&1
 lpm sensitivity "$work/id/model.json" --v0 29.9 --out "$work/sen" > /dev/null
 lpm discover --out "$work/dis" > /dev/null 2>&1
+lpm simulate "$work/id/model.json" --v0 40 --scale k1_s=0.5 --set c1_s=15000 \
+    --out "$work/var/v40.csv" > /dev/null
+lpm predict "$work/id/model.json" --v0 10 15.5 20 25 29.9 35 40 48.3 56 64 \
+    --out "$work/pred" > /dev/null 2>&1
+lpm design "$work/id/model.json" --v0 40 56 --minimize peak --max-crush 0.46 \
+    --vary k1_s k2_s k3_s k4_s c1_s c2_s --out "$work/des" > /dev/null 2>&1
+python benchmarks/bench_coverage.py --series 24 --figure docs/img/predict_coverage.png \
+    > /dev/null 2>&1
 cp "$work/pre/v10146.png" docs/img/preprocess_v10146.png
 cp "$work/paper_48.3.png" docs/img/simulate_paper_48.3.png
 cp "$work/id/fig3_taurus_29.9.png" docs/img/identify_fig3_verification.png
 cp "$work/real/barrier_v10146.png" docs/img/identify_barrier_v10146.png
 cp "$work/sen/correlation.png" docs/img/sensitivity_correlation.png
 cp "$work/dis/force_crush_loops.png" docs/img/discover_loops.png
+cp "$work/var/v40.png" docs/img/simulate_variant.png
+cp "$work/pred/predictions.png" docs/img/predict_bands.png
+cp "$work/des/design.png" docs/img/design_peak.png
 rm -rf "$work"

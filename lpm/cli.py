@@ -277,10 +277,11 @@ def _assignment(text: str) -> tuple[str, float]:
 
 def _metric_table(columns: Sequence[tuple[str, PulseMetrics]]) -> list[str]:
     """Metrics of several pulses side by side, one metric a line."""
-    head = "".join(f"{label:>16}" for label, _ in columns)
+    width = max(16, *(len(label) + 2 for label, _ in columns))
+    head = "".join(f"{label:>{width}}" for label, _ in columns)
     lines = [f"  {'':<32}{head}"]
     for name in METRIC_NAMES:
-        row = "".join(f"{getattr(m, name):>16.5g}" for _, m in columns)
+        row = "".join(f"{getattr(m, name):>{width}.5g}" for _, m in columns)
         lines.append(f"  {METRIC_LABELS[name]:<32}{row}")
     return lines
 

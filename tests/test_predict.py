@@ -115,3 +115,20 @@ def test_band_covers_held_out_crashes_at_about_its_nominal_rate():
     # ... and not vacuous: the crush, the ESW and the OLC within a few per cent.
     for name in ("max_crush_m", "esw_g", "olc_g", "delta_v_kmh"):
         assert coverage.relative_width(name) < 0.1, name
+
+
+def test_a_given_covariance_with_known_parameters(embedded):
+    """A design variant's band: the base model's covariance, less the chosen parameters'."""
+    base = predict(paper_model(), [30.0], embedded)
+    covariance = np.nan_to_num(base.sensitivity.statistics.covariance)
+    same = predict(paper_model(), [30.0], covariance=covariance).predictions[0]
+    for name in CHECKED:
+        assert same.std[name] == pytest.approx(base.predictions[0].std[name])
+    names = paper_model().parameter_names
+    known = ["c2_s", "p1_s"]
+    reduced = predict(paper_model(), [30.0], covariance=covariance, known=known).predictions[0]
+    keep = [i for i, n in enumerate(names) if n not in known]
+    block = covariance[np.ix_(keep, keep)]
+    for name in CHECKED:
+        g = same.gradients[name][keep]
+        assert reduced.std[name] == pytest.approx(np.sqrt(g @ block @ g))

@@ -139,6 +139,8 @@ def predict(
     free_flight_m: float = FREE_FLIGHT_M,
     restraint_m: float = RESTRAINT_M,
     noise: str = "integrated",
+    covariance: np.ndarray | None = None,
+    known: Sequence[str] = (),
 ) -> PredictionResult:
     """Predict every metric at each speed, with its 95 % band.
 
@@ -155,19 +157,41 @@ def predict(
         The OLC's two distances [m].
     noise : {"integrated", "ar1", "white"}
         The covariance estimate (:func:`lpm.analysis.sensitivity.analyse`).
+    covariance : numpy.ndarray, optional
+        A covariance of every parameter to use instead of estimating one from ``measured``:
+        for a design variant, the covariance of the model it was made from (NaN entries are
+        taken as 0).
+    known : sequence of str
+        Parameters whose values are chosen, not estimated (a design's varied parameters):
+        their uncertainty is removed from the covariance.
     """
-    sensitivity = analyse(model, measured, speeds_kmh, noise=noise)
-    n_all = len(model.parameter_names)
+    sensitivity = analyse(
+        model, () if covariance is not None else measured, speeds_kmh, noise=noise
+    )
+    names = model.parameter_names
+    n_all = len(names)
     stats = sensitivity.statistics
-    covariance = np.nan_to_num(stats.covariance) if stats else np.zeros((n_all, n_all))
     notes = []
-    if stats is None:
+    if covariance is not None:
+        covariance = np.nan_to_num(np.asarray(covariance, dtype=float))
+        if covariance.shape != (n_all, n_all):
+            raise ValueError(f"covariance must be {n_all} x {n_all}, one row per parameter")
+        notes.append("the covariance was given (not estimated from the tests)")
+    elif stats is None:
+        covariance = np.zeros((n_all, n_all))
         notes.append("no measurements: the bands have zero width (no parameter uncertainty)")
     else:
+        covariance = np.nan_to_num(stats.covariance)
         names, free = model.parameter_names, model.free
         held = [n for n, e, f in zip(names, stats.estimable, free, strict=True) if f and not e]
         if held:
             notes.append("held at their values in the band (no standard error): " + ", ".join(held))
+    if known:
+        index = [names.index(name) for name in known]
+        covariance = covariance.copy()
+        covariance[index, :] = 0.0
+        covariance[:, index] = 0.0
+        notes.append("chosen, without uncertainty: " + ", ".join(known))
     predictions = []
     for speed, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
         exact = simulate(model, speed)

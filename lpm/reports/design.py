@@ -27,6 +27,10 @@ def plot_design(result: DesignResult, path: Path) -> None:
                 t_ms, pulse.acceleration_g, style, color=color, label=f"{speed:g} km/h {label}"
             )
             bottom.plot(t_ms, pulse.displacement_m * 100, style, color=color)
+    # Up to three times the latest maximum crush: a design that stops without rebounding rests
+    # at its crush for the rest of the record.
+    latest = max(m.time_of_max_crush_s for m in result.before + result.after)
+    bottom.set_xlim(0, 3e3 * latest)
     bottom.axhline(result.max_crush_m * 100, color="k", lw=1, ls=":", label="crush limit")
     top.set_ylabel("acceleration [g]")
     bottom.set_ylabel("displacement [cm]")
