@@ -133,6 +133,9 @@ def design(
     index = [names.index(n) for n in vary]
     lower, upper = model.lower[index], model.upper[index]
     span = upper - lower
+    for name, width in zip(vary, span, strict=True):
+        if not width > 0:
+            raise LpmInputError(f"--vary {name}", "its bounds leave no room to vary it")
     z = ca.MX.sym("z", len(index))
     s = ca.MX.sym("s")
     values = ca.MX(model.values)
@@ -189,7 +192,7 @@ def design(
             },
         },
     )
-    start_z = (model.values[index] - lower) / np.where(span > 0, span, 1.0)
+    start_z = np.clip((model.values[index] - lower) / span, 0.0, 1.0)
     start_s = max(
         getattr(m, f"{objective}_g" if objective == "olc" else "peak_deceleration_g")
         for m in before
