@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from lpm.errors import LpmInputError
-from lpm.io.atomic import staged_outputs
+from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
@@ -21,8 +21,15 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.plots import plot_pulse
 from lpm.signal.filters import J211_CLASSES
+from lpm.signal.metrics import (
+    FREE_FLIGHT_M,
+    METRIC_LABELS,
+    METRIC_NAMES,
+    RESTRAINT_M,
+    PulseMetrics,
+    pulse_metrics,
+)
 from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
-from lpm.signal.pulse import CrashSummary
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
@@ -99,7 +106,7 @@ def _at_least(minimum: int):
     return count
 
 
-def _print_summary(label: str, summary: CrashSummary, note: str = "") -> None:
+def _print_summary(label: str, summary: PulseMetrics, note: str = "") -> None:
     print(label)
     for line in summary.lines():
         print(f"  {line}")
@@ -210,6 +217,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
             results.append((test_name(path), test, preprocess(test, options)))
         for name, test, done in results:
             done.pulse.write_csv(out / f"{name}.csv")
+            atomic_write_json(out / f"{name}.json", pulse_metrics(done.native).to_dict())
             title = (
                 f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
             )
@@ -230,8 +238,8 @@ def run_preprocess(args: argparse.Namespace) -> int:
         if done.offset.warning:
             _warn(f"{name}: {done.offset.warning}")
         _print_summary(
-            f"  written {target / name}.csv, {target / name}.png",
-            done.native.summary(),
+            f"  written {target / name}.csv, {target / name}.json, {target / name}.png",
+            pulse_metrics(done.native),
             done.native.note,
         )
     return 0
@@ -259,37 +267,80 @@ def _check_simulation(model: VehicleModel, impact_speed_kmh: float, duration_s: 
         print(f"lpm: warning: {warning}", file=sys.stderr)
 
 
+def _assignment(text: str) -> tuple[str, float]:
+    """``NAME=NUMBER`` of ``--set`` and ``--scale``."""
+    name, equals, number = text.partition("=")
+    if not equals or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=NUMBER, got {text!r}")
+    return name.strip(), _number(number)
+
+
+def _metric_table(columns: Sequence[tuple[str, PulseMetrics]]) -> list[str]:
+    """Metrics of several pulses side by side, one metric a line."""
+    width = max(16, *(len(label) + 2 for label, _ in columns))
+    head = "".join(f"{label:>{width}}" for label, _ in columns)
+    lines = [f"  {'':<32}{head}"]
+    for name in METRIC_NAMES:
+        row = "".join(f"{getattr(m, name):>{width}.5g}" for _, m in columns)
+        lines.append(f"  {METRIC_LABELS[name]:<32}{row}")
+    return lines
+
+
 def run_simulate(args: argparse.Namespace) -> int:
-    """``lpm simulate``: one crash of a model at an impact speed; CSV + plot."""
+    """``lpm simulate``: one crash of a model (or of a variant) at an impact speed; CSV, its
+    metrics as JSON, and a plot."""
+    from lpm.model.variant import apply_changes
+    from lpm.reports.plots import plot_overlay
+
     target = Path(args.out)
     if target.is_dir():
         raise LpmInputError(f"--out {target}", "is a folder; give the name of a CSV file")
     with staged_outputs(target.parent, replace_previous=False) as out:
-        model = load_model(args.model)
+        base = load_model(args.model)
         overrides = {"dt_s": args.dt, "integrator": args.integrator}
         try:
-            model = replace(model, **{k: v for k, v in overrides.items() if v is not None})
+            base = replace(base, **{k: v for k, v in overrides.items() if v is not None})
         except ValueError as exc:  # a scheme one of the model's effects does not offer
             raise LpmInputError(args.model, str(exc)) from None
+        model, changes = apply_changes(base, args.set or [], args.scale or [])
         _check_simulation(model, args.v0, args.duration or MAX_DURATION_S)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
+        metrics = pulse_metrics(pulse)
+        document = metrics.to_dict()
         pulse.write_csv(
             out / target.name,
             ("time [s]", "displacement [m]", "velocity [m/s]", "acceleration [g]"),
         )
         effects = ", ".join(model.effect_names) or "none"
-        plot_pulse(
-            pulse,
+        title = (
             f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, "
-            f"effects: {effects})",
-            out / target.with_suffix(".png").name,
+            f"effects: {effects})"
         )
-    _print_summary(
-        f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, effects: "
-        f"{effects}): written {target}, {target.with_suffix('.png')}",
-        pulse.summary(),
-        pulse.note,
-    )
+        if changes:
+            base_pulse = simulate(
+                base, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S
+            )
+            base_metrics = pulse_metrics(base_pulse)
+            document["changes"] = [c.to_dict() for c in changes]
+            document["base"] = base_metrics.to_dict()
+            plot_overlay(
+                [(base.name, base_pulse), (model.name, pulse)], title, out / f"{target.stem}.png"
+            )
+        else:
+            plot_pulse(pulse, title, out / f"{target.stem}.png")
+        atomic_write_json(out / f"{target.stem}.json", document)
+    written = f"written {target}, {target.with_suffix('.json')}, {target.with_suffix('.png')}"
+    if changes:
+        units = {info.name: info.unit for info in model.parameter_info}
+        print(f"{title}: {written}")
+        for change in changes:
+            print(f"  changed: {change.describe(units[change.name])}")
+        for line in _metric_table([(base.name, base_metrics), (model.name, metrics)]):
+            print(line)
+        if pulse.note:
+            print(f"  note: {pulse.note}")
+    else:
+        _print_summary(f"{title}: {written}", metrics, pulse.note)
     return 0
 
 
@@ -317,6 +368,25 @@ def run_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _measurements(model: VehicleModel, args: argparse.Namespace):
+    """The measurements (name, impact speed, displacement on the model grid) of ``--tests``
+    (default: the model's own tests), and the notes of reading them."""
+    paths = args.tests if args.tests is not None else model.source_tests
+    read_options = _read_options(args)
+    options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
+    measured, notes = [], []
+    for path in paths:
+        test = read_test(path, read_options)
+        name = test_name(path)
+        note = barrier_note(test, name, read_options, "analysed")
+        done = preprocess(test, options)
+        notes += [note] if note else []
+        if done.offset.removed or done.offset.warning:
+            notes.append(f"{name}: {done.offset.describe()}")
+        measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
+    return measured, notes
+
+
 def run_sensitivity(args: argparse.Namespace) -> int:
     """``lpm sensitivity``: derivatives, standard errors, identifiability, prediction bands."""
     from lpm.analysis.sensitivity import analyse
@@ -324,23 +394,11 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
     with staged_outputs(args.out) as out:
         model = load_model(args.model)
-        paths = args.tests if args.tests is not None else model.source_tests
-        read_options = _read_options(args)
-        options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
-        measured, notes = [], []
-        for path in paths:
-            test = read_test(path, read_options)
-            name = test_name(path)
-            note = barrier_note(test, name, read_options, "analysed")
-            done = preprocess(test, options)
-            notes += [note] if note else []
-            if done.offset.removed or done.offset.warning:
-                notes.append(f"{name}: {done.offset.describe()}")
-            measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
+        measured, notes = _measurements(model, args)
         for speed in args.v0 or []:
             warning = model.extrapolation_warning(speed)
             if warning:
-                print(f"lpm: warning: {warning}", file=sys.stderr)
+                _warn(warning)
         result = analyse(model, measured, args.v0 or [])
         document = write_outputs(result, out)
     std = document["std_error"]
@@ -354,6 +412,57 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     for note in notes:
         print(f"note: {note}")
     print(f"written {args.out}/sensitivity.json, report.md and figures")
+    return 0
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    """``lpm predict``: every metric at each speed with its 95 % band; CSV, JSON, figure."""
+    from lpm.analysis.predict import predict
+    from lpm.reports.predict import write_outputs
+
+    with staged_outputs(args.out) as out:
+        model = load_model(args.model)
+        for speed in args.v0:
+            _check_simulation(model, speed, MAX_DURATION_S)  # warns when extrapolating
+        measured, notes = _measurements(model, args)
+        result = predict(model, args.v0, measured, args.free_flight, args.restraint)
+        write_outputs(result, out)
+    names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
+    for p in result.predictions:
+        print(f"{p.impact_speed_kmh:g} km/h" + (f"  ({p.warning})" if p.warning else ""))
+        for name in names:
+            value = getattr(p.metrics, name)
+            print(
+                f"  {METRIC_LABELS[name]:<32} {value:10.4g}  "
+                f"[{p.low(name):.4g}, {p.high(name):.4g}]"
+            )
+    for note in notes + result.notes:
+        print(f"note: {note}")
+    print(f"written {args.out}/predictions.csv, predictions.json, predictions.png")
+    return 0
+
+
+def run_design(args: argparse.Namespace) -> int:
+    """``lpm design``: the variant that minimises the peak or the OLC under a crush limit."""
+    from lpm.analysis.design import design
+    from lpm.reports.design import write_outputs
+
+    with staged_outputs(args.out) as out:
+        model = load_model(args.model)
+        for speed in args.v0:
+            _check_simulation(model, speed, MAX_DURATION_S)
+        result = design(model, args.v0, args.vary, args.max_crush, args.minimize)
+        write_outputs(result, out)
+    print(f"Ipopt: {result.status} ({result.iterations} iterations, {result.seconds:.1f} s)")
+    for change in result.changes:
+        print(f"  changed: {change.describe()}")
+    for speed, before, after in zip(result.speeds_kmh, result.before, result.after, strict=True):
+        print(f"{speed:g} km/h")
+        for line in _metric_table([("base", before), ("design", after)])[1:]:
+            print(line)
+    for note in result.notes:
+        print(f"note: {note}")
+    print(f"written {args.out}/design.json, model.json, design.png")
     return 0
 
 
@@ -412,7 +521,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--cfc", type=_cfc, default=DEFAULT_CFC, help=f"SAE J211 class: {classes} (180)"
     )
     pre.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
-    pre.add_argument("--channel", type=int, action="append", help="EV5 curve number (repeatable)")
+    pre.add_argument(
+        "--channel",
+        type=int,
+        action="append",
+        help="EV5 curve or ISO-MME channel number (repeatable)",
+    )
     pre.add_argument("--onset", action="store_true", help="detect the impact instead of t = 0")
     _add_reading_arguments(pre, barrier=False)
     pre.set_defaults(run=run_preprocess)
@@ -429,6 +543,20 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=_positive, help="fixed duration [s] (default: until x = 0)")
     sim.add_argument("--dt", type=_positive, help="override the model's step [s]")
     sim.add_argument("--integrator", choices=("euler", "rk4"), help="override the integrator")
+    sim.add_argument(
+        "--set",
+        type=_assignment,
+        action="append",
+        metavar="NAME=VALUE",
+        help="run a variant with a parameter (an effect's too) set to a value (repeatable)",
+    )
+    sim.add_argument(
+        "--scale",
+        type=_assignment,
+        action="append",
+        metavar="NAME=FACTOR",
+        help="run a variant with a parameter scaled by a factor (repeatable)",
+    )
     sim.set_defaults(run=run_simulate)
 
     ide = commands.add_parser("identify", help="two-stage identification (Firefly/HS, Ipopt)")
@@ -465,6 +593,55 @@ def build_parser() -> argparse.ArgumentParser:
     sen.add_argument("--out", required=True, help="output folder")
     _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
     sen.set_defaults(run=run_sensitivity)
+
+    pre_ = commands.add_parser("predict", help="every metric at any speed, with 95 % bands")
+    pre_.add_argument("model", metavar="MODEL", help="a model.json from lpm identify, or 'paper'")
+    pre_.add_argument(
+        "--v0", type=_speed_kmh, nargs="+", required=True, metavar="KMH", help="impact speeds"
+    )
+    pre_.add_argument(
+        "--tests",
+        nargs="*",
+        metavar="TEST",
+        help="measurements for the covariance (default: the model's own tests)",
+    )
+    pre_.add_argument("--out", required=True, help="output folder")
+    pre_.add_argument(
+        "--free-flight",
+        type=_positive,
+        default=FREE_FLIGHT_M,
+        metavar="M",
+        help=f"OLC free-flight distance [m] ({FREE_FLIGHT_M:g})",
+    )
+    pre_.add_argument(
+        "--restraint",
+        type=_positive,
+        default=RESTRAINT_M,
+        metavar="M",
+        help=f"OLC restraint distance [m] ({RESTRAINT_M:g})",
+    )
+    _add_reading_arguments(pre_, speed="--test-v0", mass="--test-mass")
+    pre_.set_defaults(run=run_predict)
+
+    des = commands.add_parser("design", help="the variant with the lowest peak under a crush limit")
+    des.add_argument("model", metavar="MODEL", help="a model.json, or 'paper'")
+    des.add_argument(
+        "--v0", type=_speed_kmh, nargs="+", required=True, metavar="KMH", help="impact speeds"
+    )
+    des.add_argument(
+        "--minimize",
+        choices=("peak", "olc"),
+        default="peak",
+        help="the peak deceleration or the occupant load criterion (peak)",
+    )
+    des.add_argument(
+        "--max-crush", type=_positive, required=True, metavar="M", help="crush limit [m]"
+    )
+    des.add_argument(
+        "--vary", nargs="+", required=True, metavar="NAME", help="parameters the design may change"
+    )
+    des.add_argument("--out", required=True, help="output folder")
+    des.set_defaults(run=run_design)
 
     dis = commands.add_parser("discover", help="find, name and add the missing effect")
     _add_series_arguments(dis)
