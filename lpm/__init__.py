@@ -1,5 +1,6 @@
 """lpm: lumped-parameter crash models identified from NHTSA crash-test exports."""
 
+from lpm.fleet import fleet
 from lpm.model.equations import simulate
 from lpm.model.parameters import PARAMETER_NAMES, Cest
 from lpm.model.vehicle import VehicleModel, load_model, paper_model
@@ -13,6 +14,7 @@ __all__ = [
     "CrashSummary",
     "Pulse",
     "VehicleModel",
+    "fleet",
     "load_model",
     "paper_model",
     "simulate",

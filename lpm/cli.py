@@ -180,6 +180,19 @@ def run_discover(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_fleet(args: argparse.Namespace) -> int:
+    """``lpm fleet``: every vehicle of a manifest on Dask; exit 1 when some vehicle failed."""
+    from lpm.fleet import fleet
+
+    options = {k: getattr(args, k) for k in ("workers", "scheduler", "seed", "discover", "starts")}
+    try:
+        table = fleet(args.manifest, args.out, epochs=args.epochs, progress=True, **options)
+    except KeyboardInterrupt:
+        print("lpm: interrupted; finished vehicles are kept, run again to resume", file=sys.stderr)
+        return 130
+    return 0 if (table["status"] == "ok").all() else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="lpm", description=__doc__)
@@ -247,6 +260,21 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"candidate effects (default: all of {', '.join(sorted(EFFECTS))})",
     )
     dis.set_defaults(run=run_discover)
+
+    fle = commands.add_parser("fleet", help="identify every vehicle of a manifest on Dask")
+    fle.add_argument(
+        "manifest", metavar="MANIFEST", help="CSV: vehicle, test, role[, v0_kmh, mass_kg]"
+    )
+    fle.add_argument("--out", required=True, help="output folder")
+    fle.add_argument("--workers", type=int, help="local worker processes (the number of cores)")
+    fle.add_argument(
+        "--scheduler", metavar="ADDRESS", help="existing Dask scheduler tcp://HOST:PORT"
+    )
+    fle.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    fle.add_argument("--discover", action="store_true", help="run lpm discover per vehicle")
+    fle.add_argument("--epochs", type=int, default=268, help="global-stage epochs (268)")
+    fle.add_argument("--starts", type=int, help="K fireflies refined besides the best (2)")
+    fle.set_defaults(run=run_fleet)
 
     return parser
 

@@ -1,0 +1,692 @@
+"""Fleet identification on Dask: one task per vehicle, one table for the fleet.
+
+A manifest (CSV: ``vehicle``, ``test``, ``role``, optional ``v0_kmh`` and ``mass_kg``) lists
+each vehicle's tests. Every vehicle becomes one Dask task that runs exactly what ``lpm
+identify`` (or, with ``discover=True``, ``lpm discover``) runs on its tests and writes the usual
+outputs into ``OUT/<vehicle>/``; the client gathers one row per vehicle into ``OUT/fleet.csv``
+(and ``OUT/fleet.parquet`` when pyarrow is installed), one row per test into
+``OUT/fleet-tests.csv``, and writes ``OUT/report.md`` with the fleet's figures.
+
+The engine is Dask distributed: a ``LocalCluster`` of single-threaded worker processes, or an
+existing cluster given by its scheduler's address. A vehicle's failure (a refused export, any
+exception in its task) is its row's ``error``; a worker that dies is retried once by Dask.
+Each finished vehicle records a content hash of its inputs and settings in
+``OUT/<vehicle>/fleet-task.json``; a re-run skips every vehicle whose hash matches and whose
+outputs exist.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import os
+import re
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import lpm.fit.identify
+from lpm.errors import LpmInputError
+from lpm.fit.global_stage import PAPER_EPOCHS
+from lpm.fit.identify import IdentificationResult, simulate_like, verification_error
+from lpm.io.atomic import atomic_write, atomic_write_json
+from lpm.model.parameters import PARAMETER_NAMES
+from lpm.model.vehicle import VehicleModel
+
+TASK_FILE = "fleet-task.json"
+TABLE_FILE = "fleet.csv"
+PARQUET_FILE = "fleet.parquet"
+TESTS_FILE = "fleet-tests.csv"
+REPORT_FILE = "report.md"
+ROLES = ("identify", "verify")
+REQUIRED_COLUMNS = ("vehicle", "test", "role")
+OPTIONAL_COLUMNS = ("v0_kmh", "mass_kg")
+DEFAULT_STARTS = 2
+VEHICLE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\- ]*")
+RESERVED_NAMES = {TABLE_FILE, PARQUET_FILE, TESTS_FILE, REPORT_FILE}
+TABLE_COLUMNS = [
+    "vehicle",
+    "status",
+    "error",
+    "n_tests",
+    "impact_speeds_kmh",
+    "mass_kg",
+    "Etot",
+    "verification_E",
+    "effects",
+    "converged",
+    "seconds",
+    "warnings",
+    *PARAMETER_NAMES,
+]
+
+
+@dataclass(frozen=True)
+class FleetTest:
+    """One test of a vehicle, as the manifest gives it.
+
+    Attributes
+    ----------
+    path : str
+        The test's location (absolute).
+    role : {"identify", "verify"}
+        Identification or verification test.
+    impact_speed_kmh, mass_kg : float or None
+        For a CSV pulse: its impact speed [km/h] and test mass [kg].
+    """
+
+    path: str
+    role: str
+    impact_speed_kmh: float | None = None
+    mass_kg: float | None = None
+
+
+@dataclass(frozen=True)
+class VehicleTask:
+    """One vehicle's work: its name, its tests (in manifest order) and their content hash."""
+
+    vehicle: str
+    tests: tuple[FleetTest, ...]
+    digest: str = ""
+
+    def paths(self, role: str) -> list[str]:
+        """The paths of the tests with this role, in manifest order."""
+        return [test.path for test in self.tests if test.role == role]
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    """What every vehicle's identification is run with (the resume hash includes them)."""
+
+    seed: int = 0
+    epochs: int = PAPER_EPOCHS
+    starts: int | None = None
+    discover: bool = False
+
+    def check(self) -> None:
+        """Refuse settings no identification can run with.
+
+        Raises
+        ------
+        LpmInputError
+            Naming the option.
+        """
+        if self.epochs < 1:
+            raise LpmInputError("--epochs", f"must be at least 1, got {self.epochs}")
+        if self.starts is not None and self.starts < 0:
+            raise LpmInputError("--starts", f"must be 0 or more, got {self.starts}")
+        if self.discover and self.starts is not None:
+            raise LpmInputError(
+                "--starts", "does not apply with --discover (lpm discover has none)"
+            )
+
+
+def _number(manifest: Path, line: int, column: str, text: str) -> float | None:
+    if not text.strip():
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise LpmInputError(
+            manifest, f"line {line}: {column} must be a positive number, got {text!r}"
+        )
+    return value
+
+
+def read_manifest(path: str | Path) -> list[VehicleTask]:
+    """Read and check a fleet manifest; every problem is refused before any work.
+
+    Parameters
+    ----------
+    path : str or Path
+        A CSV file with columns ``vehicle``, ``test``, ``role`` (``identify`` or ``verify``)
+        and optionally ``v0_kmh`` and ``mass_kg`` (needed for CSV pulses, for them only). Test
+        paths are relative to the manifest's folder, or absolute.
+
+    Returns
+    -------
+    list of VehicleTask
+        One per vehicle, in the order of their first row, without their hash.
+
+    Raises
+    ------
+    LpmInputError
+        Missing or unreadable file, missing or unknown columns, an empty field, an unknown
+        role, a vehicle name that cannot be a folder, a vehicle without identification test, a
+        CSV pulse without impact speed or mass, or a value given for an EV5 export.
+    """
+    manifest = Path(path)
+    if not manifest.is_file():
+        raise LpmInputError(manifest, "no such manifest file")
+    try:
+        with manifest.open(newline="", encoding="utf-8-sig") as handle:
+            reader = csv.DictReader(handle)
+            columns = [name.strip() for name in reader.fieldnames or []]
+            rows = [[value or "" for value in row.values()] for row in reader]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise LpmInputError(
+            manifest, f"not a readable CSV file ({exc.__class__.__name__})"
+        ) from None
+    missing = [name for name in REQUIRED_COLUMNS if name not in columns]
+    if missing:
+        raise LpmInputError(manifest, f"missing column(s) {', '.join(missing)}")
+    unknown = [name for name in columns if name not in REQUIRED_COLUMNS + OPTIONAL_COLUMNS]
+    if unknown:
+        raise LpmInputError(manifest, f"unknown column(s) {', '.join(unknown)}")
+    if not rows:
+        raise LpmInputError(manifest, "no vehicle listed")
+    tests: dict[str, list[FleetTest]] = {}
+    for line, values in enumerate(rows, start=2):
+        if len(values) != len(columns) or any(isinstance(v, list) for v in values):
+            raise LpmInputError(manifest, f"line {line}: expected {len(columns)} fields")
+        row = dict(zip(columns, (str(v).strip() for v in values), strict=True))
+        vehicle, test, role = row["vehicle"], row["test"], row["role"]
+        if not vehicle or not test:
+            raise LpmInputError(manifest, f"line {line}: empty vehicle or test")
+        if not VEHICLE_NAME.fullmatch(vehicle) or vehicle in RESERVED_NAMES:
+            raise LpmInputError(
+                manifest,
+                f"line {line}: vehicle {vehicle!r} cannot name a folder (letters, digits, "
+                "'_', '-', '.', spaces; not starting with '.' or named like a fleet output)",
+            )
+        if role not in ROLES:
+            raise LpmInputError(
+                manifest, f"line {line}: role {role!r} is not one of {', '.join(ROLES)}"
+            )
+        speed = _number(manifest, line, "v0_kmh", row.get("v0_kmh", ""))
+        mass = _number(manifest, line, "mass_kg", row.get("mass_kg", ""))
+        location = Path(test) if Path(test).is_absolute() else manifest.parent / test
+        is_csv = location.suffix.lower() == ".csv"
+        if is_csv and (speed is None or mass is None):
+            raise LpmInputError(
+                manifest, f"line {line}: the CSV pulse {test} needs v0_kmh and mass_kg"
+            )
+        if not is_csv and (speed is not None or mass is not None):
+            raise LpmInputError(
+                manifest, f"line {line}: v0_kmh and mass_kg are for CSV pulses, not {test}"
+            )
+        fleet_test = FleetTest(str(location.resolve()), role, speed, mass)
+        tests.setdefault(vehicle, []).append(fleet_test)
+    for vehicle, listed in tests.items():
+        if not any(t.role == "identify" for t in listed):
+            raise LpmInputError(manifest, f"vehicle {vehicle} has no identify test")
+    return [VehicleTask(vehicle, tuple(listed)) for vehicle, listed in tests.items()]
+
+
+def _files(location: Path) -> tuple[Path, list[Path]]:
+    """The files an input is read from (a folder's, an .EV5 file's folder's, or the file) and
+    the folder they are named relative to."""
+    if location.suffix.lower() == ".ev5":
+        location = location.parent
+    if location.is_dir():
+        return location, sorted(p for p in location.rglob("*") if p.is_file())
+    return location.parent, [location] if location.is_file() else []
+
+
+def task_digest(task: VehicleTask, settings: FleetSettings) -> str:
+    """SHA-256 of a vehicle's test files' content, their roles and values, and the settings.
+
+    The settings are the seed, epochs, starts, discover and the installed lpm version; a test
+    that does not exist hashes as missing (its vehicle will be refused by identification).
+    """
+    digest = hashlib.sha256()
+    digest.update(repr((asdict(settings), metadata.version("lpm"))).encode())
+    for test in task.tests:
+        digest.update(repr(asdict(test)).encode())
+        root, files = _files(Path(test.path))
+        if not files:
+            digest.update(b"missing")
+        for file in files:
+            digest.update(str(file.relative_to(root)).encode())
+            with file.open("rb") as handle:
+                while block := handle.read(1 << 20):
+                    digest.update(block)
+    return digest.hexdigest()
+
+
+_READ_TEST_LOCK = threading.Lock()
+
+
+@contextmanager
+def _csv_read_options(task: VehicleTask) -> Iterator[None]:
+    """ADAPTER, to be replaced by ``identify(..., read_options=...)`` (being added in issue 13).
+
+    ``identify()`` and ``discover()`` read their tests with ``read_test(path)`` and cannot be
+    given a CSV pulse's impact speed and mass yet; until they take ``read_options``, this
+    context routes ``lpm.fit.identify.read_test`` through the manifest's values for this
+    vehicle's CSV pulses (other paths are read unchanged). When ``read_options`` exists, pass
+    ``{path: {"impact_speed_kmh": ..., "mass_kg": ...}}`` from the same tests instead and
+    delete this function.
+    """
+    values = {
+        t.path: {"impact_speed_kmh": t.impact_speed_kmh, "mass_kg": t.mass_kg}
+        for t in task.tests
+        if t.impact_speed_kmh is not None
+    }
+    if not values:
+        yield
+        return
+    original = lpm.fit.identify.read_test
+
+    def read_with_values(path, **options):
+        return original(path, **{**values.get(str(path), {}), **options})
+
+    with _READ_TEST_LOCK:
+        lpm.fit.identify.read_test = read_with_values
+        try:
+            yield
+        finally:
+            lpm.fit.identify.read_test = original
+
+
+def converged(result: IdentificationResult, document: dict[str, Any]) -> bool:
+    """Whether the local stage converged.
+
+    The ``converged`` field of result.json's local stage is used when present; without it (it
+    is being added under issue 13) convergence is derived from the recorded Ipopt statuses: the
+    best usable local run succeeded (every smoothing step ended with an accepted status, see
+    :attr:`lpm.fit.local_stage.LocalRun.succeeded`).
+    """
+    local = next((s for s in document.get("stages", []) if s["name"] == "local"), {})
+    if "converged" in local:
+        return bool(local["converged"])
+    best = result.local_result.best if result.local_result is not None else None
+    return best is not None and best.succeeded
+
+
+def _test_rows(
+    vehicle: str, baseline: IdentificationResult, model: VehicleModel
+) -> list[dict[str, Any]]:
+    """One row per test: speed, measured and modelled maximum crush, E (Eq. 9) of the final
+    model."""
+    rows = []
+    for role, tests in (("identify", baseline.identification), ("verify", baseline.verification)):
+        for data in tests:
+            rows.append(
+                {
+                    "vehicle": vehicle,
+                    "test": data.name,
+                    "role": role,
+                    "impact_speed_kmh": data.done.test.impact_speed_kmh,
+                    "max_crush_m": data.done.native.summary().max_crush_m,
+                    "model_max_crush_m": simulate_like(model, data).summary().max_crush_m,
+                    "E": verification_error(model, data),
+                }
+            )
+    return rows
+
+
+def _identify_vehicle(
+    task: VehicleTask, settings: FleetSettings, folder: Path
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows."""
+    from lpm.analysis.discover import discover
+    from lpm.reports import discover as discover_report
+    from lpm.reports import identify as identify_report
+
+    identification, verification = task.paths("identify"), task.paths("verify")
+    with _csv_read_options(task):
+        if settings.discover:
+            found = discover(
+                identification, verification, seed=settings.seed, epochs=settings.epochs
+            )
+        else:
+            found = lpm.fit.identify.identify(
+                identification,
+                verification,
+                seed=settings.seed,
+                epochs=settings.epochs,
+                starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
+            )
+    if settings.discover:
+        document = discover_report.write_outputs(found, folder)
+        baseline, model = found.baseline, found.model
+        total = document["gap_after"]
+        verification_e = [row["E"] for row in document["verification_after"]]
+        extra = {"effects": document["effect"] or "none"}
+        is_converged = converged(baseline, {})
+    else:
+        document = identify_report.write_outputs(found, folder)
+        baseline, model = found, found.model
+        total = document["objective"]["total"]
+        verification_e = [row["E"] for row in document["verification"]]
+        extra = {}
+        is_converged = converged(found, document)
+    row = {
+        "impact_speeds_kmh": ";".join(
+            f"{d.done.test.impact_speed_kmh:g}" for d in baseline.identification
+        ),
+        "mass_kg": model.mass_kg,
+        "Etot": total,
+        "verification_E": float(np.sum(verification_e)) if verification_e else float("nan"),
+        **extra,
+        "converged": is_converged,
+        "warnings": "; ".join(found.notes),
+        **model.parameters,
+    }
+    return row, _test_rows(task.vehicle, baseline, model)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or "no message"
+    return text if isinstance(exc, LpmInputError) else f"{exc.__class__.__name__}: {text}"[:500]
+
+
+def run_vehicle(task: VehicleTask, settings: FleetSettings, out: str) -> dict[str, Any]:
+    """A vehicle's task (run on a worker): identify, write its outputs, record the outcome.
+
+    Every exception is caught into the row (``status = error`` with a one-line ``error``);
+    the record, with the task's hash, is written last to ``OUT/<vehicle>/fleet-task.json``.
+
+    Returns
+    -------
+    dict
+        ``digest``, ``refused`` (the inputs were refused, so the same inputs fail the same
+        way), ``row`` (the vehicle's table row) and ``tests`` (one row per test).
+    """
+    folder = Path(out) / task.vehicle
+    (folder / TASK_FILE).unlink(missing_ok=True)
+    started = time.perf_counter()
+    base = {"vehicle": task.vehicle, "n_tests": len(task.tests)}
+    refused = False
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            row, tests = _identify_vehicle(task, settings, folder)
+        said = [str(w.message) for w in caught]
+        row["warnings"] = "; ".join(filter(None, [row["warnings"], *said]))
+        row = {**base, "status": "ok", "error": "", **row}
+    except Exception as exc:  # noqa: BLE001 - a vehicle's failure must not stop the fleet
+        refused = isinstance(exc, LpmInputError)
+        row, tests = {**base, "status": "error", "error": _one_line(exc)}, []
+    row["seconds"] = time.perf_counter() - started
+    record = {"digest": task.digest, "refused": refused, "row": row, "tests": tests}
+    atomic_write_json(folder / TASK_FILE, record)
+    return record
+
+
+def _outputs_exist(folder: Path, settings: FleetSettings) -> bool:
+    names = ("discovery.json",) if settings.discover else ("result.json",)
+    return all((folder / name).is_file() for name in (*names, "model.json", "report.md"))
+
+
+def finished_record(task: VehicleTask, settings: FleetSettings, out: Path) -> dict | None:
+    """The stored outcome of a vehicle when it need not be redone, else None.
+
+    A vehicle is finished when its ``fleet-task.json`` has the same hash and it either
+    succeeded with its outputs in place or was refused (the same inputs are refused again).
+    """
+    import json
+
+    path = out / task.vehicle / TASK_FILE
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("digest") != task.digest:
+        return None
+    ok = record["row"]["status"] == "ok" and _outputs_exist(path.parent, settings)
+    return record if ok or record.get("refused") else None
+
+
+def _default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _warm_compiled_code() -> None:
+    """Compile the shared simulation once, in the client, before workers need it."""
+    from lpm.model.fastsim import simulate_many
+    from lpm.model.vehicle import paper_model
+
+    simulate_many(paper_model().theta[None, :], 50.0, 2)
+
+
+class _Progress:
+    """Vehicles done / failed / left: a bar on a terminal, plain lines otherwise."""
+
+    def __init__(self, total: int, show: bool) -> None:
+        from tqdm import tqdm
+
+        self.done = self.failed = 0
+        self.total = total
+        self.show = show
+        self.bar = tqdm(total=total, unit="vehicle", disable=not (show and sys.stderr.isatty()))
+
+    def update(self, row: dict[str, Any]) -> None:
+        """Count one finished vehicle and show it."""
+        self.done += 1
+        self.failed += row["status"] != "ok"
+        left = self.total - self.done
+        if self.bar.disable:
+            if self.show:
+                state = "ok" if row["status"] == "ok" else f"error: {row['error']}"
+                print(
+                    f"[{self.done}/{self.total}] {row['vehicle']}: {state} "
+                    f"({row['seconds']:.1f} s; {self.failed} failed, {left} left)",
+                    flush=True,
+                )
+        else:
+            self.bar.set_postfix(failed=self.failed, left=left)
+            self.bar.update()
+
+    def close(self) -> None:
+        """End the bar."""
+        self.bar.close()
+
+
+def _killed_record(task: VehicleTask, exc: BaseException) -> dict[str, Any]:
+    """A vehicle whose task never returned (its worker died twice): an error row, redone next
+    time."""
+    row = {
+        "vehicle": task.vehicle,
+        "status": "error",
+        "error": f"task lost: {_one_line(exc)}",
+        "n_tests": len(task.tests),
+        "seconds": float("nan"),
+    }
+    return {"digest": task.digest, "refused": False, "row": row, "tests": []}
+
+
+def _compute(
+    tasks: Sequence[VehicleTask],
+    settings: FleetSettings,
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    on_done: Callable[[dict[str, Any]], None],
+) -> dict[str, dict[str, Any]]:
+    """Run the tasks on Dask; returns the records by vehicle."""
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+
+    from lpm.model.compiled import cache_dir
+
+    records: dict[str, dict[str, Any]] = {}
+    cluster = None
+    # A worker that dies is retried once (the scheduler's allowed failures), then recorded.
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        if scheduler is None:
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                env={"OMP_NUM_THREADS": "1", "LPM_CACHE_DIR": str(cache_dir())},
+            )
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                reason = " ".join(str(exc).split())
+                raise LpmInputError(
+                    "--scheduler", f"no Dask scheduler at {scheduler}: {reason}"
+                ) from None
+        futures = {}
+        try:
+            futures = {
+                client.submit(
+                    run_vehicle,
+                    task,
+                    settings,
+                    str(out),
+                    key=f"lpm-fleet-{task.vehicle}-{task.digest[:16]}",
+                    retries=1,
+                ): task
+                for task in tasks
+            }
+            for future in as_completed(futures):
+                task = futures[future]
+                try:
+                    record = future.result()
+                except Exception as exc:  # noqa: BLE001 - the worker died: record, go on
+                    record = _killed_record(task, exc)
+                records[task.vehicle] = record
+                on_done(record["row"])
+        except BaseException:
+            client.cancel(list(futures))
+            raise
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return records
+
+
+def _table(records: Sequence[dict[str, Any]], settings: FleetSettings) -> pd.DataFrame:
+    columns = [c for c in TABLE_COLUMNS if settings.discover or c != "effects"]
+    table = pd.DataFrame([record["row"] for record in records]).reindex(columns=columns)
+    table["error"] = table["error"].fillna("")
+    table["warnings"] = table["warnings"].fillna("")
+    if settings.discover:
+        table["effects"] = table["effects"].fillna("")
+    table["converged"] = table["converged"].astype("boolean")
+    return table
+
+
+def _write_table(table: pd.DataFrame, out: Path) -> list[Path]:
+    written = [out / TABLE_FILE]
+    atomic_write(out / TABLE_FILE, lambda tmp: table.to_csv(tmp, index=False))
+    try:
+        import pyarrow  # noqa: F401 - only to know whether Parquet can be written
+    except ImportError:
+        return written
+    atomic_write(out / PARQUET_FILE, lambda tmp: table.to_parquet(tmp, index=False))
+    return [*written, out / PARQUET_FILE]
+
+
+def fleet(
+    manifest: str | Path,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    seed: int = 0,
+    discover: bool = False,
+    epochs: int = PAPER_EPOCHS,
+    starts: int | None = None,
+    progress: bool = False,
+) -> pd.DataFrame:
+    """Identify every vehicle of a manifest on Dask; one row per vehicle.
+
+    Parameters
+    ----------
+    manifest : str or Path
+        The fleet manifest (see :func:`read_manifest`).
+    out : str or Path
+        Output folder: ``fleet.csv``, ``fleet.parquet`` (with pyarrow), ``fleet-tests.csv``,
+        ``report.md`` and figures, and a folder per vehicle with its usual outputs.
+    workers : int, optional
+        Worker processes of the local cluster (default: the number of cores); each runs one
+        task at a time with ``OMP_NUM_THREADS=1``.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``) to use instead of a local
+        cluster; its workers must see the tests and ``out`` at the same paths.
+    seed : int
+        Seed of every vehicle's identification (as ``lpm identify --seed``).
+    discover : bool
+        Run ``lpm discover`` instead of ``lpm identify`` for each vehicle.
+    epochs : int
+        Global-stage epochs (268, as in the paper).
+    starts : int, optional
+        Distinct fireflies refined besides the best (2); not with ``discover``.
+    progress : bool
+        Show vehicles done / failed / left (a bar on a terminal, plain lines otherwise).
+
+    Returns
+    -------
+    pandas.DataFrame
+        The content of ``fleet.csv``: ``vehicle``, ``status`` (``ok`` or ``error``),
+        ``error``, ``n_tests``, ``impact_speeds_kmh`` (the identification speeds, ``;``
+        separated), ``mass_kg``, ``Etot``, ``verification_E`` (summed over the verification
+        tests), ``effects`` (with ``discover``), ``converged`` (see :func:`converged`),
+        ``seconds``, ``warnings`` (the result's notes and Python warnings), then the 18
+        parameters. ``attrs["skipped"]`` is the number of vehicles reused from a previous run.
+
+    Raises
+    ------
+    LpmInputError
+        A malformed manifest or option, before any work.
+    KeyboardInterrupt
+        On Ctrl-C, after cancelling the remaining tasks; finished vehicles stay finished.
+    """
+    from lpm.reports.fleet import write_report
+
+    settings = FleetSettings(seed=seed, epochs=epochs, starts=starts, discover=discover)
+    settings.check()
+    if workers is not None and workers < 1:
+        raise LpmInputError("--workers", f"must be at least 1, got {workers}")
+    planned = read_manifest(manifest)
+    out = Path(out)
+    tasks = [VehicleTask(task.vehicle, task.tests, task_digest(task, settings)) for task in planned]
+    records = {}
+    for task in tasks:
+        record = finished_record(task, settings, out)
+        if record is not None:
+            records[task.vehicle] = record
+    todo = [task for task in tasks if task.vehicle not in records]
+    if progress:
+        print(
+            f"{len(tasks)} vehicles: {len(records)} skipped (unchanged), {len(todo)} to run",
+            flush=True,
+        )
+    if todo:
+        _warm_compiled_code()
+        shown = _Progress(len(todo), progress)
+        try:
+            records.update(
+                _compute(
+                    todo, settings, out, workers or _default_workers(), scheduler, shown.update
+                )
+            )
+        finally:
+            shown.close()
+    ordered = [records[task.vehicle] for task in tasks]
+    table = _table(ordered, settings)
+    tests = pd.DataFrame([row for record in ordered for row in record["tests"]])
+    written = _write_table(table, out)
+    atomic_write(out / TESTS_FILE, lambda tmp: tests.to_csv(tmp, index=False))
+    write_report(table, tests, out)
+    table.attrs["skipped"] = len(tasks) - len(todo)
+    if progress:
+        failed = int((table["status"] != "ok").sum())
+        print(f"{len(table) - failed} ok, {failed} failed, {table.attrs['skipped']} skipped")
+        print(f"written {', '.join(str(p) for p in written)}, {out / REPORT_FILE} and figures")
+    return table
