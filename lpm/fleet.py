@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
 import math
 import os
 import re
@@ -429,8 +430,6 @@ def finished_record(task: VehicleTask, settings: FleetSettings, out: Path) -> di
     A vehicle is finished when its ``fleet-task.json`` has the same hash and it either
     succeeded with its outputs in place or was refused (the same inputs are refused again).
     """
-    import json
-
     path = out / task.vehicle / TASK_FILE
     try:
         record = json.loads(path.read_text(encoding="utf-8"))

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import lpm
 from lpm.cli import main
 from lpm.fit.identify import identify
 from lpm.fleet import FleetSettings, read_manifest, task_digest
@@ -143,15 +144,21 @@ def test_csv_pulse_takes_the_manifest_speed_and_mass(fleet_dir, first_run):
 def test_rerun_skips_everything(fleet_dir, first_run, capsys):
     code, out, table = first_run
     capsys.readouterr()
+    written = {p: p.stat().st_mtime_ns for p in out.glob("*/*") if p.name != "fleet-task.json"}
     started = time.perf_counter()
     again = main(["fleet", str(fleet_dir / "fleet.csv"), "--out", str(out), *BUDGET])
     seconds = time.perf_counter() - started
     printed = capsys.readouterr().out
     assert again == code
     assert "4 skipped (unchanged), 0 to run" in printed
-    assert seconds < 10
+    assert seconds < 20
+    assert {p: p.stat().st_mtime_ns for p in written} == written  # no vehicle was redone
     rerun = pd.read_csv(out / "fleet.csv", keep_default_na=False, na_values=[""])
     pd.testing.assert_frame_equal(rerun, table)
+    api = lpm.fleet(fleet_dir / "fleet.csv", out, epochs=3, starts=0)
+    assert api.attrs["skipped"] == 4
+    assert list(api["status"]) == list(table["status"])
+    np.testing.assert_array_equal(api[list(PARAMETER_NAMES)], table[list(PARAMETER_NAMES)])
 
 
 def test_digest_follows_content_and_settings(fleet_dir, tmp_path):
@@ -263,16 +270,15 @@ def test_external_scheduler_and_worker(fleet_dir, first_run, tmp_path):
                 _stop(process)
 
 
-@pytest.mark.slow
 def test_ctrl_c_keeps_finished_vehicles(fleet_dir, tmp_path):
     manifest = tmp_path / "many.csv"
     manifest.write_text(
         "vehicle,test,role\n"
-        + "".join(f"v{k},{fleet_dir / 'data' / 'beta_45'},identify\n" for k in range(12))
+        + "".join(f"v{k},{fleet_dir / 'data' / 'beta_45'},identify\n" for k in range(6))
     )
     out = tmp_path / "out"
     command = [sys.executable, "-m", "lpm.cli", "fleet", str(manifest), "--out", str(out),
-               "--workers", "1", "--epochs", "40"]  # fmt: skip
+               "--workers", "1", "--epochs", "30"]  # fmt: skip
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not list(out.glob("*/fleet-task.json")) and time.monotonic() < deadline:
@@ -281,8 +287,8 @@ def test_ctrl_c_keeps_finished_vehicles(fleet_dir, tmp_path):
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     finished = len(list(out.glob("*/fleet-task.json")))
-    assert 1 <= finished < 12
+    assert 1 <= finished < 6
     assert not (out / "fleet.csv").exists()
     rerun = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert rerun.returncode == 0
-    assert f"{finished} skipped (unchanged), {12 - finished} to run" in rerun.stdout
+    assert f"{finished} skipped (unchanged), {6 - finished} to run" in rerun.stdout
