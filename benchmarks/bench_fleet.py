@@ -11,7 +11,8 @@ an untimed warm-up pass (every compiled library in the cache), it times
   ``lpm identify`` does, less the interpreter start per vehicle),
 - ``lpm.fleet`` with a local cluster of 1 worker, then of 2 workers (fresh output folders),
 
-checks that every vehicle's Etot is the same in the three, and prints the speed-up, the engine's
+each ``--repeats`` times, interleaved, keeping the fastest (the machine is shared). It checks
+that every vehicle's Etot is the same in the three, and prints the speed-up, the engine's
 overhead per vehicle and a paper estimate for 10,000 vehicles on N machines.
 """
 
@@ -97,6 +98,7 @@ def main() -> None:
     parser.add_argument("--vehicles", type=int, default=8)
     parser.add_argument("--epochs", type=int, default=268)
     parser.add_argument("--starts", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
     if os.environ.get("OMP_NUM_THREADS") != "1":  # the loop runs one thread, like each worker
         os.environ["OMP_NUM_THREADS"] = "1"
@@ -105,25 +107,35 @@ def main() -> None:
         root = Path(work)
         manifest = make_fleet(root / "data", args.vehicles, np.random.default_rng(2015))
         plain_loop(manifest, root / "warm", epochs=3, starts=0)  # compile and cache everything
-        loop_s, loop_totals = plain_loop(manifest, root / "loop", args.epochs, args.starts)
-        start_s = cluster_start_seconds()
-        walls, tables = {}, {}
-        for workers in (1, 2):
-            started = time.perf_counter()
-            tables[workers] = fleet(
-                manifest,
-                root / f"fleet{workers}",
-                workers=workers,
-                epochs=args.epochs,
-                starts=args.starts,
+        loads = [os.getloadavg()[0]]
+        loop_s, start_s, walls, tables = np.inf, np.inf, {1: np.inf, 2: np.inf}, {}
+        for repeat in range(args.repeats):  # interleaved; the fastest of each is kept
+            seconds, loop_totals = plain_loop(
+                manifest, root / f"loop{repeat}", args.epochs, args.starts
             )
-            walls[workers] = time.perf_counter() - started
+            loop_s = min(loop_s, seconds)
+            start_s = min(start_s, cluster_start_seconds())
+            for workers in (1, 2):
+                started = time.perf_counter()
+                tables[workers] = fleet(
+                    manifest,
+                    root / f"fleet{workers}-{repeat}",
+                    workers=workers,
+                    epochs=args.epochs,
+                    starts=args.starts,
+                )
+                walls[workers] = min(walls[workers], time.perf_counter() - started)
+            loads.append(os.getloadavg()[0])
     n = args.vehicles
     for table in tables.values():
         assert (table["status"] == "ok").all(), table[["vehicle", "error"]]
         np.testing.assert_allclose(table["Etot"].to_numpy(), loop_totals, rtol=1e-12, atol=0)
     task_s = float(tables[1]["seconds"].mean())
-    print(f"{n} virtual vehicles, {args.epochs} epochs, {args.starts} starts; same Etot in all")
+    print(
+        f"{n} virtual vehicles, {args.epochs} epochs, {args.starts} starts, fastest of "
+        f"{args.repeats}; same Etot in all; 1-minute load average "
+        f"{', '.join(f'{load:.1f}' for load in loads)} (before, after each repeat)"
+    )
     print()
     print("| run | wall [s] | per vehicle [s] | speed-up vs 1 worker |")
     print("|---|---|---|---|")
