@@ -32,18 +32,20 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
-import lpm.fit.identify
 from lpm.errors import LpmInputError
 from lpm.fit.global_stage import PAPER_EPOCHS
-from lpm.fit.identify import IdentificationResult, simulate_like, verification_error
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.model.parameters import PARAMETER_NAMES
-from lpm.model.vehicle import VehicleModel
+
+if TYPE_CHECKING:  # the identification stack, pandas and Dask load when a fleet runs
+    import pandas as pd
+
+    from lpm.fit.identify import IdentificationResult
+    from lpm.model.vehicle import VehicleModel
 
 TASK_FILE = "fleet-task.json"
 TABLE_FILE = "fleet.csv"
@@ -280,17 +282,19 @@ def _csv_read_options(task: VehicleTask) -> Iterator[None]:
     if not values:
         yield
         return
-    original = lpm.fit.identify.read_test
+    import lpm.fit.identify as identification
+
+    original = identification.read_test
 
     def read_with_values(path, **options):
         return original(path, **{**values.get(str(path), {}), **options})
 
     with _READ_TEST_LOCK:
-        lpm.fit.identify.read_test = read_with_values
+        identification.read_test = read_with_values
         try:
             yield
         finally:
-            lpm.fit.identify.read_test = original
+            identification.read_test = original
 
 
 def converged(result: IdentificationResult, document: dict[str, Any]) -> bool:
@@ -313,6 +317,8 @@ def _test_rows(
 ) -> list[dict[str, Any]]:
     """One row per test: speed, measured and modelled maximum crush, E (Eq. 9) of the final
     model."""
+    from lpm.fit.identify import simulate_like, verification_error
+
     rows = []
     for role, tests in (("identify", baseline.identification), ("verify", baseline.verification)):
         for data in tests:
@@ -335,6 +341,7 @@ def _identify_vehicle(
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows."""
     from lpm.analysis.discover import discover
+    from lpm.fit.identify import identify
     from lpm.reports import discover as discover_report
     from lpm.reports import identify as identify_report
 
@@ -345,7 +352,7 @@ def _identify_vehicle(
                 identification, verification, seed=settings.seed, epochs=settings.epochs
             )
         else:
-            found = lpm.fit.identify.identify(
+            found = identify(
                 identification,
                 verification,
                 seed=settings.seed,
@@ -570,6 +577,8 @@ def _compute(
 
 
 def _table(records: Sequence[dict[str, Any]], settings: FleetSettings) -> pd.DataFrame:
+    import pandas as pd
+
     columns = [c for c in TABLE_COLUMNS if settings.discover or c != "effects"]
     table = pd.DataFrame([record["row"] for record in records]).reindex(columns=columns)
     table["error"] = table["error"].fillna("")
@@ -646,12 +655,16 @@ def fleet(
     KeyboardInterrupt
         On Ctrl-C, after cancelling the remaining tasks; finished vehicles stay finished.
     """
+    import pandas as pd
+
     from lpm.reports.fleet import write_report
 
     settings = FleetSettings(seed=seed, epochs=epochs, starts=starts, discover=discover)
     settings.check()
     if workers is not None and workers < 1:
         raise LpmInputError("--workers", f"must be at least 1, got {workers}")
+    if workers is not None and scheduler is not None:
+        raise LpmInputError("--workers", "is for the local cluster; not with --scheduler")
     planned = read_manifest(manifest)
     out = Path(out)
     tasks = [VehicleTask(task.vehicle, task.tests, task_digest(task, settings)) for task in planned]

@@ -28,6 +28,10 @@ def plot_parameters(ok: pd.DataFrame, path: Path) -> None:
         ax.hist(values, bins=_bins(values), color="C0")
         ax.set_title(f"{name} [{PARAMETER_UNITS[name]}]", fontsize=9)
         ax.tick_params(labelsize=7)
+        ax.locator_params(axis="x", nbins=4)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4), useOffset=False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("vehicles")
     fig.suptitle(f"parameters of {len(ok)} vehicles")
     fig.tight_layout()
     save_figure(fig, path)
