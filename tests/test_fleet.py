@@ -198,11 +198,20 @@ def test_malformed_manifest_is_refused(fleet_dir, tmp_path, capsys, manifest, me
     assert not out.exists()
 
 
-def test_bad_option_is_refused(fleet_dir, tmp_path, capsys):
-    code = main(
-        ["fleet", str(fleet_dir / "fleet.csv"), "--out", str(tmp_path / "o"), "--workers", "0"]
-    )
-    assert code == 2 and "--workers: must be at least 1" in capsys.readouterr().err
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (["--workers", "0"], "--workers: must be at least 1"),
+        (["--epochs", "0"], "--epochs: must be at least 1"),
+        (["--starts", "-1"], "--starts: must be 0 or more"),
+        (["--discover", "--starts", "1"], "--starts: does not apply with --discover"),
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not with --scheduler"),
+    ],
+)
+def test_bad_option_is_refused(fleet_dir, tmp_path, capsys, options, message):
+    code = main(["fleet", str(fleet_dir / "fleet.csv"), "--out", str(tmp_path / "o"), *options])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and message in err
     assert not (tmp_path / "o").exists()
 
 
