@@ -154,16 +154,20 @@ def main() -> None:
         f"{task_s:.2f} s; 2-worker efficiency {efficiency:.2f}"
     )
     print()
+    per_vehicle = (walls[1] - start_s) / n  # one worker's time per vehicle, overhead included
     print(
-        f"paper estimate, {ESTIMATE_VEHICLES} vehicles: (task time + overhead) x vehicles / "
-        "(machines x cores x efficiency) + cluster start:"
+        f"paper estimate, {ESTIMATE_VEHICLES} vehicles at {per_vehicle:.2f} s each on one core: "
+        "vehicles x that / (machines x cores x efficiency) + cluster start:"
     )
     print()
-    print("| machines x cores | estimated wall time |")
-    print("|---|---|")
+    print(f"| machines x cores | efficiency {efficiency:.2f} (measured) | efficiency 1 |")
+    print("|---|---|---|")
     for machines, cores in ((1, 2), (1, 16), (10, 16), (100, 16)):
-        seconds = ESTIMATE_VEHICLES * (task_s + max(overhead, 0.0)) / (machines * cores)
-        print(f"| {machines} x {cores} | {(seconds / efficiency + start_s) / 3600:.2f} h |")
+        seconds = ESTIMATE_VEHICLES * per_vehicle / (machines * cores)
+        print(
+            f"| {machines} x {cores} | {(seconds / efficiency + start_s) / 3600:.2f} h "
+            f"| {(seconds + start_s) / 3600:.2f} h |"
+        )
 
 
 if __name__ == "__main__":
