@@ -301,3 +301,26 @@ def test_ctrl_c_keeps_finished_vehicles(fleet_dir, tmp_path):
     rerun = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert rerun.returncode == 0
     assert f"{finished} skipped (unchanged), {6 - finished} to run" in rerun.stdout
+
+
+@pytest.mark.slow
+def test_discover_rows_equal_discover_alone(fleet_dir, tmp_path):
+    from lpm.analysis.discover import discover
+
+    manifest = tmp_path / "one.csv"
+    beta = fleet_dir / "data" / "beta_45"
+    manifest.write_text(f"vehicle,test,role\nbeta,{beta},identify\n")
+    out = tmp_path / "out"
+    code = main(["fleet", str(manifest), "--out", str(out), "--discover", "--epochs", "3"])
+    assert code == 0
+    row = pd.read_csv(out / "fleet.csv", keep_default_na=False, na_values=[""]).iloc[0]
+    alone = discover([str(beta.resolve())], seed=0, epochs=3)
+    assert row["effects"] == (alone.effect or "none")
+    expected = (
+        alone.chosen.objective if alone.chosen else float(np.sum(alone.baseline.per_test_errors()))
+    )
+    assert row["Etot"] == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(
+        row[list(PARAMETER_NAMES)].to_numpy(float), alone.model.theta, rtol=1e-12
+    )
+    assert (out / "beta" / "discovery.json").is_file()
