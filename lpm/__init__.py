@@ -1,5 +1,6 @@
 """lpm: lumped-parameter crash models identified from NHTSA crash-test exports."""
 
+from lpm.fleet import fleet
 from lpm.model.effects import EFFECTS, Effect, EffectParameter, Motion, MotionPoint
 from lpm.model.fastsim import simulate_many
 from lpm.model.parameters import PARAMETER_NAMES, Cest, ParameterInfo
@@ -21,6 +22,7 @@ __all__ = [
     "ParameterInfo",
     "Pulse",
     "VehicleModel",
+    "fleet",
     "load_model",
     "paper_model",
     "simulate",

@@ -34,6 +34,9 @@ class ReadOptions:
         Let ``impact_speed_kmh`` and ``mass_kg`` replace a test's own values.
     speed_option, mass_option : str
         The command's option names for ``impact_speed_kmh`` and ``mass_kg``, for messages.
+    per_test : tuple of (path, impact speed [km/h], mass [kg])
+        Values for single CSV pulses (a fleet manifest's columns), before ``impact_speed_kmh``
+        and ``mass_kg``.
     """
 
     impact_speed_kmh: float | None = None
@@ -44,6 +47,14 @@ class ReadOptions:
     override_speed: bool = False
     speed_option: str = "--v0"
     mass_option: str = "--mass"
+    per_test: tuple[tuple[str, float, float], ...] = ()
+
+    def for_path(self, path: str | Path) -> ReadOptions:
+        """The options a test is read with: its own values from ``per_test``, if any."""
+        for given, speed, mass in self.per_test:
+            if str(given) == str(path):
+                return replace(self, impact_speed_kmh=speed, mass_kg=mass, per_test=())
+        return self
 
 
 def test_name(path: str | Path) -> str:
@@ -69,7 +80,7 @@ def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest
         For malformed input, a CSV pulse without speed or mass, or an option that would
         silently replace a test's own speed or mass.
     """
-    options = options or ReadOptions()
+    options = (options or ReadOptions()).for_path(path)
     path = Path(path)
     if path.suffix.lower() == ".csv":
         if not path.is_file():
