@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import os
 import shutil
@@ -103,8 +104,11 @@ def test_fleet_rows_errors_and_outputs(first_run):
     assert "broken" in report and "3 identified, 1 failed" in report
     for figure in ("fleet_parameters.png", "fleet_errors.png", "fleet_crush.png"):
         assert (out / figure).stat().st_size > 10_000
-    parquet = pd.read_parquet(out / "fleet.parquet")
-    assert parquet["Etot"].equals(pd.read_csv(out / "fleet.csv")["Etot"])
+    if importlib.util.find_spec("pyarrow"):  # the optional `parquet` extra
+        parquet = pd.read_parquet(out / "fleet.parquet")
+        assert parquet["Etot"].equals(pd.read_csv(out / "fleet.csv")["Etot"])
+    else:
+        assert not (out / "fleet.parquet").exists()
     tests = pd.read_csv(out / "fleet-tests.csv")
     assert sorted(tests["test"]) == ["alpha_30", "alpha_40", "alpha_50", "beta_45", "gamma_35"]
 
@@ -155,7 +159,7 @@ def test_rerun_skips_everything(fleet_dir, first_run, capsys):
     assert {p: p.stat().st_mtime_ns for p in written} == written  # no vehicle was redone
     rerun = pd.read_csv(out / "fleet.csv", keep_default_na=False, na_values=[""])
     pd.testing.assert_frame_equal(rerun, table)
-    api = lpm.fleet(fleet_dir / "fleet.csv", out, epochs=3, starts=0)
+    api = lpm.fleet(fleet_dir / "fleet.csv", out, epochs=3, starts=0, assume_barrier=True)
     assert api.attrs["skipped"] == 4
     assert list(api["status"]) == list(table["status"])
     np.testing.assert_array_equal(api[list(PARAMETER_NAMES)], table[list(PARAMETER_NAMES)])

@@ -16,7 +16,7 @@ LAYERS = (
     ("lpm.fit",),
     ("lpm.analysis",),
     ("lpm.reports",),
-    ("lpm.cli", "lpm.synth", "lpm"),
+    ("lpm.cli", "lpm.synth", "lpm.fleet", "lpm"),
 )
 MAX_TOP_LEVEL_MODULES = 6
 
