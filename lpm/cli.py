@@ -299,6 +299,14 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
+    start_theta = None
+    if args.start is not None:
+        if args.stage != "local":
+            raise LpmInputError("--start", "refining a model needs --stage local")
+        start = load_model(args.start)
+        if start.effects:
+            raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
+        start_theta = start.values
     with staged_outputs(args.out) as out:
         result = identify(
             tests,
@@ -309,7 +317,9 @@ def run_identify(args: argparse.Namespace) -> int:
             starts=args.starts,
             dt_s=args.dt,
             progress=True,
+            start_theta=start_theta,
             read_options=_read_options(args),
+            bounds=args.bounds,
         )
         document = write_outputs(result, out)
     for line in summary_lines(document, Path(args.out)):
@@ -449,6 +459,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="K >= 0 distinct fireflies refined besides the best (2)",
     )
     ide.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
+    ide.add_argument(
+        "--start",
+        metavar="MODEL",
+        help="with --stage local: refine this model.json (or 'paper') instead of the box centre",
+    )
+    ide.add_argument(
+        "--bounds",
+        choices=("auto", "data", "paper"),
+        default="auto",
+        help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
+        "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
+    )
     ide.set_defaults(run=run_identify)
 
     sen = commands.add_parser("sensitivity", help="sensitivity and Jacobian analysis")

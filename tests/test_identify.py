@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from lpm.cli import main
+from lpm.fit import identify as identify_module
 from lpm.fit import local_stage
-from lpm.fit.identify import identify, verification_error
+from lpm.fit.global_stage import run_global
+from lpm.fit.identify import bound_warnings, feasible, identify, verification_error
+from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
 from lpm.fit.objective import displacement_error
+from lpm.model.equations import constants_function
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
+from lpm.reports.identify import write_outputs
 from lpm.synth import VirtualTestSpec, write_virtual_test
 
 SPEEDS = (15.5, 32.4, 48.3)
@@ -194,3 +200,181 @@ def test_noise_floor_on_random_in_family_vehicles(tmp_path, seed):
     result = identify(paths, seed=seed)
     truth_total = sum(_truth_error(model, data) for data in result.identification)
     assert float(np.sum(result.per_test_errors())) <= 1.5 * truth_total
+
+
+def test_global_stage_penalises_every_local_constraint(fitted):
+    global_best = fitted.global_result.values
+    assert np.all(fitted.problem.violations(global_best, fitted.problem.physics) <= 1e-9)
+    assert fitted.stage_choice["global"]["feasible"]
+    assert fitted.stage_choice["local"]["used"] and not fitted.stage_choice["global"]["used"]
+
+
+def test_an_infeasible_stage1_best_is_refused_and_never_beats_a_feasible_point(series, monkeypatch):
+    """Stage 1's best breaks the non-decreasing spring: it is refused with a warning, and the
+    answer is no worse than any feasible point stage 1 handed on."""
+    paths = [series[s] for s in SPEEDS]
+    seen = {}
+
+    def infeasible_best(problem, **kwargs):
+        found = run_global(problem, **kwargs)
+        broken = found.values.copy()
+        broken[0] = 1.5 * broken[1]  # k1_s > k2_s
+        population = np.vstack([broken, found.population])
+        seen["problem"], seen["population"] = problem, population
+        return replace(
+            found,
+            values=broken,
+            objective=float(problem.total_error(broken)[0]),
+            population=population,
+        )
+
+    monkeypatch.setattr(identify_module, "run_global", infeasible_best)
+    result = identify(paths, seed=4, epochs=20, starts=2)
+    problem = seen["problem"]
+    assert not feasible(problem, seen["population"][0])
+    choice = result.stage_choice["global"]
+    assert not choice["feasible"] and not choice["used"]
+    assert any("global stage's best point" in w and "refused" in w for w in result.warnings)
+    answer = float(np.sum(result.per_test_errors()))
+    handed_on = distinct_starts(seen["population"], 3)
+    feasible_errors = [float(problem.total_error(v)[0]) for v in handed_on if feasible(problem, v)]
+    assert feasible_errors and answer <= min(feasible_errors)
+    assert feasible(problem, result.model.values)
+
+
+def test_the_local_stage_never_ends_worse_than_its_start(fitted, truth):
+    """From the truth, one iteration at the widest smoothing width only would end worse on
+    the exact model: the start is kept."""
+    problem = fitted.problem
+    start = problem.full(problem.template.with_theta(truth.theta).values[problem.free])[0]
+    solver = LocalSolver(problem, LocalOptions(smoothing_steps_m=(3e-2,), max_iter=1))
+    run = solver.solve(start)
+    moved = solver.evaluator.full(solver.to_unit(start))
+    assert run.kept_start and run.objective == problem.total_error(moved)[0]
+    assert run.objective <= run.start_objective
+
+
+def test_refining_the_answer_is_a_fixed_point(fitted, series, tmp_path, capsys):
+    """``lpm identify --stage local --start model.json`` from the answer improves Etot by at
+    most 0.1 %."""
+    fitted.model.save(tmp_path / "model.json")
+    out = tmp_path / "refined"
+    paths = [series[s] for s in SPEEDS]
+    code = main(
+        [
+            "identify",
+            *paths,
+            "--stage",
+            "local",
+            "--start",
+            str(tmp_path / "model.json"),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    doc = json.loads((out / "result.json").read_text())
+    before = float(np.sum(fitted.per_test_errors()))
+    assert before * (1 - 1e-3) <= doc["objective"]["total"] <= before
+    local = doc["stages"][0]
+    assert local["name"] == "local" and {"converged", "optimality"} <= set(local)
+    assert "warnings" in doc and any("did not converge" in w for w in doc["warnings"]) == (
+        not local["converged"]
+    )
+    assert (
+        main(
+            [
+                "identify",
+                *paths,
+                "--start",
+                str(tmp_path / "model.json"),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
+    assert "--stage local" in capsys.readouterr().err
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 13 target not met: the Ipopt solves end at their "
+    "iteration cap (near-flat directions of the Gauss-Newton model)",
+)
+def test_most_ipopt_solves_converge(fitted):
+    runs = fitted.local_result.runs
+    assert sum(run.converged for run in runs) >= 0.9 * len(runs)
+
+
+def test_two_speeds_follow_the_stated_rule(series):
+    """Two identification speeds: the scaling is linear between them and flat outside, and a
+    warning says so."""
+    result = identify([series[15.5], series[48.3]], [series[VERIFY]], seed=0, epochs=60)
+    assert any("two identification speeds" in w for w in result.warnings)
+    model = result.model
+
+    def heights(speed):
+        q = constants_function("smooth")(
+            model.theta, speed, model.cest.as_array(), np.array(model.scaling_speeds_kmh)
+        )
+        return np.asarray(q).ravel()[:8]
+
+    share = (VERIFY - 15.5) / (48.3 - 15.5)
+    expected = heights(15.5) + share * (heights(48.3) - heights(15.5))
+    assert heights(VERIFY) == pytest.approx(expected, rel=1e-12)
+    assert heights(60.0) == pytest.approx(heights(48.3), rel=1e-12)
+    assert heights(10.0) == pytest.approx(heights(15.5), rel=1e-12)
+
+
+def test_a_stiff_vehicle_beyond_table1_identifies_to_its_floor(tmp_path):
+    """Spring heights three times the paper's: the box from the energy balance holds it, and
+    the fit and its prediction of the verification crash reach the truth's own errors;
+    Table 1's box does not."""
+    theta = PAPER_VALUES.copy()
+    theta[0:4] *= 3.0
+    stiff = VehicleModel(theta=theta, name="stiff")
+    paths = {
+        s: str(write_virtual_test(VirtualTestSpec(stiff, s), tmp_path / f"s{s}", seed=int(s)))
+        for s in (*SPEEDS, VERIFY)
+    }
+    result = identify([paths[s] for s in SPEEDS], [paths[VERIFY]], seed=0)
+    floor = sum(_truth_error(stiff, data) for data in result.identification)
+    assert float(np.sum(result.per_test_errors())) <= 1.5 * floor
+    assert result.verification_errors()[0] <= 1.5 * _truth_error(stiff, result.verification[0])
+    k4, h2 = PARAMETER_NAMES.index("k4_s"), PARAMETER_NAMES.index("h2_k")
+    assert result.problem.upper[k4] * result.problem.upper[h2] > theta[k4] * theta[h2]
+    paper = identify([paths[s] for s in SPEEDS], seed=0, bounds="paper")
+    assert float(np.sum(paper.per_test_errors())) > 5 * floor
+
+
+def test_bound_warnings_name_the_parameters_on_a_bound(fitted):
+    problem = fitted.problem
+    values = 0.5 * (problem.lower + problem.upper)
+    names = problem.names
+    values[names.index("k3_s")] = problem.upper[names.index("k3_s")]
+    values[names.index("c1_s")] = problem.lower[names.index("c1_s")]
+    warnings = bound_warnings(problem, values)
+    assert len(warnings) == 2
+    assert "k3_s" in warnings[0] and "upper" in warnings[0]
+    assert "c1_s" in warnings[1] and "lower" in warnings[1]
+
+
+def test_same_seed_same_result_json(series, tmp_path):
+    paths = [series[s] for s in SPEEDS]
+    docs = []
+    for run in ("a", "b"):
+        result = identify(paths, [series[VERIFY]], seed=7, epochs=15, starts=1)
+        doc = write_outputs(result, tmp_path / run)
+        docs.append(json.loads(json.dumps(_without_timings(doc))))
+    assert docs[0] == docs[1]
+    assert {"casadi", "ipopt", "numpy"} <= set(docs[0]["versions"])
+    assert docs[0]["versions"]["ipopt"][0].isdigit()
+
+
+def _without_timings(value):
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value

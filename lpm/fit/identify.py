@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -23,16 +24,33 @@ from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
 from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
-from lpm.model.parameters import PARAMETER_NAMES, UPPER_BOUNDS, ParameterInfo, table1_info
+from lpm.model.parameters import (
+    PAPER_CEST,
+    PAPER_MASS_KG,
+    PARAMETER_NAMES,
+    UPPER_BOUNDS,
+    Cest,
+    ParameterInfo,
+    table1_info,
+)
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
 from lpm.signal.pulse import Pulse
 
 Stage = Literal["both", "global", "local"]
+Bounds = Literal["auto", "data", "paper"]
 SCALING = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d", "h1_k", "h2_k", "h3_k")]
 HEIGHTS = slice(0, 8)
+SPRING_HEIGHTS, DAMPER_HEIGHTS = range(0, 4), range(4, 8)
+MIDDLE_SCALING = [PARAMETER_NAMES.index(name) for name in ("h2_d", "h2_k")]
+UPPER_SCALING = [PARAMETER_NAMES.index(name) for name in ("h3_d", "h3_k")]
+# A parameter within this share of its bound's span is reported as on the bound.
+ON_BOUND_SHARE = 1e-6
+ENERGY_MARGIN = 2.0
+EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
 
 
@@ -76,6 +94,8 @@ class IdentificationResult:
     seconds: float
     cest_note: str
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    stage_choice: dict[str, dict] = field(default_factory=dict)
 
     def per_test_errors(self) -> np.ndarray:
         """E_n of the identification tests for the answer (exact model)."""
@@ -118,6 +138,68 @@ def load_tests(
     return tests
 
 
+def energy_ratios(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple[float, float]:
+    """How much stiffer and more damped a vehicle is than the paper's Taurus, by the energy
+    balance at an impact speed: the mean crush force is about m v0^2 / (2 C), so the stiffness
+    scale is m v0^2 / C^2 and the damping scale (critical damping of that stiffness) 2 m v0 / C;
+    their ratios to the paper's (1591 kg, its Cest) at the same speed."""
+    crush, paper_crush = float(cest(impact_speed_kmh)), float(PAPER_CEST(impact_speed_kmh))
+    mass = mass_kg / PAPER_MASS_KG
+    return mass * (paper_crush / crush) ** 2, mass * paper_crush / crush
+
+
+def vehicle_info(
+    info: tuple[ParameterInfo, ...], mass_kg: float, cest: Cest, impact_speed_kmh: float
+) -> tuple[ParameterInfo, ...]:
+    """Bounds from the data: the spring and damper height bounds of ``info`` times
+    :data:`ENERGY_MARGIN` times :func:`energy_ratios` at the middle identification speed, never
+    narrowed (Table 1 fits the paper's car and anything softer). The margin: the energy scale
+    underestimates a change of stiffness, since the damper takes its share (a virtual car
+    with three times the paper's spring heights has a stiffness ratio of 1.8)."""
+    ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
+    stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
+    info = list(info)
+    for indices, factor, kind in (
+        (SPRING_HEIGHTS, stiffness, "stiffness"),
+        (DAMPER_HEIGHTS, damping, "damping"),
+    ):
+        if factor <= 1.0:
+            continue
+        for i in indices:
+            info[i] = replace(
+                info[i],
+                upper=info[i].upper * factor,
+                why=(info[i].why + "; " if info[i].why else "")
+                + f"bound widened {factor:.3g} times by the energy balance at "
+                f"{impact_speed_kmh:g} km/h (the {kind} scale m v0^2 / C^2 or 2 m v0 / C "
+                "against the paper's car)",
+            )
+    return tuple(info)
+
+
+def two_speed_info(low_kmh: float, high_kmh: float) -> tuple[ParameterInfo, ...]:
+    """The two-speed rule: the scaling functions pass through the two speeds, linear between
+    them and flat outside (the scaling speeds are low, high, high + 1 km/h, the knots at the
+    high speed fixed at 1: the heights carry the scaling there); the heights are bounded as in
+    :func:`single_speed_info`, and the low knots by the largest Table 1 scaling bound."""
+    info = list(table1_info())
+    why = (
+        f"two identification speeds ({low_kmh:g}, {high_kmh:g} km/h): the scaling is linear "
+        "between them and flat outside, normalised to 1 at the higher speed"
+    )
+    for i in MIDDLE_SCALING + UPPER_SCALING:
+        info[i] = replace(info[i], free=False, why=why)
+    height_bound = float(UPPER_BOUNDS[HEIGHTS].max() * UPPER_BOUNDS[SCALING].max())
+    for i in range(len(PARAMETER_NAMES))[HEIGHTS]:
+        info[i] = replace(
+            info[i], upper=height_bound, why=f"{why}: the Table 1 height bound times 13.41"
+        )
+    for name in ("h1_d", "h1_k"):
+        i = PARAMETER_NAMES.index(name)
+        info[i] = replace(info[i], upper=float(UPPER_BOUNDS[SCALING].max()), why=why)
+    return tuple(info)
+
+
 def single_speed_info(impact_speed_kmh: float) -> tuple[ParameterInfo, ...]:
     """The parameter description of a single-speed identification: the speed scaling fixed
     (at 1), and the spring and damper heights bounded by the Table 1 height bound times the
@@ -141,8 +223,25 @@ def single_speed_info(impact_speed_kmh: float) -> tuple[ParameterInfo, ...]:
     return tuple(info)
 
 
-def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationProblem, str]:
-    """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values."""
+def build_problem(
+    tests: list[TestData],
+    dt_s: float,
+    *,
+    bounds: Bounds = "auto",
+    warnings: list[str] | None = None,
+) -> tuple[IdentificationProblem, str]:
+    """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values.
+
+    ``bounds``: "data" widens the Table 1 height bounds by the energy balance
+    (:func:`vehicle_info`), "paper" keeps Table 1, "auto" is "paper" for the embedded virtual
+    Taurus (the car Table 1 was made for) and "data" for any other test. What a user must know
+    about the speeds (a single speed, two speeds) is appended to ``warnings``.
+    """
+    warnings = warnings if warnings is not None else []
+    if bounds == "auto":
+        embedded = {str(path.resolve()) for path in default_tests(EMBEDDED_TESTS)}
+        paper_car = all(str(Path(t.path).resolve()) in embedded for t in tests)
+        bounds = "paper" if paper_car else "data"
     speeds = [t.done.test.impact_speed_kmh for t in tests]
     crushes = [t.done.native.summary().max_crush_m for t in tests]
     masses = [t.done.test.mass_kg for t in tests]
@@ -158,9 +257,10 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
             notes.append(f"{t.name}: {t.done.pulse.note}")
     cest, cest_note = fit_cest(speeds, crushes)
     ordered = sorted(speeds)
+    distinct = sorted(set(ordered))
     theta = np.zeros(len(PARAMETER_NAMES))
     info = table1_info()
-    if len(set(ordered)) == 1:
+    if len(distinct) == 1:
         v = ordered[0]
         scaling_speeds = (v - 1.0, v, v + 1.0)
         theta[SCALING] = 1.0
@@ -172,7 +272,25 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
             f"identified with spring and damper heights up to {height_bound:.4g} (the Table 1 "
             "height bound times the largest scaling bound, 13.41)"
         )
-    elif len(ordered) == 3 and len(set(ordered)) == 3:
+        warnings.append(
+            f"single identification speed ({v:g} km/h): any other speed is extrapolated with "
+            "an unknown error"
+        )
+    elif len(distinct) == 2:
+        low, high = distinct
+        scaling_speeds = (low, high, high + 1.0)
+        theta[MIDDLE_SCALING + UPPER_SCALING] = 1.0
+        info = two_speed_info(low, high)
+        notes.append(
+            f"two identification speeds: the scaling functions are linear between {low:g} and "
+            f"{high:g} km/h and flat outside (knots at {low:g}, {high:g}, {high + 1:g} km/h, "
+            "fixed at 1 at the higher speed); Cest with the paper's exponent"
+        )
+        warnings.append(
+            f"two identification speeds ({low:g}, {high:g} km/h): speeds between them are "
+            "interpolated and speeds beyond extrapolated, with an unknown error"
+        )
+    elif len(ordered) == 3:
         scaling_speeds = tuple(ordered)
     else:
         scaling_speeds = (ordered[0], float(np.median(ordered)), ordered[-1])
@@ -182,6 +300,13 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
             f"{len(ordered)} identification speeds: the scaling functions pass "
             f"through {', '.join(f'{s:g}' for s in scaling_speeds)} km/h"
         )
+    if bounds == "data":
+        info = vehicle_info(info, masses[0], cest, float(np.median(ordered)))
+    notes.append(
+        "bounds: Table 1 (the paper's car)"
+        if bounds == "paper"
+        else "bounds: Table 1 widened by the energy balance of the tests where it is stiffer"
+    )
     if len(tests) != 3:
         notes.append(f"Cest: {cest_note}")
     template = VehicleModel(
@@ -196,6 +321,19 @@ def build_problem(tests: list[TestData], dt_s: float) -> tuple[IdentificationPro
     )
     problem = IdentificationProblem(template, [t.measurement for t in tests], notes=notes)
     return problem, cest_note
+
+
+def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[str]:
+    """A warning for every free parameter on (within a millionth of the span of) a bound."""
+    found = []
+    for name, free, value, low, high in zip(
+        problem.names, problem.free, values, problem.lower, problem.upper, strict=True
+    ):
+        margin = ON_BOUND_SHARE * (high - low)
+        if free and (value <= low + margin or value >= high - margin):
+            side, bound = ("lower", low) if value <= low + margin else ("upper", high)
+            found.append(f"{name} = {value:.6g} is on its {side} bound ({bound:g})")
+    return found
 
 
 def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
@@ -219,6 +357,7 @@ def identify(
     local_options: LocalOptions | None = None,
     start_theta: np.ndarray | None = None,
     read_options: ReadOptions | None = None,
+    bounds: Bounds = "auto",
 ) -> IdentificationResult:
     """Identify the single-mass model from crash tests.
 
@@ -237,45 +376,94 @@ def identify(
         K: distinct fireflies refined besides the best.
     dt_s : float
         Model step [s].
+    local_options : LocalOptions, optional
+        Settings of the Ipopt stage.
+    start_theta : numpy.ndarray, optional
+        Every parameter's value of a model to refine (``stage="local"``); the fixed
+        parameters of this problem keep their values.
     read_options : ReadOptions, optional
         How the tests are read (speed and mass of CSV pulses, ``assume_barrier``,
         ``keep_offset``).
+    bounds : {"auto", "data", "paper"}
+        The search box: Table 1 widened by the energy balance of the tests ("data"), Table 1
+        as it is ("paper"), or "auto" (default): "paper" for the embedded virtual Taurus,
+        "data" for any other tests.
+
+    Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
+    imposes. The answer is the feasible candidate with the lowest Etot (exact model); a
+    refinement never ends worse than its start, so the answer is never worse than the best
+    feasible stage-1 point. ``stage_choice`` says per stage whether its best was feasible and
+    why it was or was not used; ``warnings`` lists what a user must know.
     """
     started = time.perf_counter()
     read_options = read_options or ReadOptions()
     options = PreprocessOptions(dt_s=dt_s, remove_offset=not read_options.keep_offset)
     tests = load_tests(identification_paths, options, "identified", read_options)
     verification = load_tests(verification_paths, options, "verified", read_options)
-    problem, cest_note = build_problem(tests, dt_s)
+    warnings: list[str] = []
+    problem, cest_note = build_problem(tests, dt_s, bounds=bounds, warnings=warnings)
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []
     if stage in ("both", "global"):
-        global_result = run_global(problem, seed=seed, epochs=epochs, progress=progress)
+        global_result = run_global(
+            problem, seed=seed, epochs=epochs, progress=progress, constraints=problem.physics
+        )
         candidates.append(("global", global_result.values))
     if stage in ("both", "local"):
         if global_result is not None:
             starts_theta = distinct_starts(global_result.population, starts + 1)
         elif start_theta is not None:
-            starts_theta = [problem.full(np.asarray(start_theta)[problem.free])[0]]
+            starts_theta = [problem.full(np.asarray(start_theta, dtype=float)[problem.free])[0]]
         else:
             middle = 0.5 * (problem.lower + problem.upper)
             starts_theta = [problem.full(middle[problem.free])[0]]
         local_result = run_local(problem, starts_theta, local_options)
         candidates += [("local", run.values) for run in local_result.runs if run.usable]
+        best_run = local_result.best
+        converged = sum(run.converged for run in local_result.runs)
+        if best_run is not None and not best_run.converged:
+            warnings.append(
+                f"the Ipopt stage did not converge ({converged} of {len(local_result.runs)} "
+                f"solves met its tolerance; the best run's last status: {best_run.statuses[-1]}, "
+                f"optimality error {best_run.optimality:.3g})"
+            )
     notes = list(problem.notes) + [note for t in verification for note in t.notes]
-    usable = [(name, values) for name, values in candidates if feasible(problem, values)]
+    scored = [
+        (name, values, float(problem.total_error(values)[0]), feasible(problem, values))
+        for name, values in candidates
+    ]
+    usable = [item for item in scored if item[3]]
     if not usable:
-        usable = candidates
+        usable = scored
         notes.append(
             "no candidate satisfies every constraint of the local stage; the best "
             "candidate is reported as it is"
         )
-    errors = [float(problem.total_error(values)[0]) for _, values in usable]
-    best = int(np.nanargmin(errors))
-    chosen_stage, values = usable[best]
+        warnings.append("the answer breaks a constraint of the local stage")
+    chosen_stage, values, chosen_error, _ = min(usable, key=lambda item: item[2])
+    stage_choice: dict[str, dict] = {}
+    for name in dict.fromkeys(item[0] for item in scored):
+        _, _, error, ok = min((item for item in scored if item[0] == name), key=lambda i: i[2])
+        choice = {"objective": error, "feasible": ok, "used": name == chosen_stage}
+        if name == chosen_stage:
+            choice["why"] = "the feasible candidate with the lowest Etot"
+        elif not ok:
+            choice["why"] = "its best breaks a constraint of the local stage or a bound"
+            warnings.append(
+                f"the {name} stage's best point (Etot {error:.6g}) was refused: "
+                "it breaks a constraint of the local stage or a bound"
+            )
+        else:
+            choice["why"] = f"Etot above the {chosen_stage} stage's {chosen_error:.6g}"
+        stage_choice[name] = choice
     if stage == "both" and chosen_stage == "global":
         notes.append("no refinement beat the global stage's answer, which is kept")
     model = problem.model_at(values)
+    warnings += bound_warnings(problem, values)
+    for data in verification:
+        warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
+        if warning:
+            warnings.append(f"verification {data.name}: {warning}")
     return IdentificationResult(
         model,
         problem,
@@ -288,4 +476,6 @@ def identify(
         time.perf_counter() - started,
         cest_note,
         notes,
+        warnings,
+        stage_choice,
     )

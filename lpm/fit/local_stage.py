@@ -9,9 +9,12 @@ then judged on the exact model.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -51,6 +54,13 @@ class LocalOptions:
         Hessian of the Lagrangian. Default Gauss-Newton: 2 J^T J of the residuals, exact
         derivatives of a least-squares objective without its second-order term, which is small
         near a good fit and never indefinite.
+    scale_objective : bool
+        Divide the objective of each smoothing step by its value at that step's start, so that
+        Ipopt's tolerances are relative to Etot (default False: measured on the embedded
+        series, it changes neither the statuses nor the answer's Etot by more than 1 %).
+    stagnation : bool
+        Stop a step once the objective stagnates (Ipopt's ``acceptable_*`` options above,
+        default True); False leaves Ipopt's strict tolerance as the only test.
     damping : float
         Levenberg-Marquardt term added to the Gauss-Newton Hessian, 2 (J^T J + damping I), in
         the unit-scaled variables (default 1e-4). The model has exactly flat directions (the
@@ -66,6 +76,8 @@ class LocalOptions:
     hessian: str = "gauss-newton"
     damping: float = 1e-4
     ipopt: dict = field(default_factory=dict)
+    scale_objective: bool = False
+    stagnation: bool = True
 
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
@@ -84,6 +96,14 @@ class LocalRun:
     iterations: int
     statuses: list[str]
     seconds: float
+    optimality: float = float("nan")
+    kept_start: bool = False
+
+    @property
+    def converged(self) -> bool:
+        """The last smoothing step met Ipopt's strict tolerance (``Solve_Succeeded``): the
+        answer is a certified first-order point of the final smooth objective."""
+        return bool(self.statuses) and self.statuses[-1] == "Solve_Succeeded"
 
     @property
     def succeeded(self) -> bool:
@@ -188,7 +208,12 @@ class _Callback(ca.Callback):
         return self.outputs[i][1]
 
     def point(self, args) -> tuple[np.ndarray, float]:
-        return np.asarray(args[0]).ravel(), float(args[1])
+        return np.asarray(args[0]).ravel(), float(np.asarray(args[1]).ravel()[0])
+
+    @staticmethod
+    def scale(args) -> float:
+        """The objective's divisor, the second NLP parameter."""
+        return float(np.asarray(args[1]).ravel()[1])
 
 
 class _Objective(_Callback):
@@ -200,13 +225,13 @@ class _Objective(_Callback):
         super().__init__(
             "lpm_objective",
             evaluator,
-            [("z", ca.Sparsity.dense(size, 1)), ("eps", ca.Sparsity.dense(1, 1))],
+            [("z", ca.Sparsity.dense(size, 1)), ("p", ca.Sparsity.dense(2, 1))],
             [("f", ca.Sparsity.dense(1, 1))],
         )
 
     def eval(self, args):
         r = self.evaluator.value(*self.point(args))
-        return [float(r @ r)]
+        return [float(r @ r) / self.scale(args)]
 
     def has_jacobian(self) -> bool:
         return True
@@ -225,13 +250,13 @@ class _Gradient(_Callback):
         super().__init__(
             name,
             evaluator,
-            [(inames[0], dense(size, 1)), (inames[1], dense(1, 1)), (inames[2], dense(1, 1))],
-            [(onames[0], dense(1, size)), (onames[1], ca.Sparsity(1, 1))],
+            [(inames[0], dense(size, 1)), (inames[1], dense(2, 1)), (inames[2], dense(1, 1))],
+            [(onames[0], dense(1, size)), (onames[1], ca.Sparsity(1, 2))],
         )
 
     def eval(self, args):
         r, jac = self.evaluator(*self.point(args))
-        return [ca.DM(2.0 * (r @ jac)).T, ca.DM(1, 1)]
+        return [ca.DM(2.0 * (r @ jac) / self.scale(args)).T, ca.DM(1, 2)]
 
 
 class _GaussNewtonHessian(_Callback):
@@ -247,7 +272,7 @@ class _GaussNewtonHessian(_Callback):
             evaluator,
             [
                 ("x", dense(size, 1)),
-                ("p", dense(1, 1)),
+                ("p", dense(2, 1)),
                 ("lam_f", dense(1, 1)),
                 ("lam_g", dense(n_constraints, 1)),
             ],
@@ -256,7 +281,8 @@ class _GaussNewtonHessian(_Callback):
 
     def eval(self, args):
         _, jac = self.evaluator(*self.point(args))
-        hessian = 2.0 * float(args[2]) * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
+        weight = 2.0 * float(args[2]) / self.scale(args)
+        hessian = weight * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
         return [ca.triu(ca.DM(hessian))]
 
 
@@ -290,8 +316,9 @@ class LocalSolver:
         self.evaluator = _Evaluator(problem, self.offset, self.span)
         self.objective = _Objective(self.evaluator, size)
         z = ca.MX.sym("z", size)
-        eps = ca.MX.sym("eps")
+        eps = ca.MX.sym("p", 2)
         rows = constraint_matrix(problem.physics, problem.names)
+        self.rows = rows
         # A values <= 0 with values_free = offset + span z, the fixed entries constant.
         fixed_part = rows[:, ~free] @ problem.template.values[~free] + rows[:, free] @ self.offset
         g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
@@ -301,7 +328,7 @@ class LocalSolver:
             "max_iter": self.options.max_iter,
             "tol": self.options.tol,
             "sb": "yes",
-            **STAGNATION,
+            **(STAGNATION if self.options.stagnation else {}),
             **self.options.ipopt,
         }
         solver_options: dict = {"print_time": False, "ipopt": ipopt}
@@ -332,26 +359,63 @@ class LocalSolver:
         """
         started = time.perf_counter()
         z = self.to_unit(start)
-        statuses, iterations = [], 0
+        statuses, iterations, optimality = [], 0, float("nan")
         for eps in smoothing_steps_m or self.options.smoothing_steps_m:
-            solution = self.solver(x0=z, p=eps, lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+            scale = 1.0
+            if self.options.scale_objective:
+                r = self.evaluator.value(z, eps)
+                scale = float(r @ r) if np.isfinite(r @ r) and r @ r > 0 else 1.0
+            solution = self.solver(x0=z, p=[eps, scale], lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
             if self.evaluator.interrupted:
                 raise KeyboardInterrupt
             stats = self.solver.stats()
             statuses.append(str(stats.get("return_status", "unknown")))
             iterations += int(stats.get("iter_count", 0))
+            optimality = _final_optimality(stats)
             candidate = np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0)
             if np.all(np.isfinite(candidate)):
                 z = candidate
         values = self.evaluator.full(z)
+        start_values = self.evaluator.full(self.to_unit(start))
+        start_objective, objective = self.judge(start_values), self.judge(values)
+        # A refinement never ends worse than a feasible start (judged on the exact model): the
+        # start, clipped into the bounds, is kept when it is better.
+        start_feasible = np.all(self.rows @ start_values <= 1e-9 * np.abs(start_values).max())
+        kept_start = bool(
+            start_feasible and np.isfinite(start_objective) and not objective <= start_objective
+        )
+        if kept_start:
+            values, objective = start_values, start_objective
         return LocalRun(
-            self.judge(np.asarray(start, dtype=float)),
+            start_objective,
             values,
-            self.judge(values),
+            objective,
             iterations,
             statuses,
             time.perf_counter() - started,
+            optimality,
+            kept_start,
         )
+
+
+@lru_cache(maxsize=1)
+def ipopt_version() -> str:
+    """The version of the Ipopt library CasADi ships and calls, read from its file name
+    (``libipopt.so.3.14.19``, ``libipopt.3.14.19.dylib``...); "unknown" if none is found."""
+    found = []
+    for path in Path(ca.__file__).parent.glob("*ipopt*"):
+        match = re.fullmatch(r"(?:lib)?ipopt[.-]?(?:so\.)?(\d+(?:\.\d+)+)(?:\.\w+)?", path.name)
+        if match:
+            found.append(match.group(1))
+    return max(found, key=lambda v: [int(p) for p in v.split(".")]) if found else "unknown"
+
+
+def _final_optimality(stats: dict) -> float:
+    """Ipopt's first-order optimality error at its last iterate: the larger of the dual and
+    the primal infeasibility, on the NLP as solved (objective divided by its start value)."""
+    record = stats.get("iterations") or {}
+    dual, primal = record.get("inf_du") or [np.nan], record.get("inf_pr") or [np.nan]
+    return float(max(dual[-1], primal[-1]))
 
 
 def distinct_starts(

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from lpm.fit.identify import IdentificationResult, simulate_like
+from lpm.fit.local_stage import ipopt_version
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
 from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
@@ -28,6 +29,7 @@ def package_versions() -> dict[str, str]:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = "unknown"
+    versions["ipopt"] = ipopt_version()
     return versions
 
 
@@ -66,6 +68,7 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "epochs": g.epochs,
                 "seconds": g.seconds,
                 "status": g.status,
+                **_choice(result, "global"),
             }
         )
     if result.local_result is not None:
@@ -79,6 +82,9 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "ipopt_status": run.statuses,
                 "succeeded": run.succeeded,
                 "usable": run.usable,
+                "converged": run.converged,
+                "optimality": _finite(run.optimality),
+                "kept_start": run.kept_start,
                 "seconds": run.seconds,
             }
             for run in local.runs
@@ -94,10 +100,35 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "iterations": sum(run.iterations for run in local.runs),
                 "seconds": local.seconds,
                 "status": status,
+                "converged": bool(best is not None and best.converged),
+                "optimality": _finite(best.optimality) if best is not None else None,
+                "optimality_definition": OPTIMALITY_DEFINITION,
+                "converged_share": sum(run.converged for run in local.runs) / len(local.runs)
+                if local.runs
+                else 0.0,
+                **_choice(result, "local"),
                 "runs": runs,
             }
         )
     return stages
+
+
+OPTIMALITY_DEFINITION = (
+    "Ipopt's first-order optimality error at the last iterate of the answer's last smoothing "
+    "step (the larger of its dual and primal infeasibility), on the NLP as Ipopt solved it"
+)
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def _choice(result: IdentificationResult, stage: str) -> dict[str, Any]:
+    """Whether the stage's best was feasible, used, and why."""
+    choice = result.stage_choice.get(stage)
+    if choice is None:
+        return {"best_feasible": None, "used": False, "why": "no usable point"}
+    return {"best_feasible": choice["feasible"], "used": choice["used"], "why": choice["why"]}
 
 
 def result_document(result: IdentificationResult, barrier: dict) -> dict[str, Any]:
@@ -137,6 +168,7 @@ def result_document(result: IdentificationResult, barrier: dict) -> dict[str, An
         "constraints": [f"{a} <= {b}" for a, b in result.problem.physics],
         "barrier_force": {name: vars(found[0]) for name, found in barrier.items()},
         "notes": result.notes,
+        "warnings": result.warnings,
         "versions": package_versions(),
     }
 
@@ -276,9 +308,11 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             if stage["name"] == "global"
             else f"{stage['iterations']} iterations"
         )
+        used = "used" if stage["used"] else "not used"
         lines.append(
             f"| {stage['name']} | {stage['objective']:.6g} | {work} | "
-            f"{stage['seconds']:.2f} | {stage['status']} |"
+            f"{stage['seconds']:.2f} | {stage['status']}; best feasible: "
+            f"{stage['best_feasible']}, {used} ({stage['why']}) |"
         )
         for k, run in enumerate(stage.get("runs", [])):
             lines.append(
@@ -305,6 +339,8 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             "NRMSE: root-mean-square difference from the summed barrier Fx (CFC60) "
             "over its peak; -m a is the measured accelerometer force, for comparison.",
         ]
+    if result.warnings:
+        lines += ["", "## Warnings", ""] + [f"- {warning}" for warning in result.warnings]
     if result.notes:
         lines += ["", "## Notes", ""] + [f"- {note}" for note in result.notes]
     return "\n".join(lines) + "\n"
@@ -368,4 +404,5 @@ def summary_lines(document: dict[str, Any], out: Path) -> list[str]:
         )
     lines.append(f"written {out}/result.json, model.json, report.md and figures")
     lines += [f"note: {note}" for note in document["notes"]]
+    lines += [f"warning: {warning}" for warning in document["warnings"]]
     return lines
