@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from lpm.analysis.sensitivity import analyse
 from lpm.cli import main
 from lpm.fit import identify as identify_module
 from lpm.fit import local_stage
@@ -378,3 +379,21 @@ def _without_timings(value):
     if isinstance(value, list):
         return [_without_timings(v) for v in value]
     return value
+
+
+def test_sensitivity_gets_a_standard_error_for_every_identified_parameter(fitted):
+    """The answer records the middle scaling knots as a convention (only products with the
+    heights enter the model): every other parameter then gets a standard error, where the
+    Table 1 description leaves the heights and scalings without one."""
+    measured = [
+        (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+        for d in fitted.identification
+    ]
+    model = fitted.model
+    fixed = [name for name, free in zip(model.parameter_names, model.free, strict=True) if not free]
+    assert fixed == ["h2_d", "h2_k"]
+    std = analyse(model, measured, []).std_error()
+    assert all(std[name] is not None for name in model.parameter_names if name not in fixed)
+    table1 = replace(model, parameter_info=fitted.problem.template.parameter_info)
+    std_table1 = analyse(table1, measured, []).std_error()
+    assert sum(value is None for value in std_table1.values()) >= 12

@@ -323,6 +323,24 @@ def build_problem(
     return problem, cest_note
 
 
+def identifiable_description(model: VehicleModel) -> VehicleModel:
+    """The model with its description saying what the data cannot fix: each spring height
+    and the spring scaling enter only as products k_i h_j (the dampers likewise), so one
+    scaling knot per function is a convention. Where the middle knots h2_k, h2_d were free,
+    they are recorded as held at the value found (the representative of the equivalence class
+    reported), and ``lpm sensitivity`` analyses the identifiable rest."""
+    info = list(model.parameter_info)
+    for i in MIDDLE_SCALING:
+        if info[i].free:
+            info[i] = replace(
+                info[i],
+                free=False,
+                why="only the products of the heights and the scaling enter the model: this "
+                "knot is the answer's representative value, the heights carry the scale",
+            )
+    return replace(model, parameter_info=tuple(info))
+
+
 def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[str]:
     """A warning for every free parameter on (within a millionth of the span of) a bound."""
     found = []
@@ -458,7 +476,7 @@ def identify(
         stage_choice[name] = choice
     if stage == "both" and chosen_stage == "global":
         notes.append("no refinement beat the global stage's answer, which is kept")
-    model = problem.model_at(values)
+    model = identifiable_description(problem.model_at(values))
     warnings += bound_warnings(problem, values)
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
