@@ -3,9 +3,9 @@
     python benchmarks/bench_identify.py [--seeds 0 1 2] [--family 11 12]
 
 Part 1, on the embedded virtual Taurus series (identification 15.5, 32.4, 48.3 km/h;
-verification 29.9 km/h): the paper's method (global stage alone, 268 epochs) against the
-two-stage identification, per seed: Etot, verification E, wall times, the Ipopt stage's
-converged share.
+verification 29.9 km/h): the global stage alone (the paper's method, 268 epochs, with every
+constraint of the Ipopt stage penalised) against the two-stage identification, per seed: Etot,
+verification E, wall times, the Ipopt stage's converged share.
 
 Part 2, the Ipopt stage alone from the same stage-1 starts (the best and two distinct fireflies
 of seed 0), on the embedded series and on virtual in-family series (the paper's values
@@ -107,7 +107,7 @@ def main() -> None:
             seconds = local.seconds if local else float("nan")
             share = f"{sum(r.converged for r in local.runs)}/{len(local.runs)}" if local else ""
             rows[stage] = (total, wall)
-            name = "global (paper)" if stage == "global" else "two-stage"
+            name = "global alone" if stage == "global" else "two-stage"
             print(
                 f"| {seed} | {name} | {total:.4g} | {result.verification_errors()[0]:.4g} | "
                 f"{wall:.2f} | {seconds:.2f} | {share} |",
