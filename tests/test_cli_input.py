@@ -202,7 +202,21 @@ def test_raw_csv_of_v10146_identifies_like_the_export(capsys, tmp_path, nhtsa_di
     etots = []
     for argv in ([nhtsa_dir / "v10146"], [pulse, "--assume-barrier"]):
         out = tmp_path / f"out{len(etots)}"
-        code, _, err = run(capsys, "identify", *argv, "--epochs", 20, "--starts", 0, "--out", out)
+        # Table 1's box: the reading is compared, with the budget of the search it was tuned
+        # on (20 epochs, one start, chaotic in its input).
+        code, _, err = run(
+            capsys,
+            "identify",
+            *argv,
+            "--epochs",
+            20,
+            "--starts",
+            0,
+            "--bounds",
+            "paper",
+            "--out",
+            out,
+        )
         assert code == 0, err
         etots.append(json.loads((out / "result.json").read_text())["objective"]["total"])
     assert etots[1] == pytest.approx(etots[0], rel=0.03)

@@ -10,6 +10,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from lpm.analysis.sensitivity import analyse
 from lpm.fit.identify import IdentificationResult, simulate_like
 from lpm.fit.local_stage import ipopt_version
 from lpm.io.atomic import atomic_write_json, atomic_write_text
@@ -293,6 +294,11 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             f"| {r['test']} | {r['impact_speed_kmh']:g} | {r['E']:.6g} |"
             for r in document["verification"]
         ]
+        lines += [
+            "",
+            "The verification figures shade the prediction band of the sensitivity analysis "
+            "(± 2 standard deviations of the displacement, from the identification tests).",
+        ]
     else:
         lines.append("No verification test given.")
     lines += [
@@ -346,11 +352,34 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
     return "\n".join(lines) + "\n"
 
 
+def verification_bands(result: IdentificationResult) -> dict[str, tuple]:
+    """The displacement prediction band (± 2 standard deviations, delta method, covariance
+    from the identification tests: :func:`lpm.analysis.sensitivity.analyse`) per verification
+    test, as (time [s], lower [m], upper [m])."""
+    if not result.verification:
+        return {}
+    measured = [
+        (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+        for d in result.identification
+    ]
+    speeds = [d.done.test.impact_speed_kmh for d in result.verification]
+    analysis = analyse(result.model, measured, speeds)
+    return {
+        data.name: (
+            s.trajectories.time_s,
+            s.trajectories.x - 2 * s.band_x_m,
+            s.trajectories.x + 2 * s.band_x_m,
+        )
+        for data, s in zip(result.verification, analysis.speeds, strict=True)
+    }
+
+
 def write_outputs(result: IdentificationResult, out: Path) -> dict[str, Any]:
     """Write every output into ``out``; returns the result document."""
     out = Path(out)
     barrier = barrier_comparisons(result)
     document = result_document(result, barrier)
+    bands = verification_bands(result)
     for data in result.identification + result.verification:
         role = "identification" if data in result.identification else "verification"
         plot_comparison(
@@ -358,6 +387,7 @@ def write_outputs(result: IdentificationResult, out: Path) -> dict[str, Any]:
             [("model", simulate_like(result.model, data))],
             f"{data.name} ({role}, {data.done.test.impact_speed_kmh:g} km/h)",
             out / f"fig3_{data.name}.png",
+            bands.get(data.name),
         )
     speeds = [d.done.test.impact_speed_kmh for d in result.identification + result.verification]
     plot_characteristics(result.model, sorted(set(speeds)), out / "fig2b_characteristics.png")

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -39,10 +40,15 @@ def plot_pulse(pulse: Pulse, title: str, path: Path) -> None:
 
 
 def plot_comparison(
-    measured: Pulse, simulated: Sequence[tuple[str, Pulse]], title: str, path: Path
+    measured: Pulse,
+    simulated: Sequence[tuple[str, Pulse]],
+    title: str,
+    path: Path,
+    band: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """The paper's Figure 3: simulated against measured displacement [cm], velocity [km/h] and
-    acceleration [g]."""
+    acceleration [g]; ``band`` (time [s], lower and upper displacement [m]) is shaded on the
+    displacement."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     rows = (
         (lambda p: p.displacement_m * 100, "displacement [cm]"),
@@ -55,6 +61,16 @@ def plot_comparison(
             ax.plot(pulse.time_s * 1e3, signal(pulse), lw=1.2, label=name)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    if band is not None:
+        time_s, lower_m, upper_m = band
+        axes[0].fill_between(
+            time_s * 1e3,
+            lower_m * 100,
+            upper_m * 100,
+            color="C0",
+            alpha=0.25,
+            label="prediction band, ± 2 standard deviations",
+        )
     axes[0].set_title(title)
     axes[0].legend()
     axes[-1].set_xlabel("time after impact [ms]")
