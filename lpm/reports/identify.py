@@ -10,7 +10,9 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from lpm.analysis.sensitivity import analyse
 from lpm.fit.identify import IdentificationResult, simulate_like
+from lpm.fit.local_stage import ipopt_version
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
 from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
@@ -30,6 +32,7 @@ def package_versions() -> dict[str, str]:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = "unknown"
+    versions["ipopt"] = ipopt_version()
     return versions
 
 
@@ -68,6 +71,7 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "epochs": g.epochs,
                 "seconds": g.seconds,
                 "status": g.status,
+                **_choice(result, "global"),
             }
         )
     if result.local_result is not None:
@@ -81,6 +85,9 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "ipopt_status": run.statuses,
                 "succeeded": run.succeeded,
                 "usable": run.usable,
+                "converged": run.converged,
+                "optimality": _finite(run.optimality),
+                "kept_start": run.kept_start,
                 "seconds": run.seconds,
             }
             for run in local.runs
@@ -96,6 +103,13 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "iterations": sum(run.iterations for run in local.runs),
                 "seconds": local.seconds,
                 "status": status,
+                "converged": bool(best is not None and best.converged),
+                "optimality": _finite(best.optimality) if best is not None else None,
+                "optimality_definition": OPTIMALITY_DEFINITION,
+                "converged_share": sum(run.converged for run in local.runs) / len(local.runs)
+                if local.runs
+                else 0.0,
+                **_choice(result, "local"),
                 "runs": runs,
             }
         )
@@ -114,6 +128,24 @@ def metrics_comparison(result: IdentificationResult) -> dict[str, dict[str, Any]
             "model": pulse_metrics(simulate(result.model, speed)).to_dict(),
         }
     return compared
+
+
+OPTIMALITY_DEFINITION = (
+    "Ipopt's first-order optimality error at the last iterate of the answer's last smoothing "
+    "step (the larger of its dual and primal infeasibility), on the NLP as Ipopt solved it"
+)
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def _choice(result: IdentificationResult, stage: str) -> dict[str, Any]:
+    """Whether the stage's best was feasible, used, and why."""
+    choice = result.stage_choice.get(stage)
+    if choice is None:
+        return {"best_feasible": None, "used": False, "why": "no usable point"}
+    return {"best_feasible": choice["feasible"], "used": choice["used"], "why": choice["why"]}
 
 
 def result_document(result: IdentificationResult, barrier: dict) -> dict[str, Any]:
@@ -154,6 +186,7 @@ def result_document(result: IdentificationResult, barrier: dict) -> dict[str, An
         "barrier_force": {name: vars(found[0]) for name, found in barrier.items()},
         "metrics": metrics_comparison(result),
         "notes": result.notes,
+        "warnings": result.warnings,
         "versions": package_versions(),
     }
 
@@ -296,6 +329,11 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             f"| {r['test']} | {r['impact_speed_kmh']:g} | {r['E']:.6g} |"
             for r in document["verification"]
         ]
+        lines += [
+            "",
+            "The verification figures shade the prediction band of the sensitivity analysis "
+            "(± 2 standard deviations of the displacement, from the identification tests).",
+        ]
     else:
         lines.append("No verification test given.")
     lines += [
@@ -311,9 +349,11 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             if stage["name"] == "global"
             else f"{stage['iterations']} iterations"
         )
+        used = "used" if stage["used"] else "not used"
         lines.append(
             f"| {stage['name']} | {stage['objective']:.6g} | {work} | "
-            f"{stage['seconds']:.2f} | {stage['status']} |"
+            f"{stage['seconds']:.2f} | {stage['status']}; best feasible: "
+            f"{stage['best_feasible']}, {used} ({stage['why']}) |"
         )
         for k, run in enumerate(stage.get("runs", [])):
             lines.append(
@@ -355,9 +395,33 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             "NRMSE: root-mean-square difference from the summed barrier Fx (CFC60) "
             "over its peak; -m a is the measured accelerometer force, for comparison.",
         ]
+    if result.warnings:
+        lines += ["", "## Warnings", ""] + [f"- {warning}" for warning in result.warnings]
     if result.notes:
         lines += ["", "## Notes", ""] + [f"- {note}" for note in result.notes]
     return "\n".join(lines) + "\n"
+
+
+def verification_bands(result: IdentificationResult) -> dict[str, tuple]:
+    """The displacement prediction band (± 2 standard deviations, delta method, covariance
+    from the identification tests: :func:`lpm.analysis.sensitivity.analyse`) per verification
+    test, as (time [s], lower [m], upper [m])."""
+    if not result.verification:
+        return {}
+    measured = [
+        (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+        for d in result.identification
+    ]
+    speeds = [d.done.test.impact_speed_kmh for d in result.verification]
+    analysis = analyse(result.model, measured, speeds)
+    return {
+        data.name: (
+            s.trajectories.time_s,
+            s.trajectories.x - 2 * s.band_x_m,
+            s.trajectories.x + 2 * s.band_x_m,
+        )
+        for data, s in zip(result.verification, analysis.speeds, strict=True)
+    }
 
 
 def write_outputs(result: IdentificationResult, out: Path) -> dict[str, Any]:
@@ -365,6 +429,7 @@ def write_outputs(result: IdentificationResult, out: Path) -> dict[str, Any]:
     out = Path(out)
     barrier = barrier_comparisons(result)
     document = result_document(result, barrier)
+    bands = verification_bands(result)
     for data in result.identification + result.verification:
         role = "identification" if data in result.identification else "verification"
         plot_comparison(
@@ -372,6 +437,7 @@ def write_outputs(result: IdentificationResult, out: Path) -> dict[str, Any]:
             [("model", simulate_like(result.model, data))],
             f"{data.name} ({role}, {data.done.test.impact_speed_kmh:g} km/h)",
             out / f"fig3_{data.name}.png",
+            bands.get(data.name),
         )
     speeds = [d.done.test.impact_speed_kmh for d in result.identification + result.verification]
     plot_characteristics(result.model, sorted(set(speeds)), out / "fig2b_characteristics.png")
@@ -418,4 +484,5 @@ def summary_lines(document: dict[str, Any], out: Path) -> list[str]:
         )
     lines.append(f"written {out}/result.json, model.json, report.md and figures")
     lines += [f"note: {note}" for note in document["notes"]]
+    lines += [f"warning: {warning}" for warning in document["warnings"]]
     return lines
