@@ -10,6 +10,11 @@ effects the single-mass model lacks can be switched on:
   permanent crush and carries no tension: the car separates from the barrier and flies free.
 - :class:`SecondMass`: an engine on a mount (spring and damper) inside the car, stopped by the
   barrier once the front end has crushed by a gap; the accelerometer is on the body.
+- :class:`RateSensitivity`: the crush force grows with the crush velocity (Cowper-Symonds).
+- :class:`Maxwell`: a spring and damper in series beside the structure (viscoelastic).
+
+A recording can also be wrong in ways no model effect describes: a misreported impact speed in
+the header (``reported_speed_kmh``) or a mis-zeroed accelerometer (``offset_g``).
 
 The truth (model, effects, noise, seed) is written beside the export as ``truth.json``.
 
@@ -83,6 +88,49 @@ class SecondMass:
 
 
 @dataclass(frozen=True)
+class RateSensitivity:
+    """A crush force that grows with the crush velocity, as steel's flow stress with the strain
+    rate (Cowper and Symonds 1957): while crushing, the spring force is multiplied by
+    ``1 + gain (v / 10 m/s) ^ (1 / q)``.
+
+    Attributes
+    ----------
+    gain : float
+        Extra share of the spring force at 10 m/s (> 0).
+    exponent_q : float
+        The Cowper-Symonds exponent q (>= 1; 5 for mild steel).
+    """
+
+    gain: float = 0.4
+    exponent_q: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not self.gain > 0 or not self.exponent_q >= 1:
+            raise ValueError("gain must be positive and exponent_q at least 1")
+
+
+@dataclass(frozen=True)
+class Maxwell:
+    """A Maxwell element (spring and damper in series) between the car and the barrier: its
+    force f follows f' = k v - f / tau and pushes the car back.
+
+    Attributes
+    ----------
+    stiffness_npm : float
+        Its spring [N/m] (> 0).
+    relaxation_s : float
+        Its relaxation time damper / spring [s] (> 0).
+    """
+
+    stiffness_npm: float = 4e5
+    relaxation_s: float = 0.03
+
+    def __post_init__(self) -> None:
+        if not self.stiffness_npm > 0 or not self.relaxation_s > 0:
+            raise ValueError("stiffness_npm and relaxation_s must be positive")
+
+
+@dataclass(frozen=True)
 class SensorNoise:
     """Measurement imperfections.
 
@@ -109,19 +157,24 @@ class VirtualTestSpec:
     """What to simulate and how to record it.
 
     ``offset_g`` is a mis-zeroed accelerometer: a constant [g] added to every sample of the
-    recorded acceleration, the pre-impact ones included.
+    recorded acceleration, the pre-impact ones included. ``reported_speed_kmh`` is the impact
+    speed written into the export's header when it differs from the true one (a misreported
+    speed).
     """
 
     model: VehicleModel
     impact_speed_kmh: float
     unloading: Unloading | None = None
     second_mass: SecondMass | None = None
+    rate_sensitivity: RateSensitivity | None = None
+    maxwell: Maxwell | None = None
     noise: SensorNoise = field(default_factory=SensorNoise)
     sample_rate_hz: float = 8000.0
     substeps: int = 5
     pre_impact_s: float = 0.02
     record_s: float = 0.3
     offset_g: float = 0.0
+    reported_speed_kmh: float | None = None
 
 
 def _curves(model: VehicleModel, impact_speed_kmh: float):
@@ -155,11 +208,16 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
     v0 = spec.impact_speed_kmh / 3.6
     peak = {"x": 0.0, "force": 0.0}  # loading history for the unloading effect
 
+    rate = spec.rate_sensitivity
+    maxwell = spec.maxwell
+
     def structure_force(x: float, v: float) -> float:
         crush = abs(x)
         k = float(np.interp(crush, *spring))
         c = float(np.interp(crush, *damper))
         if spec.unloading is None or x >= peak["x"]:
+            if rate is not None and v > 0:
+                k *= 1 + rate.gain * (v / 10.0) ** (1 / rate.exponent_q)
             return c * v + k * x
         # Below the maximum crush: the steep unloading (and reloading) line, no tension.
         secant = peak["force"] / peak["x"] if peak["x"] > 0 else k
@@ -170,10 +228,13 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
         return max(0.0, stiffness * (x - permanent) + c * v)
 
     def rates(state):
-        x1, v1, x2, v2 = state
-        f_structure = structure_force(x1, v1)
+        x1, v1, x2, v2, f_maxwell = state
+        f_structure = structure_force(x1, v1) + f_maxwell
+        df_maxwell = (
+            maxwell.stiffness_npm * v1 - f_maxwell / maxwell.relaxation_s if maxwell else 0.0
+        )
         if engine is None:
-            return (v1, -f_structure / m_body, 0.0, 0.0), f_structure
+            return (v1, -f_structure / m_body, 0.0, 0.0, df_maxwell), f_structure
         f_mount = engine.mount_stiffness_npm * (x2 - x1) + engine.mount_damping_nspm * (v2 - v1)
         f_contact = (
             max(0.0, engine.contact_stiffness_npm * (x2 - engine.gap_m))
@@ -182,17 +243,17 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
         )
         a1 = (-f_structure + f_mount) / m_body
         a2 = (-f_mount - f_contact) / m_engine
-        return (v1, a1, v2, a2), f_structure + f_contact
+        return (v1, a1, v2, a2, df_maxwell), f_structure + f_contact
 
-    state = (0.0, v0, 0.0, v0)
+    state = (0.0, v0, 0.0, v0, 0.0)
     out = np.empty((n, 4))
     for i in range(n):
-        (dx1, a1, dx2, a2), force = rates(state)
+        (dx1, a1, dx2, a2, df), force = rates(state)
         out[i] = (state[0], state[1], a1, force)
         if spec.unloading is not None and state[0] >= peak["x"]:
             k = float(np.interp(abs(state[0]), *spring))
             peak["x"], peak["force"] = state[0], k * state[0]
-        k1 = (dx1, a1, dx2, a2)
+        k1 = (dx1, a1, dx2, a2, df)
         s2 = tuple(s + 0.5 * dt * r for s, r in zip(state, k1, strict=True))
         k2, _ = rates(s2)
         s3 = tuple(s + 0.5 * dt * r for s, r in zip(state, k2, strict=True))
@@ -283,7 +344,7 @@ def write_virtual_test(
     data = record(spec, rng)
     first, last = int(data["samples"][0]), int(data["samples"][-1])
     delt_us = 1e6 / spec.sample_rate_hz
-    speed = spec.impact_speed_kmh
+    speed = spec.impact_speed_kmh if spec.reported_speed_kmh is None else spec.reported_speed_kmh
     title = title or f"LPM VIRTUAL TEST {stem} AT {speed:g} KM/H"
     test_fields = [
         "V5",
@@ -332,11 +393,14 @@ def write_virtual_test(
         atomic_write_text(folder / f"{stem}.{curve:03d}", text)
     atomic_write_text(folder / f"{stem}.EV5", "\r\n".join(lines) + "\r\n")
     truth = {
-        "impact_speed_kmh": speed,
+        "impact_speed_kmh": spec.impact_speed_kmh,
+        **({"reported_speed_kmh": speed} if spec.reported_speed_kmh is not None else {}),
         "seed": seed,
         "model": spec.model.to_dict(),
         "unloading": asdict(spec.unloading) if spec.unloading else None,
         "second_mass": asdict(spec.second_mass) if spec.second_mass else None,
+        "rate_sensitivity": asdict(spec.rate_sensitivity) if spec.rate_sensitivity else None,
+        "maxwell": asdict(spec.maxwell) if spec.maxwell else None,
         "noise": asdict(spec.noise),
         "sample_rate_hz": spec.sample_rate_hz,
         "internal_step_s": 1.0 / (spec.sample_rate_hz * spec.substeps),

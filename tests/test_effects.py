@@ -16,7 +16,14 @@ from lpm.model.dynamics import simulator
 from lpm.model.effects import EFFECTS
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model, paper_model
-from lpm.synth import SecondMass, Unloading, VirtualTestSpec, simulate_truth
+from lpm.synth import (
+    Maxwell,
+    RateSensitivity,
+    SecondMass,
+    Unloading,
+    VirtualTestSpec,
+    simulate_truth,
+)
 from tests.differences import central_difference
 
 ENGINE = SecondMass(
@@ -26,17 +33,29 @@ ENGINE = SecondMass(
     gap_m=0.18,
     contact_stiffness_npm=4e6,
 )
+ENGINE_KG = 0.2 * paper_model().mass_kg
 CASES = {
-    "unloading_hysteresis": ({"unloading_factor": 5.0}, {"unloading": Unloading(5.0)}),
+    "unloading_hysteresis": (
+        {"unloading_share": 1.0, "unloading_factor": 5.0},
+        {"unloading": Unloading(5.0)},
+    ),
     "second_mass": (
         {
             "engine_fraction": 0.2,
-            "mount_stiffness_npm": 3e5,
-            "mount_damping_nspm": 3e3,
+            "mount_frequency_hz": np.sqrt(3e5 / ENGINE_KG) / (2 * np.pi),
+            "mount_damping_ratio": 3e3 / (2 * np.sqrt(3e5 * ENGINE_KG)),
             "gap_m": 0.18,
-            "contact_stiffness_npm": 4e6,
+            "contact_frequency_hz": np.sqrt(4e6 / ENGINE_KG) / (2 * np.pi),
         },
         {"second_mass": ENGINE},
+    ),
+    "rate_sensitive_crush": (
+        {"rate_gain": 0.4, "rate_exponent_q": 5.0},
+        {"rate_sensitivity": RateSensitivity(0.4, 5.0)},
+    ),
+    "maxwell_element": (
+        {"maxwell_stiffness_npm": 4e5, "maxwell_time_s": 0.03},
+        {"maxwell": Maxwell(4e5, 0.03)},
     ),
 }
 
@@ -90,7 +109,7 @@ def test_smooth_effect_tends_to_the_exact_one(name):
 
 def test_unloading_separates_without_tension():
     model = paper_model().with_effects(
-        (EFFECTS["unloading_hysteresis"],), {"unloading_factor": 8.0}
+        (EFFECTS["unloading_hysteresis"],), {"unloading_share": 1.0, "unloading_factor": 8.0}
     )
     pulse = simulate(model, 48.3, duration_s=0.3)
     after = pulse.time_s > pulse.summary().time_of_max_crush_s + 0.05
@@ -101,18 +120,20 @@ def test_unloading_separates_without_tension():
 def test_model_with_effects_round_trips_through_model_json(tmp_path):
     both = (EFFECTS["unloading_hysteresis"], EFFECTS["second_mass"])
     values = {**CASES["unloading_hysteresis"][0], **CASES["second_mass"][0]}
+    assert list(CASES)[:2] == ["unloading_hysteresis", "second_mass"]
     model = paper_model().with_effects(both, values)
     model.save(tmp_path / "model.json")
     document = json.loads((tmp_path / "model.json").read_text())
     assert document["effects"] == ["unloading_hysteresis", "second_mass"]
-    assert document["parameter_info"]["gap_m"]["upper"] == 0.8
+    assert document["parameter_info"]["gap_m"]["upper"] == 3.0
+    both_names = [effect.name for effect in both]
     loaded = load_model(tmp_path / "model.json")
     assert loaded.effects == both and loaded.effect_parameters == values
     assert np.array_equal(
         simulate(loaded, 40.0).displacement_m, simulate(model, 40.0).displacement_m
     )
     # Both effects act: the model differs from each with one of them alone.
-    for name in CASES:
+    for name in both_names:
         alone = simulate(_with(name), 40.0, duration_s=0.2).displacement_m
         assert np.max(np.abs(alone - simulate(model, 40.0, duration_s=0.2).displacement_m)) > 1e-3
     with pytest.raises(ValueError, match="missing"):
@@ -128,7 +149,8 @@ def test_a_model_json_of_the_one_effect_format_still_loads(tmp_path):
     (tmp_path / "old.json").write_text(json.dumps(document))
     loaded = load_model(tmp_path / "old.json")
     assert loaded.effect_names == ["unloading_hysteresis"]
-    assert loaded.effect_parameters == {"unloading_factor": 4.0}
+    # The one-effect format meant the plastic unloading alone: share 1.
+    assert loaded.effect_parameters == {"unloading_share": 1.0, "unloading_factor": 4.0}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -168,3 +190,23 @@ def test_effect_starts_are_a_latin_hypercube_in_log_where_bounds_span_decades():
     )
     for column in unit.T:  # one point in each eighth of every axis
         assert sorted(np.floor(column * 8).astype(int)) == list(range(8))
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_every_library_effect_contains_its_base_model_exactly(name):
+    """At its neutral values an effect is the model it extends, to the last bit, on the paper's
+    model and on a model that already has another effect."""
+    effect = EFFECTS[name]
+    assert effect.nested
+    for base in (
+        paper_model(),
+        _with("unloading_hysteresis" if name != "unloading_hysteresis" else "second_mass"),
+    ):
+        extended = base.with_effects(
+            base.effects + (effect,), {**base.effect_parameters, **effect.neutral()}
+        )
+        for info, value in zip(extended.parameter_info, extended.values, strict=True):
+            assert info.lower <= value <= info.upper, info.name
+        for speed in (15.5, 48.3):
+            ours = simulate(extended, speed, duration_s=0.25).displacement_m
+            assert np.array_equal(ours, simulate(base, speed, duration_s=0.25).displacement_m)

@@ -68,7 +68,9 @@ def test_trajectory_jacobians_match_central_differences():
     "model",
     [
         paper_model(),
-        paper_model().with_effects((EFFECTS["unloading_hysteresis"],), {"unloading_factor": 5.96}),
+        paper_model().with_effects(
+            (EFFECTS["unloading_hysteresis"],), {"unloading_share": 0.8, "unloading_factor": 5.96}
+        ),
     ],
     ids=["paper", "unloading"],
 )
@@ -245,7 +247,7 @@ def test_cli_writes_the_documented_fields(tmp_path, virtual_export, capsys):
 
 def test_sensitivity_of_a_model_with_an_effect_is_of_what_simulate_runs(tmp_path, capsys):
     model = paper_model().with_effects(
-        (EFFECTS["unloading_hysteresis"],), {"unloading_factor": 5.96}
+        (EFFECTS["unloading_hysteresis"],), {"unloading_share": 1.0, "unloading_factor": 5.96}
     )
     path = tmp_path / "model.json"
     model.save(path)

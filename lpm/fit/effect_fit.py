@@ -1,10 +1,12 @@
-"""Refitting a model with effects: a global search over all its free parameters, started from
-the baseline, then Ipopt from many starts over all of them (true constraints, exact derivatives
-compiled, Gauss-Newton Hessian), judged on the exact model."""
+"""Refitting a model extended by effects: Ipopt from the model it extends (the effects at their
+neutral values, which is that model exactly) and from a few starts with the effects' parameters
+spread over their bounds, all free parameters at once (true constraints, exact derivatives
+compiled, Gauss-Newton Hessian), judged on the exact model; optionally after a global search."""
 
 from __future__ import annotations
 
 import time
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -14,11 +16,10 @@ from lpm.fit.global_stage import run_global
 from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
 from lpm.fit.problem import IdentificationProblem
 from lpm.model.effects import Effect
-from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
-DESIGN_STARTS = 8  # Ipopt starts from the baseline with the effects' parameters spread
+SPREAD_STARTS = 3  # Ipopt starts with the new effects' parameters spread over their bounds
 # Fits are equally good within this share of the best one's improvement on the baseline, and
 # within this ratio of what the best one leaves: measured on a hidden engine (baseline 0.215,
 # best refit 0.00094 near the truth), the improvement's share alone admitted a fit 2.9 times
@@ -37,6 +38,27 @@ class EffectFitResult:
     per_test: np.ndarray
     statuses: list[str]
     seconds: float
+    base_objective: float
+
+    @property
+    def no_worse(self) -> bool:
+        """The refit ends no worse than the model it extends, up to round-off
+        (:data:`ROUND_OFF`)."""
+        return self.objective <= self.base_objective * (1 + ROUND_OFF)
+
+
+# Etot of the same model evaluated by the compiled paper's simulator and by CasADi's virtual
+# machine with neutral effects differs in the last bits only.
+ROUND_OFF = 1e-9
+
+
+def candidate_seed(seed: int | None, step: int, name: str) -> np.random.SeedSequence:
+    """The seed of one candidate's refit, derived from the run's seed, the step and the
+    effect's name, so that the answer does not depend on which refits run where or in which
+    order."""
+    return np.random.SeedSequence(
+        entropy=0 if seed is None else seed, spawn_key=(step, zlib.crc32(name.encode()))
+    )
 
 
 def spread_starts(
@@ -58,94 +80,90 @@ def fit_effect(
     baseline: VehicleModel,
     effects: Sequence[Effect],
     *,
-    seed: int | np.random.Generator | None,
-    epochs: int = 150,
+    seed: int | np.random.SeedSequence | np.random.Generator | None,
+    epochs: int = 0,
     local_options: LocalOptions | None = None,
-    use_baseline: bool = True,
+    spread: int = SPREAD_STARTS,
     theta_starts: Sequence[np.ndarray] = (),
 ) -> EffectFitResult:
     """Refit the baseline extended by ``effects`` (none: the baseline refitted alike).
 
     The extended model keeps the baseline's parameter description (what is fixed and why) and
-    adds the effects' parameters within their bounds. Stage 1 (hybrid Firefly/HS,
-    :func:`lpm.fit.global_stage.run_global` with every physics constraint) searches every free
-    parameter, with the baseline and the effects' defaults in the first population
-    (``use_baseline``). Stage 2 is the identification's Ipopt stage (``local_options``, default
-    :class:`lpm.fit.local_stage.LocalOptions`) from many starts: the best distinct members of
-    the final population, the baseline with the effects' defaults, the baseline with the
-    effects' parameters spread over a Latin hypercube of their bounds (an effect's parameters
-    are poorly known a priori, and a start in the wrong basin, say an engine gap past the
-    maximum crush, stays there), and any ``theta_starts`` (the 18 paper parameters of other
-    fits, with the effects' defaults). Every start runs the whole smoothing schedule and,
-    again, the schedule without its widest width: measured on two virtual tests with a hidden
-    engine, each reached the true basin (Etot 1e-4 against a baseline of 0.1-0.16) only with
-    one of them. Every answer is judged on the exact model; among those that are equally good
-    (within :data:`EQUAL_FIT_SHARE` of the best one's improvement on the baseline and
-    :data:`EQUAL_FIT_RATIO` of the best one's Etot) the one that changes the baseline's 18
-    parameters least (unit-scaled by their bounds) is taken. Equally
-    good fits can predict other crashes very differently (GUIDE section 7); measured on two
-    virtual series with hidden unloading, the lowest Etot predicted the verification crash with
-    E 0.113 and 0.046, the least change with 0.014 and 0.019 (baselines: 0.027 and 0.016).
-
-    The schedule matters: measured on a virtual test with hidden unloading, Ipopt at widths
-    1e-2 and 1e-3 to its strict tolerance reached Etot 3.7e-4 but predicted the verification
-    crash with E 0.09 (the baseline: 0.004); the identification's schedule from the same
-    starts reached 3.9e-4 and predicted it with E 6e-4, from all ten starts.
+    adds the effects' parameters within their bounds. Its first start is the baseline with the
+    new effects at their neutral values (:meth:`lpm.model.effects.Effect.neutral`): for a nested
+    effect that is the baseline exactly, so the answer, the best of every start's run and of
+    the start itself, is never worse than the baseline (:attr:`EffectFitResult.no_worse`). The
+    identification's Ipopt stage (``local_options``, default
+    :class:`lpm.fit.local_stage.LocalOptions`) runs from it through the whole smoothing
+    schedule and through the schedule without its widest width (measured on two virtual tests
+    with a hidden engine, each reached the true basin only with one of them), then from
+    ``spread`` starts with the new effects' parameters on a Latin hypercube of their bounds
+    (an effect's parameters are poorly known a priori, and a start in the wrong basin, say an
+    engine gap past the maximum crush, stays there), and from any ``theta_starts`` (the 18
+    paper parameters of other fits, with the effects neutral). ``epochs`` > 0 first runs the
+    global stage (hybrid Firefly/HS with every physics constraint) with the neutral start in
+    its first population and refines its best distinct members too. Every answer is judged on
+    the exact model; among those that are equally good (within :data:`EQUAL_FIT_SHARE` of the
+    best one's improvement on the baseline and :data:`EQUAL_FIT_RATIO` of the best one's Etot)
+    the one that changes the baseline's parameters least (unit-scaled by their bounds) is
+    taken: equally good fits can predict other crashes very differently (GUIDE section 7).
     """
     started = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    effects = tuple(effects)
+    neutral = {name: value for effect in effects for name, value in effect.neutral().items()}
     extended = problem.for_model(
-        baseline.with_effects(baseline.effects + tuple(effects), baseline.effect_parameters)
+        baseline.with_effects(baseline.effects + effects, {**baseline.effect_parameters, **neutral})
     )
     start_model = extended.template
-    search = run_global(
-        extended,
-        seed=rng,
-        epochs=epochs,
-        constraints=extended.physics,
-        initial=start_model.values[None, :] if use_baseline else None,
-    )
-    starts = distinct_starts(search.population, GLOBAL_STARTS)
-    n_effect = len(start_model.parameter_names) - N_PARAMETERS
-    if n_effect:
-        spread = spread_starts(
-            rng, DESIGN_STARTS, start_model.lower[N_PARAMETERS:], start_model.upper[N_PARAMETERS:]
+    start = start_model.values
+    n_base = baseline.values.size
+    starts = [start]
+    if n_base < start.size and spread:
+        lower, upper = start_model.lower[n_base:], start_model.upper[n_base:]
+        starts += [
+            np.concatenate([start[:n_base], e]) for e in spread_starts(rng, spread, lower, upper)
+        ]
+    starts += [np.concatenate([theta, start[theta.size :]]) for theta in theta_starts]
+    search = None
+    if epochs:
+        search = run_global(
+            extended,
+            seed=rng,
+            epochs=epochs,
+            constraints=extended.physics,
+            initial=start[None, :],
         )
-        starts.append(start_model.values)
-        starts += [np.concatenate([start_model.theta, e]) for e in spread]
-    starts += [np.concatenate([theta, start_model.effect_vector]) for theta in theta_starts]
-
+        starts += distinct_starts(search.population, GLOBAL_STARTS)
     local = LocalSolver(extended, local_options)
     widths = local.options.smoothing_steps_m
-    runs = [
-        local.solve(start, widths[first:])
-        for first in range(min(2, len(widths)))
-        for start in starts
-    ]
-    pool = [search.values] + [run.values for run in runs if run.usable]
+    schedules = [(0, start)] + [(1, start)] * (len(widths) > 1) + [(0, s) for s in starts[1:]]
+    runs = [local.solve(values, widths[first:]) for first, values in schedules]
+    pool = [run.values for run in runs if run.usable] + ([search.values] if search else [])
     feasible = [
         values
         for values in pool
         if np.all(extended.violations(values, extended.physics) <= FEASIBILITY_TOLERANCE)
     ]
-    pool = np.array(feasible or pool)
+    pool = np.array([start, *feasible])
     per_tests = extended.per_test_errors(pool)
     totals = per_tests.sum(axis=1)
-    # Among equally good fits, the one that changes the baseline least.
-    reference = float(np.sum(problem.errors_of(baseline)))
+    base_total = float(totals[0])  # the neutral start: the baseline
     best_total = float(totals.min())
     tolerance = min(
-        EQUAL_FIT_SHARE * max(reference - best_total, 0.0), EQUAL_FIT_RATIO * best_total
+        EQUAL_FIT_SHARE * max(base_total - best_total, 0.0), EQUAL_FIT_RATIO * best_total
     )
-    free = extended.free[:N_PARAMETERS]
-    span = extended.upper[:N_PARAMETERS][free] - extended.lower[:N_PARAMETERS][free]
-    change = np.linalg.norm((pool[:, :N_PARAMETERS][:, free] - baseline.theta[free]) / span, axis=1)
+    free = extended.free[:n_base]
+    span = extended.upper[:n_base][free] - extended.lower[:n_base][free]
+    change = np.linalg.norm((pool[:, :n_base][:, free] - baseline.values[free]) / span, axis=1)
     best = min(np.nonzero(totals <= best_total + tolerance)[0], key=lambda i: change[i])
-    statuses = [f"global: {search.status}", *(", ".join(run.statuses) for run in runs)]
+    statuses = [f"global: {search.status}"] if search else []
+    statuses += [", ".join(run.statuses) for run in runs]
     return EffectFitResult(
         extended.model_at(pool[best]),
         float(totals[best]),
         per_tests[best],
         statuses,
         time.perf_counter() - started,
+        float(np.sum(problem.errors_of(baseline))),  # the base's own Etot, by its own simulator
     )

@@ -23,6 +23,11 @@ Library:
 - ``second_mass``: an engine (a fraction of the mass) on a mount spring and damper inside the
   car, stopped by the barrier once it has travelled a gap (contact without tension); the
   accelerometer and the measured displacement are the body's.
+- ``rate_sensitive_crush``: the crush force grows with the crush rate (Cowper-Symonds).
+- ``maxwell_element``: a spring and damper in series beside the structure (viscoelastic).
+
+Every library effect is *nested*: a parameter value inside its bounds (its ``neutral``) gives
+exactly the model it extends, so a refit started there can only improve on its base.
 """
 
 from __future__ import annotations
@@ -58,8 +63,8 @@ class EffectParameter:
     default : float
         A start value for refits.
     neutral : float or None
-        The value at which the effect vanishes (the model it extends), None where no value
-        inside the bounds removes it.
+        The value inside the bounds at which the effect vanishes and leaves exactly the model
+        it extends (every refit starts there); None for a parameter that then does not act.
     meaning : str
         What it is, in words.
     """
@@ -164,6 +169,9 @@ class Effect:
         gain energy every cycle with forward Euler.
     integrators : tuple of str
         The schemes it supports (both by default).
+    hint_terms : tuple of str
+        Terms of the discovery's residual regression (:func:`lpm.analysis.discover.hint_library`)
+        its missing force would load, for ranking the candidates (default none).
 
     Effects hold no data (their values live in the model), so all instances of a class are
     equal.
@@ -176,6 +184,7 @@ class Effect:
     memory_states: ClassVar[tuple[str, ...]] = ()
     semi_implicit: ClassVar[tuple[tuple[str, str], ...]] = ()
     integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4")
+    hint_terms: ClassVar[tuple[str, ...]] = ()
 
     def __eq__(self, other: object) -> bool:
         return type(self) is type(other)
@@ -194,6 +203,22 @@ class Effect:
     def defaults(self) -> dict[str, float]:
         """Start values of the effect's parameters."""
         return {p.name: p.default for p in self.parameters}
+
+    def neutral(self) -> dict[str, float]:
+        """The parameters at the limit that is the model it extends: the neutral value where a
+        parameter has one, the default otherwise (it then does not act)."""
+        return {p.name: p.default if p.neutral is None else p.neutral for p in self.parameters}
+
+    @property
+    def nested(self) -> bool:
+        """Whether some parameter has a neutral value (the model it extends is inside the
+        bounds)."""
+        return any(p.neutral is not None for p in self.parameters)
+
+    def upgrade(self, values: dict[str, float]) -> dict[str, float]:
+        """Parameter values of an older model.json brought to the current parameters (default
+        unchanged)."""
+        return values
 
     def initial_state(self, impact_speed_mps: float) -> dict[str, float]:
         """The effect's states at impact (default all 0)."""
@@ -218,21 +243,34 @@ class UnloadingHysteresis(Effect):
 
     Rebound in rigid-barrier tests is far smaller than an elastic spring returns: the structure
     is crushed plastically and unloads along a steep line (Huang, *Vehicle Crash Mechanics*,
-    2002, ch. 2; the loading/unloading spring of Kamal's lumped-mass model). The force below the
-    maximum crush ``x_max`` is ``k(x_max) (x_max + factor (x - x_max))``: the loading curve's
-    secant stiffness at ``x_max`` times ``factor``; the permanent crush is
-    ``(1 - 1/factor) x_max``; the barrier never pulls.
+    2002, ch. 2; the loading/unloading spring of Kamal's lumped-mass model). Below the maximum
+    crush ``x_max`` the unloading force is ``k(x_max) (x_max + factor (x - x_max))``: the
+    loading curve's secant stiffness at ``x_max`` times ``factor``, towards the permanent crush
+    ``(1 - 1/factor) x_max``, and the barrier never pulls. The structure's force is the blend
+    ``(1 - share) F + share F_unloading`` of the paper's force ``F`` and that one: ``share = 0``
+    is the paper's model exactly (the model it extends, inside the bounds), ``share = 1`` the
+    plastic unloading alone.
     """
 
     name = "unloading_hysteresis"
     description = "unloading along a steeper line to a permanent crush, no tension (separation)"
     parameters = (
         EffectParameter(
+            "unloading_share",
+            "-",
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            "share of the structure's force that follows the plastic unloading (0: the paper's "
+            "elastic force)",
+        ),
+        EffectParameter(
             "unloading_factor",
             "-",
             1.0,
             60.0,
-            5.0,
+            3.0,
             None,
             "unloading stiffness over the secant stiffness at maximum crush; the permanent "
             "crush is (1 - 1/factor) of the maximum",
@@ -240,6 +278,11 @@ class UnloadingHysteresis(Effect):
     )
     states = ("x_max",)
     memory_states = ("x_max",)
+    hint_terms = ("[v < 0]", "x [v < 0]", "v [v < 0]", "x_max - x")
+
+    def upgrade(self, values: dict[str, float]) -> dict[str, float]:
+        """A model.json written before the share existed meant the plastic unloading alone."""
+        return {"unloading_share": 1.0, **values}
 
     def _memory(self, point: MotionPoint, x):
         return point.maximum(point.states["x_max"], x, point.eps * MEMORY_SMOOTHING_FRACTION)
@@ -249,9 +292,11 @@ class UnloadingHysteresis(Effect):
         spring_at_max, _ = point.characteristics(point.crush(x_max))
         _, damper = point.characteristics(point.crush(point.x))
         factor = point.parameters["unloading_factor"]
+        share = point.parameters["unloading_share"]
         # On the loading path x = x_max and this is k(x) x; below the maximum, the steep line.
         spring_force = spring_at_max * (x_max + factor * (point.x - x_max))
-        return point.relu(spring_force + damper * point.v, point.eps * FORCE_SMOOTHING_N_PER_M)
+        plastic = point.relu(spring_force + damper * point.v, point.eps * FORCE_SMOOTHING_N_PER_M)
+        return (1.0 - share) * force_n + share * plastic
 
     def update_memory(self, point: MotionPoint) -> dict[str, Any]:
         return {"x_max": self._memory(point, point.x)}
@@ -263,18 +308,31 @@ class SecondMass(Effect):
     The two-mass frontal model of Kamal (1970) and its descendants (Huang, *Vehicle Crash
     Mechanics*, 2002, ch. 5): the engine, a share of the test mass, rides on a mount spring and
     damper and strikes the barrier once it has travelled ``gap_m`` (contact without tension).
-    The accelerometer and the measured displacement are the body's.
+    The accelerometer and the measured displacement are the body's. The mount and the contact
+    are written per unit engine mass (natural frequencies and a damping ratio), so that
+    ``engine_fraction = 0`` is inside the bounds and leaves the body exactly the paper's model
+    (the massless engine moves but pushes nothing); the gap reaches beyond any crush.
     """
 
     name = "second_mass"
     description = "an engine mass on a mount, stopped by the barrier after a gap"
     parameters = (
-        EffectParameter("engine_fraction", "-", 0.03, 0.45, 0.15, None, "engine mass / test mass"),
-        EffectParameter("mount_stiffness_npm", "N/m", 1e4, 5e6, 2e5, None, "mount spring"),
-        EffectParameter("mount_damping_nspm", "N s/m", 0.0, 5e4, 2e3, None, "mount damper"),
-        EffectParameter("gap_m", "m", 0.01, 0.8, 0.15, None, "engine travel before the barrier"),
+        EffectParameter("engine_fraction", "-", 0.0, 0.45, 0.0, 0.0, "engine mass / test mass"),
         EffectParameter(
-            "contact_stiffness_npm", "N/m", 1e5, 3e7, 3e6, None, "engine-barrier contact stiffness"
+            "mount_frequency_hz", "Hz", 0.5, 40.0, 8.0, None, "mount natural frequency"
+        ),
+        EffectParameter("mount_damping_ratio", "-", 0.0, 2.0, 0.3, None, "mount damping ratio"),
+        EffectParameter(
+            "gap_m", "m", 0.0, 3.0, 0.3, None, "engine travel before it meets the barrier"
+        ),
+        EffectParameter(
+            "contact_frequency_hz",
+            "Hz",
+            2.0,
+            120.0,
+            30.0,
+            None,
+            "engine-barrier contact natural frequency (no tension)",
         ),
     )
     states = ("engine_x", "engine_v")
@@ -290,22 +348,91 @@ class SecondMass(Effect):
     def motion(self, point: MotionPoint) -> Motion:
         p, s = point.parameters, point.states
         fraction = p["engine_fraction"]
-        mount = p["mount_stiffness_npm"] * (s["engine_x"] - point.x) + p["mount_damping_nspm"] * (
+        mount_w = 2 * np.pi * p["mount_frequency_hz"]
+        contact_w = 2 * np.pi * p["contact_frequency_hz"]
+        # Mount and contact accelerations of the engine per unit engine mass [m/s^2].
+        mount = mount_w**2 * (s["engine_x"] - point.x) + 2 * p["mount_damping_ratio"] * mount_w * (
             s["engine_v"] - point.v
         )
-        contact = p["contact_stiffness_npm"] * point.relu(s["engine_x"] - p["gap_m"])
+        contact = contact_w**2 * point.relu(s["engine_x"] - p["gap_m"])
         return Motion(
-            body_force_n=mount,
+            body_force_n=point.mass_kg * fraction * mount,
             mass_share=fraction,
+            rates={"engine_x": s["engine_v"], "engine_v": -mount - contact},
+        )
+
+
+class RateSensitiveCrush(Effect):
+    """A crush force that grows with the crush rate (strain-rate sensitivity of the steel).
+
+    Mild steel's flow stress rises with the strain rate as in Cowper and Symonds (1957):
+    ``sigma_d / sigma_s = 1 + (rate / D) ^ (1 / q)`` (Jones, *Structural Impact*, 1989, ch. 8;
+    D = 40.4 1/s, q = 5 for mild steel). A crushing front's strain rate is proportional to the
+    crush velocity, so while the car crushes (v > 0) the paper's spring force ``k(x) x`` is
+    multiplied by ``1 + gain (v / v_ref) ^ (1 / q)`` with ``v_ref`` = 10 m/s; the paper's speed
+    scaling only sets a crash's curves from its impact speed, this follows the velocity through
+    the crash. ``gain = 0`` is the paper's model exactly.
+    """
+
+    name = "rate_sensitive_crush"
+    description = "a crush force that grows with the crush rate (Cowper-Symonds)"
+    parameters = (
+        EffectParameter(
+            "rate_gain", "-", 0.0, 2.0, 0.0, 0.0, "extra share of the crush force at v_ref"
+        ),
+        EffectParameter("rate_exponent_q", "-", 1.0, 10.0, 3.0, None, "Cowper-Symonds q"),
+    )
+    reference_speed_mps: ClassVar[float] = 10.0
+    hint_terms = ("x max(v, 0)^0.2",)
+
+    def structure_force(self, point: MotionPoint, force_n):
+        spring, _ = point.characteristics(point.crush(point.x))
+        p = point.parameters
+        crushing = point.relu(point.v, point.eps)  # the smoothing width taken in m/s
+        amplification = (crushing / self.reference_speed_mps) ** (1 / p["rate_exponent_q"])
+        if point.form != "exact":
+            # The smooth hinge is positive while the car rebounds, where a root of it would
+            # still amplify; a smooth step in v (1 while crushing, ~ (eps / 2v)^2 after) ends it.
+            amplification = amplification * crushing / ca.sqrt(point.v**2 + point.eps**2)
+        return force_n + p["rate_gain"] * amplification * spring * point.x
+
+
+class MaxwellElement(Effect):
+    """A viscoelastic Maxwell element (spring and damper in series) beside the structure.
+
+    Pawlus, Nielsen, Karimi and Robbersmyr (2011, *Int. J. Crashworthiness* 16(1)) model a
+    frontal crash with Maxwell and Kelvin elements; the Maxwell element's force ``f`` follows
+    ``f' = k x' - f / tau`` (its spring stretches with the crush and its damper relaxes it with
+    the time constant ``tau``) and pushes the car back. ``maxwell_stiffness_npm = 0`` is the
+    paper's model exactly (the force stays 0).
+    """
+
+    name = "maxwell_element"
+    description = "a viscoelastic Maxwell element beside the structure (Pawlus et al. 2011)"
+    parameters = (
+        EffectParameter(
+            "maxwell_stiffness_npm", "N/m", 0.0, 2e6, 0.0, 0.0, "spring of the Maxwell element"
+        ),
+        EffectParameter("maxwell_time_s", "s", 1e-3, 0.2, 0.05, None, "relaxation time k / c"),
+    )
+    states = ("maxwell_force_n",)
+    hint_terms = ("x", "v")
+
+    def motion(self, point: MotionPoint) -> Motion:
+        force = point.states["maxwell_force_n"]
+        p = point.parameters
+        return Motion(
+            body_force_n=-force,
             rates={
-                "engine_x": s["engine_v"],
-                "engine_v": (-mount - contact) / (point.mass_kg * fraction),
+                "maxwell_force_n": p["maxwell_stiffness_npm"] * point.v
+                - force / p["maxwell_time_s"]
             },
         )
 
 
 EFFECTS: dict[str, Effect] = {
-    effect.name: effect for effect in (UnloadingHysteresis(), SecondMass())
+    effect.name: effect
+    for effect in (UnloadingHysteresis(), SecondMass(), RateSensitiveCrush(), MaxwellElement())
 }
 
 

@@ -339,7 +339,7 @@ def _from_dict(cls, data: dict[str, Any]) -> VehicleModel:
     if not isinstance(raw_effect, dict):
         raise _KeyProblem("effect_parameters must be an object")
     effect_values = {
-        name: _number(raw_effect, name, "effect_parameters.")
+        name: _number(effect.upgrade(raw_effect), name, "effect_parameters.")
         for effect in effects
         for name in effect.parameter_names
     }
