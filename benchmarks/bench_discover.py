@@ -1,6 +1,6 @@
 """How often ``lpm discover`` names the hidden effect on random virtual vehicles.
 
-    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide]
+    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide|heldout]
 
 ``paper`` (default): for each seed, a random in-family vehicle (the paper's values times
 U(0.8, 1.2), kept inside the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5,
@@ -11,15 +11,26 @@ paper's values times U(0.7, 1.3) (the scaling's knots at the new speeds, Cest th
 crashes at 20, 35 and 56 km/h with verification at 40 km/h,
 sampled at 10 kHz with 0.25 g noise; unloading factor U(2, 15); engine fraction U(0.08, 0.3),
 mount log-U(5e4, 1e6) N/m, mount damping U(500, 5000) N s/m, gap U(0.05, 0.3) m, contact
-log-U(1e6, 1e7) N/m. Prints the effect found, the gap and the verification E before and after
-as a Markdown table with the largest shrink any candidate reached (how near a wrong answer
-was), then the share of correct answers. About a minute a case.
+log-U(1e6, 1e7) N/m. These two are the development families, fixed as they were before the
+sequential rules were written.
+
+``heldout``: defined before the sequential rules were final and run once after: the paper's
+values times U(0.75, 1.25) with the mass U(1100, 2000) kg, crashes at 25, 40 and 64 km/h with
+verification at 50 km/h, sampled at 12.5 kHz with 0.18 g noise; hidden: unloading factor
+U(2.5, 12), an engine (fraction U(0.1, 0.3), mount U(1e5, 6e5) N/m, gap U(0.08, 0.25) m),
+a rate-sensitive crush (gain U(0.2, 0.6), q U(3, 8)), a Maxwell element (stiffness
+log-U(2e5, 8e5) N/m, relaxation U(0.01, 0.06) s), and none.
+
+Prints the verdict and the effects found, the gap and the verification E before and after as a
+Markdown table, then the share of correct answers (the hidden effect alone added, or ``none``
+for a clean case) and the seconds per case.
 """
 
 from __future__ import annotations
 
 import argparse
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +38,31 @@ import numpy as np
 from lpm.analysis.discover import discover, verification_errors
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from lpm.model.vehicle import VehicleModel
-from lpm.synth import SecondMass, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
+from lpm.synth import (
+    Maxwell,
+    RateSensitivity,
+    SecondMass,
+    SensorNoise,
+    Unloading,
+    VirtualTestSpec,
+    write_virtual_test,
+)
 
 FAMILIES = {
     "paper": {"speeds": (15.5, 32.4, 48.3), "verify": 29.9, "spread": 0.2},
     "wide": {"speeds": (20.0, 35.0, 56.0), "verify": 40.0, "spread": 0.3},
+    "heldout": {"speeds": (25.0, 40.0, 64.0), "verify": 50.0, "spread": 0.25},
+}
+HIDDEN = {
+    "paper": ("unloading_hysteresis", "second_mass", "none"),
+    "wide": ("unloading_hysteresis", "second_mass", "none"),
+    "heldout": (
+        "unloading_hysteresis",
+        "second_mass",
+        "rate_sensitive_crush",
+        "maxwell_element",
+        "none",
+    ),
 }
 
 
@@ -46,6 +77,8 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
     theta = PAPER_VALUES * rng.uniform(1 - spread, 1 + spread, PAPER_VALUES.size)
     theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)  # in family: inside Table 1
     theta[0:4] = np.sort(theta[0:4])
+    mass_kg = 1400.0
+    extra = {}
     if family == "paper":
         unloading = Unloading(float(rng.uniform(3, 10)))
         engine = SecondMass(
@@ -54,7 +87,7 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
             gap_m=float(rng.uniform(0.1, 0.2)),
         )
         recording = {}
-    else:
+    elif family == "wide":
         unloading = Unloading(float(rng.uniform(2, 15)))
         engine = SecondMass(
             mass_fraction=float(rng.uniform(0.08, 0.3)),
@@ -64,13 +97,33 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
             contact_stiffness_npm=_log_uniform(rng, 1e6, 1e7),
         )
         recording = {"sample_rate_hz": 10000.0, "noise": SensorNoise(noise_g=0.25)}
+    else:
+        mass_kg = float(rng.uniform(1100, 2000))
+        unloading = Unloading(float(rng.uniform(2.5, 12)))
+        engine = SecondMass(
+            mass_fraction=float(rng.uniform(0.1, 0.3)),
+            mount_stiffness_npm=float(rng.uniform(1e5, 6e5)),
+            gap_m=float(rng.uniform(0.08, 0.25)),
+        )
+        extra = {
+            "rate_sensitive_crush": {
+                "rate_sensitivity": RateSensitivity(
+                    float(rng.uniform(0.2, 0.6)), float(rng.uniform(3, 8))
+                )
+            },
+            "maxwell_element": {
+                "maxwell": Maxwell(_log_uniform(rng, 2e5, 8e5), float(rng.uniform(0.01, 0.06)))
+            },
+        }
+        recording = {"sample_rate_hz": 12500.0, "noise": SensorNoise(noise_g=0.18)}
     effects = {
         "unloading_hysteresis": {"unloading": unloading},
         "second_mass": {"second_mass": engine},
         "none": {},
+        **extra,
     }
     # The scaling functions' knots are the identification speeds, as identification assumes.
-    truth = VehicleModel(theta, scaling_speeds_kmh=FAMILIES[family]["speeds"])
+    truth = VehicleModel(theta, mass_kg=mass_kg, scaling_speeds_kmh=FAMILIES[family]["speeds"])
     return truth, {**effects[hidden], **recording}
 
 
@@ -82,12 +135,12 @@ def main() -> None:
     args = parser.parse_args()
     speeds, verify = FAMILIES[args.family]["speeds"], FAMILIES[args.family]["verify"]
     print(
-        "| hidden | seed | found | gap before | gap after | verification before | after "
-        "| largest shrink (candidate) |"
+        "| hidden | seed | verdict | effects found | gap before | gap after | floor "
+        "| verification before | after | seconds |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     correct = 0
-    cases = [(h, s) for h in ("unloading_hysteresis", "second_mass", "none") for s in args.seeds]
+    cases = [(h, s) for h in HIDDEN[args.family] for s in args.seeds]
     for hidden, seed in cases:
         truth, settings = random_case(seed, hidden, args.family)
         with tempfile.TemporaryDirectory() as root:
@@ -101,17 +154,17 @@ def main() -> None:
                 )
                 for v in (*speeds, verify)
             }
+            started = time.perf_counter()
             result = discover([paths[v] for v in speeds], [paths[verify]], seed=seed)
-        before = float(np.sum(result.baseline.per_test_errors()))
-        after = result.chosen.objective if result.chosen else before
+            seconds = time.perf_counter() - started
         v_before = verification_errors(result.baseline, result.baseline.model)[0]
-        v_after = result.chosen.verification[0] if result.chosen else v_before
-        correct += result.effect == hidden
-        best = min(result.candidates, key=lambda c: c.objective)
+        v_after = verification_errors(result.baseline, result.model)[0]
+        expected = [] if hidden == "none" else [hidden]
+        correct += result.effects == expected
         print(
-            f"| {hidden} | {seed} | {result.effect} | {before:.4g} | {after:.4g} | "
-            f"{v_before:.4g} | {v_after:.4g} | {1 - best.objective / before:.0%} "
-            f"({best.effect}) |",
+            f"| {hidden} | {seed} | {result.verdict} | {', '.join(result.effects) or '-'} | "
+            f"{result.gap_before:.4g} | {result.gap_after:.4g} | {result.floor.total:.3g} | "
+            f"{v_before:.4g} | {v_after:.4g} | {seconds:.0f} |",
             flush=True,
         )
     print(f"\n{correct} of {len(cases)} correct")

@@ -358,26 +358,56 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
 
 def run_discover(args: argparse.Namespace) -> int:
-    """``lpm discover``: find the gap, name the missing effect, add it, show the gap shrink."""
-    from lpm.analysis.discover import discover
+    """``lpm discover``: find the gap, name the missing effects in turn, add them, say what is
+    left."""
+    from lpm.analysis.discover import candidate_library, discover, load_effects
     from lpm.reports.discover import write_outputs
 
+    extra = [effect for path in args.effects_from or [] for effect in load_effects(path)]
+    if args.effects_from and args.effects is None:
+        names = None  # the library's and the file's
+    else:
+        names = args.effects
+    try:
+        candidate_library(names, extra)
+    except ValueError as exc:
+        raise LpmInputError("--effects", str(exc)) from None
     tests, verify = _series(args)
     with staged_outputs(args.out) as out:
         result = discover(
-            tests, verify, seed=args.seed, effects=args.effects, read_options=_read_options(args)
+            tests,
+            verify,
+            seed=args.seed,
+            effects=names,
+            extra_effects=extra,
+            workers=args.workers,
+            progress=True,
+            read_options=_read_options(args),
         )
         document = write_outputs(result, out)
-    print(f"effect: {document['effect']}")
+    print(f"verdict: {document['verdict']}")
+    print(f"effects: {', '.join(document['effects']) or 'none'}")
     print(
         f"gap (identification Etot): {document['gap_before']:.5g} -> {document['gap_after']:.5g}"
-        f" ({100 * document['gap_shrink']:.1f} % smaller)"
+        f" ({100 * document['gap_shrink']:.1f} % smaller; floor {document['floor']['total']:.3g})"
     )
     for before, after in zip(
         document["verification_before"], document["verification_after"], strict=True
     ):
         print(f"verification {before['test']}: E {before['E']:.5g} -> {after['E']:.5g}")
-    print(f"largest share of the gap: {document['where']['largest']}")
+    for number, step in enumerate(document["steps"], 1):
+        for c in step["candidates"]:
+            why = "; ".join(c["reasons"])
+            print(
+                f"  step {number}: {c['effect']}: Etot {c['objective']:.4g} "
+                f"(base {c['base_objective']:.4g}), {c['verdict']}" + (f": {why}" if why else "")
+            )
+    if document["unexplained"]:
+        u = document["unexplained"]
+        print(
+            f"unexplained: {u['times_floor']:.3g} times the floor, largest in {u['test']}, "
+            f"{u['phase']}, {u['time_window_s'][0] * 1e3:.0f}-{u['time_window_s'][1] * 1e3:.0f} ms"
+        )
     for note in result.notes:
         print(f"  {note}")
     print(f"written {args.out}/discovery.json, model.json, report.md and figures")
@@ -466,14 +496,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
     sen.set_defaults(run=run_sensitivity)
 
-    dis = commands.add_parser("discover", help="find, name and add the missing effect")
+    dis = commands.add_parser("discover", help="find, name and add the missing effects")
     _add_series_arguments(dis)
     dis.add_argument(
         "--effects",
         nargs="*",
         metavar="NAME",
-        choices=sorted(EFFECTS),
-        help=f"candidate effects (default: all of {', '.join(sorted(EFFECTS))})",
+        help=f"candidate effects (default: all of {', '.join(sorted(EFFECTS))} and those of "
+        "--effects-from)",
+    )
+    dis.add_argument(
+        "--effects-from",
+        action="append",
+        metavar="FILE",
+        help="a Python file whose Effect subclasses are candidates too (repeatable)",
+    )
+    dis.add_argument(
+        "--workers",
+        type=_at_least(1),
+        help="processes for the refits, at least 1 (default: the cores)",
     )
     dis.set_defaults(run=run_discover)
 

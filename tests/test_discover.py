@@ -1,55 +1,116 @@
-"""The discrepancy workflow on virtual tests with hidden effects, and on clean data."""
+"""The discrepancy workflow on virtual tests with hidden effects, with disagreements no effect
+describes, and on clean data. Series and runs are shared per module: a run costs 15-70 s."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from lpm.analysis.discover import discover, integrated_noise_covariance
+from lpm.analysis.discover import (
+    FLOOR_MARGIN,
+    discover,
+    integrated_noise_covariance,
+    residual_hint,
+)
 from lpm.cli import main
+from lpm.fit.effect_fit import ROUND_OFF
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
-from lpm.synth import SecondMass, VirtualTestSpec, write_virtual_test
+from lpm.synth import (
+    Maxwell,
+    RateSensitivity,
+    SecondMass,
+    Unloading,
+    VirtualTestSpec,
+    write_virtual_test,
+)
 
 SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9
+# Not the library's start values (the refits start at the neutral limit and spread from there).
+ENGINE = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
+
+USER_EFFECT = '''
+from lpm import Effect, EffectParameter, Motion
 
 
-def _series(root, model, seed, **hidden):
-    return {
-        speed: str(
-            write_virtual_test(
-                VirtualTestSpec(model, speed, **hidden),
-                root / f"t{speed}",
-                seed=seed + int(speed * 10),
-            )
-        )
-        for speed in (*SPEEDS, VERIFY)
-    }
+class SeriesSpringDamper(Effect):
+    """A spring and damper in series beside the structure, written by a user."""
+
+    name = "series_spring_damper"
+    description = "a user's Maxwell element"
+    parameters = (
+        EffectParameter("series_k_npm", "N/m", 0.0, 2e6, 0.0, 0.0, "spring"),
+        EffectParameter("series_tau_s", "s", 1e-3, 0.2, 0.05, None, "relaxation time"),
+    )
+    states = ("series_force_n",)
+
+    def motion(self, point):
+        f = point.states["series_force_n"]
+        k, tau = point.parameters["series_k_npm"], point.parameters["series_tau_s"]
+        return Motion(body_force_n=-f, rates={"series_force_n": k * point.v - f / tau})
+'''
 
 
-def _run(series, seed=0):
-    return discover([series[s] for s in SPEEDS], [series[VERIFY]], seed=seed)
+def _series(root: Path, seed: int = 7, per_speed=None, **hidden) -> dict[float, str]:
+    series = {}
+    for speed in (*SPEEDS, VERIFY):
+        spec = VirtualTestSpec(paper_model(), speed, **hidden, **(per_speed or {}).get(speed, {}))
+        folder = write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed * 10))
+        series[speed] = str(folder)
+    return series
 
 
-def test_embedded_series_reveals_unloading(tmp_path, capsys):
-    out = tmp_path / "out"
+def _run(series, **options):
+    return discover([series[s] for s in SPEEDS], [series[VERIFY]], seed=0, **options)
+
+
+def _assert_nested(steps):
+    """Every candidate of every step ends no worse than the model it extends."""
+    for step in steps:
+        for c in step["candidates"]:
+            assert c["objective"] <= c["base_objective"] * (1 + ROUND_OFF), c["effect"]
+
+
+@pytest.fixture(scope="module")
+def embedded(tmp_path_factory):
+    out = tmp_path_factory.mktemp("embedded") / "out"
     assert main(["discover", "--out", str(out)]) == 0
-    doc = json.loads((out / "discovery.json").read_text())
-    assert doc["effect"] == "unloading_hysteresis"
+    return out, json.loads((out / "discovery.json").read_text())
+
+
+def test_embedded_series_reveals_unloading(embedded, capsys):
+    out, doc = embedded
+    assert doc["verdict"] == "explained"
+    assert doc["effects"] == ["unloading_hysteresis"] and doc["effect"] == "unloading_hysteresis"
     assert doc["gap_after"] <= 0.3 * doc["gap_before"]
+    assert doc["gap_after"] < doc["floor"]["margin"] * doc["floor"]["total"]
     assert doc["verification_after"][0]["E"] < doc["verification_before"][0]["E"]
-    assert {c["effect"] for c in doc["candidates"]} >= {"unloading_hysteresis", "second_mass"}
-    for c in doc["candidates"]:
-        assert {"effect", "objective", "score", "parameters"} <= set(c)
-    chosen = next(c for c in doc["candidates"] if c["effect"] == doc["effect"])
+    (step,) = doc["steps"]
+    assert step["added"] == "unloading_hysteresis"
+    assert step["gap_before"] >= step["gap_after"] == doc["gap_after"]
+    names = {c["effect"] for c in step["candidates"]}
+    assert names == {
+        "unloading_hysteresis",
+        "second_mass",
+        "rate_sensitive_crush",
+        "maxwell_element",
+    }
+    for c in step["candidates"]:
+        assert c["verdict"] == ("chosen" if c["effect"] == "unloading_hysteresis" else "rejected")
+        # Every rejection says why, with its numbers; the chosen one failed nothing.
+        assert bool(c["reasons"]) == (c["verdict"] == "rejected")
+        assert all(any(ch.isdigit() for ch in reason) for reason in c["reasons"])
+    _assert_nested(doc["steps"])
+    chosen = next(c for c in step["candidates"] if c["verdict"] == "chosen")
     assert chosen["parameters"]["unloading_factor"] == pytest.approx(6.0, rel=0.2)  # the truth
+    assert chosen["parameters"]["unloading_share"] > 0.9  # the plastic unloading alone
     assert sum(row["share"] for row in doc["where"]["rows"]) == pytest.approx(1.0)
-    phases = {row["phase"] for row in doc["where"]["rows"]}
-    assert phases == {"loading", "unloading", "after_separation"}
-    # The signature: the baseline pulls on the wall after separation, the measurement does not.
+    # The (descriptive) signature: the baseline pulls on the wall after separation, the
+    # measurement does not.
     for s in doc["signatures"].values():
         assert s["model_tension_after_separation_kn"] > 5
         assert s["measured_force_after_separation_share"] < 0.05
@@ -58,19 +119,128 @@ def test_embedded_series_reveals_unloading(tmp_path, capsys):
     assert simulate(model, 40.0).summary().max_crush_m > 0.2
     for name in ("report.md", "force_crush_loops.png", "before_after_taurus_29.9.png"):
         assert (out / name).exists(), name
-    assert "unloading_hysteresis" in capsys.readouterr().out
+    report = (out / "report.md").read_text()
+    assert "| 1 | unloading_hysteresis |" in report and "chosen" in report
+    assert doc["unexplained"] is None
 
 
-def test_hidden_second_mass_is_named(tmp_path):
-    result = _run(_series(tmp_path, paper_model(), 7, second_mass=SecondMass()))
-    assert result.effect == "second_mass"
-    assert result.chosen.objective <= 0.3 * float(np.sum(result.baseline.per_test_errors()))
+def test_rate_and_maxwell_are_not_found_on_hidden_unloading(embedded):
+    _, doc = embedded
+    for c in doc["steps"][0]["candidates"]:
+        if c["effect"] in ("rate_sensitive_crush", "maxwell_element"):
+            assert c["verdict"] == "rejected"
+            assert any("of the gap above the floor" in reason for reason in c["reasons"])
 
 
-def test_clean_data_gives_none(tmp_path):
-    result = _run(_series(tmp_path, paper_model(), 7))
-    assert result.effect == "none"
-    assert result.model is result.baseline.model
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    return _run(_series(tmp_path_factory.mktemp("clean")))
+
+
+def test_clean_data_gives_none(clean):
+    assert clean.verdict == "none" and clean.effects == [] and clean.effect == "none"
+    assert clean.gap_after < FLOOR_MARGIN * clean.floor.total
+    assert clean.unexplained is None
+    assert clean.model.effects == ()
+
+
+def test_a_mis_zeroed_series_gives_none_once_the_offset_is_removed(tmp_path):
+    result = _run(_series(tmp_path, offset_g=0.5))
+    assert result.verdict == "none" and result.effects == []
+    assert all(data.done.offset for data in result.baseline.identification)
+
+
+def test_a_user_effect_from_a_file_is_found(tmp_path):
+    series = _series(tmp_path, maxwell=Maxwell(stiffness_npm=4e5, relaxation_s=0.03))
+    effects = tmp_path / "my_effects.py"
+    effects.write_text(USER_EFFECT)
+    out = tmp_path / "out"
+    argv = ["discover", *(series[s] for s in SPEEDS), "--verify", series[VERIFY]]
+    argv += ["--out", str(out), "--effects-from", str(effects)]
+    assert main([*argv, "--effects", "series_spring_damper", "second_mass"]) == 0
+    doc = json.loads((out / "discovery.json").read_text())
+    assert doc["effects"] == ["series_spring_damper"] and doc["verdict"] == "explained"
+    assert {c["effect"] for c in doc["steps"][0]["candidates"]} == {
+        "series_spring_damper",
+        "second_mass",
+    }
+    _assert_nested(doc["steps"])
+    found = doc["final_effect_parameters"]
+    assert found["series_k_npm"] == pytest.approx(4e5, rel=0.2)
+    assert found["series_tau_s"] == pytest.approx(0.03, rel=0.3)
+
+
+def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
+    out = tmp_path / "out"
+    broken = tmp_path / "broken.py"
+    broken.write_text("raise RuntimeError('no')\n")
+    empty = tmp_path / "empty.py"
+    empty.write_text("x = 1\n")
+    for path, message in (
+        (broken, "RuntimeError: no"),
+        (empty, "no subclass"),
+        (tmp_path / "gone.py", "no such file"),
+    ):
+        assert main(["discover", "--out", str(out), "--effects-from", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("lpm: error: --effects-from") and message in err
+        assert len(err.strip().splitlines()) == 1
+    assert main(["discover", "--out", str(out), "--effects", "nothing_such"]) == 2
+    assert "unknown effect(s) nothing_such" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_two_hidden_effects_are_found_in_turn(tmp_path):
+    result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
+    assert result.verdict == "explained"
+    assert sorted(result.effects) == ["second_mass", "unloading_hysteresis"]
+    assert len(result.steps) == 2
+    assert result.steps[1].gap_before == result.steps[0].gap_after
+    assert result.gap_after < FLOOR_MARGIN * result.floor.total
+
+
+@pytest.mark.slow
+def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
+    result = _run(_series(tmp_path, per_speed={32.4: {"reported_speed_kmh": 35.0}}))
+    assert result.verdict == "unexplained"
+    block = result.unexplained
+    assert block["test"] == "t32.4"
+    assert block["times_floor"] > 2
+    assert block["time_window_s"][1] > block["time_window_s"][0] >= 0
+    assert block["hint_terms"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("hidden", "name"),
+    [
+        ({"rate_sensitivity": RateSensitivity(gain=0.4, exponent_q=5.0)}, "rate_sensitive_crush"),
+        ({"maxwell": Maxwell(stiffness_npm=4e5, relaxation_s=0.03)}, "maxwell_element"),
+        ({"second_mass": ENGINE}, "second_mass"),
+    ],
+)
+def test_a_hidden_effect_is_named(tmp_path, hidden, name):
+    result = _run(_series(tmp_path, **hidden))
+    assert result.effects[:1] == [name]
+    assert result.gap_after <= 0.3 * result.gap_before
+
+
+def test_the_hint_finds_a_force_that_is_a_term_of_its_library(clean):
+    """A residual force that is exactly one term of the library (plus the clean fit's own
+    residual) is named by the sparse regression with most of the share."""
+    baseline = clean.baseline
+    model = baseline.model
+    data = baseline.identification[2]
+    measured = data.done.pulse
+    before = residual_hint(baseline, model)
+    rebound = measured.velocity_mps < 0
+    measured.acceleration_mps2[:] -= 2e5 * measured.displacement_m * rebound / model.mass_kg
+    after = residual_hint(baseline, model)
+    measured.acceleration_mps2[:] += 2e5 * measured.displacement_m * rebound / model.mass_kg
+    assert after["terms"][0]["term"] == "x [v < 0]"
+    assert after["terms"][0]["coefficient"] == pytest.approx(2e5, rel=0.25)
+    assert after["r2"] > before["r2"]
 
 
 def test_twice_integrated_noise_covariance_matches_monte_carlo():

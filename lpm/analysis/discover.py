@@ -1,68 +1,103 @@
 """The discrepancy workflow: find where the model and the measurement disagree, name the missing
-effect, add it, refit, and show the gap shrink.
+effects one after another, add them, refit, and say what is left.
 
-1. The baseline is the two-stage identification.
-2. The disagreement is located by crash phase (loading to the maximum crush, unloading to the
-   separation, after separation) and test, and the signatures that point to a cause are measured
-   on the force-crush loop (-m a against x): energy returned, force after separation, secondary
-   peaks, a residual oscillation.
-3. Every candidate of :data:`lpm.model.effects.EFFECTS` is refitted from the baseline, and so is the
-   paper's model itself (the control), with the same effort and from the candidates' answers as
-   well: a candidate must beat the better of the identification and the control, so that a
-   better optimisation is not taken for physics.
-4. A candidate counts only if it is significant on residuals that are honest about correlation:
-   the second differences of the displacement residuals every 5 ms (white for twice-integrated
-   noise, unlike the displacement itself), scored by the change in the Bayesian information
-   criterion; if it closes at least 70 % of the gap; with a verification test, only if it
-   predicts that test no worse than twice the baseline; and only if the baseline is above
-   twice the floor of the fit (:func:`fit_floor`: what sensor noise and the paper's scheme
-   would leave, had the model the right physics). The largest significant
-   improvement wins; otherwise ``none``.
+1. The baseline is the two-stage identification; the *floor* of its fit (:func:`fit_floor`) is
+   what sensor noise and the model's scheme would leave had the model the right physics.
+2. If the baseline is within :data:`FLOOR_MARGIN` times its floor there is nothing to explain:
+   the verdict is ``none``.
+3. Otherwise a round (a *step*) refits every remaining candidate effect on the current model
+   (:func:`lpm.fit.effect_fit.fit_effect`, from the current model itself among its starts: every
+   candidate is nested, so none ends worse than its base), in parallel over the cores, in the
+   order of the data-driven hint (:func:`residual_hint`), and, in the first step, the paper's
+   model refitted alike (the control: if it beats the identification, it is the baseline). A
+   candidate is accepted when it closes at least :data:`MIN_SHRINK` of the gap above the floor
+   and, with verification tests, predicts them no worse than :data:`VERIFICATION_TOLERANCE`
+   times the current model; of the accepted ones within :data:`EQUAL_CANDIDATES_RATIO` of the
+   lowest Etot, the best prediction of the verification tests is added.
+4. Rounds go on until the fit is within the floor's margin (``explained``) or no candidate is
+   accepted while a gap above the floor remains (``unexplained``: where it is, how large, and
+   what the residual looks like).
+
+The rules rest on the floor, not on a likelihood of independent residuals: the displacement
+residuals are twice-integrated and strongly correlated (measured lag-1 correlation of their
+second differences every 5 ms: about 0.23), and a likelihood-ratio or BIC change on them is
+large for any extension that trims scheme error (a BIC change of -195 for a wrong candidate on
+the embedded series). An extension must instead close most of what lies above what noise and
+scheme leave, and predict a crash it was not fitted to.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import multiprocessing
+import os
+import sys
+import zlib
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
-from lpm.fit.effect_fit import EffectFitResult, fit_effect
+from lpm.errors import LpmInputError
+from lpm.fit.effect_fit import EffectFitResult, candidate_seed, fit_effect
 from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
+from lpm.fit.local_stage import LocalSolver
 from lpm.fit.objective import residual_weight
+from lpm.fit.problem import IdentificationProblem
 from lpm.fit.residuals import Residuals
 from lpm.io.reader import ReadOptions
-from lpm.model.effects import EFFECTS
+from lpm.model.effects import EFFECTS, Effect
 from lpm.model.simulate import simulate
+from lpm.model.vehicle import VehicleModel
+from lpm.signal.filters import cfc_filter
+from lpm.signal.preprocess import DEFAULT_CFC, integrate_euler
 from lpm.signal.pulse import Pulse
 
-SIGNIFICANCE = -10.0  # BIC change that counts as strong evidence (Kass and Raftery 1995)
-BIC_SPACING_S = 5e-3  # spacing of the second differences the BIC is computed on
 SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barrier
-# A missing effect, once added, closes most of the gap; an extension that only trims it is
-# fitting noise and scheme error (measured: 54 % on clean virtual tests for second_mass, 99 %
-# on hidden unloading and hidden second mass).
+# A missing effect, once added, closes most of the gap above the floor; an extension that only
+# trims it is fitting noise and scheme error (measured before these rules: 54 % of the whole gap
+# on clean virtual tests for second_mass, 99 % on hidden unloading and hidden second mass).
 MIN_SHRINK = 0.7
-# Below this multiple of the fit's floor the baseline leaves nothing for an effect to explain.
-FLOOR_MARGIN = 2.0
+# Within this multiple of the fit's floor nothing is left for an effect to explain. The floor
+# counts noise, scheme and filter, not what the paper's pipeline itself cannot follow (Cest
+# estimated from the tests, an unconverged NLP): measured on a clean virtual series (seed 7),
+# the identification left 5.5 times its floor, the control refit 4.3 times, Ipopt from it with
+# 300 iterations a step 3.9 times; a second mass then closed 84 % of what lay above the floor.
+FLOOR_MARGIN = 5.0
+# Accepted candidates within this ratio of the best one's Etot are equally good fits; the one
+# that predicts the verification tests best is added (measured on hidden unloading with a
+# hidden engine: a Maxwell element left 0.0202 and predicted E 0.018, the engine 0.0213 and
+# 0.009). Without verification tests, the lowest Etot.
+EQUAL_CANDIDATES_RATIO = 1.25
 MIN_PRE_IMPACT_SAMPLES = 20
 FLOOR_SMOOTHING_M = 3e-4  # the Jacobian of the floor: the last width of the Ipopt stage
-SCHEME_SUBSTEPS = 10  # the continuous crash of the floor: RK4 at a tenth of the model step
-# A candidate must predict the verification tests no worse than this factor times the
-# baseline: the trap it guards against (GUIDE section 7) misses by centimetres, tens of times
-# the baseline's E (measured: 0.11 against 0.004 for a non-predictive unloading refit), while
+FLOOR_TAIL_S = 0.02  # the floor's continuous crash runs this much past the record (filter edge)
+# A candidate must predict the verification tests no worse than this factor times the current
+# model: the trap it guards against (GUIDE section 7) misses by centimetres, tens of times the
+# baseline's E (measured: 0.11 against 0.004 for a non-predictive unloading refit), while
 # refits that found a hidden unloading predicted a verification crash with E 0.0016 against
-# the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way.
+# the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way. (Raised from
+# 1.5 after a development benchmark; fixed since, before the held-out family was run.)
 VERIFICATION_TOLERANCE = 2.0
+HINT_THRESHOLD = 0.05  # STLSQ: a term stays when it carries this share of the residual's RMS
+HINT_TERMS_REPORTED = 3
+HINT_SMOOTHING_S = 0.02  # moving average of the residual force and the terms: no ringing
+
+
+def _moving_average(values: np.ndarray, width: int) -> np.ndarray:
+    return np.convolve(values, np.ones(width) / width, mode="same")
 
 
 @dataclass
 class Floor:
-    """What a fit of the right physics would still leave, as Etot: the sensor noise and the
-    paper's scheme (forward Euler at the model step) outside the span of the baseline's
-    residual Jacobian, which a fit absorbs. ``noise`` is None without records before impact."""
+    """What a fit of the right physics would still leave, as Etot: the paper's scheme (forward
+    Euler at the model step) after a refit, and the sensor noise outside the span of the
+    baseline's residual Jacobian, which a fit absorbs. ``noise`` is None without records before
+    impact."""
 
     noise: float | None
     scheme: float
@@ -75,37 +110,87 @@ class Floor:
 
 @dataclass
 class Candidate:
-    """One refitted effect and its evidence."""
+    """One refitted effect of one step and the rules it met or failed."""
 
     effect: str
-    fit: EffectFitResult | None
-    objective: float
-    score: float
+    fit: EffectFitResult
     verification: list[float]
-    parameters: dict[str, float] = field(default_factory=dict)
+    score: float
+    verdict: str = "rejected"
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def objective(self) -> float:
+        """Etot of the refit."""
+        return self.fit.objective
+
+    @property
+    def base_objective(self) -> float:
+        """Etot of the model it extends."""
+        return self.fit.base_objective
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The refitted effects' parameters."""
+        return dict(self.fit.model.effect_parameters)
+
+
+@dataclass
+class Step:
+    """One round: the candidates refitted on the current model and the one added, if any."""
+
+    added: str | None
+    gap_before: float
+    gap_after: float
+    candidates: list[Candidate]
+    hint: dict
 
 
 @dataclass
 class DiscoveryResult:
-    """What the workflow found."""
+    """What the workflow found.
+
+    ``verdict`` is ``none`` (the baseline was at its floor), ``explained`` (effects were added
+    and what is left is within the floor's margin) or ``unexplained`` (a gap above the floor
+    remains that no candidate explains; ``unexplained`` then says where and what it looks
+    like).
+    """
 
     baseline: IdentificationResult
-    candidates: list[Candidate]
-    chosen: Candidate | None
+    model: VehicleModel
+    steps: list[Step]
+    verdict: str
+    floor: Floor
     where: dict
     signatures: dict
+    hint: dict
+    unexplained: dict | None
     notes: list[str]
-    floor: Floor
+
+    @property
+    def effects(self) -> list[str]:
+        """The effects added, in order."""
+        return [step.added for step in self.steps if step.added]
 
     @property
     def effect(self) -> str:
-        """The chosen effect's name, or ``none``."""
-        return self.chosen.effect if self.chosen else "none"
+        """The first effect added, or ``none``."""
+        return self.effects[0] if self.effects else "none"
 
     @property
-    def model(self):
-        """The chosen model (the baseline when the answer is ``none``)."""
-        return self.chosen.fit.model if self.chosen else self.baseline.model
+    def gap_before(self) -> float:
+        """Etot of the baseline."""
+        return float(np.sum(self.baseline.problem.errors_of(self.baseline.model)))
+
+    @property
+    def gap_after(self) -> float:
+        """Etot of the final model."""
+        return self.steps[-1].gap_after if self.steps else self.gap_before
+
+    @property
+    def candidates(self) -> list[Candidate]:
+        """Every candidate of every step."""
+        return [c for step in self.steps for c in step.candidates]
 
 
 def phases(pulse: Pulse) -> dict[str, slice]:
@@ -184,7 +269,8 @@ def _loop_energy(pulse: Pulse, mass_kg: float) -> tuple[float, float]:
 
 def signatures(result: IdentificationResult) -> dict:
     """Measured against baseline: energy returned, force after separation, secondary peaks, and
-    the dominant frequency of the acceleration residual."""
+    the dominant frequency of the acceleration residual. Descriptive: they decide nothing
+    (the hint, :func:`residual_hint`, ranks the candidates)."""
     found = {}
     for data in result.identification:
         measured = data.done.pulse
@@ -243,34 +329,51 @@ def _outside(basis: np.ndarray, covariance: np.ndarray) -> float:
     return float(np.trace(covariance) - np.trace(basis.T @ covariance @ basis))
 
 
+def recorded_crash(model: VehicleModel, data, length: int) -> np.ndarray:
+    """The displacement [m] a test's recording and preprocessing would give of a model's
+    continuous crash: RK4 at the export's sample interval, quiet before impact as long as the
+    record, the J211 filter, the integration and the model grid of :mod:`lpm.signal`."""
+    test = data.done.test
+    dt = test.sample_interval_s
+    duration = (length - 1) * model.dt_s + FLOOR_TAIL_S
+    fine = replace(model, dt_s=dt, integrator="rk4")
+    crash = simulate(fine, test.impact_speed_kmh, duration_s=duration)
+    before = int(np.sum(test.time_s < 0))
+    acceleration = np.concatenate([np.zeros(before), crash.acceleration_mps2])
+    filtered = cfc_filter(acceleration, dt, DEFAULT_CFC)[before:]
+    _, displacement = integrate_euler(filtered, dt, test.impact_speed_kmh / 3.6)
+    grid = np.arange(length) * model.dt_s
+    return np.interp(grid, np.arange(displacement.size) * dt, displacement)
+
+
 def fit_floor(result: IdentificationResult) -> Floor:
     """The floor of the baseline's fit (see :class:`Floor`).
 
-    Noise: the raw acceleration before t = 0 is noise; integrated twice from the impact (the
-    filter keeps its low frequencies, which drive the drift), white noise of variance s^2
-    sampled every h has the covariance of :func:`integrated_noise_covariance`, nearly all of
-    which a fit absorbs (a twice-integrated random walk is mostly one smooth bend). Scheme: the
-    baseline simulated with forward Euler at its step against the same parameters with RK4 at a
-    tenth of it (a continuous crash); the paper's model, fitted to a crash it describes, still
-    leaves the part of that difference its parameters cannot follow. Measured on clean virtual
-    series: 5e-5 to 9e-5, where the baselines reached 9e-5 to 4e-4 and a second mass trimmed up
-    to 90 % of a 9e-5 baseline; with hidden effects the baselines were 100 to 1000 times their
-    floor. Both parts weigh the residuals as Eq. 9.
+    Scheme: the baseline's model (forward Euler at its step) refitted by the Ipopt stage, from
+    the baseline, to the continuous crash of that same model as the tests' recording and
+    preprocessing would give it (:func:`recorded_crash`): what the model's scheme and the
+    filter leave on a crash the model describes exactly.
+    (The part of the scheme's difference outside the span of the residual Jacobian, which this
+    floor used to be, is a linearisation; measured on a clean virtual series, the paper's model
+    at the true parameters left Etot 0.019, refitted from them 2.5e-4, the linear floor said
+    3.9e-5, and a second mass then "explained" a clean series.) Noise: the raw acceleration
+    before t = 0 is noise; integrated twice from the impact (the filter keeps its low
+    frequencies, which drive the drift), white noise of variance s^2 sampled every h has the
+    covariance of :func:`integrated_noise_covariance`, nearly all of which a fit absorbs (a
+    twice-integrated random walk is mostly one smooth bend): its part outside the span of the
+    baseline's residual Jacobian. Both parts weigh the residuals as Eq. 9.
     """
     model = result.model
-    measurements = result.problem.measurements
-    _, jac = Residuals(model, measurements, "smooth")(model.values, FLOOR_SMOOTHING_M)
-    u, singular, _ = np.linalg.svd(jac[:, result.problem.free], full_matrices=False)
-    basis = u[:, singular > singular[0] * 1e-10]
-    fine = replace(model, dt_s=model.dt_s / SCHEME_SUBSTEPS, integrator="rk4")
-    scheme = []
-    for meas in measurements:
-        length = meas.displacement_m.size
-        duration = (length - 1) * model.dt_s
-        coarse = simulate(model, meas.impact_speed_kmh, duration_s=duration).displacement_m
-        exact = simulate(fine, meas.impact_speed_kmh, duration_s=duration).displacement_m
-        scheme.append((exact[::SCHEME_SUBSTEPS][:length] - coarse) * residual_weight(length))
-    difference = np.concatenate(scheme)
+    problem = result.problem
+    measurements = problem.measurements
+    continuous = [
+        replace(meas, displacement_m=recorded_crash(model, data, meas.displacement_m.size))
+        for meas, data in zip(measurements, result.identification, strict=True)
+    ]
+    scheme_problem = replace(problem, template=model, measurements=continuous)
+    solver = LocalSolver(scheme_problem)
+    run = solver.solve(model.values, solver.options.smoothing_steps_m[1:])
+    scheme = min(run.objective, run.start_objective)
     blocks = []
     for data in result.identification:
         test = data.done.test
@@ -281,33 +384,374 @@ def fit_floor(result: IdentificationResult) -> Floor:
         t = data.done.pulse.time_s
         density = float(np.var(before)) * test.sample_interval_s
         blocks.append(integrated_noise_covariance(t, density) * residual_weight(t.size) ** 2)
-    noise = _outside(basis, block_diag(*blocks)) if blocks else None
-    return Floor(noise, _outside(basis, np.outer(difference, difference)))
+    noise = None
+    if blocks:
+        _, jac = Residuals(model, measurements, "smooth")(model.values, FLOOR_SMOOTHING_M)
+        u, singular, _ = np.linalg.svd(jac[:, problem.free], full_matrices=False)
+        basis = u[:, singular > singular[0] * 1e-10]
+        noise = _outside(basis, block_diag(*blocks))
+    return Floor(noise, scheme)
 
 
-def decorrelated_bic(result: IdentificationResult, model, n_parameters: int) -> float:
-    """BIC on the second differences of the displacement residuals of every test, taken every
-    :data:`BIC_SPACING_S`.
+def residual_hint(result: IdentificationResult, model: VehicleModel) -> dict:
+    """A sparse regression of the residual force on a few terms, SINDy-style.
 
-    Second differences of twice-integrated white noise are white at any spacing. At the model
-    step they weigh the acceleration's high frequencies (noise, structural ringing, contact
-    spikes), where no effect lives: measured there, a hidden engine whose refit closed 97 % of
-    the gap scored -8.6, and an unloading refit 32 % worse than the baseline scored -20.7; every
-    5 ms, -23.9 and -1.5.
+    The residual force -m (a_measured - a_model) [N] of every identification test is regressed
+    on terms of the measured crush x, velocity v, the crush since the maximum and the sign of
+    v (:func:`hint_library`) by sequentially thresholded least squares (Brunton, Proctor and
+    Kutz 2016): least squares on unit-RMS columns, then terms whose part carries less than
+    :data:`HINT_THRESHOLD` of the residual's RMS are dropped and the rest refitted, until no
+    term drops; both sides are first averaged over :data:`HINT_SMOOTHING_S` (the structure's
+    ringing is no force of the crash). Reported: the share of the residual's variance the
+    sparse fit explains (``r2``) and the terms that carry most of it (by what the fit loses
+    without each), with their coefficients in their own units.
     """
-    spacing = max(1, round(BIC_SPACING_S / model.dt_s))
-    parts = []
+    rows, targets = [], []
     for data in result.identification:
-        measured = data.done.pulse.displacement_m
-        simulated = simulate_like(model, data).displacement_m
-        parts.append(np.diff((simulated - measured)[::spacing], 2))
-    r = np.concatenate(parts)
-    return float(r.size * np.log(np.mean(r**2)) + n_parameters * np.log(r.size))
+        measured = data.done.pulse
+        simulated = simulate_like(model, data)
+        n = min(measured.time_s.size, simulated.time_s.size)
+        targets.append(
+            -model.mass_kg * (measured.acceleration_mps2[:n] - simulated.acceleration_mps2[:n])
+        )
+        rows.append(hint_library(measured.displacement_m[:n], measured.velocity_mps[:n]))
+    names = list(rows[0])
+    width = max(1, round(HINT_SMOOTHING_S / model.dt_s))
+    library = np.vstack(
+        [np.column_stack([_moving_average(r[name], width) for name in names]) for r in rows]
+    )
+    target = np.concatenate([_moving_average(t, width) for t in targets])
+    scale = np.sqrt(np.mean(library**2, axis=0))
+    usable = scale > 0
+    columns = np.where(usable, library / np.where(usable, scale, 1.0), 0.0)
+    rms = float(np.sqrt(np.mean(target**2)))
+    total = float(np.sum(target**2))
+
+    def fit(active: np.ndarray) -> tuple[np.ndarray, float]:
+        coefficients = np.zeros(len(names))
+        if active.any():
+            coefficients[active] = np.linalg.lstsq(columns[:, active], target, rcond=None)[0]
+        left = float(np.sum((target - columns @ coefficients) ** 2))
+        return coefficients, 1.0 - left / total if total > 0 else 0.0
+
+    active = usable.copy()
+    for _ in range(len(names)):
+        coefficients, r2 = fit(active)
+        keep = active & (np.abs(coefficients) >= HINT_THRESHOLD * rms)
+        if np.array_equal(keep, active):
+            break
+        active = keep
+    coefficients, r2 = fit(active)
+    # A term's share: what the fit loses without it (terms in crush and velocity are far from
+    # orthogonal, so the sizes of their coefficients say little), over the sum of these.
+    loss = np.zeros(len(names))
+    for j in np.nonzero(active)[0]:
+        without = active.copy()
+        without[j] = False
+        loss[j] = max(r2 - fit(without)[1], 0.0)
+    share = loss / loss.sum() if loss.sum() > 0 else loss
+    order = [int(j) for j in np.argsort(-share) if share[j] > 0]
+    return {
+        "residual_rms_n": rms,
+        "r2": r2,
+        "terms": [
+            {
+                "term": names[j],
+                "coefficient": float(coefficients[j] / scale[j]),
+                "share": float(share[j]),
+            }
+            for j in order[:HINT_TERMS_REPORTED]
+        ],
+        "shares": {names[j]: float(share[j]) for j in range(len(names))},
+    }
+
+
+def hint_library(x: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
+    """The hint's terms on a measured crash: crush x [m] and velocity v [m/s] and products,
+    the crush since its maximum, hinges in v (crushing, rebounding) and a constant."""
+    rebound = (v < 0).astype(float)
+    since_max = np.maximum.accumulate(x) - x
+    return {
+        "1": np.ones_like(x),
+        "x": x,
+        "v": v,
+        "x^2": x**2,
+        "x v": x * v,
+        "v |v|": v * np.abs(v),
+        "[v < 0]": rebound,
+        "x [v < 0]": x * rebound,
+        "v [v < 0]": v * rebound,
+        "x_max - x": since_max,
+        "x max(v, 0)^0.2": x * np.maximum(v, 0.0) ** 0.2,
+    }
+
+
+def hint_share(hint: dict, effect: Effect) -> float:
+    """The share of the hint's sparse fit that lies on the terms an effect declares
+    (``Effect.hint_terms``; 0 for one that declares none)."""
+    return float(sum(hint["shares"].get(term, 0.0) for term in effect.hint_terms))
+
+
+def unexplained_block(
+    result: IdentificationResult, model: VehicleModel, gap: float, floor: Floor, hint: dict
+) -> dict:
+    """Where the gap left lives (the test and phase with the largest share, and the time window
+    where the displacement residual exceeds half its largest value there), how large it is
+    against the floor, and what the residual looks like (the hint's terms, its dominant
+    frequency and how much of it a straight line in time carries)."""
+    where = locate(result, model)
+    worst = max(where["rows"], key=lambda row: row["E"])
+    data = next(d for d in result.identification if d.name == worst["test"])
+    measured = data.done.pulse
+    simulated = simulate_like(model, data)
+    residual = simulated.displacement_m - measured.displacement_m
+    part = phases(measured)[worst["phase"]]
+    times = measured.time_s[part]
+    local = residual[part]
+    large = np.nonzero(np.abs(local) >= 0.5 * np.max(np.abs(local)))[0] if local.size else []
+    window = [float(times[large[0]]), float(times[large[-1]])] if len(large) else [0.0, 0.0]
+    acc = simulated.acceleration_g - measured.acceleration_g
+    spectrum = np.abs(np.fft.rfft(acc - acc.mean()))
+    freqs = np.fft.rfftfreq(acc.size, model.dt_s)
+    band = (freqs >= 5) & (freqs <= 150)
+    k = int(np.argmax(np.where(band, spectrum, 0)))
+    line = np.polyval(np.polyfit(measured.time_s, residual, 1), measured.time_s)
+    total = float(np.sum((residual - residual.mean()) ** 2))
+    trend = 1.0 - float(np.sum((residual - line) ** 2)) / total if total > 0 else 0.0
+    return {
+        "test": worst["test"],
+        "phase": worst["phase"],
+        "share": worst["share"],
+        "time_window_s": window,
+        "gap": gap,
+        "floor": floor.total,
+        "times_floor": gap / floor.total if floor.total > 0 else float("inf"),
+        "largest_displacement_residual_mm": float(np.max(np.abs(residual)) * 1e3),
+        "hint_terms": hint["terms"],
+        "hint_r2": hint["r2"],
+        "dominant_acceleration_residual_hz": float(freqs[k]),
+        "linear_trend_share": trend,
+    }
 
 
 def verification_errors(result: IdentificationResult, model) -> list[float]:
     """E of every verification test for a model (with or without an effect)."""
     return [verification_error(model, data) for data in result.verification]
+
+
+def load_effects(path: str | Path) -> list[Effect]:
+    """Every :class:`lpm.model.effects.Effect` subclass defined in a Python file, instantiated.
+
+    Raises
+    ------
+    LpmInputError
+        For a missing or unreadable file, an error while running it, no effect in it, or an
+        effect whose name is empty or already in the library.
+    """
+    path = Path(path)
+    source = f"--effects-from {path}"
+    if not path.is_file():
+        raise LpmInputError(source, "no such file")
+    module_name = f"lpm_user_effects_{zlib.crc32(str(path.resolve()).encode()):08x}"
+    if module_name in sys.modules:
+        return _effects_of(sys.modules[module_name], source)
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    if spec is None or spec.loader is None:
+        raise LpmInputError(source, "not a Python module")
+    module = importlib.util.module_from_spec(spec)
+    # Registered (and its file remembered) so that the refits' worker processes, which load it
+    # again, can unpickle its effects.
+    sys.modules[module_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # a user's module may fail in any way: report it in one line
+        del sys.modules[module_name]
+        raise LpmInputError(source, f"running it failed: {type(exc).__name__}: {exc}") from None
+    _USER_FILES[module_name] = str(path.resolve())
+    return _effects_of(module, source)
+
+
+def _effects_of(module, source: str) -> list[Effect]:
+    """The effects a loaded user module defines, checked."""
+    found = [
+        value()
+        for value in vars(module).values()
+        if isinstance(value, type)
+        and issubclass(value, Effect)
+        and value is not Effect
+        and value.__module__ == module.__name__
+    ]
+    if not found:
+        raise LpmInputError(source, "defines no subclass of lpm.Effect")
+    for effect in found:
+        if not effect.name.isidentifier():
+            raise LpmInputError(source, f"{type(effect).__name__}.name must be an identifier")
+        if effect.name in EFFECTS:
+            raise LpmInputError(source, f"effect {effect.name!r} is already in the library")
+    return found
+
+
+def candidate_library(
+    names: Sequence[str] | None = None, extra: Sequence[Effect] = ()
+) -> dict[str, Effect]:
+    """The candidates: the library's effects and ``extra`` ones, all of them or those named.
+
+    Raises
+    ------
+    ValueError
+        For a name that is neither (the message lists the known ones).
+    """
+    known = {**EFFECTS, **{effect.name: effect for effect in extra}}
+    if not names:
+        return known
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    return {name: known[name] for name in names}
+
+
+_USER_FILES: dict[str, str] = {}  # modules of user effects loaded by load_effects: their files
+
+
+def _load_user_files(paths: Sequence[str]) -> None:
+    """A worker's initializer: load the user effects' files the jobs refer to."""
+    for path in paths:
+        load_effects(path)
+
+
+@dataclass(frozen=True)
+class _Refit:
+    """One refit job (picklable, run in a worker process)."""
+
+    name: str
+    problem: IdentificationProblem
+    base: VehicleModel
+    effects: tuple[Effect, ...]
+    seed: np.random.SeedSequence
+    spread: int
+
+
+def _run_refit(job: _Refit) -> EffectFitResult:
+    return fit_effect(job.problem, job.base, job.effects, seed=job.seed, spread=job.spread)
+
+
+class _Progress:
+    """Refits done: tqdm's bar on a terminal, plain lines on stderr otherwise (as
+    :mod:`metaheur.minimize`); silent when off."""
+
+    def __init__(self, enabled: bool, total: int, desc: str) -> None:
+        self.bar = None
+        self.enabled, self.total, self.desc, self.n = enabled, total, desc, 0
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=desc, unit="refit")
+        elif enabled:
+            print(f"{desc}: start, {total} refits", file=sys.stderr, flush=True)
+
+    def done(self, what: str) -> None:
+        self.n += 1
+        if self.bar is not None:
+            self.bar.set_postfix_str(what)
+            self.bar.update(1)
+        elif self.enabled:
+            print(f"{self.desc}: {self.n}/{self.total}, {what}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[str, EffectFitResult]:
+    """Run the jobs, in parallel over ``workers`` processes (in this one for 1)."""
+    results = {}
+
+    def report(job: _Refit, fit: EffectFitResult) -> None:
+        results[job.name] = fit
+        progress.done(f"{job.name} Etot {fit.objective:.3g} (base {fit.base_objective:.3g})")
+
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            report(job, _run_refit(job))
+        return results
+    # Spawned workers, not forked: a fork of a process that has run CasADi and the compiled
+    # code deadlocked (measured: workers idle at 5 % CPU for minutes).
+    files = sorted(
+        {
+            _USER_FILES[type(e).__module__]
+            for job in jobs
+            for e in job.base.effects + job.effects
+            if type(e).__module__ in _USER_FILES
+        }
+    )
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)),
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_load_user_files,
+        initargs=(files,),
+    ) as pool:
+        futures = [(job, pool.submit(_run_refit, job)) for job in jobs]
+        for job, future in futures:
+            report(job, future.result())
+    return results
+
+
+def _judge(
+    name: str,
+    fit: EffectFitResult,
+    gap: float,
+    floor: Floor,
+    verification: list[float],
+    base_verification: list[float],
+) -> Candidate:
+    """A candidate with every rule it fails, in words with the numbers."""
+    reasons = []
+    above = gap - floor.total
+    closed = (gap - fit.objective) / above if above > 0 else 0.0
+    if closed < MIN_SHRINK:
+        reasons.append(
+            f"closes {100 * closed:.0f} % of the gap above the floor (Etot {gap:.3g} -> "
+            f"{fit.objective:.3g}, floor {floor.total:.3g}); at least {100 * MIN_SHRINK:.0f} % "
+            "needed"
+        )
+    if base_verification and sum(verification) > VERIFICATION_TOLERANCE * sum(base_verification):
+        reasons.append(
+            f"predicts the verification tests with E {sum(verification):.3g}, more than "
+            f"{VERIFICATION_TOLERANCE:g} times the current model's {sum(base_verification):.3g}"
+        )
+    if not fit.no_worse:
+        reasons.append(
+            f"ends worse than the model it extends (Etot {fit.objective:.4g} against "
+            f"{fit.base_objective:.4g})"
+        )
+    score = fit.objective / floor.total if floor.total > 0 else float("inf")
+    return Candidate(name, fit, verification, score, "rejected", reasons)
+
+
+def _choose(accepted: list[Candidate]) -> Candidate | None:
+    """The candidate added among the accepted ones: of those within
+    :data:`EQUAL_CANDIDATES_RATIO` of the lowest Etot, the best prediction of the verification
+    tests (the lowest Etot without them); the others get their reason."""
+    if not accepted:
+        return None
+    best = min(c.objective for c in accepted)
+    equal = [c for c in accepted if c.objective <= EQUAL_CANDIDATES_RATIO * best]
+    chosen = min(equal, key=lambda c: (sum(c.verification), c.objective))
+    for c in accepted:
+        if c is chosen:
+            continue
+        if c in equal:
+            c.reasons.append(
+                f"as good a fit as {chosen.effect} (Etot {c.objective:.3g} against "
+                f"{chosen.objective:.3g}) but predicts the verification tests worse (E "
+                f"{sum(c.verification):.3g} against {sum(chosen.verification):.3g})"
+            )
+        else:
+            c.reasons.append(
+                f"{chosen.effect} closes more (Etot {chosen.objective:.3g} against "
+                f"{c.objective:.3g})"
+            )
+    return chosen
 
 
 def discover(
@@ -316,91 +760,132 @@ def discover(
     *,
     seed: int | None = 0,
     effects: Sequence[str] | None = None,
+    extra_effects: Sequence[Effect] = (),
     epochs: int = 268,
-    effect_epochs: int = 150,
+    spread: int = 3,
+    max_steps: int | None = None,
+    workers: int | None = None,
+    progress: bool = False,
     read_options: ReadOptions | None = None,
 ) -> DiscoveryResult:
-    """Run the workflow; see the module docstring (``read_options`` as for ``identify``)."""
-    names = list(effects) if effects else list(EFFECTS)
-    unknown = [name for name in names if name not in EFFECTS]
-    if unknown:
-        raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(EFFECTS)}")
+    """Run the workflow (see the module docstring).
+
+    Parameters
+    ----------
+    identification_paths, verification_paths : sequences of str
+        Tests, as for :func:`lpm.fit.identify.identify` (``read_options`` too).
+    seed : int or None
+        The run's seed: the identification's, and each refit's own derived from it
+        (:func:`lpm.fit.effect_fit.candidate_seed`), so the answer does not depend on how the
+        refits are scheduled.
+    effects : sequence of str, optional
+        The candidates by name (default: the library's and ``extra_effects``).
+    extra_effects : sequence of Effect
+        Candidates besides the library's (e.g. from :func:`load_effects`).
+    epochs : int
+        Epochs of the identification's global stage.
+    spread : int
+        Starts per refit with the effect's parameters spread, besides its neutral start.
+    max_steps : int, optional
+        At most this many effects added (default: as many as there are candidates).
+    workers : int, optional
+        Processes for the refits (default: the cores; 1 runs them in this process).
+    progress : bool
+        Progress of the identification and the refits on stderr.
+    """
+    library = candidate_library(effects, extra_effects)
+    workers = workers or os.cpu_count() or 1
     baseline = identify(
         identification_paths,
         verification_paths,
         seed=seed,
         epochs=epochs,
         read_options=read_options,
+        progress=progress,
     )
-    fits = {
-        name: fit_effect(
-            baseline.problem, baseline.model, (EFFECTS[name],), seed=seed, epochs=effect_epochs
-        )
-        for name in names
-    }
-    # The control: the paper's model refitted with the candidates' effort, from their answers
-    # too (an extension can lead the optimiser out of a poor basin of the paper's model). If it
-    # beats the identification's answer, it is the baseline the candidates must beat.
-    control = fit_effect(
-        baseline.problem,
-        baseline.model,
-        (),
-        seed=seed,
-        epochs=effect_epochs,
-        theta_starts=[fit.model.theta for fit in fits.values()],
-    )
-    notes = []
-    if control.objective < float(np.sum(baseline.per_test_errors())):
-        notes.append(
-            f"the control refit of the paper's model improved the baseline "
-            f"({float(np.sum(baseline.per_test_errors())):.4g} -> "
-            f"{control.objective:.4g}); it is the baseline"
-        )
-        baseline = replace(baseline, model=control.model)
-    n_base = int(baseline.problem.free.sum())
-    bic_base = decorrelated_bic(baseline, baseline.model, n_base)
-    verify_base = verification_errors(baseline, baseline.model)
-    candidates = []
-    for name, fit in fits.items():
-        score = decorrelated_bic(baseline, fit.model, int(fit.model.free.sum()))
-        candidates.append(
-            Candidate(
-                name,
-                fit,
-                fit.objective,
-                score - bic_base,
-                verification_errors(baseline, fit.model),
-                dict(fit.model.effect_parameters),
-            )
-        )
-    base_total = float(np.sum(baseline.per_test_errors()))
+    notes: list[str] = []
+    problem = baseline.problem
     floor = fit_floor(baseline)
-    at_floor = base_total < FLOOR_MARGIN * floor.total
+    model = baseline.model
+    gap = float(np.sum(problem.errors_of(model)))
     noise = "no record before impact" if floor.noise is None else f"{floor.noise:.2g}"
     notes.append(
-        f"floor of the fit: Etot {floor.total:.3g} (scheme {floor.scheme:.2g}, noise {noise})"
-        + (
-            f"; the baseline is within {FLOOR_MARGIN:g} times of it, nothing left to explain"
-            if at_floor
-            else ""
-        )
+        f"floor of the fit: Etot {floor.total:.3g} (scheme {floor.scheme:.2g}, noise {noise}); "
+        f"the baseline's Etot {gap:.3g} is {gap / floor.total:.3g} times it"
     )
-
-    def significant(c: Candidate) -> bool:
-        predicts = not verify_base or sum(c.verification) <= VERIFICATION_TOLERANCE * sum(
-            verify_base
-        )
-        shrink = 1.0 - c.objective / base_total if base_total > 0 else 0.0
-        return c.score < SIGNIFICANCE and shrink >= MIN_SHRINK and predicts and not at_floor
-
-    good = [c for c in candidates if significant(c)]
-    chosen = min(good, key=lambda c: c.objective) if good else None
-    for c in candidates:
-        verdict = "chosen" if c is chosen else ("significant" if c in good else "not significant")
+    steps: list[Step] = []
+    remaining = dict(library)
+    limit = len(library) if max_steps is None else max_steps
+    hint = residual_hint(baseline, model)
+    while gap >= FLOOR_MARGIN * floor.total and remaining and len(steps) < limit:
+        number = len(steps) + 1
+        ranked = sorted(remaining, key=lambda name: -hint_share(hint, remaining[name]))
+        jobs = [
+            _Refit(
+                name,
+                problem,
+                model,
+                (remaining[name],),
+                candidate_seed(seed, number, name),
+                spread,
+            )
+            for name in ranked
+        ]
+        if number == 1:  # the control: the paper's model refitted alike
+            jobs.append(_Refit("(control)", problem, model, (), candidate_seed(seed, 1, ""), 0))
+        bar = _Progress(progress, len(jobs), f"discover step {number}")
+        try:
+            fits = _refit_all(jobs, workers, bar)
+        finally:
+            bar.close()
+        control = fits.pop("(control)", None)
+        if control is not None and control.objective < gap:
+            notes.append(
+                f"the control refit of the paper's model improved the baseline ({gap:.4g} -> "
+                f"{control.objective:.4g}); candidates must beat it"
+            )
+            model, gap = control.model, control.objective
+            baseline = replace(baseline, model=model)
+            if gap < FLOOR_MARGIN * floor.total:
+                break
+        base_verification = verification_errors(baseline, model)
+        candidates = [
+            _judge(
+                name, fit, gap, floor, verification_errors(baseline, fit.model), base_verification
+            )
+            for name, fit in ((name, fits[name]) for name in ranked)
+        ]
+        chosen = _choose([c for c in candidates if not c.reasons])
+        gap_before = gap
+        if chosen is not None:
+            chosen.verdict = "chosen"
+            model, gap = chosen.fit.model, chosen.objective
+            del remaining[chosen.effect]
+        steps.append(Step(chosen.effect if chosen else None, gap_before, gap, candidates, hint))
+        hint = residual_hint(baseline, model)
+        if chosen is None:
+            break
+    if gap < FLOOR_MARGIN * floor.total:
+        verdict = "explained" if any(step.added for step in steps) else "none"
+    else:
+        verdict = "unexplained"
+    unexplained = (
+        unexplained_block(baseline, model, gap, floor, hint) if verdict == "unexplained" else None
+    )
+    if verdict == "unexplained":
         notes.append(
-            f"{c.effect}: Etot {c.objective:.4g} (baseline {base_total:.4g}), "
-            f"BIC change {c.score:+.1f} on decorrelated residuals, {verdict}"
+            f"a gap {unexplained['times_floor']:.3g} times the floor remains that no candidate "
+            f"explains, largest in {unexplained['test']}, {unexplained['phase']}"
         )
     return DiscoveryResult(
-        baseline, candidates, chosen, locate(baseline), signatures(baseline), notes, floor
+        baseline,
+        model,
+        steps,
+        verdict,
+        floor,
+        locate(baseline, baseline.model),
+        signatures(baseline),
+        hint,
+        unexplained,
+        notes,
     )

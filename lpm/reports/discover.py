@@ -5,13 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 
 from lpm.analysis.discover import (
-    BIC_SPACING_S,
     FLOOR_MARGIN,
     MIN_SHRINK,
-    SIGNIFICANCE,
     VERIFICATION_TOLERANCE,
     DiscoveryResult,
     verification_errors,
@@ -21,47 +18,64 @@ from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import plot_comparison, save_figure
 
 
+def _verification(result: DiscoveryResult, errors: list[float]) -> list[dict]:
+    return [
+        {"test": d.name, "impact_speed_kmh": d.done.test.impact_speed_kmh, "E": e}
+        for d, e in zip(result.baseline.verification, errors, strict=True)
+    ]
+
+
 def discovery_document(result: DiscoveryResult) -> dict:
     """The content of discovery.json."""
     baseline = result.baseline
-    before = float(np.sum(baseline.per_test_errors()))
-    after = result.chosen.objective if result.chosen else before
-    verify_before = verification_errors(baseline, baseline.model)
-    verify_after = result.chosen.verification if result.chosen else verify_before
+    before, after = result.gap_before, result.gap_after
     return {
+        "verdict": result.verdict,
+        "effects": result.effects,
         "effect": result.effect,
         "gap_before": before,
         "gap_after": after,
         "gap_shrink": 1.0 - after / before if before > 0 else 0.0,
-        "verification_before": [
-            {"test": d.name, "impact_speed_kmh": d.done.test.impact_speed_kmh, "E": e}
-            for d, e in zip(baseline.verification, verify_before, strict=True)
-        ],
-        "verification_after": [
-            {"test": d.name, "impact_speed_kmh": d.done.test.impact_speed_kmh, "E": e}
-            for d, e in zip(baseline.verification, verify_after, strict=True)
-        ],
-        "where": result.where,
-        "signatures": result.signatures,
+        "verification_before": _verification(result, verification_errors(baseline, baseline.model)),
+        "verification_after": _verification(result, verification_errors(baseline, result.model)),
         "floor": {
             "total": result.floor.total,
             "scheme": result.floor.scheme,
             "noise": result.floor.noise,
+            "margin": FLOOR_MARGIN,
         },
-        "candidates": [
+        "steps": [
             {
-                "effect": c.effect,
-                "objective": c.objective,
-                "score": c.score,
-                "parameters": c.parameters,
-                "verification": c.verification,
-                "statuses": c.fit.statuses if c.fit else [],
-                "seconds": c.fit.seconds if c.fit else 0,
+                "added": step.added,
+                "gap_before": step.gap_before,
+                "gap_after": step.gap_after,
+                "hint": step.hint,
+                "candidates": [
+                    {
+                        "effect": c.effect,
+                        "objective": c.objective,
+                        "base_objective": c.base_objective,
+                        "verification": c.verification,
+                        "score": c.score,
+                        "verdict": c.verdict,
+                        "reasons": c.reasons,
+                        "parameters": c.parameters,
+                        "statuses": c.fit.statuses,
+                        "seconds": c.fit.seconds,
+                    }
+                    for c in step.candidates
+                ],
             }
-            for c in result.candidates
+            for step in result.steps
         ],
+        "unexplained": result.unexplained,
+        "hint": result.hint,
+        "where": result.where,
+        "signatures": result.signatures,
+        "signatures_note": "descriptive: measured on the baseline, they decide nothing",
         "baseline_parameters": baseline.model.parameters,
-        "chosen_parameters": result.model.parameters,
+        "final_parameters": result.model.parameters,
+        "final_effect_parameters": dict(result.model.effect_parameters),
         "notes": result.notes + baseline.notes,
     }
 
@@ -80,8 +94,8 @@ def plot_loops(result: DiscoveryResult, path: Path) -> None:
             label="measured",
         )
         models = [("baseline", result.baseline.model)]
-        if result.chosen:
-            models.append((result.effect, result.model))
+        if result.effects:
+            models.append((" + ".join(result.effects), result.model))
         for name, model in models:
             sim = simulate_like(model, data)
             ax.plot(sim.displacement_m * 100, -mass * sim.acceleration_mps2 / 1e3, label=name)
@@ -92,13 +106,22 @@ def plot_loops(result: DiscoveryResult, path: Path) -> None:
     save_figure(fig, path)
 
 
+def _hint_text(hint: dict) -> str:
+    terms = ", ".join(f"{t['term']} ({100 * t['share']:.0f} %)" for t in hint["terms"]) or "-"
+    return f"{terms}; the sparse fit explains {100 * hint['r2']:.0f} % of the residual force"
+
+
 def report_markdown(document: dict) -> str:
     """report.md of the workflow."""
+    effects = ", ".join(document["effects"]) or "none"
+    floor = document["floor"]
     lines = [
         "# Discovery report",
         "",
-        f"**Effect: {document['effect']}.** Identification Etot {document['gap_before']:.5g} "
-        f"-> {document['gap_after']:.5g} ({100 * document['gap_shrink']:.1f} % smaller).",
+        f"**Verdict: {document['verdict']}.** Effects added: {effects}. Identification Etot "
+        f"{document['gap_before']:.5g} -> {document['gap_after']:.5g} "
+        f"({100 * document['gap_shrink']:.1f} % smaller); floor of the fit {floor['total']:.3g} "
+        f"(margin {floor['margin']:g} times).",
         "",
     ]
     for before, after in zip(
@@ -106,6 +129,50 @@ def report_markdown(document: dict) -> str:
     ):
         lines.append(f"Verification {before['test']}: E {before['E']:.5g} -> {after['E']:.5g}")
     lines += [
+        "",
+        f"Residual-force hint (final model): {_hint_text(document['hint'])}.",
+        "",
+        "## Steps",
+        "",
+        "| step | candidate | Etot | base Etot | verification E | Etot / floor | verdict "
+        "| reasons |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for number, step in enumerate(document["steps"], 1):
+        for c in step["candidates"]:
+            verification = ", ".join(f"{e:.3g}" for e in c["verification"]) or "-"
+            lines.append(
+                f"| {number} | {c['effect']} | {c['objective']:.4g} | {c['base_objective']:.4g} "
+                f"| {verification} | {c['score']:.3g} | {c['verdict']} | "
+                f"{'; '.join(c['reasons']) or '-'} |"
+            )
+    for number, step in enumerate(document["steps"], 1):
+        lines.append(
+            f"\nStep {number}: {step['added'] or 'nothing'} added, Etot "
+            f"{step['gap_before']:.4g} -> {step['gap_after']:.4g}; "
+            f"hint: {_hint_text(step['hint'])}."
+        )
+    if document["unexplained"]:
+        u = document["unexplained"]
+        lines += [
+            "",
+            "## Unexplained",
+            "",
+            f"A gap of Etot {u['gap']:.3g}, {u['times_floor']:.3g} times the floor, remains. It "
+            f"is largest in {u['test']}, {u['phase']} ({100 * u['share']:.0f} % of it), between "
+            f"{u['time_window_s'][0] * 1e3:.0f} and {u['time_window_s'][1] * 1e3:.0f} ms; the "
+            f"displacement residual reaches {u['largest_displacement_residual_mm']:.1f} mm, a "
+            f"straight line in time carries {100 * u['linear_trend_share']:.0f} % of it, and the "
+            f"acceleration residual's dominant frequency is "
+            f"{u['dominant_acceleration_residual_hz']:.0f} Hz.",
+        ]
+    lines += [
+        "",
+        f"A candidate is accepted when it closes at least {MIN_SHRINK * 100:.0f} % of the gap "
+        "above the floor (what sensor noise and the model's scheme would leave with the right "
+        f"physics) and predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} "
+        "times the current model (when there are any); of the accepted, the lowest Etot is "
+        f"added. Rounds stop within {floor['margin']:g} times the floor.",
         "",
         "## Where the gap was (baseline)",
         "",
@@ -120,7 +187,7 @@ def report_markdown(document: dict) -> str:
         )
     lines += [
         "",
-        "## Signatures (measured against baseline)",
+        "## Signatures (measured against baseline; descriptive, they decide nothing)",
         "",
         "| test | energy returned (meas / model) | model tension after separation [kN] | "
         "secondary peaks (meas / model) | residual oscillation |",
@@ -135,33 +202,7 @@ def report_markdown(document: dict) -> str:
             f"{s['residual_oscillation_hz']:.0f} Hz "
             f"({100 * s['residual_oscillation_share']:.0f} %) |"
         )
-    lines += [
-        "",
-        "## Candidates",
-        "",
-        "| effect | Etot | BIC change | verification E | parameters |",
-        "|---|---|---|---|---|",
-    ]
-    for c in document["candidates"]:
-        params = ", ".join(f"{k} {v:.4g}" for k, v in c["parameters"].items())
-        verification = ", ".join(f"{e:.4g}" for e in c["verification"]) or "-"
-        lines.append(
-            f"| {c['effect']} | {c['objective']:.5g} | {c['score']:+.1f} | "
-            f"{verification} | {params} |"
-        )
-    lines += [
-        "",
-        "A candidate counts when its BIC change on the second differences of the "
-        f"displacement residuals every {BIC_SPACING_S * 1e3:g} ms (white for twice-integrated "
-        f"noise) is below {SIGNIFICANCE:g}, it closes at least {MIN_SHRINK * 100:.0f} % of the "
-        f"gap, it predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} "
-        "times the baseline "
-        f"(when there are any), and the baseline is above {FLOOR_MARGIN:g} times the floor of "
-        "the fit (what sensor noise and the paper's scheme would leave with the right physics).",
-        "",
-        "## Notes",
-        "",
-    ] + [f"- {note}" for note in document["notes"]]
+    lines += ["", "## Notes", ""] + [f"- {note}" for note in document["notes"]]
     return "\n".join(lines) + "\n"
 
 
@@ -172,8 +213,8 @@ def write_outputs(result: DiscoveryResult, out: Path) -> dict:
     baseline = result.baseline
     for data in baseline.identification + baseline.verification:
         models = [("baseline", simulate_like(baseline.model, data))]
-        if result.chosen:
-            models.append((result.effect, simulate_like(result.model, data)))
+        if result.effects:
+            models.append((" + ".join(result.effects), simulate_like(result.model, data)))
         plot_comparison(
             data.done.pulse,
             models,
