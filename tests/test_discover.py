@@ -227,19 +227,24 @@ def test_a_hidden_effect_is_named(tmp_path, hidden, name):
 
 
 def test_the_hint_finds_a_force_that_is_a_term_of_its_library(clean):
-    """A residual force that is exactly one term of the library (plus the clean fit's own
-    residual) is named by the sparse regression with most of the share."""
+    """A residual force that is one term of the library, added to every identification test,
+    is named by the sparse regression with most of the share and its coefficient."""
     baseline = clean.baseline
     model = baseline.model
-    data = baseline.identification[2]
-    measured = data.done.pulse
     before = residual_hint(baseline, model)
-    rebound = measured.velocity_mps < 0
-    measured.acceleration_mps2[:] -= 2e5 * measured.displacement_m * rebound / model.mass_kg
-    after = residual_hint(baseline, model)
-    measured.acceleration_mps2[:] += 2e5 * measured.displacement_m * rebound / model.mass_kg
-    assert after["terms"][0]["term"] == "x [v < 0]"
-    assert after["terms"][0]["coefficient"] == pytest.approx(2e5, rel=0.25)
+    added = []
+    for data in baseline.identification:
+        measured = data.done.pulse
+        force = 1e6 * measured.displacement_m * (measured.velocity_mps < 0)
+        measured.acceleration_mps2[:] -= force / model.mass_kg
+        added.append((measured, force))
+    try:
+        after = residual_hint(baseline, model)
+    finally:
+        for measured, force in added:
+            measured.acceleration_mps2[:] += force / model.mass_kg
+    assert after["terms"][0]["term"] == "x [v < 0]", after["terms"]
+    assert after["terms"][0]["coefficient"] == pytest.approx(1e6, rel=0.25)
     assert after["r2"] > before["r2"]
 
 

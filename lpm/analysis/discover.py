@@ -18,12 +18,14 @@ effects one after another, add them, refit, and say what is left.
    accepted while a gap above the floor remains (``unexplained``: where it is, how large, and
    what the residual looks like).
 
-The rules rest on the floor, not on a likelihood of independent residuals: the displacement
-residuals are twice-integrated and strongly correlated (measured lag-1 correlation of their
-second differences every 5 ms: about 0.23), and a likelihood-ratio or BIC change on them is
-large for any extension that trims scheme error (a BIC change of -195 for a wrong candidate on
-the embedded series). An extension must instead close most of what lies above what noise and
-scheme leave, and predict a crash it was not fitted to.
+The rules rest on the floor and on a crash the fit has not seen, not on a likelihood of
+independent residuals: the displacement residuals are twice-integrated and strongly correlated
+(their second differences every 5 ms, on which the previous rule computed a BIC, were reported
+with a lag-1 correlation of about 0.23), and a BIC change on them is large for any extension
+that trims scheme error (-195 for the wrong candidate, ``second_mass``, on the embedded
+series). An extension must instead close most of what lies above what noise, scheme and filter
+leave, and predict the verification crashes about as well or better. The hint and the
+signatures decide nothing: the hint orders the refits, the signatures are descriptive.
 """
 
 from __future__ import annotations
@@ -63,11 +65,14 @@ SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barr
 # on clean virtual tests for second_mass, 99 % on hidden unloading and hidden second mass).
 MIN_SHRINK = 0.7
 # Within this multiple of the fit's floor nothing is left for an effect to explain. The floor
-# counts noise, scheme and filter, not what the paper's pipeline itself cannot follow (Cest
-# estimated from the tests, an unconverged NLP): measured on a clean virtual series (seed 7),
-# the identification left 5.5 times its floor, the control refit 4.3 times, Ipopt from it with
-# 300 iterations a step 3.9 times; a second mass then closed 84 % of what lay above the floor.
-FLOOR_MARGIN = 5.0
+# counts noise, scheme and filter, not what the paper's pipeline itself cannot follow on a
+# crash of its own family (Cest estimated from the tests, an unconverged NLP), which is larger:
+# measured on development series (seed 7), a clean series left 5.5 times its floor after the
+# identification (4.3 after the control refit; Ipopt from it with 300 iterations a step, 3.9),
+# a mis-zeroed one with the offset removed 7.2 times, and on both a heavily damped second mass
+# that never reaches the barrier then closed 76-84 % of what lay above the floor (it smooths the
+# model's pulse like the filter). Set from those two series, before the held-out family ran.
+FLOOR_MARGIN = 8.0
 # Accepted candidates within this ratio of the best one's Etot are equally good fits; the one
 # that predicts the verification tests best is added (measured on hidden unloading with a
 # hidden engine: a Maxwell element left 0.0202 and predicted E 0.018, the engine 0.0213 and
