@@ -45,7 +45,12 @@ from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
 from lpm.errors import LpmInputError
-from lpm.fit.effect_fit import EffectFitResult, candidate_seed, fit_effect
+from lpm.fit.effect_fit import (
+    SPREAD_STARTS_PER_PARAMETER,
+    EffectFitResult,
+    candidate_seed,
+    fit_effect,
+)
 from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
 from lpm.fit.local_stage import LocalSolver
 from lpm.fit.objective import residual_weight
@@ -633,11 +638,17 @@ class _Refit:
     base: VehicleModel
     effects: tuple[Effect, ...]
     seed: np.random.SeedSequence
-    spread: int
+    spread_per_parameter: int
 
 
 def _run_refit(job: _Refit) -> EffectFitResult:
-    return fit_effect(job.problem, job.base, job.effects, seed=job.seed, spread=job.spread)
+    return fit_effect(
+        job.problem,
+        job.base,
+        job.effects,
+        seed=job.seed,
+        spread_per_parameter=job.spread_per_parameter,
+    )
 
 
 class _Progress:
@@ -767,7 +778,7 @@ def discover(
     effects: Sequence[str] | None = None,
     extra_effects: Sequence[Effect] = (),
     epochs: int = 268,
-    spread: int = 3,
+    spread_per_parameter: int = SPREAD_STARTS_PER_PARAMETER,
     max_steps: int | None = None,
     workers: int | None = None,
     progress: bool = False,
@@ -789,8 +800,9 @@ def discover(
         Candidates besides the library's (e.g. from :func:`load_effects`).
     epochs : int
         Epochs of the identification's global stage.
-    spread : int
-        Starts per refit with the effect's parameters spread, besides its neutral start.
+    spread_per_parameter : int
+        Starts per refit and parameter of the candidate with its parameters spread, besides
+        its neutral start.
     max_steps : int, optional
         At most this many effects added (default: as many as there are candidates).
     workers : int, optional
@@ -832,7 +844,7 @@ def discover(
                 model,
                 (remaining[name],),
                 candidate_seed(seed, number, name),
-                spread,
+                spread_per_parameter,
             )
             for name in ranked
         ]

@@ -19,7 +19,10 @@ from lpm.model.effects import Effect
 from lpm.model.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
-SPREAD_STARTS = 3  # Ipopt starts with the new effects' parameters spread over their bounds
+# Ipopt starts with the new effects' parameters spread over their bounds, per parameter:
+# measured on a hidden engine, three starts for the engine's five parameters all missed its
+# basin (Etot 0.0066 with the gap at 0.03 m, where a Maxwell element reached 0.0051).
+SPREAD_STARTS_PER_PARAMETER = 2
 # Fits are equally good within this share of the best one's improvement on the baseline, and
 # within this ratio of what the best one leaves: measured on a hidden engine (baseline 0.215,
 # best refit 0.00094 near the truth), the improvement's share alone admitted a fit 2.9 times
@@ -83,7 +86,7 @@ def fit_effect(
     seed: int | np.random.SeedSequence | np.random.Generator | None,
     epochs: int = 0,
     local_options: LocalOptions | None = None,
-    spread: int = SPREAD_STARTS,
+    spread_per_parameter: int = SPREAD_STARTS_PER_PARAMETER,
     theta_starts: Sequence[np.ndarray] = (),
 ) -> EffectFitResult:
     """Refit the baseline extended by ``effects`` (none: the baseline refitted alike).
@@ -97,7 +100,8 @@ def fit_effect(
     :class:`lpm.fit.local_stage.LocalOptions`) runs from it through the whole smoothing
     schedule and through the schedule without its widest width (measured on two virtual tests
     with a hidden engine, each reached the true basin only with one of them), then from
-    ``spread`` starts with the new effects' parameters on a Latin hypercube of their bounds
+    ``spread_per_parameter`` starts per new parameter (:data:`SPREAD_STARTS_PER_PARAMETER`) on
+    a Latin hypercube of the new effects' bounds
     (an effect's parameters are poorly known a priori, and a start in the wrong basin, say an
     engine gap past the maximum crush, stays there), and from any ``theta_starts`` (the 18
     paper parameters of other fits, with the effects neutral). ``epochs`` > 0 first runs the
@@ -119,8 +123,10 @@ def fit_effect(
     start = start_model.values
     n_base = baseline.values.size
     starts = [start]
-    if n_base < start.size and spread:
-        lower, upper = start_model.lower[n_base:], start_model.upper[n_base:]
+    spread = spread_per_parameter * (start.size - n_base)
+    if spread:
+        ranges = [p.start_range or (p.lower, p.upper) for e in effects for p in e.parameters]
+        lower, upper = np.array(ranges, dtype=float).T
         starts += [
             np.concatenate([start[:n_base], e]) for e in spread_starts(rng, spread, lower, upper)
         ]

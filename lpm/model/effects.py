@@ -67,6 +67,10 @@ class EffectParameter:
         it extends (every refit starts there); None for a parameter that then does not act.
     meaning : str
         What it is, in words.
+    start_range : (float, float), optional
+        Where refits spread their starts (default the bounds): a bound set wide for the limit
+        it contains (a gap beyond any crush) would put most starts where the effect does
+        nothing.
     """
 
     name: str
@@ -76,6 +80,7 @@ class EffectParameter:
     default: float
     neutral: float | None
     meaning: str
+    start_range: tuple[float, float] | None = None
 
 
 @dataclass
@@ -323,7 +328,14 @@ class SecondMass(Effect):
         ),
         EffectParameter("mount_damping_ratio", "-", 0.0, 2.0, 0.3, None, "mount damping ratio"),
         EffectParameter(
-            "gap_m", "m", 0.0, 3.0, 0.3, None, "engine travel before it meets the barrier"
+            "gap_m",
+            "m",
+            0.0,
+            3.0,
+            0.3,
+            None,
+            "engine travel before it meets the barrier",
+            (0.0, 0.6),
         ),
         EffectParameter(
             "contact_frequency_hz",
