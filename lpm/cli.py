@@ -514,7 +514,8 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument(
         "--workers",
         type=_at_least(1),
-        help="processes for the refits, at least 1 (default: the cores)",
+        default=1,
+        help="processes for the refits, at least 1 (1: in this process)",
     )
     dis.set_defaults(run=run_discover)
 
