@@ -726,7 +726,7 @@ def _judge(
     closed = (gap - fit.objective) / above if above > 0 else 0.0
     if closed < MIN_SHRINK:
         reasons.append(
-            f"closes {100 * closed:.0f} % of the gap above the floor (Etot {gap:.3g} -> "
+            f"closes {round(100 * closed)} % of the gap above the floor (Etot {gap:.3g} -> "
             f"{fit.objective:.3g}, floor {floor.total:.3g}); at least {100 * MIN_SHRINK:.0f} % "
             "needed"
         )
