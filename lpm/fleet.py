@@ -345,7 +345,7 @@ def _identify_vehicle(
         baseline, model = found.baseline, found.model
         total = document["gap_after"]
         verification_e = [row["E"] for row in document["verification_after"]]
-        extra = {"effects": document["effect"] or "none"}
+        extra = {"effects": ";".join(document["effects"]) or "none"}
         is_converged = converged(baseline, {})
     else:
         document = identify_report.write_outputs(found, folder)
