@@ -30,11 +30,15 @@ def embedded():
 
 
 def test_metric_gradients_match_finite_differences_of_the_exact_model():
-    """Effects included: the unloading model's parameter too."""
-    model = paper_model().with_effects((effect_named("unloading_hysteresis"),))
+    """Effects included: the unloading model's parameters too (share 0.8: at share 1 the
+    rebound speed is the maximum of a plateau, where the derivative is one-sided)."""
+    model = paper_model().with_effects(
+        (effect_named("unloading_hysteresis"),), {"unloading_share": 0.8, "unloading_factor": 5.0}
+    )
     prediction = predict(model, [40.0]).predictions[0]
     values = model.values
-    for k in (1, 5, 13, 18):
+    names = model.parameter_names
+    for k in (1, 5, 13, names.index("unloading_share"), names.index("unloading_factor")):
         h = 1e-4 * abs(values[k])
         up, down = values.copy(), values.copy()
         up[k] += h
