@@ -345,3 +345,33 @@ def test_simulate_out_must_be_a_file_name(capsys, tmp_path):
     code, _, err = run(capsys, "simulate", "paper", "--v0", 30, "--out", tmp_path / "a" / "x.csv")
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["x.csv", "x.json", "x.png"]
+
+
+def test_ctrl_c_during_a_discover_refit_stops_with_130_and_no_files(tmp_path):
+    """The interrupt lands while the candidates are refitted (Ipopt solves): the command stops
+    at once, one line, exit 130, nothing written, instead of counting a failed refit."""
+    out = tmp_path / "o"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "lpm.cli", "discover", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    lines = []
+    for line in process.stderr:  # the refits have started when the first one reports
+        lines.append(line)
+        if line.startswith("discover step 1: 1/"):
+            break
+    time.sleep(0.5)
+    started = time.perf_counter()
+    process.send_signal(signal.SIGINT)
+    stderr = "".join(lines) + process.communicate(timeout=60)[1]
+    assert process.returncode == 130, stderr
+    assert time.perf_counter() - started < 10  # at once, not after the remaining refits
+    assert "Traceback" not in stderr and stderr.endswith("lpm: interrupted\n")
+    progress = ("hybrid:", "discover step", "lpm: compiling")
+    assert [line for line in stderr.splitlines()[:-1] if not line.startswith(progress)] == []
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -10,8 +10,11 @@ then judged on the exact model.
 from __future__ import annotations
 
 import re
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -133,10 +136,35 @@ class LocalResult:
         return min(good, key=lambda run: run.objective) if good else None
 
 
+class _Interrupted(KeyboardInterrupt):
+    """Raised inside an evaluation once Ctrl-C came: the callbacks answer NaN, Ipopt stops."""
+
+
+@contextmanager
+def _ctrl_c_sets(evaluator: _Evaluator) -> Iterator[None]:
+    """During a solve, SIGINT only sets ``evaluator.interrupted`` (main thread; elsewhere, and
+    where SIGINT is ignored, nothing changes): a KeyboardInterrupt raised inside CasADi's
+    conversions would surface as a SystemError in a callback and be reported as a failed step,
+    and the run would go on."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        yield
+        return
+    signal.signal(signal.SIGINT, lambda number, frame: setattr(evaluator, "interrupted", True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class _Evaluator:
     """Residuals and Jacobian in the unit-scaled decision variables (the free parameters),
-    remembered per point. A Ctrl-C inside an evaluation is remembered too: Ipopt turns an
-    exception in a callback into a failed solve, so the solver re-raises it afterwards."""
+    remembered per point. Once interrupted (Ctrl-C), every evaluation raises
+    :class:`_Interrupted`, which the callbacks turn into NaN so that Ipopt stops; the solver
+    then raises KeyboardInterrupt."""
 
     def __init__(self, problem: IdentificationProblem, offset: np.ndarray, span: np.ndarray):
         self.problem = problem
@@ -167,13 +195,13 @@ class _Evaluator:
         return self._value
 
     def _guarded(self, evaluate):
-        if self.interrupted:  # Ipopt may call again after a failed evaluation: stop at once
-            raise KeyboardInterrupt
+        if self.interrupted:
+            raise _Interrupted
         try:
             return evaluate()
         except KeyboardInterrupt:
             self.interrupted = True
-            raise
+            raise _Interrupted from None
 
 
 class _Callback(ca.Callback):
@@ -209,6 +237,16 @@ class _Callback(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return self.outputs[i][1]
 
+    def eval(self, args):
+        try:
+            return self.evaluate(args)
+        except _Interrupted:
+            return [ca.DM(sparsity, float("nan")) for _, sparsity in self.outputs]
+
+    def evaluate(self, args) -> list:
+        """The outputs at ``args`` (subclasses)."""
+        raise NotImplementedError
+
     def point(self, args) -> tuple[np.ndarray, float]:
         return np.asarray(args[0]).ravel(), float(np.asarray(args[1]).ravel()[0])
 
@@ -231,7 +269,7 @@ class _Objective(_Callback):
             [("f", ca.Sparsity.dense(1, 1))],
         )
 
-    def eval(self, args):
+    def evaluate(self, args):
         r = self.evaluator.value(*self.point(args))
         return [float(r @ r) / self.scale(args)]
 
@@ -256,7 +294,7 @@ class _Gradient(_Callback):
             [(onames[0], dense(1, size)), (onames[1], ca.Sparsity(1, 2))],
         )
 
-    def eval(self, args):
+    def evaluate(self, args):
         r, jac = self.evaluator(*self.point(args))
         return [ca.DM(2.0 * (r @ jac) / self.scale(args)).T, ca.DM(1, 2)]
 
@@ -281,7 +319,7 @@ class _GaussNewtonHessian(_Callback):
             [("triu_hess_gamma_x_x", ca.Sparsity.upper(size))],
         )
 
-    def eval(self, args):
+    def evaluate(self, args):
         _, jac = self.evaluator(*self.point(args))
         weight = 2.0 * float(args[2]) / self.scale(args)
         hessian = weight * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
@@ -333,7 +371,9 @@ class LocalSolver:
             **(STAGNATION if self.options.stagnation else {}),
             **self.options.ipopt,
         }
-        solver_options: dict = {"print_time": False, "ipopt": ipopt}
+        # No CasADi warning per failed evaluation: after a Ctrl-C every evaluation answers NaN
+        # on purpose, and otherwise the statuses say what failed.
+        solver_options: dict = {"print_time": False, "show_eval_warnings": False, "ipopt": ipopt}
         if self.options.hessian == "limited-memory":
             ipopt["hessian_approximation"] = "limited-memory"
         else:
@@ -368,7 +408,10 @@ class LocalSolver:
                 r = self.evaluator.value(z, eps)
                 scale = float(r @ r) if np.isfinite(r @ r) and r @ r > 0 else 1.0
             try:
-                solution = self.solver(x0=z, p=[eps, scale], lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0)
+                with _ctrl_c_sets(self.evaluator):
+                    solution = self.solver(
+                        x0=z, p=[eps, scale], lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0
+                    )
             except RuntimeError:
                 if self.evaluator.interrupted:  # CasADi's report of the refused evaluations
                     raise KeyboardInterrupt from None
