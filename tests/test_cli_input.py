@@ -295,46 +295,43 @@ def test_a_reused_folder_holds_one_run(capsys, tmp_path, virtual_export, export_
     assert (out / "notes.txt").read_text() == "a user's file"
 
 
-def test_ctrl_c_during_identify_stops_with_130_and_no_files(tmp_path):
-    out = tmp_path / "o"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+def _interrupted(arguments: list[str], trigger: str, delay_s: float) -> tuple[int, str, float]:
+    """Run ``lpm ARGUMENTS`` and send SIGINT ``delay_s`` after a stderr line starting with
+    ``trigger``: exit status, the whole stderr, seconds from the signal to the exit."""
     process = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "lpm.cli",
-            "identify",
-            "--epochs",
-            "100000",
-            "--starts",
-            "0",
-            "--out",
-            str(out),
-        ],
-        stdout=subprocess.PIPE,
+        [sys.executable, "-m", "lpm.cli", *arguments],
+        stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
-        env=env,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
         # A shell without job control starts background jobs with SIGINT ignored.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     lines = []
-    for line in process.stderr:  # the global stage has started when its first line appears
+    for line in process.stderr:
         lines.append(line)
-        if line.startswith("hybrid: start"):
+        if line.startswith(trigger):
             break
-    time.sleep(1.0)
+    time.sleep(delay_s)
+    sent = time.perf_counter()
     process.send_signal(signal.SIGINT)
     stderr = "".join(lines) + process.communicate(timeout=60)[1]
-    assert process.returncode == 130, stderr
+    return process.returncode, stderr, time.perf_counter() - sent
+
+
+def assert_stopped(code: int, stderr: str, progress: tuple[str, ...]) -> None:
+    """Exit 130, one line of its own, no traceback; only progress lines before it."""
+    assert code == 130, stderr
     assert "Traceback" not in stderr and stderr.endswith("lpm: interrupted\n")
     assert stderr.count("lpm: interrupted") == 1
-    others = [
-        line
-        for line in stderr.splitlines()[:-1]
-        if not line.startswith(("hybrid:", "lpm: compiling"))
-    ]
-    assert others == []
+    assert [line for line in stderr.splitlines()[:-1] if not line.startswith(progress)] == []
+
+
+def test_ctrl_c_during_identify_stops_with_130_and_no_files(tmp_path):
+    out = tmp_path / "o"
+    arguments = ["identify", "--epochs", "100000", "--starts", "0", "--out", str(out)]
+    code, stderr, _ = _interrupted(arguments, "hybrid: start", 1.0)  # in the global stage
+    assert_stopped(code, stderr, ("hybrid:", "lpm: compiling"))
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
@@ -351,27 +348,9 @@ def test_ctrl_c_during_a_discover_refit_stops_with_130_and_no_files(tmp_path):
     """The interrupt lands while the candidates are refitted (Ipopt solves): the command stops
     at once, one line, exit 130, nothing written, instead of counting a failed refit."""
     out = tmp_path / "o"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "lpm.cli", "discover", "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    code, stderr, seconds = _interrupted(
+        ["discover", "--out", str(out)], "discover step 1: 1/", 0.5
     )
-    lines = []
-    for line in process.stderr:  # the refits have started when the first one reports
-        lines.append(line)
-        if line.startswith("discover step 1: 1/"):
-            break
-    time.sleep(0.5)
-    started = time.perf_counter()
-    process.send_signal(signal.SIGINT)
-    stderr = "".join(lines) + process.communicate(timeout=60)[1]
-    assert process.returncode == 130, stderr
-    assert time.perf_counter() - started < 10  # at once, not after the remaining refits
-    assert "Traceback" not in stderr and stderr.endswith("lpm: interrupted\n")
-    progress = ("hybrid:", "discover step", "lpm: compiling")
-    assert [line for line in stderr.splitlines()[:-1] if not line.startswith(progress)] == []
+    assert_stopped(code, stderr, ("hybrid:", "discover step", "lpm: compiling"))
+    assert seconds < 10  # at once, not after the remaining refits
     assert not out.exists() and list(tmp_path.iterdir()) == []
