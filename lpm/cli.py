@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -34,6 +35,7 @@ from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
 INTERRUPTED = 130  # the shell's status for a command stopped by SIGINT
+BROKEN_PIPE = 141  # the shell's status for a command whose output pipe was closed (SIGPIPE)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -760,13 +762,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     exit status 130, with no files written in either case."""
     try:
         args = build_parser().parse_args(argv)
-        return args.run(args)
+        status = args.run(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at the interpreter's exit
+        return status
     except LpmInputError as exc:
         print(f"lpm: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("lpm: interrupted", file=sys.stderr)
         return INTERRUPTED
+    except BrokenPipeError:  # ``lpm ... | head``: the reader has gone; the outputs are written
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+        return BROKEN_PIPE
 
 
 if __name__ == "__main__":

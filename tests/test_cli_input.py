@@ -354,3 +354,26 @@ def test_ctrl_c_during_a_discover_refit_stops_with_130_and_no_files(tmp_path):
     assert_stopped(code, stderr, ("hybrid:", "discover step", "lpm: compiling"))
     assert seconds < 10  # at once, not after the remaining refits
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_output_into_a_closed_pipe_ends_without_a_traceback(tmp_path):
+    """``lpm simulate ... | head -0``: the reader is gone before anything is printed."""
+    out = tmp_path / "x.csv"
+    command = [
+        sys.executable,
+        "-m",
+        "lpm.cli",
+        "simulate",
+        "paper",
+        "--v0",
+        "30",
+        "--out",
+        str(out),
+    ]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process.stdout.close()
+    stderr = process.stderr.read()
+    process.wait(timeout=120)
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr
+    assert process.returncode == 141
+    assert out.exists()  # the outputs were written before the summary
