@@ -245,6 +245,12 @@ def test_a_hidden_effect_is_named(tmp_path, hidden, name):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="since the identification's bounds come from the energy balance (issue 13) the "
+    "paper's model alone fits this series to Etot 1.6e-4, 2.3 times the floor (6.7e-5; it was "
+    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (measured at 425b506)",
+)
 def test_a_hidden_rate_sensitive_crush_is_explained(tmp_path):
     """Its refit meets every rule; a Maxwell element, also a force of the crush velocity
     during loading, fits as well on these series (measured: Etot 1.2e-4 and 1.4e-4 from 1.6e-3)

@@ -319,11 +319,8 @@ def test_discover_rows_equal_discover_alone(fleet_dir, tmp_path):
     assert code == 0
     row = pd.read_csv(out / "fleet.csv", keep_default_na=False, na_values=[""]).iloc[0]
     alone = discover([str(beta.resolve())], seed=0, epochs=3)
-    assert row["effects"] == (alone.effect or "none")
-    expected = (
-        alone.chosen.objective if alone.chosen else float(np.sum(alone.baseline.per_test_errors()))
-    )
-    assert row["Etot"] == pytest.approx(expected, rel=1e-12)
+    assert row["effects"] == (";".join(alone.effects) or "none")
+    assert row["Etot"] == pytest.approx(alone.gap_after, rel=1e-12)
     np.testing.assert_allclose(
         row[list(PARAMETER_NAMES)].to_numpy(float), alone.model.theta, rtol=1e-12
     )
