@@ -264,9 +264,22 @@ def _check_simulation(model: VehicleModel, impact_speed_kmh: float, duration_s: 
             f"{duration_s:g} s in steps of {model.dt_s:g} s is {steps:.3g} steps "
             f"(at most {MAX_STEPS:,}); use a larger step or a shorter --duration",
         )
+    _warn_if_extrapolating(model, impact_speed_kmh)
+
+
+def _warn_if_extrapolating(model: VehicleModel, impact_speed_kmh: float) -> None:
+    """One warning line on stderr for a speed the model was not identified at."""
     warning = model.extrapolation_warning(impact_speed_kmh)
     if warning:
-        print(f"lpm: warning: {warning}", file=sys.stderr)
+        _warn(warning)
+
+
+def _model_for_speeds(args: argparse.Namespace) -> VehicleModel:
+    """MODEL, with every ``--v0`` checked as ``lpm simulate`` checks it (and warned about)."""
+    model = load_model(args.model)
+    for speed in args.v0:
+        _check_simulation(model, speed, MAX_DURATION_S)
+    return model
 
 
 def _assignment(text: str) -> tuple[str, float]:
@@ -408,9 +421,7 @@ def run_sensitivity(args: argparse.Namespace) -> int:
         model = load_model(args.model)
         measured, notes = _measurements(model, args)
         for speed in args.v0 or []:
-            warning = model.extrapolation_warning(speed)
-            if warning:
-                _warn(warning)
+            _warn_if_extrapolating(model, speed)
         result = analyse(model, measured, args.v0 or [])
         document = write_outputs(result, out)
     std = document["std_error"]
@@ -433,9 +444,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from lpm.reports.predict import write_outputs
 
     with staged_outputs(args.out) as out:
-        model = load_model(args.model)
-        for speed in args.v0:
-            _check_simulation(model, speed, MAX_DURATION_S)  # warns when extrapolating
+        model = _model_for_speeds(args)
         measured, notes = _measurements(model, args)
         result = predict(model, args.v0, measured, args.free_flight, args.restraint)
         write_outputs(result, out)
@@ -460,9 +469,7 @@ def run_design(args: argparse.Namespace) -> int:
     from lpm.reports.design import write_outputs
 
     with staged_outputs(args.out) as out:
-        model = load_model(args.model)
-        for speed in args.v0:
-            _check_simulation(model, speed, MAX_DURATION_S)
+        model = _model_for_speeds(args)
         result = design(model, args.v0, args.vary, args.max_crush, args.minimize)
         write_outputs(result, out)
     print(f"Ipopt: {result.status} ({result.iterations} iterations, {result.seconds:.1f} s)")
