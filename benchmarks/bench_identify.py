@@ -46,6 +46,9 @@ FORMULATIONS = {
     "strict, Etot(start) = 1, widths 3e-2, 1e-2 (step-sized), 100 iterations": LocalOptions(
         smoothing_steps_m=(3e-2, 1e-2), max_iter=100, scale_objective=True, stagnation=False
     ),
+    "exact Hessian (second-order terms), strict tolerance, 300 iterations": LocalOptions(
+        hessian="exact", max_iter=300, stagnation=False
+    ),
 }
 
 

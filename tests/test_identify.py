@@ -16,6 +16,7 @@ from lpm.fit.global_stage import run_global
 from lpm.fit.identify import bound_warnings, feasible, identify, verification_error
 from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
 from lpm.fit.objective import displacement_error
+from lpm.io.reader import ReadOptions
 from lpm.model.equations import constants_function
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.model.simulate import simulate
@@ -383,6 +384,10 @@ def test_a_stiff_vehicle_beyond_table1_identifies_to_its_floor(tmp_path):
     assert result.problem.upper[k4] * result.problem.upper[h2] > theta[k4] * theta[h2]
     paper = identify([paths[s] for s in SPEEDS], seed=0, bounds="paper")
     assert float(np.sum(paper.per_test_errors())) > 5 * floor
+    # Table 1's box holds the spring back, and the answer says which bounds do.
+    held_back = [w for w in paper.warnings if "bound" in w]
+    assert any(w.startswith(("k4_s", "h3_k", "h2_k")) for w in held_back), paper.warnings
+    assert not [w for w in result.warnings if "bound" in w], result.warnings
 
 
 def test_bound_warnings_name_the_parameters_on_a_bound(fitted):
@@ -395,6 +400,26 @@ def test_bound_warnings_name_the_parameters_on_a_bound(fitted):
     assert len(warnings) == 2
     assert "k3_s" in warnings[0] and "upper" in warnings[0]
     assert "c1_s" in warnings[1] and "lower" in warnings[1]
+
+
+def test_a_bound_that_holds_the_fit_back_is_named(fitted):
+    """Near a bound (within 1 % of the range) a parameter is named when the fit improves
+    beyond the bound, and not when the bound is not what holds it there."""
+    problem, values = fitted.problem, fitted.model.values
+    k2 = problem.names.index("k2_s")
+    span = problem.upper[k2] - problem.lower[k2]
+    # Away from its fitted value towards the upper bound: beyond the bound the fit is worse.
+    pushed = values.copy()
+    pushed[k2] = problem.upper[k2] - 0.005 * span
+    assert not any(w.startswith("k2_s") for w in bound_warnings(problem, pushed))
+    # A box whose upper bound cuts below the fitted value: the bound holds k2 back.
+    info = list(problem.template.parameter_info)
+    info[k2] = replace(info[k2], upper=values[k2] - 0.006 * span)
+    cut = problem.for_model(replace(problem.template, parameter_info=tuple(info)))
+    held = values.copy()
+    held[k2] = cut.upper[k2] - 0.005 * (cut.upper[k2] - cut.lower[k2])
+    warnings = [w for w in bound_warnings(cut, held) if w.startswith("k2_s")]
+    assert len(warnings) == 1 and "held back by its upper bound" in warnings[0]
 
 
 def test_same_seed_same_result_json(series, tmp_path):
@@ -433,3 +458,34 @@ def test_sensitivity_gets_a_standard_error_for_every_identified_parameter(fitted
     table1 = replace(model, parameter_info=fitted.problem.template.parameter_info)
     std_table1 = analyse(table1, measured, []).std_error()
     assert sum(value is None for value in std_table1.values()) >= 12
+
+
+@pytest.mark.slow  # compiling the exact Hessian takes about a minute
+def test_the_exact_hessian_is_the_derivative_of_the_gradient(series):
+    """``hessian="exact"``: the Hessian Ipopt is given equals central differences of the exact
+    gradient 2 J^T r (unit-scaled variables), and differs from Gauss-Newton's 2 J^T J by the
+    residuals' second-order term."""
+    problem, _ = identify_module.build_problem(
+        identify_module.load_tests(
+            [series[15.5]], identify_module.PreprocessOptions(), "identified", ReadOptions()
+        ),
+        1.25e-3,
+    )
+    solver = LocalSolver(problem, LocalOptions(hessian="exact"))
+    evaluator = solver.evaluator
+    z = solver.to_unit(0.5 * (problem.lower + problem.upper))
+    eps, step = 3e-3, 1e-6
+    exact = evaluator.hessian(z, eps)
+
+    def gradient(at):
+        r, jac = evaluator(at, eps)
+        return 2.0 * jac.T @ r
+
+    columns = [
+        (gradient(z + step * e) - gradient(z - step * e)) / (2 * step) for e in np.eye(z.size)
+    ]
+    differences = np.array(columns).T
+    assert np.allclose(exact, differences, rtol=1e-4, atol=1e-6 * np.abs(exact).max())
+    r, jac = evaluator(z, eps)
+    gauss_newton = 2.0 * jac.T @ jac
+    assert np.abs(exact - gauss_newton).max() > 1e-3 * np.abs(exact).max()

@@ -49,6 +49,9 @@ MIDDLE_SCALING = [PARAMETER_NAMES.index(name) for name in ("h2_d", "h2_k")]
 UPPER_SCALING = [PARAMETER_NAMES.index(name) for name in ("h3_d", "h3_k")]
 # A parameter within this share of its bound's span is reported as on the bound.
 ON_BOUND_SHARE = 1e-6
+# A parameter this close to a bound (share of the span) is probed: moved as far beyond it, does
+# the fit improve? Then the bound, not the data, set its value.
+NEAR_BOUND_SHARE = 1e-2
 ENERGY_MARGIN = 2.0
 EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
@@ -342,15 +345,35 @@ def identifiable_description(model: VehicleModel) -> VehicleModel:
 
 
 def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[str]:
-    """A warning for every free parameter on (within a millionth of the span of) a bound."""
+    """A warning for every free parameter on a bound (within a millionth of its span), and
+    for every one near a bound (within 1 % of the span) that the bound holds back: moved 1 %
+    of the span beyond the bound (the others unchanged), the exact model's Etot falls."""
     found = []
-    for name, free, value, low, high in zip(
-        problem.names, problem.free, values, problem.lower, problem.upper, strict=True
+    etot = None
+    for index, (name, free, value, low, high) in enumerate(
+        zip(problem.names, problem.free, values, problem.lower, problem.upper, strict=True)
     ):
-        margin = ON_BOUND_SHARE * (high - low)
-        if free and (value <= low + margin or value >= high - margin):
-            side, bound = ("lower", low) if value <= low + margin else ("upper", high)
+        if not free:
+            continue
+        span = high - low
+        side, bound, outward = (
+            ("lower", low, -1.0) if value - low <= high - value else ("upper", high, 1.0)
+        )
+        distance = abs(value - bound)
+        if distance <= ON_BOUND_SHARE * span:
             found.append(f"{name} = {value:.6g} is on its {side} bound ({bound:g})")
+        elif distance <= NEAR_BOUND_SHARE * span:
+            beyond = np.array(values, dtype=float)
+            beyond[index] = bound + outward * NEAR_BOUND_SHARE * span
+            etot = float(problem.total_error(values)[0]) if etot is None else etot
+            moved = float(problem.total_error(beyond)[0])
+            if moved < etot:
+                found.append(
+                    f"{name} = {value:.6g} is held back by its {side} bound ({bound:g}): "
+                    f"{100 * distance / span:.2g} % of its range from it, and moved "
+                    f"{100 * NEAR_BOUND_SHARE:g} % of the range beyond it Etot falls from "
+                    f"{etot:.4g} to {moved:.4g}"
+                )
     return found
 
 

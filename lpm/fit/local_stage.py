@@ -30,6 +30,7 @@ SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 # objective is corrugated (each sample crossing a breakpoint adds a kink), so Ipopt's strict
 # tolerance is rarely met and further iterations only dither.
 STAGNATION = {"acceptable_tol": 1e-3, "acceptable_obj_change_tol": 1e-5, "acceptable_iter": 5}
+HESSIANS = ("gauss-newton", "exact", "limited-memory")
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # Ipopt stopped by a limit: the iterate it returns is a valid point, judged on its merits.
 STOPPED_STATUSES = (
@@ -85,8 +86,8 @@ class LocalOptions:
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
             raise ValueError("smoothing_steps_m must be positive widths")
-        if self.hessian not in ("gauss-newton", "limited-memory"):
-            raise ValueError("hessian must be 'gauss-newton' or 'limited-memory'")
+        if self.hessian not in HESSIANS:
+            raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
 
 
 @dataclass
@@ -174,6 +175,8 @@ class _Evaluator:
         self.interrupted = False
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
+        self._hessian_key: tuple | None = None
+        self._hessian = np.empty((0, 0))
 
     def full(self, z: np.ndarray) -> np.ndarray:
         """Every parameter's value at decision variables ``z``."""
@@ -193,6 +196,15 @@ class _Evaluator:
             r, jac = self._guarded(lambda: self.residuals(self.full(z), eps))
             self._key, self._value = key, (r, jac[:, self.columns] * self.span)
         return self._value
+
+    def hessian(self, z: np.ndarray, eps: float) -> np.ndarray:
+        """The exact Hessian of Etot in z (free parameters, unit-scaled)."""
+        key = (z.tobytes(), float(eps))
+        if key != self._hessian_key:
+            _, _, hessian = self._guarded(lambda: self.residuals.second_order(self.full(z), eps))
+            scaled = hessian[np.ix_(self.columns, self.columns)] * np.outer(self.span, self.span)
+            self._hessian_key, self._hessian = key, scaled
+        return self._hessian
 
     def _guarded(self, evaluate):
         if self.interrupted:
@@ -299,13 +311,16 @@ class _Gradient(_Callback):
         return [ca.DM(2.0 * (r @ jac) / self.scale(args)).T, ca.DM(1, 2)]
 
 
-class _GaussNewtonHessian(_Callback):
-    """Upper triangle of lam_f 2 (J^T J + damping I), the Hessian Ipopt is given."""
+class _Hessian(_Callback):
+    """Upper triangle of the Hessian of the Lagrangian Ipopt is given (the constraints are
+    linear, so lam_f times the objective's): the Gauss-Newton matrix 2 (J^T J + damping I),
+    or with ``exact`` the exact Hessian of Etot, second-order terms of the residuals included
+    (the large-residual case of a model that misses an effect)."""
 
     def __init__(
-        self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float
+        self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float, exact: bool
     ) -> None:
-        self.damping = damping
+        self.damping, self.exact = damping, exact
         dense = ca.Sparsity.dense
         super().__init__(
             "lpm_hessian",
@@ -320,9 +335,11 @@ class _GaussNewtonHessian(_Callback):
         )
 
     def evaluate(self, args):
+        weight = float(args[2]) / self.scale(args)
+        if self.exact:
+            return [ca.triu(ca.DM(weight * self.evaluator.hessian(*self.point(args))))]
         _, jac = self.evaluator(*self.point(args))
-        weight = 2.0 * float(args[2]) / self.scale(args)
-        hessian = weight * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
+        hessian = 2.0 * weight * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
         return [ca.triu(ca.DM(hessian))]
 
 
@@ -377,8 +394,12 @@ class LocalSolver:
         if self.options.hessian == "limited-memory":
             ipopt["hessian_approximation"] = "limited-memory"
         else:
-            self.hessian = _GaussNewtonHessian(
-                self.evaluator, size, rows.shape[0], self.options.damping
+            self.hessian = _Hessian(
+                self.evaluator,
+                size,
+                rows.shape[0],
+                self.options.damping,
+                self.options.hessian == "exact",
             )
             solver_options["hess_lag"] = self.hessian
         self.solver = ca.nlpsol("local", "ipopt", nlp, solver_options)

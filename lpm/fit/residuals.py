@@ -29,6 +29,22 @@ from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
 
+def objective_hessian_function(
+    model: VehicleModel, impact_speeds_kmh: Sequence[float], lengths: Sequence[int], form: Form
+) -> ca.Function:
+    """``f(values, eps, s_1, ..., s_T) -> (Etot, gradient, Hessian)`` in every parameter, the
+    Hessian exact (second-order terms of the residuals included), by CasADi's automatic
+    differentiation of the residuals."""
+    residuals = residual_jacobian_function(model, impact_speeds_kmh, lengths, form, False)
+    values = ca.MX.sym("values", len(model.parameter_names))
+    eps = ca.MX.sym("eps")
+    data = [ca.MX.sym(f"s{i}", length) for i, length in enumerate(lengths)]
+    total = ca.sumsqr(residuals(values, eps, *data))
+    hessian, gradient = ca.hessian(total, values)
+    name = residuals.name().replace("res_", "hess_", 1)
+    return ca.Function(name, [values, eps, *data], [total, gradient, hessian])
+
+
 def residual_jacobian_function(
     model: VehicleModel,
     impact_speeds_kmh: Sequence[float],
@@ -98,6 +114,8 @@ class Residuals:
             for jacobian in (True, False)
         )
         self._data = [m.displacement_m for m in self.measurements]
+        self._model, self._speeds, self._lengths, self._form = model, speeds, lengths, form
+        self._second_order: ca.Function | None = None
 
     def residuals(self, values: np.ndarray, eps: float) -> np.ndarray:
         """Residuals r (N,) alone, at every parameter's value."""
@@ -109,3 +127,15 @@ class Residuals:
         """Residuals r (N,) and their Jacobian (N, parameters) at every parameter's value."""
         r, jac = self.with_jacobian(np.asarray(values, dtype=float), eps, *self._data)
         return np.asarray(r).ravel(), np.asarray(jac)
+
+    def second_order(self, values: np.ndarray, eps: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """Etot, its gradient (parameters,) and its exact Hessian (parameters, parameters) at
+        every parameter's value; the function is compiled on first use."""
+        if self._second_order is None:
+            self._second_order = compiled_function(
+                objective_hessian_function(self._model, self._speeds, self._lengths, self._form)
+            )
+        total, gradient, hessian = self._second_order(
+            np.asarray(values, dtype=float), eps, *self._data
+        )
+        return float(total), np.asarray(gradient).ravel(), np.asarray(hessian)
