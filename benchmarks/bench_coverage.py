@@ -1,14 +1,17 @@
 """How often the 95 % band of ``lpm predict`` covers a crash it was not identified from.
 
-    python benchmarks/bench_coverage.py [--series 24] [--seed 0] [--noise integrated|ar1|white]
-                                        [--figure docs/img/x.png]
+    python benchmarks/bench_coverage.py [--family development|held-out] [--series 24]
+                                        [--noise integrated|ar1|white] [--figure docs/img/x.png]
 
-For each series, a random in-family vehicle (the paper's values times U(0.8, 1.2), kept inside
-the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5, 32.4 and 48.3 km/h
-(identification) and at 29.9 km/h (held out), as virtual EV5 exports with the default sensor
-noise and ringing; the model is identified from the three (60 epochs, one extra start) and its
-metrics predicted at 29.9 km/h with their bands, estimated from the three identification
-tests. Counted per metric: whether the band holds the held-out crash's measured metric
+For each series, a random in-family vehicle (the paper's values times U(1 - s, 1 + s), kept
+inside the Table 1 bounds, spring kept non-decreasing) is crashed at three identification speeds
+and at one held-out speed, as virtual EV5 exports with the default sensor noise and ringing; the
+model is identified from the three (60 epochs, one extra start) and its metrics predicted at the
+held-out speed with their bands, estimated from the three identification tests. Two families,
+fixed before the band's rule was changed: ``development`` (generator seed 0, s = 0.2,
+15.5/32.4/48.3 km/h, held out 29.9 km/h; the rule was chosen on it) and ``held-out`` (seed
+20261215, s = 0.25, 20/40/56 km/h, held out 35 km/h; run once, with the final rule).
+Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
 band's half width relative to the prediction. Prints a Markdown table; with ``--figure``
 writes the standardised errors (measured - predicted) / half width per series. A few seconds a
@@ -34,8 +37,21 @@ from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
 from lpm.signal.preprocess import preprocess
 from lpm.synth import VirtualTestSpec, write_virtual_test
 
-SPEEDS = (15.5, 32.4, 48.3)
-HELD_OUT = 29.9
+
+@dataclass(frozen=True)
+class Family:
+    """Which vehicles and crashes a study draws."""
+
+    seed: int
+    spread: float
+    speeds_kmh: tuple[float, float, float]
+    held_out_kmh: float
+
+
+FAMILIES = {
+    "development": Family(0, 0.2, (15.5, 32.4, 48.3), 29.9),
+    "held-out": Family(20261215, 0.25, (20.0, 40.0, 56.0), 35.0),
+}
 STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 
 
@@ -57,14 +73,20 @@ class Coverage:
         """Median half width over |prediction|."""
         return float(np.median(self.half_width[name] / np.abs(self.predicted[name])))
 
+    def median_normalised_error(self, name: str) -> float:
+        """Median |held-out - prediction| / half width (0.34 for a calibrated normal band)."""
+        error = np.abs(self.measured[name] - self.predicted[name])
+        return float(np.median(error / self.half_width[name]))
+
     def pooled_rate(self, names: tuple[str, ...], against: str = "measured") -> float:
         """Share over every series and the given metrics."""
         return float(np.mean([self.rate(name, against) for name in names]))
 
 
-def in_family_vehicle(rng: np.random.Generator) -> VehicleModel:
-    """The paper's vehicle with every parameter scaled by U(0.8, 1.2), inside Table 1."""
-    theta = PAPER_VALUES * rng.uniform(0.8, 1.2, PAPER_VALUES.size)
+def in_family_vehicle(rng: np.random.Generator, spread: float = 0.2) -> VehicleModel:
+    """The paper's vehicle with every parameter scaled by U(1 - spread, 1 + spread), inside
+    Table 1."""
+    theta = PAPER_VALUES * rng.uniform(1 - spread, 1 + spread, PAPER_VALUES.size)
     theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)
     theta[0:4] = np.sort(theta[0:4])
     theta[8:10] = np.sort(theta[8:10])
@@ -73,18 +95,21 @@ def in_family_vehicle(rng: np.random.Generator) -> VehicleModel:
 
 
 def coverage_study(
-    n_series: int, seed: int = 0, epochs: int = 60, noise: str = "integrated"
+    n_series: int,
+    family: Family = FAMILIES["development"],
+    epochs: int = 60,
+    noise: str = "integrated",
 ) -> Coverage:
-    """Run the study on ``n_series`` random vehicles (one generator from ``seed``); ``noise``
-    is the covariance estimate of :func:`lpm.analysis.predict.predict`."""
-    rng = np.random.default_rng(seed)
+    """Run the study on ``n_series`` random vehicles of a family (one generator from its
+    seed); ``noise`` is the covariance estimate of :func:`lpm.analysis.predict.predict`."""
+    rng = np.random.default_rng(family.seed)
     rows: dict[str, dict[str, list[float]]] = {
         key: {name: [] for name in STUDIED}
         for key in ("predicted", "half_width", "measured", "true")
     }
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(n_series):
-            truth = in_family_vehicle(rng)
+            truth = in_family_vehicle(rng, family.spread)
             series_seed = int(rng.integers(2**31))
             paths = [
                 str(
@@ -94,16 +119,18 @@ def coverage_study(
                         seed=series_seed + i,
                     )
                 )
-                for i, speed in enumerate((*SPEEDS, HELD_OUT))
+                for i, speed in enumerate((*family.speeds_kmh, family.held_out_kmh))
             ]
             result = identify(paths[:3], seed=series_seed, epochs=epochs, starts=1)
             measured = [
                 (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
                 for d in result.identification
             ]
-            prediction = predict(result.model, [HELD_OUT], measured, noise=noise).predictions[0]
+            prediction = predict(
+                result.model, [family.held_out_kmh], measured, noise=noise
+            ).predictions[0]
             held_out = pulse_metrics(preprocess(read_test(paths[3], ReadOptions())).native)
-            true = pulse_metrics(simulate(truth, HELD_OUT))
+            true = pulse_metrics(simulate(truth, family.held_out_kmh))
             for name in STUDIED:
                 rows["predicted"][name].append(getattr(prediction.metrics, name))
                 rows["half_width"][name].append(
@@ -118,7 +145,7 @@ def coverage_study(
     return Coverage(**arrays)
 
 
-def plot_coverage(coverage: Coverage, path: Path) -> None:
+def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
     """Standardised errors of every series and metric, the band being [-1, 1]."""
     from lpm.reports.plots import plt, save_figure
 
@@ -143,7 +170,7 @@ def plot_coverage(coverage: Coverage, path: Path) -> None:
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
         f"{coverage.predicted[STUDIED[0]].size} virtual in-family series, held-out crash at "
-        f"{HELD_OUT:g} km/h (coverage above each metric)",
+        f"{family.held_out_kmh:g} km/h (coverage above each metric)",
         pad=22,
     )
     fig.tight_layout()
@@ -154,24 +181,27 @@ def main() -> None:
     """Run the study and print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--series", type=int, default=24)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--family", choices=tuple(FAMILIES), default="development")
     parser.add_argument("--noise", choices=("integrated", "ar1", "white"), default="integrated")
     parser.add_argument("--figure", type=Path)
     args = parser.parse_args()
-    coverage = coverage_study(args.series, args.seed, noise=args.noise)
+    family = FAMILIES[args.family]
+    coverage = coverage_study(args.series, family, noise=args.noise)
     print(
-        "| metric | coverage of the held-out crash | coverage of the true value "
-        "| median half width / prediction |"
+        "| metric | coverage of the held-out crash | median abs. error / half width (0.34) "
+        "| coverage of the true value | median half width / prediction |"
     )
-    print("|---|---|---|---|")
+    print("|---|---|---|---|---|")
     for name in STUDIED:
         print(
             f"| {name} | {100 * coverage.rate(name):.0f} % | "
+            f"{coverage.median_normalised_error(name):.2f} | "
             f"{100 * coverage.rate(name, 'true'):.0f} % | "
             f"{100 * coverage.relative_width(name):.1f} % |"
         )
+    print(f"pooled: {100 * coverage.pooled_rate(STUDIED):.0f} %")
     if args.figure:
-        plot_coverage(coverage, args.figure)
+        plot_coverage(coverage, family, args.figure)
 
 
 if __name__ == "__main__":

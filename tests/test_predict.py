@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lpm.analysis.predict import Z_95, predict
+from lpm.analysis.predict import predict
 from lpm.cli import main
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions, read_test
@@ -103,22 +103,26 @@ def test_band_is_the_delta_method(embedded):
     covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
     for name in CHECKED:
         g = p.gradients[name]
-        half = Z_95 * np.sqrt(g @ covariance @ g)
+        half = p.quantile * np.sqrt(g @ covariance @ g)
         assert p.high(name) - getattr(p.metrics, name) == pytest.approx(half)
         assert half > 0
 
 
 @pytest.mark.slow
 def test_band_covers_held_out_crashes_at_about_its_nominal_rate():
-    from benchmarks.bench_coverage import STUDIED, coverage_study
+    """The development family (the held-out family is run by the benchmark, once)."""
+    from benchmarks.bench_coverage import FAMILIES, STUDIED, coverage_study
 
-    coverage = coverage_study(20, seed=0)
+    coverage = coverage_study(20, FAMILIES["development"])
     assert coverage.predicted["olc_g"].size == 20
-    # At least the nominal rate over every metric (the band may be conservative) ...
-    assert coverage.pooled_rate(STUDIED) >= 0.9
-    # ... and not vacuous: the crush, the ESW and the OLC within a few per cent.
+    # Near the nominal rate over every metric (92 % measured) ...
+    assert coverage.pooled_rate(STUDIED) >= 0.85
+    # ... the crush neither far too narrow nor far too wide (0.34 for a calibrated band; the
+    # rule before measured 0.09) ...
+    assert 0.17 <= coverage.median_normalised_error("max_crush_m") <= 0.68
+    # ... and not vacuous: the crush, the ESW, the OLC and delta-v within 3 %.
     for name in ("max_crush_m", "esw_g", "olc_g", "delta_v_kmh"):
-        assert coverage.relative_width(name) < 0.1, name
+        assert coverage.relative_width(name) < 0.03, name
 
 
 def test_a_given_covariance_with_known_parameters(embedded):

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
+from scipy.stats import t as student_t
 
 from lpm.analysis.sensitivity import (
     OUTPUT_NAMES,
@@ -105,7 +106,30 @@ def _noisy(x_true: np.ndarray, dt_s: float, noise_g: float, rng) -> np.ndarray:
     return x_true + np.interp(np.arange(x_true.size) * dt_s, np.arange(count) * dt, x)
 
 
+def _fitted(truth: VehicleModel, measured: np.ndarray) -> VehicleModel:
+    """The single-speed truth refitted (its 12 spring and damper values) to a measurement."""
+    residuals = Residuals(truth, [Measurement("t", 40.0, measured)])
+
+    def full(z):
+        return np.concatenate([z, np.ones(6)])
+
+    fit = least_squares(
+        lambda z: residuals.residuals(full(z), EPS),
+        truth.theta[:12],
+        jac=lambda z: residuals(full(z), EPS)[1][:, :12],
+        bounds=(0.0, np.inf),
+        x_scale=np.abs(truth.theta[:12]),
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+        max_nfev=2000,
+    )
+    return truth.with_theta(full(fit.x))
+
+
 def test_standard_errors_cover_the_truth_after_the_correction():
+    """About 68 % of the fits within the standard error times Student's t quantile for the
+    noise level's degrees of freedom (the level is estimated from the residuals)."""
     truth = _single_speed_truth()
     n = 97
     x_true = simulate(
@@ -114,36 +138,17 @@ def test_standard_errors_cover_the_truth_after_the_correction():
     corrected, plain = [], []
     for draw in range(20):
         measured = _noisy(x_true, truth.dt_s, 0.02, np.random.default_rng(draw))
-        residuals = Residuals(truth, [Measurement("t", 40.0, measured)])
-
-        def full(z):
-            return np.concatenate([z, np.ones(6)])
-
-        fit = least_squares(
-            lambda z, residuals=residuals: residuals.residuals(full(z), EPS),
-            truth.theta[:12],
-            jac=lambda z, residuals=residuals: residuals(full(z), EPS)[1][:, :12],
-            method="lm",
-            x_scale=np.abs(truth.theta[:12]),
-            xtol=1e-15,
-            ftol=1e-15,
-            gtol=1e-15,
-            max_nfev=2000,
-        )
-        result = analyse(
-            truth.with_theta(full(fit.x)),
-            [("t", 40.0, measured)],
-            [40.0],
-            eps=EPS,
-        )
-        error = np.abs(fit.x - truth.theta[:12])
+        fitted = _fitted(truth, measured)
+        result = analyse(fitted, [("t", 40.0, measured)], [40.0], eps=EPS)
+        error = np.abs(fitted.theta[:12] - truth.theta[:12])
+        quantile = student_t.ppf(0.8413, result.statistics.level_dof)
         se = result.std_error(True)
         se_plain = result.std_error(False)
         for e, name in zip(error, PARAMETER_NAMES, strict=False):
             # A fit that left the box gets no standard error: it counts as a miss.
-            corrected.append(se[name] is not None and e <= se[name])
+            corrected.append(se[name] is not None and e <= quantile * se[name])
             plain.append(se_plain[name] is not None and e <= se_plain[name])
-    assert 0.55 <= np.mean(corrected) <= 0.85  # about 68 % (0.66 measured)
+    assert 0.55 <= np.mean(corrected) <= 0.85  # about 68 %
     assert np.mean(plain) < np.mean(corrected) - 0.2  # independent residuals: too optimistic
 
 
@@ -272,7 +277,7 @@ def test_the_report_opens_with_a_plain_verdict(tmp_path):
     truth = _single_speed_truth()
     x = simulate(truth, 40.0, duration_s=0.1).displacement_m
     measured = _noisy(x, truth.dt_s, 0.05, np.random.default_rng(4))
-    result = analyse(truth, [("t", 40.0, measured)], [40.0], eps=EPS)
+    result = analyse(_fitted(truth, measured), [("t", 40.0, measured)], [40.0], eps=EPS)
     write_outputs(result, tmp_path)
     report = (tmp_path / "report.md").read_text()
     verdict = report[report.index("## Verdict") : report.index("Measurements:")]

@@ -3,14 +3,15 @@
 The prediction is the exact simulation of the model (effects included), its metrics those of
 :func:`lpm.signal.metrics.pulse_metrics`. The band is the delta method: the covariance of the
 parameters from :func:`lpm.analysis.sensitivity.analyse` (the sandwich estimate for integrated
-acceleration noise) carried through each metric's gradient. The gradient of a metric is the
-derivative of that metric's function of the pulse along the exact sensitivities of the
-trajectory (CasADi, smooth form on the exact crash's grid): the pulse is moved by a small
-multiple of d(x, v, a)/d parameter, both ways, and the metric's central difference taken.
-The metric functions are piecewise linear in the samples, so for a small move this is the
-derivative of the metric at the sample where its extremum or crossing lies. Parameters without
-a standard error (fixed, on a bound, or not identifiable) are held at their values: the band
-does not include their uncertainty, and the notes say which they are.
+acceleration noise, its level from the displacement residuals) carried through each metric's
+gradient, times Student's t quantile for the level's degrees of freedom. The gradient of a
+metric is the derivative of that metric's function of the pulse along the exact sensitivities of
+the trajectory (CasADi, smooth form on the exact crash's grid): the pulse is moved by a small
+multiple of d(x, v, a)/d parameter, both ways, and the metric's central difference taken. The
+metric functions are piecewise linear in the samples, so for a small move this is the derivative
+of the metric at the sample where its extremum or crossing lies. Parameters without a standard
+error (fixed, on a bound, or not identifiable) are held at their values: the band does not
+include their uncertainty, and the notes say which they are.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from lpm.analysis.sensitivity import SensitivityResult, Trajectories, analyse
 from lpm.model.simulate import simulate
@@ -32,7 +34,15 @@ from lpm.signal.metrics import (
 )
 from lpm.signal.pulse import Pulse
 
-Z_95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+LEVEL = 0.95  # the bands' confidence
+
+
+def band_quantile(level_dof: float) -> float:
+    """The two-sided 95 % quantile of Student's t with the noise level's degrees of freedom
+    (the normal's, 1.96, when they are infinite)."""
+    return float(student_t.ppf(0.5 + LEVEL / 2, level_dof))
+
+
 RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration
 
 
@@ -54,6 +64,8 @@ class Prediction:
         The exact simulation.
     warning : str or None
         The model's extrapolation warning at this speed.
+    quantile : float
+        The band is the metric plus or minus ``quantile`` times its standard deviation.
     """
 
     impact_speed_kmh: float
@@ -62,14 +74,15 @@ class Prediction:
     gradients: dict[str, np.ndarray]
     pulse: Pulse
     warning: str | None
+    quantile: float
 
     def low(self, name: str) -> float:
         """Lower end of the 95 % band of a metric."""
-        return getattr(self.metrics, name) - Z_95 * self.std[name]
+        return getattr(self.metrics, name) - self.quantile * self.std[name]
 
     def high(self, name: str) -> float:
         """Upper end of the 95 % band of a metric."""
-        return getattr(self.metrics, name) + Z_95 * self.std[name]
+        return getattr(self.metrics, name) + self.quantile * self.std[name]
 
     def row(self) -> dict[str, float]:
         """One row of predictions.csv: every metric, ``<metric>_low``, ``<metric>_high``."""
@@ -141,6 +154,7 @@ def predict(
     noise: str = "integrated",
     covariance: np.ndarray | None = None,
     known: Sequence[str] = (),
+    level_dof: float = np.inf,
 ) -> PredictionResult:
     """Predict every metric at each speed, with its 95 % band.
 
@@ -164,6 +178,11 @@ def predict(
     known : sequence of str
         Parameters whose values are chosen, not estimated (a design's varied parameters):
         their uncertainty is removed from the covariance.
+    level_dof : float
+        With ``covariance``: the degrees of freedom of its noise level
+        (:attr:`lpm.analysis.sensitivity.Statistics.level_dof` of the model it came from);
+        the band's quantile is Student's t with them. Estimated from ``measured``, they are
+        the estimate's.
     """
     sensitivity = analyse(
         model, () if covariance is not None else measured, speeds_kmh, noise=noise
@@ -182,6 +201,7 @@ def predict(
         notes.append("no measurements: the bands have zero width (no parameter uncertainty)")
     else:
         covariance = np.nan_to_num(stats.covariance)
+        level_dof = stats.level_dof
         names, free = model.parameter_names, model.free
         held = [n for n, e, f in zip(names, stats.estimable, free, strict=True) if f and not e]
         if held:
@@ -192,6 +212,7 @@ def predict(
         covariance[index, :] = 0.0
         covariance[:, index] = 0.0
         notes.append("chosen, without uncertainty: " + ", ".join(known))
+    quantile = band_quantile(level_dof)
     predictions = []
     for speed, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
         exact = simulate(model, speed)
@@ -207,6 +228,7 @@ def predict(
                 gradients,
                 exact,
                 model.extrapolation_warning(speed),
+                quantile,
             )
         )
     return PredictionResult(

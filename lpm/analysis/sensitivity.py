@@ -11,6 +11,7 @@ independent check.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -18,6 +19,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from lpm.fit.objective import residual_weight
 from lpm.model.dynamics import Effects, simulator
 from lpm.model.equations import Form
 from lpm.model.parameters import N_PARAMETERS
@@ -137,7 +139,12 @@ def effective_sample_size(residuals: np.ndarray) -> float:
 
 @dataclass
 class Statistics:
-    """Gauss-Newton statistics of a fit at its parameters."""
+    """Gauss-Newton statistics of a fit at its parameters.
+
+    ``level_dof`` is the degrees of freedom of the estimated noise level behind ``covariance``
+    (Satterthwaite's for the integrated-noise level, n_effective - p for ar1, n - p for white):
+    a band of a given confidence uses Student's t with them.
+    """
 
     sigma_m: float
     n_samples: int
@@ -148,6 +155,7 @@ class Statistics:
     singular_values: np.ndarray
     weak_combinations: list[str]
     reasons: dict[str, str] = field(default_factory=dict)
+    level_dof: float = math.inf
 
 
 def _describe(vector: np.ndarray, names: list[str], share: float = 0.1) -> str:
@@ -166,25 +174,41 @@ def _describe(vector: np.ndarray, names: list[str], share: float = 0.1) -> str:
     return text + " without changing the crash"
 
 
-def integrated_noise_covariance(residuals: np.ndarray, dt_s: float) -> np.ndarray:
-    """Covariance of displacement noise that is measured acceleration noise integrated twice.
+def integrated_noise_shape(n_samples: int, dt_s: float) -> np.ndarray:
+    """Covariance of displacement noise that is white acceleration noise of unit variance per
+    step integrated twice.
 
     The measured displacement comes from integrating a noisy, filtered acceleration (forward
     Euler from the known impact speed), so its error is C w with
-    C[k, i] = dt^2 (k - 1 - i) for i <= k - 2 and w the acceleration noise, modelled as AR(1)
-    (the CFC filter correlates neighbouring samples). Its variance and lag-1 correlation are
-    estimated from the second differences of the residuals, (r[i+2] - 2 r[i+1] + r[i]) / dt^2.
+    C[k, i] = dt^2 (k - 1 - i) for i <= k - 2 and w the acceleration noise on the model grid;
+    with w white of unit variance the covariance is C C^T. Its level is set by
+    :func:`statistics` from the displacement residuals.
     """
-    n = residuals.size
-    second = np.diff(residuals, 2) / dt_s**2
-    if second.size < 3:
-        return np.zeros((n, n))
-    variance = float(np.mean(second**2))
-    rho = float(np.clip(np.mean(second[:-1] * second[1:]) / variance, -0.95, 0.95))
-    lags = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
-    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    k, i = np.meshgrid(np.arange(n_samples), np.arange(n_samples), indexing="ij")
     integrate = np.where(i <= k - 2, dt_s**2 * (k - 1 - i), 0.0)
-    return variance * integrate @ (rho**lags) @ integrate.T
+    return integrate @ integrate.T
+
+
+def residual_level(
+    jacobian: np.ndarray, residuals: np.ndarray, weights: np.ndarray, shape: np.ndarray
+) -> tuple[float, float]:
+    """Level q of the noise covariance q S (``shape`` S) from the residuals of a weighted fit,
+    and its degrees of freedom.
+
+    The method of moments: E[r^T W r] = q tr(B), B = W M S M^T, M = I - J (J^T W J)^-1 J^T W
+    the weighted least-squares residual maker (RSS / (n - p) generalised to correlated noise).
+    Twice-integrated noise puts nearly all its energy in a few slow modes, so the estimate is
+    worth few independent squares: Satterthwaite's nu = 2 tr(B)^2 / tr(B^2), with
+    q nu / E[q] approximately chi-squared with nu degrees of freedom.
+    """
+    weighted = jacobian * weights[:, None]
+    maker = np.eye(residuals.size) - jacobian @ np.linalg.solve(jacobian.T @ weighted, weighted.T)
+    b = (maker * weights[:, None]) @ shape @ maker.T
+    trace = float(np.trace(b))
+    if trace <= 0:
+        return 0.0, float(residuals.size)
+    level = float(residuals @ (weights * residuals)) / trace
+    return level, 2 * trace**2 / float(np.sum(b * b.T))
 
 
 def statistics(
@@ -251,20 +275,33 @@ def statistics(
         inverse = np.linalg.inv(j.T @ j) * np.outer(scale, scale)
         j = jacobian[:, index]
         covariance_plain[block] = sigma2 * inverse
+        level_dof = float(max(1, n - p))
         if noise == "ar1":
             covariance[block] = sigma2 * inverse * (n / n_eff)
+            level_dof = max(1.0, n_eff - p)
         elif noise == "integrated":
-            # Sandwich: least squares on displacement whose noise is integrated twice.
-            noise_cov = np.zeros((n, n))
+            # Sandwich for the objective's weighted least squares (1000 / L per test) on
+            # displacement whose noise is white acceleration noise integrated twice, its level
+            # from the displacement residuals (the misfit counted as noise).
+            weights = np.concatenate(
+                [np.full(r.size, residual_weight(r.size) ** 2) for r in residuals]
+            )
+            shape = np.zeros((n, n))
             start = 0
             for r in residuals:
                 stop = start + r.size
-                noise_cov[start:stop, start:stop] = integrated_noise_covariance(r, model.dt_s)
+                shape[start:stop, start:stop] = integrated_noise_shape(r.size, model.dt_s)
                 start = stop
-            sandwich = inverse @ (j.T @ noise_cov @ j) @ inverse
-            covariance[block] = 0.5 * (sandwich + sandwich.T)
+            level, level_dof = residual_level(j * scale, all_r, weights, shape)
+            weighted_j = j * weights[:, None]
+            weighted_inverse = np.linalg.inv((j * scale).T @ (weighted_j * scale))
+            weighted_inverse *= np.outer(scale, scale)
+            sandwich = weighted_inverse @ (weighted_j.T @ shape @ weighted_j) @ weighted_inverse
+            covariance[block] = level * 0.5 * (sandwich + sandwich.T)
         else:
             covariance[block] = covariance_plain[block]
+    else:
+        level_dof = float(max(1, n - p))
     return Statistics(
         float(np.sqrt(sigma2)),
         n,
@@ -275,6 +312,7 @@ def statistics(
         singular,
         weak,
         reasons,
+        level_dof,
     )
 
 
@@ -394,6 +432,7 @@ class SensitivityResult:
             "sigma_m": stats.sigma_m if stats else None,
             "n_samples": stats.n_samples if stats else 0,
             "n_effective": stats.n_effective if stats else 0,
+            "noise_level_dof": stats.level_dof if stats else None,
             "speeds_kmh": [s.impact_speed_kmh for s in self.speeds],
             "outputs": self._per_speed(lambda s: s.outputs),
             "derivatives": self._per_speed(

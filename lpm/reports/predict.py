@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from lpm.analysis.predict import Z_95, PredictionResult
+from lpm.analysis.predict import LEVEL, PredictionResult
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
 from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES
@@ -62,8 +62,8 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
     atomic_write_text(out / "predictions.csv", frame.to_csv(index=False))
     document = {
         "model": result.model.name,
-        "level": 0.95,
-        "z": Z_95,
+        "level": LEVEL,
+        "z": result.predictions[0].quantile if result.predictions else None,
         "tests": [{"test": name, "impact_speed_kmh": speed} for name, speed in result.tests],
         "predictions": [
             {
