@@ -470,7 +470,9 @@ def run_design(args: argparse.Namespace) -> int:
 
     with staged_outputs(args.out) as out:
         model = _model_for_speeds(args)
-        result = design(model, args.v0, args.vary, args.max_crush, args.minimize)
+        result = design(
+            model, args.v0, args.vary, args.max_crush, args.minimize, max_peak_g=args.max_peak
+        )
         write_outputs(result, out)
     print(f"Ipopt: {result.status} ({result.iterations} iterations, {result.seconds:.1f} s)")
     for change in result.changes:
@@ -711,6 +713,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     des.add_argument(
         "--max-crush", type=_positive, required=True, metavar="M", help="crush limit [m]"
+    )
+    des.add_argument(
+        "--max-peak",
+        type=_positive,
+        metavar="G",
+        help="cap on the deceleration at every step [g] (default: none)",
     )
     des.add_argument(
         "--vary", nargs="+", required=True, metavar="NAME", help="parameters the design may change"

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from lpm.analysis.design import CRUSH_TOLERANCE_M, design
+from lpm.analysis.design import CRUSH_TOLERANCE_M, PEAK_TOLERANCE_G, design
 from lpm.cli import main
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
@@ -89,4 +89,51 @@ def test_unknown_parameter_is_refused(tmp_path, capsys):
         "--out", tmp_path / "d",
     )  # fmt: skip
     assert_refused(code, err, "--vary k9_s: no such parameter")
+    assert not (tmp_path / "d").exists()
+
+
+def test_olc_design_under_a_peak_cap_meets_it_on_the_exact_model(tmp_path, capsys):
+    """Without a cap the OLC design reaches its OLC through a spike; with --max-peak the
+    exact crash of DIR/model.json (lpm simulate) stays under the cap at every speed."""
+    free = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M, objective="olc")
+    cap_g = 40.0
+    assert max(m.peak_deceleration_g for m in free.after) > cap_g + 10  # the cap will bind
+    out = tmp_path / "d"
+    args = ["design", "paper", "--v0", "40", "56", "--minimize", "olc"]
+    args += ["--max-crush", str(LIMIT_M), "--max-peak", str(cap_g), "--vary", *VARY]
+    assert main([*args, "--out", str(out)]) == 0
+    document = json.loads((out / "design.json").read_text())
+    assert document["converged"] and document["max_peak_g"] == cap_g
+    assert document["exact_peak_violated_at_kmh"] == []
+    peaks = []
+    for speed in (40, 56):
+        target = tmp_path / f"s{speed}" / "a.csv"
+        code = main(["simulate", str(out / "model.json"), "--v0", str(speed), "--out", str(target)])
+        assert code == 0
+        simulated = json.loads(target.with_suffix(".json").read_text())
+        assert simulated["max_crush_m"] <= LIMIT_M + CRUSH_TOLERANCE_M
+        peaks.append(simulated["peak_deceleration_g"])
+    assert max(peaks) <= cap_g + PEAK_TOLERANCE_G
+    assert max(peaks) == pytest.approx(cap_g, abs=0.5)  # the cap is what limits the design
+    # The cap costs OLC: the capped design's worst OLC is above the free one's.
+    capped_olc = max(m["olc_g"] for m in document["after"]["metrics"])
+    assert capped_olc > max(m.olc_g for m in free.after)
+
+
+def test_a_broken_peak_cap_is_reported():
+    """Below the exact design's peak, the cap is named as broken at every speed above it."""
+    result = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M, max_peak_g=35.0)
+    assert result.peak_violated == []
+    result.max_peak_g = min(m.peak_deceleration_g for m in result.after) - 1.0
+    assert result.peak_violated == [40.0, 56.0]
+    assert result.to_dict()["exact_peak_violated_at_kmh"] == [40.0, 56.0]
+
+
+def test_a_peak_cap_that_is_not_positive_is_refused(tmp_path, capsys):
+    code, _, err = run(
+        capsys,
+        "design", "paper", "--v0", "40", "--max-crush", "0.4", "--max-peak", "0",
+        "--vary", "k1_s", "--out", tmp_path / "d",
+    )  # fmt: skip
+    assert_refused(code, err, "--max-peak", "must be positive")
     assert not (tmp_path / "d").exists()

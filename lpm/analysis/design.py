@@ -8,9 +8,10 @@ exact epigraph of the peak, one constraint per step), the displacement at every 
 most the crush limit (again one constraint per step), and the physics constraints among the
 varied parameters (p1 <= p2, p3 <= p4, a non-decreasing spring). For the OLC, s is the
 occupant's deceleration [g] and every step's occupant position is constrained instead, the
-free-flight time t1 of each speed being a variable too. The design is then simulated exactly,
-as ``lpm simulate`` runs it, and the report says when the exact model breaks the crush limit
-the smooth one met.
+free-flight time t1 of each speed being a variable too. A peak cap G adds the deceleration at
+every step of every speed at most G (for the OLC; for the peak it bounds s). The design is
+then simulated exactly, as ``lpm simulate`` runs it, and the report says when the exact model
+breaks a limit (crush or peak) the smooth one met.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from lpm.units import STANDARD_GRAVITY
 DESIGN_SMOOTHING_M = 1e-4  # smoothing width of the design model [m]
 DURATION_MARGIN = 1.5  # the smooth crash is simulated this many times the base crash's length
 CRUSH_TOLERANCE_M = 1e-4  # the exact design may exceed the limit by this before it is reported
+PEAK_TOLERANCE_G = 0.05  # likewise for the peak cap [g]
 OBJECTIVES = ("peak", "olc")
 
 
@@ -64,6 +66,7 @@ class DesignResult:
     converged: bool
     iterations: int
     seconds: float
+    max_peak_g: float | None = None
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -73,6 +76,17 @@ class DesignResult:
             speed
             for speed, m in zip(self.speeds_kmh, self.after, strict=True)
             if m.max_crush_m > self.max_crush_m + CRUSH_TOLERANCE_M
+        ]
+
+    @property
+    def peak_violated(self) -> list[float]:
+        """Speeds at which the exact design exceeds the peak cap (none without one)."""
+        if self.max_peak_g is None:
+            return []
+        return [
+            speed
+            for speed, m in zip(self.speeds_kmh, self.after, strict=True)
+            if m.peak_deceleration_g > self.max_peak_g + PEAK_TOLERANCE_G
         ]
 
     def to_dict(self) -> dict:
@@ -85,6 +99,7 @@ class DesignResult:
             "objective": self.objective,
             "speeds_kmh": self.speeds_kmh,
             "max_crush_m": self.max_crush_m,
+            "max_peak_g": self.max_peak_g,
             "vary": [c.name for c in self.changes],
             "before": {"metrics": at_speeds(self.before)},
             "after": {
@@ -97,7 +112,12 @@ class DesignResult:
             "iterations": self.iterations,
             "seconds": self.seconds,
             "exact_crush_violated_at_kmh": self.crush_violated,
-            "tolerance": {"crush_m": CRUSH_TOLERANCE_M, "smoothing_m": DESIGN_SMOOTHING_M},
+            "exact_peak_violated_at_kmh": self.peak_violated,
+            "tolerance": {
+                "crush_m": CRUSH_TOLERANCE_M,
+                "peak_g": PEAK_TOLERANCE_G,
+                "smoothing_m": DESIGN_SMOOTHING_M,
+            },
             "notes": self.notes,
         }
 
@@ -111,18 +131,23 @@ def design(
     max_iterations: int = 300,
     free_flight_m: float = FREE_FLIGHT_M,
     restraint_m: float = RESTRAINT_M,
+    max_peak_g: float | None = None,
 ) -> DesignResult:
     """Find the values of ``vary`` that minimise the largest peak deceleration (``"peak"``) or
     the largest occupant load criterion (``"olc"``, with its two distances) over
-    ``speeds_kmh``, with the crush at every speed at most ``max_crush_m``.
+    ``speeds_kmh``, with the crush at every speed at most ``max_crush_m`` and, with
+    ``max_peak_g``, the deceleration at every step at most that [g].
 
     Raises
     ------
     LpmInputError
-        For an unknown or fixed parameter in ``vary``, or an objective other than ``peak``.
+        For an unknown or fixed parameter in ``vary``, an objective other than ``peak`` or
+        ``olc``, or a peak cap that is not positive.
     """
     if objective not in OBJECTIVES:
         raise LpmInputError("--minimize", f"{objective!r} is not offered (peak or olc)")
+    if max_peak_g is not None and not max_peak_g > 0:
+        raise LpmInputError("--max-peak", f"{max_peak_g!r} is not a positive deceleration [g]")
     names = model.parameter_names
     for name in vary:
         if name not in names:
@@ -153,6 +178,8 @@ def design(
         x, _, a = sim(theta, p, *model.crash_inputs(speed), DESIGN_SMOOTHING_M)
         x, a = x.T, a.T
         inequalities.append(x - max_crush_m)
+        if max_peak_g is not None and objective == "olc":
+            inequalities.append(-a / STANDARD_GRAVITY - max_peak_g)
         if objective == "peak":
             inequalities.append(-a / STANDARD_GRAVITY - s)
             continue
@@ -202,7 +229,13 @@ def design(
     solution = solver(
         x0=np.concatenate([start_z, [start_s], start_t1]),
         lbx=np.concatenate([np.zeros(len(index)), [0.0], np.full(len(start_t1), model.dt_s)]),
-        ubx=np.concatenate([np.ones(len(index)), [np.inf], np.full(len(start_t1), longest)]),
+        ubx=np.concatenate(
+            [
+                np.ones(len(index)),
+                [np.inf if max_peak_g is None or objective == "olc" else max_peak_g],
+                np.full(len(start_t1), longest),
+            ]
+        ),
         lbg=np.concatenate([np.full(n_in, -np.inf), np.zeros(n_eq)]),
         ubg=np.zeros(n_in + n_eq),
     )
@@ -234,6 +267,7 @@ def design(
         converged=bool(stats["success"]),
         iterations=int(stats["iter_count"]),
         seconds=time.perf_counter() - started,
+        max_peak_g=None if max_peak_g is None else float(max_peak_g),
     )
     base_crush = max(m.max_crush_m for m in result.before)
     if base_crush > max_crush_m:
@@ -244,6 +278,12 @@ def design(
         result.notes.append(
             "the exact model exceeds the crush limit the smooth one met at "
             + ", ".join(f"{v:g}" for v in result.crush_violated)
+            + " km/h"
+        )
+    if result.peak_violated:
+        result.notes.append(
+            f"the exact model exceeds the peak cap {max_peak_g:g} g the smooth one met at "
+            + ", ".join(f"{v:g}" for v in result.peak_violated)
             + " km/h"
         )
     if not result.converged:
