@@ -10,7 +10,10 @@ model is identified from the three (60 epochs, one extra start) and its metrics 
 held-out speed with their bands, estimated from the three identification tests. Two families,
 fixed before the band's rule was changed: ``development`` (generator seed 0, s = 0.2,
 15.5/32.4/48.3 km/h, held out 29.9 km/h; the rule was chosen on it) and ``held-out`` (seed
-20261215, s = 0.25, 20/40/56 km/h, held out 35 km/h; run once, with the final rule).
+20261215, s = 0.25, 20/40/56 km/h, held out 35 km/h; run once, with the final rule). Its
+model's scaling passes through 20/40/56 km/h, the synthesiser's vehicles' through the paper's
+15.5/32.4/48.3 km/h, so it is not in the model's family; ``held-out-2`` (seed 31415, s = 0.25,
+the paper's speeds, held out 40 km/h) is, and was added after that run, the rule unchanged.
 Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
 band's half width relative to the prediction. Prints a Markdown table; with ``--figure``
@@ -51,6 +54,7 @@ class Family:
 FAMILIES = {
     "development": Family(0, 0.2, (15.5, 32.4, 48.3), 29.9),
     "held-out": Family(20261215, 0.25, (20.0, 40.0, 56.0), 35.0),
+    "held-out-2": Family(31415, 0.25, (15.5, 32.4, 48.3), 40.0),
 }
 STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 

@@ -140,3 +140,30 @@ def test_a_given_covariance_with_known_parameters(embedded):
     for name in CHECKED:
         g = same.gradients[name][keep]
         assert reduced.std[name] == pytest.approx(np.sqrt(g @ block @ g))
+
+
+def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
+    """The paper's model against the embedded series at 30 km/h: the peak's band is wider than
+    a quarter of the peak; the note names the parameter whose knowledge narrows it most, and
+    the narrowed width is the conditional covariance's (C - C e_k e_k^T C / C_kk)."""
+    result = predict(paper_model(), [30.0], embedded)
+    p = result.predictions[0]
+    peak = p.metrics.peak_deceleration_g
+    assert p.high("peak_deceleration_g") - peak > 0.25 * peak
+    [note] = [n for n in result.notes if n.startswith("peak deceleration at 30 km/h")]
+    covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
+    g = p.gradients["peak_deceleration_g"]
+    names = paper_model().parameter_names
+    narrowed = {}
+    for k, name in enumerate(names):
+        if covariance[k, k] > 0:
+            conditional = covariance - np.outer(covariance[:, k], covariance[k]) / covariance[k, k]
+            narrowed[name] = p.quantile * np.sqrt(g @ conditional @ g) / peak
+    best = min(narrowed, key=narrowed.get)
+    assert f"with {best} known" in note
+    assert note.endswith(f"it would be +-{100 * narrowed[best]:.0f} %")
+    # A band ten times narrower (a hundredth of the covariance) gets no such note.
+    assert not any(
+        n.startswith("peak deceleration at")
+        for n in predict(paper_model(), [30.0], embedded, covariance=covariance * 0.01).notes
+    )

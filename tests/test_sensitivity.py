@@ -148,7 +148,7 @@ def test_standard_errors_cover_the_truth_after_the_correction():
             # A fit that left the box gets no standard error: it counts as a miss.
             corrected.append(se[name] is not None and e <= quantile * se[name])
             plain.append(se_plain[name] is not None and e <= se_plain[name])
-    assert 0.55 <= np.mean(corrected) <= 0.85  # about 68 %
+    assert 0.55 <= np.mean(corrected) <= 0.85  # about 68 % (59 % measured)
     assert np.mean(plain) < np.mean(corrected) - 0.2  # independent residuals: too optimistic
 
 

@@ -43,6 +43,7 @@ def band_quantile(level_dof: float) -> float:
     return float(student_t.ppf(0.5 + LEVEL / 2, level_dof))
 
 
+WIDE_PEAK_SHARE = 0.25  # a peak band whose half width exceeds this share of the peak gets a note
 RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration
 
 
@@ -231,6 +232,42 @@ def predict(
                 quantile,
             )
         )
+    notes.extend(
+        note
+        for p in predictions
+        if (note := wide_peak_note(p, covariance, model.parameter_names, model.values)) is not None
+    )
     return PredictionResult(
         model, [(name, speed) for name, speed, _ in measured], predictions, sensitivity, notes
+    )
+
+
+def wide_peak_note(
+    prediction: Prediction, covariance: np.ndarray, names: Sequence[str], values: np.ndarray
+) -> str | None:
+    """Why the peak deceleration's band is wide, when its half width exceeds
+    ``WIDE_PEAK_SHARE`` of the peak: where the peak lies, and the parameter whose value, were
+    it known, would narrow the band most (the variance given it, g^T C g - (C g)_k^2 / C_kk)."""
+    name = "peak_deceleration_g"
+    peak = getattr(prediction.metrics, name)
+    half = prediction.high(name) - peak
+    if not half > WIDE_PEAK_SHARE * abs(peak):
+        return None
+    g = prediction.gradients[name]
+    spread = covariance @ g
+    diagonal = np.diag(covariance)
+    known_gain = np.where(diagonal > 0, spread**2 / np.where(diagonal > 0, diagonal, 1.0), 0.0)
+    top = int(np.argmax(known_gain))
+    rest = max(float(g @ spread) - known_gain[top], 0.0)
+    i = int(np.argmin(prediction.pulse.acceleration_mps2))
+    where = (
+        "at the impact instant (the damper's force at zero crush)"
+        if i == 0
+        else f"at {1e3 * prediction.pulse.time_s[i]:.1f} ms"
+    )
+    return (
+        f"peak deceleration at {prediction.impact_speed_kmh:g} km/h: band +-"
+        f"{100 * half / peak:.0f} % of the peak, which lies {where}; with {names[top]} known "
+        f"(standard error {100 * np.sqrt(diagonal[top]) / abs(values[top]):.0f} % of its value)"
+        f" it would be +-{100 * prediction.quantile * np.sqrt(rest) / peak:.0f} %"
     )
