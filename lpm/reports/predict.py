@@ -39,6 +39,14 @@ def plot_predictions(result: PredictionResult, path: Path) -> None:
             ax.axvline(speed, color="k", lw=0.8, ls=":")
         ax.set_title(METRIC_LABELS[name], fontsize=10)
         ax.grid(alpha=0.3)
+        # Every metric is non-negative: a band beyond 0 or past twice the largest prediction
+        # is cut at the axes (and says so), so that the others stay readable.
+        top = 2 * float(np.max(value)) if np.max(value) > 0 else float(np.max(upper))
+        if np.min(lower) < 0 or np.max(upper) > top:
+            ax.set_ylim(max(float(np.min(lower)), 0.0), min(float(np.max(upper)), top))
+            ax.text(
+                0.02, 0.96, "band cut at the axes", transform=ax.transAxes, fontsize=8, va="top"
+            )
     span = (min(speeds.min(), low) - 1, max(speeds.max(), high) + 1)
     for ax in axes.flat:
         ax.axvspan(span[0], low, color="0.85", zorder=0)
