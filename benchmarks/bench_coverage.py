@@ -175,7 +175,8 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
     ax.set_title(
         f"{coverage.predicted[STUDIED[0]].size} virtual in-family series, held-out crash at "
         f"{family.held_out_kmh:g} km/h (coverage above each metric)",
-        pad=22,
+        pad=30,
+        fontsize=11,
     )
     fig.tight_layout()
     save_figure(fig, path)

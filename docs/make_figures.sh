@@ -21,7 +21,10 @@ lpm predict "$work/id/model.json" --v0 10 15.5 20 25 29.9 35 40 48.3 56 64 \
     --out "$work/pred" > /dev/null 2>&1
 lpm design "$work/id/model.json" --v0 40 56 --minimize peak --max-crush 0.46 \
     --vary k1_s k2_s k3_s k4_s c1_s c2_s --out "$work/des" > /dev/null 2>&1
-"$python" benchmarks/bench_coverage.py --series 24 --figure docs/img/predict_coverage.png \
+lpm design "$work/id/model.json" --v0 40 56 --minimize olc --max-crush 0.46 --max-peak 40 \
+    --vary k1_s k2_s k3_s k4_s c1_s c2_s --out "$work/des_olc" > /dev/null 2>&1
+"$python" benchmarks/bench_coverage.py --family development --series 24 \
+    --figure docs/img/predict_coverage.png \
     > /dev/null 2>&1
 cp "$work/pre/v10146.png" docs/img/preprocess_v10146.png
 cp "$work/paper_48.3.png" docs/img/simulate_paper_48.3.png
@@ -32,4 +35,5 @@ cp "$work/dis/force_crush_loops.png" docs/img/discover_loops.png
 cp "$work/var/v40.png" docs/img/simulate_variant.png
 cp "$work/pred/predictions.png" docs/img/predict_bands.png
 cp "$work/des/design.png" docs/img/design_peak.png
+cp "$work/des_olc/design.png" docs/img/design_olc_cap.png
 rm -rf "$work"

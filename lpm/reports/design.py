@@ -32,6 +32,8 @@ def plot_design(result: DesignResult, path: Path) -> None:
     latest = max(m.time_of_max_crush_s for m in result.before + result.after)
     bottom.set_xlim(0, 3e3 * latest)
     bottom.axhline(result.max_crush_m * 100, color="k", lw=1, ls=":", label="crush limit")
+    if result.max_peak_g is not None:
+        top.axhline(-result.max_peak_g, color="k", lw=1, ls=":", label="peak cap")
     top.set_ylabel("acceleration [g]")
     bottom.set_ylabel("displacement [cm]")
     bottom.set_xlabel("time after impact [ms]")
@@ -39,7 +41,11 @@ def plot_design(result: DesignResult, path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     changed = ", ".join(c.name for c in result.changes)
-    top.set_title(f"{result.base.name}: minimise the {result.objective}, varying {changed}")
+    cap = "" if result.max_peak_g is None else f", peak at most {result.max_peak_g:g} g"
+    top.set_title(
+        f"{result.base.name}: minimise the {result.objective}, varying {changed}{cap}",
+        fontsize=10,
+    )
     save_figure(fig, path)
 
 
