@@ -223,9 +223,13 @@ def statistics(
     reason; directions the data do not determine (singular values below a tolerance of the
     scaled Jacobian) are named and their parameters get no standard error either. The plain
     covariance assumes independent residuals; integrated-noise residuals are strongly
-    correlated, so the corrected covariance is inflated by N / N_eff (effective sample size of
-    each test's residuals, lag-1 autocorrelation). Which parameters are free, and their bounds,
-    are the model's (its parameter description); ``jacobian`` has a column for each.
+    correlated. The corrected covariance (``noise``): "integrated", the sandwich of the
+    objective's weighted least squares for white acceleration noise integrated twice, its level
+    from the residuals by :func:`residual_level` (so the residuals must be those of a fit at its
+    optimum, and a misfit counts as noise); "ar1", the plain one inflated by N / N_eff
+    (effective sample size of each test's residuals, lag-1 autocorrelation); "white", the plain
+    one. Which parameters are free, and their bounds, are the model's (its parameter
+    description); ``jacobian`` has a column for each.
     """
     names = model.parameter_names
     theta, free, lower, upper = model.values, model.free, model.lower, model.upper
@@ -267,6 +271,7 @@ def statistics(
     covariance_plain = np.full((n_all, n_all), np.nan)
     covariance = covariance_plain.copy()
     index = np.nonzero(estimable)[0]
+    level_dof = float(max(1, n - p))
     if index.size:
         block = np.ix_(index, index)
         # In range-scaled coordinates, where the null-space test was made; back in units below.
@@ -275,7 +280,6 @@ def statistics(
         inverse = np.linalg.inv(j.T @ j) * np.outer(scale, scale)
         j = jacobian[:, index]
         covariance_plain[block] = sigma2 * inverse
-        level_dof = float(max(1, n - p))
         if noise == "ar1":
             covariance[block] = sigma2 * inverse * (n / n_eff)
             level_dof = max(1.0, n_eff - p)
@@ -300,8 +304,6 @@ def statistics(
             covariance[block] = level * 0.5 * (sandwich + sandwich.T)
         else:
             covariance[block] = covariance_plain[block]
-    else:
-        level_dof = float(max(1, n - p))
     return Statistics(
         float(np.sqrt(sigma2)),
         n,
@@ -466,8 +468,9 @@ def analyse(
         speeds, or the model's scaling speeds).
     noise : {"integrated", "ar1", "white"}
         How the corrected covariance treats the correlated residuals: displacement noise as
-        acceleration noise integrated twice (sandwich estimate, the default), an AR(1)
-        effective sample size, or none (the plain, optimistic Gauss-Newton estimate).
+        acceleration noise integrated twice, its level from the displacement residuals
+        (sandwich estimate, the default), an AR(1) effective sample size, or none (the plain,
+        optimistic Gauss-Newton estimate).
     """
     stats = None
     test_jacobians = []

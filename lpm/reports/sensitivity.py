@@ -178,10 +178,11 @@ def report_markdown(result: SensitivityResult, document: dict) -> str:
             "",
             "Integrated-noise residuals are strongly correlated, so the plain Gauss-Newton "
             "standard errors (independent residuals) are optimistic. The reported ones treat "
-            "the displacement noise as acceleration noise (AR(1), estimated from the second "
-            "differences of the residuals) integrated twice, with the least-squares sandwich "
-            "covariance. Linearised: for poorly determined parameters the true spread can be "
-            "wider.",
+            "the displacement noise as white acceleration noise integrated twice, with the "
+            "sandwich covariance of the weighted least squares, its level from the displacement "
+            "residuals (a misfit counts as noise; worth "
+            f"{stats.level_dof:.1f} degrees of freedom, Satterthwaite). Linearised: for poorly "
+            "determined parameters the true spread can be wider.",
             "",
         ]
     lines += [
