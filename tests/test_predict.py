@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lpm.analysis.predict import Z_95, predict
+from lpm.analysis.predict import predict
 from lpm.cli import main
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions, read_test
@@ -103,22 +103,26 @@ def test_band_is_the_delta_method(embedded):
     covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
     for name in CHECKED:
         g = p.gradients[name]
-        half = Z_95 * np.sqrt(g @ covariance @ g)
+        half = p.quantile * np.sqrt(g @ covariance @ g)
         assert p.high(name) - getattr(p.metrics, name) == pytest.approx(half)
         assert half > 0
 
 
 @pytest.mark.slow
 def test_band_covers_held_out_crashes_at_about_its_nominal_rate():
-    from benchmarks.bench_coverage import STUDIED, coverage_study
+    """The development family (the held-out family is run by the benchmark, once)."""
+    from benchmarks.bench_coverage import FAMILIES, STUDIED, coverage_study
 
-    coverage = coverage_study(20, seed=0)
+    coverage = coverage_study(20, FAMILIES["development"])
     assert coverage.predicted["olc_g"].size == 20
-    # At least the nominal rate over every metric (the band may be conservative) ...
-    assert coverage.pooled_rate(STUDIED) >= 0.9
-    # ... and not vacuous: the crush, the ESW and the OLC within a few per cent.
+    # Near the nominal rate over every metric (92 % measured) ...
+    assert coverage.pooled_rate(STUDIED) >= 0.85
+    # ... the crush neither far too narrow nor far too wide (0.34 for a calibrated band; the
+    # rule before measured 0.09) ...
+    assert 0.17 <= coverage.median_normalised_error("max_crush_m") <= 0.68
+    # ... and not vacuous: the crush, the ESW, the OLC and delta-v within 3 %.
     for name in ("max_crush_m", "esw_g", "olc_g", "delta_v_kmh"):
-        assert coverage.relative_width(name) < 0.1, name
+        assert coverage.relative_width(name) < 0.03, name
 
 
 def test_a_given_covariance_with_known_parameters(embedded):
@@ -136,3 +140,30 @@ def test_a_given_covariance_with_known_parameters(embedded):
     for name in CHECKED:
         g = same.gradients[name][keep]
         assert reduced.std[name] == pytest.approx(np.sqrt(g @ block @ g))
+
+
+def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
+    """The paper's model against the embedded series at 30 km/h: the peak's band is wider than
+    a quarter of the peak; the note names the parameter whose knowledge narrows it most, and
+    the narrowed width is the conditional covariance's (C - C e_k e_k^T C / C_kk)."""
+    result = predict(paper_model(), [30.0], embedded)
+    p = result.predictions[0]
+    peak = p.metrics.peak_deceleration_g
+    assert p.high("peak_deceleration_g") - peak > 0.25 * peak
+    [note] = [n for n in result.notes if n.startswith("peak deceleration at 30 km/h")]
+    covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
+    g = p.gradients["peak_deceleration_g"]
+    names = paper_model().parameter_names
+    narrowed = {}
+    for k, name in enumerate(names):
+        if covariance[k, k] > 0:
+            conditional = covariance - np.outer(covariance[:, k], covariance[k]) / covariance[k, k]
+            narrowed[name] = p.quantile * np.sqrt(g @ conditional @ g) / peak
+    best = min(narrowed, key=narrowed.get)
+    assert f"with {best} known" in note
+    assert note.endswith(f"it would be +-{100 * narrowed[best]:.0f} %")
+    # A band ten times narrower (a hundredth of the covariance) gets no such note.
+    assert not any(
+        n.startswith("peak deceleration at")
+        for n in predict(paper_model(), [30.0], embedded, covariance=covariance * 0.01).notes
+    )

@@ -3,14 +3,15 @@
 The prediction is the exact simulation of the model (effects included), its metrics those of
 :func:`lpm.signal.metrics.pulse_metrics`. The band is the delta method: the covariance of the
 parameters from :func:`lpm.analysis.sensitivity.analyse` (the sandwich estimate for integrated
-acceleration noise) carried through each metric's gradient. The gradient of a metric is the
-derivative of that metric's function of the pulse along the exact sensitivities of the
-trajectory (CasADi, smooth form on the exact crash's grid): the pulse is moved by a small
-multiple of d(x, v, a)/d parameter, both ways, and the metric's central difference taken.
-The metric functions are piecewise linear in the samples, so for a small move this is the
-derivative of the metric at the sample where its extremum or crossing lies. Parameters without
-a standard error (fixed, on a bound, or not identifiable) are held at their values: the band
-does not include their uncertainty, and the notes say which they are.
+acceleration noise, its level from the displacement residuals) carried through each metric's
+gradient, times Student's t quantile for the level's degrees of freedom. The gradient of a
+metric is the derivative of that metric's function of the pulse along the exact sensitivities of
+the trajectory (CasADi, smooth form on the exact crash's grid): the pulse is moved by a small
+multiple of d(x, v, a)/d parameter, both ways, and the metric's central difference taken. The
+metric functions are piecewise linear in the samples, so for a small move this is the derivative
+of the metric at the sample where its extremum or crossing lies. Parameters without a standard
+error (fixed, on a bound, or not identifiable) are held at their values: the band does not
+include their uncertainty, and the notes say which they are.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from lpm.analysis.sensitivity import SensitivityResult, Trajectories, analyse
 from lpm.model.simulate import simulate
@@ -32,7 +34,16 @@ from lpm.signal.metrics import (
 )
 from lpm.signal.pulse import Pulse
 
-Z_95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+LEVEL = 0.95  # the bands' confidence
+
+
+def band_quantile(level_dof: float) -> float:
+    """The two-sided 95 % quantile of Student's t with the noise level's degrees of freedom
+    (the normal's, 1.96, when they are infinite)."""
+    return float(student_t.ppf(0.5 + LEVEL / 2, level_dof))
+
+
+WIDE_PEAK_SHARE = 0.25  # a peak band whose half width exceeds this share of the peak gets a note
 RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration
 
 
@@ -54,6 +65,8 @@ class Prediction:
         The exact simulation.
     warning : str or None
         The model's extrapolation warning at this speed.
+    quantile : float
+        The band is the metric plus or minus ``quantile`` times its standard deviation.
     """
 
     impact_speed_kmh: float
@@ -62,14 +75,15 @@ class Prediction:
     gradients: dict[str, np.ndarray]
     pulse: Pulse
     warning: str | None
+    quantile: float
 
     def low(self, name: str) -> float:
         """Lower end of the 95 % band of a metric."""
-        return getattr(self.metrics, name) - Z_95 * self.std[name]
+        return getattr(self.metrics, name) - self.quantile * self.std[name]
 
     def high(self, name: str) -> float:
         """Upper end of the 95 % band of a metric."""
-        return getattr(self.metrics, name) + Z_95 * self.std[name]
+        return getattr(self.metrics, name) + self.quantile * self.std[name]
 
     def row(self) -> dict[str, float]:
         """One row of predictions.csv: every metric, ``<metric>_low``, ``<metric>_high``."""
@@ -141,6 +155,7 @@ def predict(
     noise: str = "integrated",
     covariance: np.ndarray | None = None,
     known: Sequence[str] = (),
+    level_dof: float = np.inf,
 ) -> PredictionResult:
     """Predict every metric at each speed, with its 95 % band.
 
@@ -164,6 +179,11 @@ def predict(
     known : sequence of str
         Parameters whose values are chosen, not estimated (a design's varied parameters):
         their uncertainty is removed from the covariance.
+    level_dof : float
+        With ``covariance``: the degrees of freedom of its noise level
+        (:attr:`lpm.analysis.sensitivity.Statistics.level_dof` of the model it came from);
+        the band's quantile is Student's t with them. Estimated from ``measured``, they are
+        the estimate's.
     """
     sensitivity = analyse(
         model, () if covariance is not None else measured, speeds_kmh, noise=noise
@@ -182,6 +202,7 @@ def predict(
         notes.append("no measurements: the bands have zero width (no parameter uncertainty)")
     else:
         covariance = np.nan_to_num(stats.covariance)
+        level_dof = stats.level_dof
         names, free = model.parameter_names, model.free
         held = [n for n, e, f in zip(names, stats.estimable, free, strict=True) if f and not e]
         if held:
@@ -192,6 +213,7 @@ def predict(
         covariance[index, :] = 0.0
         covariance[:, index] = 0.0
         notes.append("chosen, without uncertainty: " + ", ".join(known))
+    quantile = band_quantile(level_dof)
     predictions = []
     for speed, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
         exact = simulate(model, speed)
@@ -207,8 +229,45 @@ def predict(
                 gradients,
                 exact,
                 model.extrapolation_warning(speed),
+                quantile,
             )
         )
+    notes.extend(
+        note
+        for p in predictions
+        if (note := wide_peak_note(p, covariance, model.parameter_names, model.values)) is not None
+    )
     return PredictionResult(
         model, [(name, speed) for name, speed, _ in measured], predictions, sensitivity, notes
+    )
+
+
+def wide_peak_note(
+    prediction: Prediction, covariance: np.ndarray, names: Sequence[str], values: np.ndarray
+) -> str | None:
+    """Why the peak deceleration's band is wide, when its half width exceeds
+    ``WIDE_PEAK_SHARE`` of the peak: where the peak lies, and the parameter whose value, were
+    it known, would narrow the band most (the variance given it, g^T C g - (C g)_k^2 / C_kk)."""
+    name = "peak_deceleration_g"
+    peak = getattr(prediction.metrics, name)
+    half = prediction.high(name) - peak
+    if not half > WIDE_PEAK_SHARE * abs(peak):
+        return None
+    g = prediction.gradients[name]
+    spread = covariance @ g
+    diagonal = np.diag(covariance)
+    known_gain = np.where(diagonal > 0, spread**2 / np.where(diagonal > 0, diagonal, 1.0), 0.0)
+    top = int(np.argmax(known_gain))
+    rest = max(float(g @ spread) - known_gain[top], 0.0)
+    i = int(np.argmin(prediction.pulse.acceleration_mps2))
+    where = (
+        "at the impact instant (the damper's force at zero crush)"
+        if i == 0
+        else f"at {1e3 * prediction.pulse.time_s[i]:.1f} ms"
+    )
+    return (
+        f"peak deceleration at {prediction.impact_speed_kmh:g} km/h: band +-"
+        f"{100 * half / peak:.0f} % of the peak, which lies {where}; with {names[top]} known "
+        f"(standard error {100 * np.sqrt(diagonal[top]) / abs(values[top]):.0f} % of its value)"
+        f" it would be +-{100 * prediction.quantile * np.sqrt(rest) / peak:.0f} %"
     )

@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from lpm.analysis.predict import Z_95, PredictionResult
+from lpm.analysis.predict import LEVEL, PredictionResult
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
 from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES
@@ -39,6 +39,14 @@ def plot_predictions(result: PredictionResult, path: Path) -> None:
             ax.axvline(speed, color="k", lw=0.8, ls=":")
         ax.set_title(METRIC_LABELS[name], fontsize=10)
         ax.grid(alpha=0.3)
+        # Every metric is non-negative: a band beyond 0 or past twice the largest prediction
+        # is cut at the axes (and says so), so that the others stay readable.
+        top = 2 * float(np.max(value)) if np.max(value) > 0 else float(np.max(upper))
+        if np.min(lower) < 0 or np.max(upper) > top:
+            ax.set_ylim(max(float(np.min(lower)), 0.0), min(float(np.max(upper)), top))
+            ax.text(
+                0.02, 0.96, "band cut at the axes", transform=ax.transAxes, fontsize=8, va="top"
+            )
     span = (min(speeds.min(), low) - 1, max(speeds.max(), high) + 1)
     for ax in axes.flat:
         ax.axvspan(span[0], low, color="0.85", zorder=0)
@@ -62,8 +70,8 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
     atomic_write_text(out / "predictions.csv", frame.to_csv(index=False))
     document = {
         "model": result.model.name,
-        "level": 0.95,
-        "z": Z_95,
+        "level": LEVEL,
+        "z": result.predictions[0].quantile if result.predictions else None,
         "tests": [{"test": name, "impact_speed_kmh": speed} for name, speed in result.tests],
         "predictions": [
             {
