@@ -198,7 +198,7 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         help="a verification test (repeat the option for several)",
     )
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    parser.add_argument("--seed", type=_at_least(0), default=0, help="random seed, at least 0 (0)")
     _add_reading_arguments(parser)
 
 
@@ -671,7 +671,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
     sen.set_defaults(run=run_sensitivity)
 
-    pre_ = commands.add_parser("predict", help="every metric at any speed, with 95 % bands")
+    pre_ = commands.add_parser("predict", help="every metric at any speed, with 95 %% bands")
     pre_.add_argument("model", metavar="MODEL", help="a model.json from lpm identify, or 'paper'")
     pre_.add_argument(
         "--v0", type=_speed_kmh, nargs="+", required=True, metavar="KMH", help="impact speeds"
@@ -758,7 +758,7 @@ def build_parser() -> argparse.ArgumentParser:
     fle.add_argument(
         "--scheduler", metavar="ADDRESS", help="existing Dask scheduler tcp://HOST:PORT"
     )
-    fle.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    fle.add_argument("--seed", type=_at_least(0), default=0, help="random seed, at least 0 (0)")
     fle.add_argument("--discover", action="store_true", help="run lpm discover per vehicle")
     fle.add_argument("--epochs", type=int, default=268, help="global-stage epochs (268)")
     fle.add_argument("--starts", type=int, help="K fireflies refined besides the best (2)")

@@ -198,6 +198,9 @@ def test_bad_model_file(capsys, tmp_path):
         ("mass_kg", 0, "mass_kg = 0 must be positive"),
         ("mass_kg", "1591", 'mass_kg must be a number, got "1591"'),
         ("effects", ["no_such_effect"], "unknown effect 'no_such_effect'"),
+        ("format", "lpm-two-mass-9", "format \"lpm-two-mass-9\" is not this version's"),
+        ("cest", {"a": 0.0, "b": 0.0, "c": -0.7}, "cest gives a maximum crush of -0.7 m at"),
+        ("cest", {"a": 0.0, "b": 0.0, "c": 0.0}, "cest gives a maximum crush of 0 m at"),
     ],
 )
 def test_unphysical_model_values_are_refused_naming_file_and_key(

@@ -55,6 +55,8 @@ BAD_OPTIONS = {
     "epochs 0": (["identify", "--epochs", "0"], "--epochs", "at least 1"),
     "epochs -3": (["identify", "--epochs", "-3"], "--epochs", "at least 1"),
     "starts -1": (["identify", "--starts", "-1"], "--starts", "at least 0"),
+    "seed -1": (["identify", "--seed", "-1"], "--seed", "at least 0"),
+    "discover seed -1": (["discover", "--seed", "-1"], "--seed", "at least 0"),
     "cfc 77": (["preprocess", "--cfc", "77"], "--cfc", "60, 180, 600, 1000"),
     "v0 inf": (["simulate", "paper", "--v0", "inf"], "--v0", "finite"),
     "v0 nan": (["simulate", "paper", "--v0", "nan"], "--v0", "finite"),
@@ -80,6 +82,16 @@ def test_bad_options_are_one_line(case, capsys, tmp_path, monkeypatch):
 
 def _no_work(*args, **kwargs):
     raise AssertionError("the work started before the options were checked")
+
+
+def test_the_main_help_is_printed(capsys):
+    """``lpm --help`` lists every command (a stray % in a command's help broke it)."""
+    with pytest.raises(SystemExit) as stopped:
+        main(["--help"])
+    assert stopped.value.code == 0
+    out = capsys.readouterr().out
+    for command in ("preprocess", "simulate", "identify", "predict", "design", "fleet"):
+        assert command in out
 
 
 def test_verify_takes_one_test_and_repeats():

@@ -306,6 +306,10 @@ def _number(data: dict, key: str, where: str = "") -> float:
 
 
 def _from_dict(cls, data: dict[str, Any]) -> VehicleModel:
+    if data.get("format", MODEL_FORMAT) != MODEL_FORMAT:
+        raise _KeyProblem(
+            f"format {json.dumps(data['format'])} is not this version's {MODEL_FORMAT!r}"
+        )
     if not isinstance(data.get("parameters"), dict):
         raise _KeyProblem("missing key parameters (an object of the 18 Table 1 values)")
     given = data["parameters"]
@@ -357,16 +361,24 @@ def _from_dict(cls, data: dict[str, Any]) -> VehicleModel:
             )
             for name in [*PARAMETER_NAMES, *effect_values]
         )
+    cest = Cest(
+        _number(cest, "a", "cest."),
+        _number(cest, "b", "cest."),
+        _number(cest, "c", "cest."),
+        cest.get("r2"),
+    )
+    scaling_speeds_kmh = tuple(data["scaling_speeds_kmh"])
+    for speed in scaling_speeds_kmh:
+        if not float(cest(speed)) > 0:
+            raise _KeyProblem(
+                f"cest gives a maximum crush of {float(cest(speed)):.4g} m at {speed:g} km/h "
+                "(a scaling speed): it must be positive"
+            )
     return cls(
         theta=theta,
         mass_kg=mass_kg,
-        cest=Cest(
-            _number(cest, "a", "cest."),
-            _number(cest, "b", "cest."),
-            _number(cest, "c", "cest."),
-            cest.get("r2"),
-        ),
-        scaling_speeds_kmh=tuple(data["scaling_speeds_kmh"]),
+        cest=cest,
+        scaling_speeds_kmh=scaling_speeds_kmh,
         dt_s=dt_s,
         integrator=data.get("integrator", "euler"),
         source_tests=list(data.get("source_tests", [])),
