@@ -137,3 +137,33 @@ def test_a_peak_cap_that_is_not_positive_is_refused(tmp_path, capsys):
     )  # fmt: skip
     assert_refused(code, err, "--max-peak", "must be positive")
     assert not (tmp_path / "d").exists()
+
+
+def test_a_limit_no_design_can_meet_is_refused_and_nothing_is_written(capsys, tmp_path):
+    """Varying k1_s alone cannot hold the paper's car to 0.1 m at 40 km/h: even at its largest
+    allowed value (k2_s, by the non-decreasing spring) it crushes more. No variant is
+    written; one line says why."""
+    model = paper_model()
+    names = model.parameter_names
+    stiffest = model.values.copy()
+    stiffest[names.index("k1_s")] = stiffest[names.index("k2_s")]
+    least_crush_m = pulse_metrics(simulate(model.with_values(stiffest), 40.0)).max_crush_m
+    assert least_crush_m > 0.1
+    out = tmp_path / "design"
+    code, _, err = run(
+        capsys,
+        "design",
+        "paper",
+        "--v0",
+        "40",
+        "--minimize",
+        "peak",
+        "--max-crush",
+        "0.1",
+        "--vary",
+        "k1_s",
+        "--out",
+        out,
+    )
+    assert_refused(code, err, "--vary", "no values of k1_s", "Infeasible_Problem_Detected")
+    assert not out.exists()

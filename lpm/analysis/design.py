@@ -122,6 +122,10 @@ class DesignResult:
         }
 
 
+# Ipopt's verdicts that no point meets the constraints: there is no design to write.
+INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed")
+
+
 def design(
     model: VehicleModel,
     speeds_kmh: Sequence[float],
@@ -142,7 +146,9 @@ def design(
     ------
     LpmInputError
         For an unknown or fixed parameter in ``vary``, an objective other than ``peak`` or
-        ``olc``, or a peak cap that is not positive.
+        ``olc``, or a peak cap that is not positive; and when Ipopt finds no values of
+        ``vary`` that meet the limits (``Infeasible_Problem_Detected``, ``Restoration_Failed``):
+        there is no design to report.
     """
     if objective not in OBJECTIVES:
         raise LpmInputError("--minimize", f"{objective!r} is not offered (peak or olc)")
@@ -240,6 +246,16 @@ def design(
         ubg=np.zeros(n_in + n_eq),
     )
     stats = solver.stats()
+    if stats["return_status"] in INFEASIBLE_STATUSES:
+        limits = f"--max-crush {max_crush_m:g} m" + (
+            f" and --max-peak {max_peak_g:g} g" if max_peak_g is not None else ""
+        )
+        raise LpmInputError(
+            "--vary",
+            f"Ipopt found no values of {', '.join(vary)} within their bounds that meet {limits} at "
+            f"{', '.join(f'{v:g}' for v in speeds_kmh)} km/h (Ipopt: {stats['return_status']}); "
+            "vary more parameters or relax a limit",
+        )
     found = np.asarray(solution["x"]).ravel()
     chosen = model.values.copy()
     # Ipopt may end a hair outside a bound (its bound relaxation): back onto the box.
