@@ -36,6 +36,8 @@ MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, a
 MAX_SPEED_KMH = 300.0
 INTERRUPTED = 130  # the shell's status for a command stopped by SIGINT
 BROKEN_PIPE = 141  # the shell's status for a command whose output pipe was closed (SIGPIPE)
+# Test masses within this share of the model's are the same vehicle (ballast, instruments).
+MASS_TOLERANCE = 0.01
 
 
 class _Parser(argparse.ArgumentParser):
@@ -406,6 +408,11 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
         note = barrier_note(test, name, read_options, "analysed")
         done = preprocess(test, options)
         notes += [note] if note else []
+        if abs(test.mass_kg - model.mass_kg) > MASS_TOLERANCE * model.mass_kg:
+            _warn(
+                f"{name}: the test mass {test.mass_kg:g} kg is not the model's {model.mass_kg:g} "
+                "kg: the uncertainty is estimated from a crash of another vehicle"
+            )
         if done.offset.removed or done.offset.warning:
             notes.append(f"{name}: {done.offset.describe()}")
         measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))

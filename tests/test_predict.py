@@ -13,9 +13,11 @@ from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions, read_test
 from lpm.model.effects import effect_named
 from lpm.model.simulate import simulate
-from lpm.model.vehicle import paper_model
+from lpm.model.parameters import PAPER_VALUES
+from lpm.model.vehicle import VehicleModel, paper_model
 from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
 from lpm.signal.preprocess import preprocess
+from lpm.synth import VirtualTestSpec, write_virtual_test
 
 CHECKED = ("max_crush_m", "time_of_max_crush_s", "esw_g", "olc_g", "rebound_speed_kmh")
 
@@ -167,3 +169,36 @@ def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
         n.startswith("peak deceleration at")
         for n in predict(paper_model(), [30.0], embedded, covariance=covariance * 0.01).notes
     )
+
+
+def test_a_band_below_zero_is_said_to_be_undetermined(embedded):
+    """Every metric is non-negative: a band reaching below zero gets a note naming the metric,
+    and exactly those metrics are named."""
+    base = predict(paper_model(), [30.0], embedded)
+    covariance = np.nan_to_num(base.sensitivity.statistics.covariance)
+    for scale in (1.0, 400.0):
+        result = predict(paper_model(), [30.0], embedded, covariance=covariance * scale)
+        p = result.predictions[0]
+        below = {name for name in p.std if p.low(name) < 0}
+        noted = {
+            name
+            for name in METRIC_NAMES
+            for n in result.notes
+            if n.startswith(f"the 95 % band of {name} reaches below zero")
+        }
+        assert noted == below
+        if scale > 1:
+            assert "time_of_max_crush_s" in below
+
+
+def test_tests_of_another_vehicle_are_warned_about(tmp_path, capsys):
+    """The band's uncertainty comes from the tests given: a test of a heavier car (1719 kg
+    against the model's 1591 kg) is named in a warning."""
+    heavy = VehicleModel(theta=PAPER_VALUES.copy(), mass_kg=1719.0, name="heavy")
+    path = write_virtual_test(VirtualTestSpec(heavy, 40.0), tmp_path / "heavy_40", seed=1)
+    own = str(default_tests(DEFAULT_IDENTIFICATION)[0])
+    for tests, warned in (([str(path)], True), ([own], False)):
+        out = tmp_path / f"p{warned}"
+        assert main(["predict", "paper", "--v0", "40", "--tests", *tests, "--out", str(out)]) == 0
+        err = capsys.readouterr().err
+        assert ("the test mass 1719 kg is not the model's 1591 kg" in err) is warned, err

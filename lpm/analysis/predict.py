@@ -237,9 +237,26 @@ def predict(
         for p in predictions
         if (note := wide_peak_note(p, covariance, model.parameter_names, model.values)) is not None
     )
+    notes.extend(below_zero_notes(predictions))
     return PredictionResult(
         model, [(name, speed) for name, speed, _ in measured], predictions, sensitivity, notes
     )
+
+
+def below_zero_notes(predictions: Sequence[Prediction]) -> list[str]:
+    """A note for every band that reaches below zero: every metric is non-negative, so there
+    the linear propagation of the covariance does not hold and the band says only that the
+    metric is not determined."""
+    notes = []
+    for name in METRIC_NAMES:
+        speeds = [p for p in predictions if name in p.std and p.low(name) < 0]
+        if speeds:
+            notes.append(
+                f"the 95 % band of {name} reaches below zero at "
+                + ", ".join(f"{p.impact_speed_kmh:g} km/h (low {p.low(name):.3g})" for p in speeds)
+                + ": the linear propagation does not hold there; the metric is not determined"
+            )
+    return notes
 
 
 def wide_peak_note(
