@@ -12,8 +12,8 @@ from lpm.cli import main
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions, read_test
 from lpm.model.effects import effect_named
-from lpm.model.simulate import simulate
 from lpm.model.parameters import PAPER_VALUES
+from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, paper_model
 from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
 from lpm.signal.preprocess import preprocess
