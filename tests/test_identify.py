@@ -390,6 +390,31 @@ def test_a_stiff_vehicle_beyond_table1_identifies_to_its_floor(tmp_path):
     assert not [w for w in result.warnings if "bound" in w], result.warnings
 
 
+def test_a_car_with_flat_speed_scaling_tested_at_other_speeds_identifies_to_its_floor(
+    tmp_path,
+):
+    """Table 1's scaling bounds grow with the paper car's speeds (4.3 at its lowest); a car whose
+    stiffness scaling is 6 at every speed, tested at 28.5, 42.8 and 57.1 km/h, needs more at its
+    lowest knot. The data box gives every knot the largest bound: the fit and its prediction of
+    a 35 km/h crash reach the truth's own errors (the old box: Etot 0.44, 2000 times worse)."""
+    theta = PAPER_VALUES.copy()
+    for name, value in (("h1_k", 6.0), ("h2_k", 6.0), ("h3_k", 6.0)):
+        theta[PARAMETER_NAMES.index(name)] = value
+    for name in ("h1_d", "h2_d", "h3_d"):
+        theta[PARAMETER_NAMES.index(name)] = 1.5
+    flat = VehicleModel(theta=theta, name="flat")
+    speeds = (28.5, 42.8, 57.1)
+    paths = {
+        s: str(write_virtual_test(VirtualTestSpec(flat, s), tmp_path / f"t{s}", seed=int(s)))
+        for s in (*speeds, 35.0)
+    }
+    result = identify([paths[s] for s in speeds], [paths[35.0]], seed=0)
+    floor = sum(_truth_error(flat, data) for data in result.identification)
+    assert float(np.sum(result.per_test_errors())) <= 1.5 * floor
+    assert result.verification_errors()[0] <= 1.5 * _truth_error(flat, result.verification[0])
+    assert result.problem.upper[PARAMETER_NAMES.index("h1_k")] == pytest.approx(13.41)
+
+
 def test_bound_warnings_name_the_parameters_on_a_bound(fitted):
     problem = fitted.problem
     values = 0.5 * (problem.lower + problem.upper)

@@ -154,7 +154,8 @@ def energy_ratios(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple[
 def vehicle_info(
     info: tuple[ParameterInfo, ...], mass_kg: float, cest: Cest, impact_speed_kmh: float
 ) -> tuple[ParameterInfo, ...]:
-    """Bounds from the data: the spring and damper height bounds of ``info`` times
+    """Bounds from the data: every free scaling knot bounded by the largest Table 1 scaling
+    bound, and the spring and damper height bounds of ``info`` times
     :data:`ENERGY_MARGIN` times :func:`energy_ratios` at the middle identification speed, never
     narrowed (Table 1 fits the paper's car and anything softer). The margin: the energy scale
     underestimates a change of stiffness, since the damper takes its share (a virtual car
@@ -162,6 +163,20 @@ def vehicle_info(
     ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
     stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
     info = list(info)
+    # Table 1's scaling bounds grow with the paper's speeds (4.3 at 15.5 km/h, 9 at 32.4,
+    # 13.41 at 48.3): a property of that car at those speeds. Tested at other speeds, a car's
+    # lowest knot may need more (a series scaled from one pulse fits 10 times better), so every
+    # free knot gets the largest.
+    largest_scaling = float(UPPER_BOUNDS[SCALING].max())
+    for i in SCALING:
+        if info[i].free and info[i].upper < largest_scaling:
+            info[i] = replace(
+                info[i],
+                upper=largest_scaling,
+                why=(info[i].why + "; " if info[i].why else "")
+                + f"bound raised to the largest Table 1 scaling bound ({largest_scaling:g}): "
+                "Table 1's grow with the paper car's speeds",
+            )
     for indices, factor, kind in (
         (SPRING_HEIGHTS, stiffness, "stiffness"),
         (DAMPER_HEIGHTS, damping, "damping"),
