@@ -74,9 +74,12 @@ def test_cli_design_is_reproduced_by_simulate(tmp_path, capsys):
         code = main(["simulate", str(out / "model.json"), "--v0", str(speed), "--out", str(target)])
         assert code == 0
         simulated = json.loads(target.with_suffix(".json").read_text())
-        assert simulated == pytest.approx(document["after"]["metrics"][k], rel=1e-9)
+        after, before = document["after"]["metrics"][k], document["before"]["metrics"][k]
         base = pulse_metrics(simulate(paper_model(), float(speed))).to_dict()
-        assert document["before"]["metrics"][k] == pytest.approx(base, rel=1e-9)
+        for written in (simulated, after, before, base):
+            assert written.pop("warnings") == []  # every crash stops: no metric undefined
+        assert simulated == pytest.approx(after, rel=1e-9)
+        assert before == pytest.approx(base, rel=1e-9)
     assert load_model(out / "model.json").values[:4] == pytest.approx(
         [c["after"] for c in document["after"]["parameters_changed"][:4]]
     )

@@ -87,6 +87,7 @@ def test_round_trip_from_an_ev5_export(from_virtual):
     assert iso.acceleration_mps2 == pytest.approx(ev5.acceleration_mps2, rel=1e-7, abs=1e-9)
     a = pulse_metrics(preprocess(ev5).native).to_dict()
     b = pulse_metrics(preprocess(iso).native).to_dict()
+    assert a.pop("warnings") == b.pop("warnings") == []
     assert b == pytest.approx(a, rel=1e-6)
     # Through the .mme file itself, and zipped (with the test in a folder inside).
     assert read_test(folder / "iso1.mme").acceleration_mps2 == pytest.approx(iso.acceleration_mps2)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -89,7 +90,7 @@ def test_square_wave_metrics_are_their_definitions():
     assert metrics.impact_speed_kmh == pytest.approx(50.0)
     assert metrics.rebound_speed_kmh == 0 and metrics.restitution == 0
     assert metrics.delta_v_kmh == pytest.approx(50.0)
-    assert list(metrics.to_dict()) == list(METRIC_NAMES)
+    assert list(metrics.to_dict()) == [*METRIC_NAMES, "warnings"]
 
 
 def test_rebound_metrics_of_a_simulated_crash():
@@ -114,12 +115,13 @@ def test_olc_of_a_real_pulse_against_the_independent_formulation(nhtsa_dir):
 def test_preprocess_and_simulate_write_the_metrics(tmp_path, virtual_export, capsys):
     assert main(["preprocess", str(virtual_export), "--out", str(tmp_path / "pre")]) == 0
     written = json.loads((tmp_path / "pre" / "vt.json").read_text())
-    assert list(written) == list(METRIC_NAMES)
+    assert list(written) == ["onset_s", *METRIC_NAMES, "warnings"]
     assert written["impact_speed_kmh"] == pytest.approx(32.4)
     target = tmp_path / "sim" / "crash.csv"
     assert main(["simulate", "paper", "--v0", "40", "--out", str(target)]) == 0
     simulated = json.loads(target.with_suffix(".json").read_text())
     expected = pulse_metrics(simulate(paper_model(), 40.0)).to_dict()
+    assert simulated.pop("warnings") == expected.pop("warnings") == []
     assert simulated == pytest.approx(expected)
     assert "occupant load criterion" in capsys.readouterr().out
 
@@ -151,6 +153,7 @@ def test_set_and_scale_match_an_edited_model_json(tmp_path, capsys):
     document = json.loads(by_option.with_suffix(".json").read_text())
     assert [c["name"] for c in document["changes"]] == ["p1_s", "k2_s", effect_name]
     base_metrics = pulse_metrics(simulate(base, 45.0)).to_dict()
+    assert document["base"].pop("warnings") == base_metrics.pop("warnings") == []
     assert document["base"] == pytest.approx(base_metrics)
     assert document["max_crush_m"] != pytest.approx(base_metrics["max_crush_m"])
 
@@ -169,3 +172,102 @@ def test_bad_variants_are_refused(tmp_path, capsys, option, message):
     code, _, err = run(capsys, "simulate", "paper", "--v0", "40", "--out", target, option)
     assert_refused(code, err, message)
     assert not target.parent.exists()
+
+
+def slowing_pulse(level_g: float, impact_speed_kmh: float, duration_s: float) -> Pulse:
+    """A constant deceleration for the whole record (the car need not stop within it)."""
+    v0, a = impact_speed_kmh / 3.6, level_g * G
+    t = np.arange(0.0, duration_s, 1e-4)
+    return Pulse(t, np.full(t.size, -a), v0 - a * t, v0 * t - 0.5 * a * t**2)
+
+
+def test_a_car_that_never_stops_has_no_crush_rebound_or_delta_v():
+    """5 g from 57 km/h for 0.2 s leaves 57 - 35.3 = 21.7 km/h: nothing that needs the stop
+    is defined; the peak and the impact speed are."""
+    metrics = pulse_metrics(slowing_pulse(5.0, 57.0, 0.2))
+    document = metrics.to_dict()
+    for name in (
+        "max_crush_m",
+        "time_of_max_crush_s",
+        "rebound_speed_kmh",
+        "delta_v_kmh",
+        "restitution",
+        "esw_g",
+    ):
+        assert document[name] is None, name
+    assert document["peak_deceleration_g"] == pytest.approx(5.0)
+    assert document["impact_speed_kmh"] == pytest.approx(57.0)
+    end_kmh = 57.0 - 5.0 * G * (0.2 - 1e-4) * 3.6
+    (warning,) = document["warnings"]
+    assert f"still at {end_kmh:.1f} km/h" in warning and "not defined" in warning
+    # The same deceleration long enough to stop: everything defined, no warning.
+    stopped = pulse_metrics(slowing_pulse(5.0, 57.0, 0.4))
+    assert stopped.max_crush_m == pytest.approx((57.0 / 3.6) ** 2 / (2 * 5.0 * G), rel=1e-3)
+    assert stopped.warnings == ()
+
+
+def test_the_olc_of_a_car_that_never_stops_is_taken_from_the_record_alone():
+    """5 g from 57 km/h: the occupant meets the vehicle's speed while it still moves, at t2 =
+    0.237 s, so OLC = a (1 + d1 / d2) (relative motion: a t1^2 / 2 = d1, then a t1 (t2 - t1) / 2
+    = d2). A record of 0.3 s (still at 4.0 km/h) holds t2; one of 0.2 s does not, and the
+    continuation at the last velocity is not used for a car that has not stopped."""
+    closed_form = 5.0 * (1 + 0.065 / 0.235)
+    assert pulse_metrics(slowing_pulse(5.0, 57.0, 0.3)).olc_g == pytest.approx(
+        closed_form, rel=1e-3
+    )
+    assert math.isnan(pulse_metrics(slowing_pulse(5.0, 57.0, 0.2)).olc_g)
+
+
+def test_a_pulse_that_speeds_the_car_up_is_warned_of():
+    flipped = slowing_pulse(-5.0, 57.0, 0.2)  # the sign of the acceleration flipped
+    warnings = pulse_metrics(flipped).warnings
+    assert len(warnings) == 2 and "accelerates the car from 57.0 to 92.3 km/h" in warnings[1]
+
+
+def test_preprocess_of_a_sign_flipped_pulse_writes_null_and_fitting_it_is_refused(
+    tmp_path, capsys, virtual_export
+):
+    from tests.test_cli_input import _csv
+
+    test = read_test(virtual_export)
+    flipped = replace(test, acceleration_mps2=-test.acceleration_mps2)
+    path = _csv(tmp_path / "flip.csv", flipped, {"impact_speed_kmh": 32.4, "mass_kg": 1591})
+    code, out, err = run(capsys, "preprocess", path, "--out", tmp_path / "pre")
+    assert code == 0 and "maximum crush [m]                not defined" in out
+    assert err.count("lpm: warning:") == 2 and "accelerates the car" in err
+    document = json.loads((tmp_path / "pre" / "flip.json").read_text())
+    assert document["max_crush_m"] is None and document["delta_v_kmh"] is None
+    assert len(document["warnings"]) == 2
+    for command in (["identify", "--epochs", "1"], ["discover"]):
+        code, _, err = run(capsys, *command, path, "--assume-barrier", "--out", tmp_path / "x")
+        assert_refused(code, err, str(path), "never stops cannot be fitted")
+    code, _, err = run(
+        capsys, "sensitivity", "paper", "--tests", path, "--assume-barrier", "--out", tmp_path / "s"
+    )
+    assert_refused(code, err, str(path), "never stops cannot be fitted")
+    assert not (tmp_path / "x").exists() and not (tmp_path / "s").exists()
+
+
+def test_simulate_shorter_than_the_stop_writes_null(tmp_path, capsys):
+    target = tmp_path / "short.csv"
+    code, _, err = run(
+        capsys, "simulate", "paper", "--v0", "40", "--duration", "0.01", "--out", target
+    )
+    assert code == 0 and err.count("lpm: warning:") == 1 and "still at" in err
+    document = json.loads(target.with_suffix(".json").read_text())
+    assert document["max_crush_m"] is None and document["esw_g"] is None
+
+
+def test_a_coarse_step_is_checked_against_half_of_it(tmp_path, capsys):
+    """The paper preset at 48.3 km/h: its own 1.25 ms step is the model's (no check); 20 ms
+    moves the crush by more than 1 % against 10 ms, and the warning states both numbers."""
+    coarse = pulse_metrics(simulate(replace(paper_model(), dt_s=0.02), 48.3)).max_crush_m
+    half = pulse_metrics(simulate(replace(paper_model(), dt_s=0.01), 48.3)).max_crush_m
+    assert abs(coarse / half - 1) > 0.01
+    code, _, err = run(
+        capsys, "simulate", "paper", "--v0", "48.3", "--dt", "0.02", "--out", tmp_path / "a.csv"
+    )
+    assert code == 0 and err.count("lpm: warning:") == 1
+    assert f"maximum crush {coarse:.4g} m at it, {half:.4g} m at 0.01 s" in err
+    code, _, err = run(capsys, "simulate", "paper", "--v0", "48.3", "--out", tmp_path / "b.csv")
+    assert code == 0 and err == ""

@@ -10,7 +10,7 @@ from lpm.cli import main
 from lpm.fit.identify import identify
 from lpm.io.reader import ReadOptions, read_test
 from lpm.model.vehicle import paper_model
-from lpm.signal.preprocess import PreprocessOptions, preprocess, zero_offset
+from lpm.signal.preprocess import PreprocessOptions, ZeroOffset, preprocess, zero_offset
 from lpm.synth import VirtualTestSpec, write_virtual_test
 from lpm.units import STANDARD_GRAVITY
 
@@ -139,3 +139,17 @@ def test_preprocess_reports_the_offset_and_warns(twins, tmp_path, capsys):
     kept = pd.read_csv(tmp_path / "b" / "t32.4.csv")["displacement [m]"]
     removed = pd.read_csv(tmp_path / "a" / "t32.4.csv")["displacement [m]"]
     assert kept.max() > removed.max() + 0.005  # +0.5 g of spurious forward push
+
+
+def test_the_offset_messages_agree():
+    """v07292's numbers (mean -0.319 g, standard error 1.75 g): not distinguishable from 0, so
+    no mis-zeroed warning, but a warning that the zero is unchecked (3 standard errors = 5.26 g);
+    a significant 0.5 g is mis-zeroed; a significant 0.1 g is neither."""
+    noisy = ZeroOffset(250, -0.319, 1.7539)
+    assert "not distinguishable from 0" in noisy.describe()
+    assert (
+        "mis-zeroed" not in noisy.warning and "up to 5.26 g would pass unnoticed" in noisy.warning
+    )
+    shifted = ZeroOffset(500, 0.5, 0.01, removed=True)
+    assert "mis-zeroed" in shifted.warning and "50.0 standard errors" in shifted.warning
+    assert ZeroOffset(500, 0.1, 0.01).warning == ""

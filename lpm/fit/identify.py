@@ -37,7 +37,13 @@ from lpm.model.parameters import (
 )
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
-from lpm.signal.preprocess import DEFAULT_DT_S, PreprocessedTest, PreprocessOptions, preprocess
+from lpm.signal.preprocess import (
+    DEFAULT_DT_S,
+    PreprocessedTest,
+    PreprocessOptions,
+    preprocess,
+    require_stop,
+)
 from lpm.signal.pulse import Pulse
 
 Stage = Literal["both", "global", "local"]
@@ -128,13 +134,16 @@ def load_tests(
     paths: Sequence[str], options: PreprocessOptions, role: str, read_options: ReadOptions
 ) -> list[TestData]:
     """Read and preprocess tests; a test that is not a rigid-barrier test is refused (one of
-    blank or unknown configuration, or a CSV pulse, only without ``assume_barrier``)."""
+    blank or unknown configuration, or a CSV pulse, only without ``assume_barrier``), and so is
+    one in which the car never stops (:func:`lpm.signal.preprocess.require_stop`)."""
     tests = []
     for path in paths:
         test = read_test(path, read_options)
         name = test_name(path)
         note = barrier_note(test, name, read_options, role)
-        tests.append(TestData(name, str(path), preprocess(test, options), note))
+        done = preprocess(test, options)
+        require_stop(done)
+        tests.append(TestData(name, str(path), done, note))
     names = [t.name for t in tests]
     if len(set(names)) != len(names):
         raise LpmInputError(paths[0], "two tests have the same name")

@@ -10,7 +10,7 @@ import numpy as np
 from lpm.errors import LpmInputError
 from lpm.io.crashtest import CrashTest
 from lpm.signal.filters import cfc_filter, check_rate
-from lpm.signal.pulse import Pulse, crop_at_return
+from lpm.signal.pulse import Pulse, crop_at_return, velocity_crossing
 from lpm.units import STANDARD_GRAVITY
 
 DEFAULT_CFC = 180
@@ -84,13 +84,25 @@ class ZeroOffset:
 
     @property
     def warning(self) -> str:
-        """A warning when the offset exceeds ``OFFSET_WARNING_G``, else ``""``."""
-        if self.offset_g is None or abs(self.offset_g) <= OFFSET_WARNING_G:
+        """A warning, else ``""``: when the offset is significant and exceeds
+        ``OFFSET_WARNING_G`` (the sensor looks mis-zeroed), or when the pre-impact noise is too
+        large for the test to find an offset of ``OFFSET_WARNING_G`` (the zero is unchecked)."""
+        if self.offset_g is None or self.standard_error_g is None:
             return ""
-        return (
-            f"the acceleration reads {self.offset_g:+.3g} g before impact: the sensor looks "
-            "mis-zeroed; check the channel"
-        )
+        if self.significant and abs(self.offset_g) > OFFSET_WARNING_G:
+            return (
+                f"the acceleration reads {self.offset_g:+.3g} g before impact "
+                f"({abs(self.offset_g) / self.standard_error_g:.1f} standard errors): the sensor "
+                "looks mis-zeroed; check the channel"
+            )
+        detectable_g = OFFSET_SIGNIFICANCE * self.standard_error_g
+        if not self.significant and detectable_g > OFFSET_WARNING_G:
+            return (
+                f"the acceleration before impact is too noisy to check its zero: its mean "
+                f"{self.offset_g:+.3g} g has a standard error of {self.standard_error_g:.3g} g, "
+                f"so an offset up to {detectable_g:.3g} g would pass unnoticed; check the channel"
+            )
+        return ""
 
     def describe(self) -> str:
         """One line: the zero level and what was done with it."""
@@ -101,14 +113,14 @@ class ZeroOffset:
             )
         z = abs(self.offset_g) / self.standard_error_g if self.standard_error_g else np.inf
         level = (
-            f"zero offset {self.offset_g:+.3g} g before impact ({z:.1f} standard errors, "
-            f"{self.n_samples} samples)"
+            f"zero offset {self.offset_g:+.3g} g before impact (standard error "
+            f"{self.standard_error_g:.3g} g, {z:.1f} standard errors, {self.n_samples} samples)"
         )
         if self.removed:
             return f"{level}: removed"
         if self.significant:
             return f"{level}: kept (--keep-offset)"
-        return f"{level}: not significant, left as it is"
+        return f"{level}: not distinguishable from 0, left as it is"
 
 
 def zero_offset(time_s: np.ndarray, acceleration_mps2: np.ndarray) -> ZeroOffset:
@@ -168,12 +180,35 @@ class PreprocessedTest:
         The same resampled onto the model step: what identification compares with.
     offset : ZeroOffset
         The acceleration's pre-impact zero level and whether it was removed.
+    onset_s : float
+        The time of the export taken as the impact [s]: 0, or the detected onset.
     """
 
     test: CrashTest
     native: Pulse
     pulse: Pulse
     offset: ZeroOffset
+    onset_s: float = 0.0
+
+
+def require_stop(done: PreprocessedTest) -> None:
+    """Refuse a test to fit a model to when the car never stops within its record.
+
+    Raises
+    ------
+    LpmInputError
+        Naming the test's file, when the velocity never falls to 0 (a barrier test in which
+        the car never stops has no crush to fit; the sign or units of the acceleration may be
+        wrong, or the record too short).
+    """
+    pulse = done.native
+    if velocity_crossing(pulse.velocity_mps) is None:
+        raise LpmInputError(
+            done.test.source,
+            f"the car is still at {float(pulse.velocity_mps[-1]) * 3.6:.1f} km/h when the record "
+            f"ends at {float(pulse.time_s[-1]):.3f} s: a barrier test in which the car never "
+            "stops cannot be fitted (check the sign and units of the acceleration)",
+        )
 
 
 def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> PreprocessedTest:
@@ -216,7 +251,8 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
         "" if returned else "record ended before the displacement returned to 0; cropped at its end"
     )
     native = Pulse(np.arange(keep) * dt, acc[:keep], velocity[:keep], displacement[:keep], note)
-    return PreprocessedTest(test, native, resample(native, options.dt_s), offset)
+    onset_s = float(time_s[start])
+    return PreprocessedTest(test, native, resample(native, options.dt_s), offset, onset_s)
 
 
 def resample(pulse: Pulse, dt_s: float) -> Pulse:
