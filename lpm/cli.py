@@ -15,10 +15,10 @@ from typing import NoReturn
 from lpm.errors import LpmInputError
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
-from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
+from lpm.io.reader import ReadOptions, barrier_note, input_files, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
 from lpm.model.effects import EFFECTS
-from lpm.model.simulate import simulate
+from lpm.model.simulate import half_step_warning, simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.plots import plot_pulse
 from lpm.signal.filters import J211_CLASSES
@@ -28,9 +28,16 @@ from lpm.signal.metrics import (
     METRIC_NAMES,
     RESTRAINT_M,
     PulseMetrics,
+    format_metric,
     pulse_metrics,
 )
-from lpm.signal.preprocess import DEFAULT_CFC, DEFAULT_DT_S, PreprocessOptions, preprocess
+from lpm.signal.preprocess import (
+    DEFAULT_CFC,
+    DEFAULT_DT_S,
+    PreprocessOptions,
+    preprocess,
+    require_stop,
+)
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
@@ -45,11 +52,28 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"lpm: error: {message}\n")
 
 
+class _StoreOnce(argparse.Action):
+    """Store an option's value, refusing a second occurrence (``--v0 40 --v0 50``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = namespace.__dict__.setdefault("_given_once", set())
+        if self.dest in given:
+            parser.error(f"{option_string} given twice; give it once")
+        given.add(self.dest)
+        setattr(namespace, self.dest, values)
+
+
 class _CommandParser(_Parser):
     """A sub-command's parser: options and positional tests may be intermixed
-    (``identify A --verify B C`` identifies from A and C)."""
+    (``identify A --verify B C`` identifies from A and C); an option that stores one value (not
+    one marked ``action="append"``) may be given once."""
 
     _inside = False
+
+    def add_argument(self, *names, **kwargs):
+        if names and names[0].startswith("-") and kwargs.get("action", "store") == "store":
+            kwargs["action"] = _StoreOnce
+        return super().add_argument(*names, **kwargs)
 
     def parse_known_args(self, args=None, namespace=None):
         if self._inside:  # parse_known_intermixed_args calls back here on Python 3.11
@@ -212,14 +236,15 @@ def run_preprocess(args: argparse.Namespace) -> int:
     )
     read_options = _read_options(args)
     target = Path(args.out)
-    with staged_outputs(target) as out:
+    with staged_outputs(target, inputs=_inputs(paths)) as out:
         results = []
         for path in paths:  # read and check everything before writing anything
             test = read_test(path, read_options)
             results.append((test_name(path), test, preprocess(test, options)))
         for name, test, done in results:
             done.pulse.write_csv(out / f"{name}.csv")
-            atomic_write_json(out / f"{name}.json", pulse_metrics(done.native).to_dict())
+            document = {"onset_s": done.onset_s, **pulse_metrics(done.native).to_dict()}
+            atomic_write_json(out / f"{name}.json", document)
             title = (
                 f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
             )
@@ -237,26 +262,54 @@ def run_preprocess(args: argparse.Namespace) -> int:
         )
         print(f"  channel(s): {chosen} - {test.choice_note}")
         print(f"  {done.offset.describe()}")
+        if args.onset:
+            print(f"  impact detected at t = {done.onset_s * 1e3:.2f} ms of the export")
         if done.offset.warning:
             _warn(f"{name}: {done.offset.warning}")
+        metrics = pulse_metrics(done.native)
+        for warning in metrics.warnings:
+            _warn(f"{name}: {warning}")
         _print_summary(
             f"  written {target / name}.csv, {target / name}.json, {target / name}.png",
-            pulse_metrics(done.native),
+            metrics,
             done.native.note,
         )
     return 0
 
 
-def _check_simulation(model: VehicleModel, impact_speed_kmh: float, duration_s: float) -> None:
+def _inputs(tests: Sequence[str]) -> list[Path]:
+    """The files and folders a command reads its tests from (a CSV pulse's sidecar too)."""
+    return [location for test in tests for location in input_files(test)]
+
+
+def _check_simulation(
+    model: VehicleModel, impact_speed_kmh: float, duration_s: float, cause: str
+) -> None:
     """Refuse a step the scheme cannot take at the model's stiffest point, or a simulation too
-    long to hold; warn (on stderr) when the speed is one the model was not identified at."""
+    long to hold; warn (on stderr) when the speed is one the model was not identified at.
+
+    ``cause`` is what made the step too long, named in the error: ``--dt`` when the step was
+    given, the ``--set``/``--scale`` options when they stiffened the model, else the model
+    file (its own stiffness).
+    """
     limit = model.step_limit_s(impact_speed_kmh)
     if model.dt_s > limit:
-        raise LpmInputError(
-            "--dt",
-            f"a step of {model.dt_s:g} s is above the {model.integrator} stability limit of this "
-            f"model, {limit:.3g} s at its stiffest point at {impact_speed_kmh:g} km/h",
-        )
+        limit_text = f"the {model.integrator} stability limit at {impact_speed_kmh:g} km/h"
+        if cause == "--dt":
+            problem = (
+                f"a step of {model.dt_s:g} s is above the {model.integrator} stability limit of "
+                f"this model, {limit:.3g} s at its stiffest point at {impact_speed_kmh:g} km/h"
+            )
+        else:
+            problem = (
+                f"{limit_text} is {limit:.3g} s, below the step of {model.dt_s:g} s; "
+                f"give --dt {limit:.2g} or less"
+            )
+            if cause.startswith(("--set", "--scale")):
+                problem = f"makes the model too stiff for its step: {problem}"
+            elif not cause.startswith("--"):
+                problem = f"the model is too stiff for its own step: {problem}"
+        raise LpmInputError(cause, problem)
     steps = duration_s / model.dt_s
     if steps > MAX_STEPS:
         raise LpmInputError(
@@ -278,7 +331,7 @@ def _model_for_speeds(args: argparse.Namespace) -> VehicleModel:
     """MODEL, with every ``--v0`` checked as ``lpm simulate`` checks it (and warned about)."""
     model = load_model(args.model)
     for speed in args.v0:
-        _check_simulation(model, speed, MAX_DURATION_S)
+        _check_simulation(model, speed, MAX_DURATION_S, args.model)
     return model
 
 
@@ -296,7 +349,7 @@ def _metric_table(columns: Sequence[tuple[str, PulseMetrics]]) -> list[str]:
     head = "".join(f"{label:>{width}}" for label, _ in columns)
     lines = [f"  {'':<32}{head}"]
     for name in METRIC_NAMES:
-        row = "".join(f"{getattr(m, name):>{width}.5g}" for _, m in columns)
+        row = "".join(format_metric(getattr(m, name), ".5g", width) for _, m in columns)
         lines.append(f"  {METRIC_LABELS[name]:<32}{row}")
     return lines
 
@@ -310,17 +363,40 @@ def run_simulate(args: argparse.Namespace) -> int:
     target = Path(args.out)
     if target.is_dir():
         raise LpmInputError(f"--out {target}", "is a folder; give the name of a CSV file")
-    with staged_outputs(target.parent, replace_previous=False) as out:
-        base = load_model(args.model)
+    with staged_outputs(target.parent, replace_previous=False, inputs=[args.model]) as out:
+        own = load_model(args.model)
         overrides = {"dt_s": args.dt, "integrator": args.integrator}
         try:
-            base = replace(base, **{k: v for k, v in overrides.items() if v is not None})
+            base = replace(own, **{k: v for k, v in overrides.items() if v is not None})
         except ValueError as exc:  # a scheme one of the model's effects does not offer
             raise LpmInputError(args.model, str(exc)) from None
         model, changes = apply_changes(base, args.set or [], args.scale or [])
-        _check_simulation(model, args.v0, args.duration or MAX_DURATION_S)
+        duration = args.duration or MAX_DURATION_S
+        if args.dt is not None:
+            cause = "--dt"
+        elif own.step_limit_s(args.v0) < own.dt_s:
+            cause = args.model
+        elif base.step_limit_s(args.v0) < base.dt_s:
+            cause = f"--integrator {args.integrator}"
+        else:
+            cause = " ".join(
+                [f"--set {n}={v:g}" for n, v in args.set or []]
+                + [f"--scale {n}={v:g}" for n, v in args.scale or []]
+            )
+        _check_simulation(model, args.v0, duration, cause)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
-        metrics = pulse_metrics(pulse)
+        metrics = replace(pulse_metrics(pulse), impact_speed_kmh=args.v0)  # the speed as given
+        # The model's own step and scheme are part of it (it was identified with them); another
+        # step or scheme is checked against half of it.
+        if (model.dt_s, model.integrator) != (own.dt_s, own.integrator):
+            if 2 * duration / model.dt_s > MAX_STEPS:
+                _warn(f"the accuracy of a step of {model.dt_s:g} s is not checked (too many steps)")
+            elif accuracy := half_step_warning(
+                model, args.v0, pulse, duration_s=args.duration, max_duration_s=MAX_DURATION_S
+            ):
+                _warn(accuracy)
+        for warning in metrics.warnings:
+            _warn(warning)
         document = metrics.to_dict()
         pulse.write_csv(
             out / target.name,
@@ -335,7 +411,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             base_pulse = simulate(
                 base, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S
             )
-            base_metrics = pulse_metrics(base_pulse)
+            base_metrics = replace(pulse_metrics(base_pulse), impact_speed_kmh=args.v0)
             document["changes"] = [c.to_dict() for c in changes]
             document["base"] = base_metrics.to_dict()
             plot_overlay(
@@ -373,7 +449,8 @@ def run_identify(args: argparse.Namespace) -> int:
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
         start_theta = start.values
-    with staged_outputs(args.out) as out:
+    inputs = _inputs(tests + verify) + ([Path(args.start)] if args.start else [])
+    with staged_outputs(args.out, inputs=inputs) as out:
         result = identify(
             tests,
             verify,
@@ -405,6 +482,7 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
         name = test_name(path)
         note = barrier_note(test, name, read_options, "analysed")
         done = preprocess(test, options)
+        require_stop(done)
         notes += [note] if note else []
         if done.offset.removed or done.offset.warning:
             notes.append(f"{name}: {done.offset.describe()}")
@@ -412,12 +490,22 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
     return measured, notes
 
 
+def _analysis_inputs(args: argparse.Namespace) -> list[Path]:
+    """MODEL and the ``--tests`` of sensitivity and predict (the model's own tests are read
+    when none are given)."""
+    model = Path(args.model)
+    tests = args.tests
+    if tests is None and model.is_file():
+        tests = load_model(model).source_tests
+    return [model, *_inputs(tests or [])]
+
+
 def run_sensitivity(args: argparse.Namespace) -> int:
     """``lpm sensitivity``: derivatives, standard errors, identifiability, prediction bands."""
     from lpm.analysis.sensitivity import analyse
     from lpm.reports.sensitivity import write_outputs
 
-    with staged_outputs(args.out) as out:
+    with staged_outputs(args.out, inputs=_analysis_inputs(args)) as out:
         model = load_model(args.model)
         measured, notes = _measurements(model, args)
         for speed in args.v0 or []:
@@ -443,7 +531,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from lpm.analysis.predict import predict
     from lpm.reports.predict import write_outputs
 
-    with staged_outputs(args.out) as out:
+    with staged_outputs(args.out, inputs=_analysis_inputs(args)) as out:
         model = _model_for_speeds(args)
         measured, notes = _measurements(model, args)
         result = predict(model, args.v0, measured, args.free_flight, args.restraint)
@@ -453,10 +541,8 @@ def run_predict(args: argparse.Namespace) -> int:
         print(f"{p.impact_speed_kmh:g} km/h" + (f"  ({p.warning})" if p.warning else ""))
         for name in names:
             value = getattr(p.metrics, name)
-            print(
-                f"  {METRIC_LABELS[name]:<32} {value:10.4g}  "
-                f"[{p.low(name):.4g}, {p.high(name):.4g}]"
-            )
+            band = f"[{p.low(name):.4g}, {p.high(name):.4g}]" if math.isfinite(value) else ""
+            print(f"  {METRIC_LABELS[name]:<32} {format_metric(value, '.4g', 10)}  {band}")
     for note in notes + result.notes:
         print(f"note: {note}")
     print(f"written {args.out}/predictions.csv, predictions.json, predictions.png")
@@ -468,7 +554,7 @@ def run_design(args: argparse.Namespace) -> int:
     from lpm.analysis.design import design
     from lpm.reports.design import write_outputs
 
-    with staged_outputs(args.out) as out:
+    with staged_outputs(args.out, inputs=[args.model]) as out:
         model = _model_for_speeds(args)
         result = design(
             model, args.v0, args.vary, args.max_crush, args.minimize, max_peak_g=args.max_peak
@@ -503,7 +589,8 @@ def run_discover(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise LpmInputError("--effects", str(exc)) from None
     tests, verify = _series(args)
-    with staged_outputs(args.out) as out:
+    inputs = _inputs(tests + verify) + [Path(path) for path in args.effects_from or []]
+    with staged_outputs(args.out, inputs=inputs) as out:
         result = discover(
             tests,
             verify,

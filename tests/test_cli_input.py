@@ -18,6 +18,7 @@ import lpm.fit.identify
 from lpm.cli import build_parser, main
 from lpm.io.atomic import MANIFEST
 from lpm.io.reader import ReadOptions, read_test
+from lpm.model.vehicle import paper_model
 from lpm.signal.filters import check_rate
 from tests.test_cli import _edit_ev5
 
@@ -377,3 +378,100 @@ def test_output_into_a_closed_pipe_ends_without_a_traceback(tmp_path):
     assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr
     assert process.returncode == 141
     assert out.exists()  # the outputs were written before the summary
+
+
+# ---- outputs never replace inputs; options given once ----------------------------------
+
+
+def test_an_output_over_an_input_is_refused_and_nothing_changes(
+    capsys, tmp_path, virtual_export, monkeypatch
+):
+    """preprocess mydata.csv --out . would write mydata.csv and mydata.json over the pulse and
+    its sidecar; simulate m.json --out m.csv would write m.json over the model."""
+    monkeypatch.chdir(tmp_path)
+    pulse = _csv(
+        tmp_path / "mydata.csv",
+        read_test(virtual_export),
+        {"impact_speed_kmh": 32.4, "mass_kg": 1591},
+    )
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    code, _, err = run(capsys, "preprocess", "mydata.csv", "--out", ".")
+    assert_refused(code, err, "--out .", "replace the input mydata.csv")
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    code, _, err = run(capsys, "preprocess", pulse, "--out", tmp_path / "elsewhere")
+    assert code == 0, err
+    paper = tmp_path / "m.json"
+    paper_model().save(paper)
+    model = paper.read_bytes()
+    code, _, err = run(capsys, "simulate", "m.json", "--v0", "40", "--out", "m.csv")
+    assert_refused(code, err, "replace the input m.json")
+    assert paper.read_bytes() == model and not (tmp_path / "m.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "paper", "--v0", "40", "--v0", "50", "--out", "a.csv"],
+        ["predict", "paper", "--v0", "40", "--v0", "50", "--out", "p"],
+        ["identify", "--seed", "1", "--seed", "2", "--out", "i"],
+    ],
+)
+def test_an_option_given_twice_is_refused(argv, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(capsys, *argv)
+    assert_refused(code, err, f"{argv[argv.index('--out') - 2]} given twice")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_channel_on_a_csv_is_refused(capsys, tmp_path, virtual_export):
+    pulse = _csv(
+        tmp_path / "p.csv", read_test(virtual_export), {"impact_speed_kmh": 32.4, "mass_kg": 1591}
+    )
+    code, _, err = run(capsys, "preprocess", pulse, "--channel", "3", "--out", tmp_path / "o")
+    assert_refused(code, err, str(pulse), "a CSV pulse has one channel")
+
+
+def test_an_unstable_step_names_its_cause(capsys, tmp_path):
+    """The paper preset's step is stable at 40 km/h; scaled 1e6 times stiffer its spring is not
+    (the --scale is named), saved so in a file the file is named, and --dt is named only when
+    given."""
+    from lpm.model.variant import apply_changes
+
+    stiff, _ = apply_changes(paper_model(), [], [("k4_s", 1e6)])
+    limit = stiff.step_limit_s(40.0)
+    assert limit < paper_model().dt_s <= paper_model().step_limit_s(40.0)
+    out = tmp_path / "a.csv"
+    code, _, err = run(
+        capsys, "simulate", "paper", "--v0", "40", "--scale", "k4_s=1e6", "--out", out
+    )
+    assert_refused(code, err, "--scale k4_s=1e+06: makes the model too stiff", f"{limit:.3g} s")
+    stiff.save(tmp_path / "stiff.json")
+    code, _, err = run(capsys, "simulate", tmp_path / "stiff.json", "--v0", "40", "--out", out)
+    assert_refused(code, err, f"{tmp_path / 'stiff.json'}: the model is too stiff for its own step")
+    code, _, err = run(
+        capsys, "simulate", tmp_path / "stiff.json", "--v0", "40", "--dt", "0.001", "--out", out
+    )
+    assert_refused(code, err, "--dt: a step of 0.001 s is above")
+    assert not out.exists()
+
+
+def test_onset_is_printed_and_written_and_follows_a_shift_of_the_clock(
+    capsys, tmp_path, virtual_export
+):
+    """The same pulse with its clock started 0.5 s earlier: the detected impact moves by 0.5 s
+    and the crush from it stays the same."""
+    from dataclasses import replace
+
+    test = read_test(virtual_export)
+    sidecar = {"impact_speed_kmh": 32.4, "mass_kg": 1591}
+    plain = _csv(tmp_path / "plain.csv", test, sidecar)
+    shifted = _csv(tmp_path / "shift.csv", replace(test, time_s=test.time_s + 0.5), sidecar)
+    documents = []
+    for pulse in (plain, shifted):
+        code, out, err = run(capsys, "preprocess", pulse, "--onset", "--out", tmp_path / "o")
+        assert code == 0, err
+        document = json.loads((tmp_path / "o" / f"{pulse.stem}.json").read_text())
+        assert f"impact detected at t = {document['onset_s'] * 1e3:.2f} ms" in out
+        documents.append(document)
+    assert documents[1]["onset_s"] == pytest.approx(documents[0]["onset_s"] + 0.5, abs=1e-6)
+    assert documents[1]["max_crush_m"] == pytest.approx(documents[0]["max_crush_m"], abs=1e-6)

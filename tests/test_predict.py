@@ -167,3 +167,12 @@ def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
         n.startswith("peak deceleration at")
         for n in predict(paper_model(), [30.0], embedded, covariance=covariance * 0.01).notes
     )
+
+
+def test_predictions_carry_the_speeds_as_given():
+    """120 / 3.6 * 3.6 is 120.00000000000001: the table holds the 120 the user gave."""
+    from lpm.reports.predict import predictions_frame
+
+    assert 120 / 3.6 * 3.6 != 120.0
+    result = predict(paper_model(), [120.0, 57.09])
+    assert list(predictions_frame(result)["impact_speed_kmh"]) == [120.0, 57.09]

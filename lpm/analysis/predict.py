@@ -17,7 +17,7 @@ include their uncertainty, and the notes say which they are.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.stats import t as student_t
@@ -215,7 +215,8 @@ def predict(
         notes.append("chosen, without uncertainty: " + ", ".join(known))
     quantile = band_quantile(level_dof)
     predictions = []
-    for speed, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
+    for given, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
+        speed = float(given)
         exact = simulate(model, speed)
         gradients = metric_gradients(
             exact, analysis.trajectories, n_all, free_flight_m, restraint_m
@@ -223,8 +224,9 @@ def predict(
         std = {name: float(np.sqrt(max(g @ covariance @ g, 0.0))) for name, g in gradients.items()}
         predictions.append(
             Prediction(
-                float(speed),
-                pulse_metrics(exact, free_flight_m, restraint_m),
+                speed,
+                # the speed as given, not v0 * 3.6 / 3.6 (which may differ in the last digit)
+                replace(pulse_metrics(exact, free_flight_m, restraint_m), impact_speed_kmh=speed),
                 std,
                 gradients,
                 exact,

@@ -8,7 +8,7 @@ import shutil
 import signal
 import tempfile
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -67,7 +67,11 @@ def _writable_base(target: Path, option: str) -> Path:
 
 @contextmanager
 def staged_outputs(
-    target: str | Path, *, option: str = "--out", replace_previous: bool = True
+    target: str | Path,
+    *,
+    option: str = "--out",
+    replace_previous: bool = True,
+    inputs: Iterable[str | Path] = (),
 ) -> Iterator[Path]:
     """Write a command's outputs into a fresh folder and move them into ``target`` at the end.
 
@@ -77,14 +81,19 @@ def staged_outputs(
     nothing is left behind. With ``replace_previous`` the files a previous run wrote into
     ``target`` (listed in its ``.lpm-outputs.json``) are removed first, so the folder never
     mixes two runs; other files in it are left alone. An interrupt during the final move is
-    held until the move is done.
+    held until the move is done. Before anything moves, the outputs (and the previous outputs
+    to remove) are compared with ``inputs``, the command's input files and folders, by
+    resolved path: an output that would replace an input, a folder holding one, or a file
+    inside an input folder is refused, and nothing is changed.
 
     Raises
     ------
     LpmInputError
-        When ``target`` cannot be written (named with ``option``).
+        When ``target`` cannot be written, or an output would replace an input (named with
+        ``option``).
     """
     target = Path(target)
+    sources = [Path(path) for path in inputs]
     base = _writable_base(target, option)
     try:
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.lpm-", dir=base))
@@ -92,10 +101,30 @@ def staged_outputs(
         raise LpmInputError(f"{option} {target}", f"cannot write there ({exc.strerror})") from None
     try:
         yield staging
+        _refuse_overwriting_inputs(staging, target, replace_previous, sources, option)
         with _interrupts_held():
             _commit(staging, target, replace_previous)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def _refuse_overwriting_inputs(
+    staging: Path, target: Path, replace_previous: bool, inputs: list[Path], option: str
+) -> None:
+    """Raise when an output (or a previous output to remove) would replace one of ``inputs``."""
+    names = {entry.name for entry in staging.iterdir()}
+    if replace_previous:
+        names |= set(_previous_outputs(target))
+    sources = [(path, path.resolve()) for path in inputs]
+    for name in sorted(names):
+        destination = (target / name).resolve()
+        for given, source in sources:
+            inside_input = destination.is_relative_to(source) and destination.exists()
+            if destination == source or source.is_relative_to(destination) or inside_input:
+                raise LpmInputError(
+                    f"{option} {target}",
+                    f"writing {name} there would replace the input {given}; choose another output",
+                )
 
 
 def _commit(staging: Path, target: Path, replace_previous: bool) -> None:

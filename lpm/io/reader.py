@@ -63,6 +63,15 @@ def test_name(path: str | Path) -> str:
     return location.name if location.is_dir() else location.stem
 
 
+def input_files(path: str | Path) -> list[Path]:
+    """The files and folders reading a test uses: a CSV pulse and its sidecar ``<pulse>.json``,
+    or the export itself."""
+    location = Path(path)
+    if location.suffix.lower() == ".csv":
+        return [location, location.with_suffix(".json")]
+    return [location]
+
+
 def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest:
     """Read a crash test: an EV5 export (folder, ``.EV5``, ``.zip``), an ISO-MME test (folder,
     ``.mme``, ``.zip``) or a CSV pulse.
@@ -77,14 +86,19 @@ def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest
     Raises
     ------
     LpmInputError
-        For malformed input, a CSV pulse without speed or mass, or an option that would
-        silently replace a test's own speed or mass.
+        For malformed input, a CSV pulse without speed or mass, a channel choice for a CSV
+        pulse (it has one channel), or an option that would silently replace a test's own
+        speed or mass.
     """
     options = (options or ReadOptions()).for_path(path)
     path = Path(path)
     if path.suffix.lower() == ".csv":
         if not path.is_file():
             raise LpmInputError(path, "no such file")
+        if options.channels:
+            raise LpmInputError(
+                path, "a CSV pulse has one channel: --channel is for EV5 and ISO-MME tests"
+            )
         sidecar = path.with_suffix(".json")
         values = given_values(path, read_sidecar(sidecar), options, f"the sidecar {sidecar.name}")
         for key, option, what, unit in (

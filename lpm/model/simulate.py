@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 
 from lpm.model.dynamics import simulator
 from lpm.model.equations import DEFAULT_SMOOTHING_M, Form
 from lpm.model.vehicle import VehicleModel
+from lpm.signal.metrics import pulse_metrics
 from lpm.signal.pulse import Pulse, crop_at_return
 
 
@@ -54,3 +58,47 @@ def simulate(
             note = f"x did not return to 0 within {max_duration_s} s"
         x, v, a = x[:keep], v[:keep], a[:keep]
     return Pulse(np.arange(x.size) * model.dt_s, a, v, x, note)
+
+
+STEP_TOLERANCE = 0.01  # the relative change of crush or peak at half the step that is warned of
+
+
+def half_step_warning(
+    model: VehicleModel,
+    impact_speed_kmh: float,
+    pulse: Pulse,
+    *,
+    duration_s: float | None = None,
+    max_duration_s: float = 2.0,
+) -> str:
+    """Simulate again at half the model's step and say when the maximum crush or the peak
+    deceleration of ``pulse`` (the simulation at the model's step) moves by more than
+    ``STEP_TOLERANCE`` of its value; ``""`` when neither does. The maximum crush is compared
+    only when both simulations have one (the car stops)."""
+    fine = simulate(
+        replace(model, dt_s=model.dt_s / 2),
+        impact_speed_kmh,
+        duration_s=duration_s,
+        max_duration_s=max_duration_s,
+    )
+    coarse_metrics, fine_metrics = pulse_metrics(pulse), pulse_metrics(fine)
+    moved = []
+    for name, label, unit in (
+        ("max_crush_m", "maximum crush", "m"),
+        ("peak_deceleration_g", "peak deceleration", "g"),
+    ):
+        at_step, at_half = getattr(coarse_metrics, name), getattr(fine_metrics, name)
+        if math.isfinite(at_step) and math.isfinite(at_half) and at_half != 0:
+            change = at_step / at_half - 1
+            if abs(change) > STEP_TOLERANCE:
+                moved.append(
+                    f"{label} {at_step:.4g} {unit} at it, {at_half:.4g} {unit} at "
+                    f"{model.dt_s / 2:g} s ({100 * change:+.1f} %)"
+                )
+    if not moved:
+        return ""
+    return (
+        f"a step of {model.dt_s:g} s is too coarse for {100 * STEP_TOLERANCE:g} % accuracy: "
+        + "; ".join(moved)
+        + "; give a smaller --dt"
+    )
