@@ -202,3 +202,12 @@ def test_tests_of_another_vehicle_are_warned_about(tmp_path, capsys):
         assert main(["predict", "paper", "--v0", "40", "--tests", *tests, "--out", str(out)]) == 0
         err = capsys.readouterr().err
         assert ("the test mass 1719 kg is not the model's 1591 kg" in err) is warned, err
+
+
+def test_predictions_carry_the_speeds_as_given():
+    """120 / 3.6 * 3.6 is 120.00000000000001: the table holds the 120 the user gave."""
+    from lpm.reports.predict import predictions_frame
+
+    assert 120 / 3.6 * 3.6 != 120.0
+    result = predict(paper_model(), [120.0, 57.09])
+    assert list(predictions_frame(result)["impact_speed_kmh"]) == [120.0, 57.09]
