@@ -17,7 +17,8 @@ from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
-from lpm.model.effects import EFFECTS
+from lpm.model.effects import EFFECTS, Effect
+from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.plots import plot_pulse
@@ -274,9 +275,29 @@ def _warn_if_extrapolating(model: VehicleModel, impact_speed_kmh: float) -> None
         _warn(warning)
 
 
+def _user_effects(args: argparse.Namespace) -> list[Effect]:
+    """The effects of every ``--effects-from FILE``."""
+    return [effect for path in args.effects_from or [] for effect in load_effects(path)]
+
+
+def _load_model(spec: str, args: argparse.Namespace) -> VehicleModel:
+    """A MODEL (``paper`` or a model.json) that may hold the effects of ``--effects-from``
+    besides the library's and the installed entry points'."""
+    return load_model(spec, tuple(_user_effects(args)))
+
+
+def _add_effects_from(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument(
+        "--effects-from",
+        action="append",
+        metavar="FILE",
+        help=f"a Python file defining effects (lpm.Effect subclasses) {what} (repeatable)",
+    )
+
+
 def _model_for_speeds(args: argparse.Namespace) -> VehicleModel:
     """MODEL, with every ``--v0`` checked as ``lpm simulate`` checks it (and warned about)."""
-    model = load_model(args.model)
+    model = _load_model(args.model, args)
     for speed in args.v0:
         _check_simulation(model, speed, MAX_DURATION_S)
     return model
@@ -311,7 +332,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if target.is_dir():
         raise LpmInputError(f"--out {target}", "is a folder; give the name of a CSV file")
     with staged_outputs(target.parent, replace_previous=False) as out:
-        base = load_model(args.model)
+        base = _load_model(args.model, args)
         overrides = {"dt_s": args.dt, "integrator": args.integrator}
         try:
             base = replace(base, **{k: v for k, v in overrides.items() if v is not None})
@@ -366,10 +387,12 @@ def run_identify(args: argparse.Namespace) -> int:
 
     tests, verify = _series(args)
     start_theta = None
+    if args.effects_from and args.start is None:
+        raise LpmInputError("--effects-from", "only a --start MODEL holds effects to load")
     if args.start is not None:
         if args.stage != "local":
             raise LpmInputError("--start", "refining a model needs --stage local")
-        start = load_model(args.start)
+        start = _load_model(args.start, args)
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
         start_theta = start.values
@@ -418,7 +441,7 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     from lpm.reports.sensitivity import write_outputs
 
     with staged_outputs(args.out) as out:
-        model = load_model(args.model)
+        model = _load_model(args.model, args)
         measured, notes = _measurements(model, args)
         for speed in args.v0 or []:
             _warn_if_extrapolating(model, speed)
@@ -488,18 +511,12 @@ def run_design(args: argparse.Namespace) -> int:
 def run_discover(args: argparse.Namespace) -> int:
     """``lpm discover``: find the gap, name the missing effects in turn, add them, say what is
     left."""
-    from lpm.analysis.discover import candidate_library, discover, load_effects
+    from lpm.analysis.discover import candidate_library, discover
     from lpm.reports.discover import write_outputs
 
-    extra = [effect for path in args.effects_from or [] for effect in load_effects(path)]
-    if args.effects_from and args.effects is None:
-        names = None  # the library's and the file's
-    else:
-        names = args.effects
-    try:
-        candidate_library(names, extra)
-    except ValueError as exc:
-        raise LpmInputError("--effects", str(exc)) from None
+    extra = _user_effects(args)
+    names = args.effects
+    candidate_library(names, extra)  # unknown names are refused before anything runs
     tests, verify = _series(args)
     with staged_outputs(args.out) as out:
         result = discover(
@@ -620,6 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=FACTOR",
         help="run a variant with a parameter scaled by a factor (repeatable)",
     )
+    _add_effects_from(sim, "that MODEL holds")
     sim.set_defaults(run=run_simulate)
 
     ide = commands.add_parser("identify", help="two-stage identification (Firefly/HS, Ipopt)")
@@ -652,6 +670,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
         "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
     )
+    _add_effects_from(ide, "that the --start MODEL holds")
     ide.set_defaults(run=run_identify)
 
     sen = commands.add_parser("sensitivity", help="sensitivity and Jacobian analysis")
@@ -667,6 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sen.add_argument("--out", required=True, help="output folder")
     _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
+    _add_effects_from(sen, "that MODEL holds")
     sen.set_defaults(run=run_sensitivity)
 
     pre_ = commands.add_parser("predict", help="every metric at any speed, with 95 % bands")
@@ -696,6 +716,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"OLC restraint distance [m] ({RESTRAINT_M:g})",
     )
     _add_reading_arguments(pre_, speed="--test-v0", mass="--test-mass")
+    _add_effects_from(pre_, "that MODEL holds")
     pre_.set_defaults(run=run_predict)
 
     des = commands.add_parser("design", help="the variant with the lowest peak under a crush limit")
@@ -716,6 +737,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vary", nargs="+", required=True, metavar="NAME", help="parameters the design may change"
     )
     des.add_argument("--out", required=True, help="output folder")
+    _add_effects_from(des, "that MODEL holds")
     des.set_defaults(run=run_design)
 
     dis = commands.add_parser("discover", help="find, name and add the missing effects")
@@ -724,15 +746,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--effects",
         nargs="*",
         metavar="NAME",
-        help=f"candidate effects (default: all of {', '.join(sorted(EFFECTS))} and those of "
-        "--effects-from)",
+        help=f"candidate effects (default: all of {', '.join(sorted(EFFECTS))}, the installed "
+        "lpm.effects entry points' and those of --effects-from)",
     )
-    dis.add_argument(
-        "--effects-from",
-        action="append",
-        metavar="FILE",
-        help="a Python file whose Effect subclasses are candidates too (repeatable)",
-    )
+    _add_effects_from(dis, "as candidates besides the library's")
     dis.add_argument(
         "--workers",
         type=_at_least(1),

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from lpm.analysis.discover import (
@@ -17,6 +18,7 @@ from lpm.analysis.discover import (
 )
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF
+from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
 from lpm.synth import (
@@ -150,7 +152,7 @@ def test_a_mis_zeroed_series_gives_none_once_the_offset_is_removed(tmp_path):
     assert all(data.done.offset for data in result.baseline.identification)
 
 
-def test_a_user_effect_from_a_file_is_found(tmp_path):
+def test_a_user_effect_from_a_file_is_found_and_its_model_simulated(tmp_path, capsys):
     series = _series(tmp_path, maxwell=Maxwell(stiffness_npm=4e5, relaxation_s=0.03))
     effects = tmp_path / "my_effects.py"
     effects.write_text(USER_EFFECT)
@@ -168,6 +170,15 @@ def test_a_user_effect_from_a_file_is_found(tmp_path):
     found = doc["final_effect_parameters"]
     assert found["series_k_npm"] == pytest.approx(4e5, rel=0.2)
     assert found["series_tau_s"] == pytest.approx(0.03, rel=0.3)
+    # model.json -> simulate: it names the file it needs, and runs with it.
+    simulate_argv = ["simulate", str(out / "model.json"), "--v0", "40", "--out"]
+    assert main([*simulate_argv, str(tmp_path / "a.csv")]) == 2
+    assert f"pass --effects-from {effects.resolve()}" in capsys.readouterr().err
+    assert main([*simulate_argv, str(tmp_path / "b.csv"), "--effects-from", str(effects)]) == 0
+    model = load_model(out / "model.json", tuple(load_effects(effects)))
+    assert model.effect_parameters == found
+    simulated = pd.read_csv(tmp_path / "b.csv")["displacement [m]"].to_numpy()
+    assert np.allclose(simulated, simulate(model, 40.0).displacement_m, atol=1e-9)
 
 
 def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):

@@ -30,15 +30,12 @@ signatures decide nothing: the hint orders the refits, the signatures are descri
 
 from __future__ import annotations
 
-import importlib.util
 import multiprocessing
 import os
 import sys
-import zlib
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from scipy.linalg import block_diag
@@ -52,12 +49,13 @@ from lpm.fit.effect_fit import (
     fit_effect,
 )
 from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
-from lpm.fit.local_stage import LocalSolver
+from lpm.fit.local_stage import LocalOptions, LocalRun, LocalSolver
 from lpm.fit.objective import residual_weight
 from lpm.fit.problem import IdentificationProblem
 from lpm.fit.residuals import Residuals
 from lpm.io.reader import ReadOptions
-from lpm.model.effects import EFFECTS, Effect
+from lpm.model.effects import Effect
+from lpm.model.registry import known_effects, load_effects, user_effect_files
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.filters import cfc_filter
@@ -86,6 +84,16 @@ EQUAL_CANDIDATES_RATIO = 1.25
 MIN_PRE_IMPACT_SAMPLES = 20
 FLOOR_SMOOTHING_M = 3e-4  # the Jacobian of the floor: the last width of the Ipopt stage
 FLOOR_TAIL_S = 0.02  # the floor's continuous crash runs this much past the record (filter edge)
+# The floor's refit starts where the baseline fits the *recorded* crash, which on a stiff model
+# is far from where the model fits its own continuous crash (v10146: Etot 0.13 at the start,
+# forward Euler up to 16 mm off RK4). With the identification's 60 Ipopt iterations a width
+# (set for refining a global stage's best) the last width ended at its iteration limit at
+# 5.5e-4, above the baseline itself (2.5e-4): no floor. With 150 or more it ends by Ipopt's
+# stagnation test at 7.3e-5 (the global stage and Ipopt from its best: 7.3e-5 too); on the
+# embedded series 60 and 1000 give the same 6.0e-5. Resumed while still stopped by the limit.
+FLOOR_MAX_ITER = 300
+FLOOR_RESUMES = 3
+FLOOR_RESUME_GAIN = 0.01
 # A candidate must predict the verification tests no worse than this factor times the current
 # model: the trap it guards against (GUIDE section 7) misses by centimetres, tens of times the
 # baseline's E (measured: 0.11 against 0.004 for a non-predictive unloading refit), while
@@ -356,13 +364,32 @@ def recorded_crash(model: VehicleModel, data, length: int) -> np.ndarray:
     return np.interp(grid, np.arange(displacement.size) * dt, displacement)
 
 
+def _floor_refit(problem: IdentificationProblem, start: np.ndarray) -> LocalRun:
+    """The Ipopt stage with :data:`FLOOR_MAX_ITER` iterations a width from ``start`` through
+    the schedule without its widest width, run again from where it ended while a width was
+    stopped by the iteration limit and the run gained at least :data:`FLOOR_RESUME_GAIN` (at
+    most :data:`FLOOR_RESUMES` times)."""
+    solver = LocalSolver(problem, LocalOptions(max_iter=FLOOR_MAX_ITER))
+    widths = solver.options.smoothing_steps_m[1:]
+    run = solver.solve(start, widths)
+    for _ in range(FLOOR_RESUMES):
+        if "Maximum_Iterations_Exceeded" not in run.statuses:
+            break
+        resumed = solver.solve(run.values, widths)
+        gained = run.objective - resumed.objective
+        run = resumed
+        if gained < FLOOR_RESUME_GAIN * (run.objective + gained):
+            break
+    return run
+
+
 def fit_floor(result: IdentificationResult) -> Floor:
     """The floor of the baseline's fit (see :class:`Floor`).
 
-    Scheme: the baseline's model (forward Euler at its step) refitted by the Ipopt stage, from
-    the baseline, to the continuous crash of that same model as the tests' recording and
-    preprocessing would give it (:func:`recorded_crash`): what the model's scheme and the
-    filter leave on a crash the model describes exactly.
+    Scheme: the baseline's model (forward Euler at its step) refitted by the Ipopt stage
+    (:func:`_floor_refit`), from the baseline, to the continuous crash of that same model as
+    the tests' recording and preprocessing would give it (:func:`recorded_crash`): what the
+    model's scheme and the filter leave on a crash the model describes exactly.
     (The part of the scheme's difference outside the span of the residual Jacobian, which this
     floor used to be, is a linearisation; measured on a clean virtual series, the paper's model
     at the true parameters left Etot 0.019, refitted from them 2.5e-4, the linear floor said
@@ -381,9 +408,7 @@ def fit_floor(result: IdentificationResult) -> Floor:
         for meas, data in zip(measurements, result.identification, strict=True)
     ]
     scheme_problem = replace(problem, template=model, measurements=continuous)
-    solver = LocalSolver(scheme_problem)
-    run = solver.solve(model.values, solver.options.smoothing_steps_m[1:])
-    scheme = min(run.objective, run.start_objective)
+    scheme = _floor_refit(scheme_problem, model.values).objective
     blocks = []
     for data in result.identification:
         test = data.done.test
@@ -549,78 +574,27 @@ def verification_errors(result: IdentificationResult, model) -> list[float]:
     return [verification_error(model, data) for data in result.verification]
 
 
-def load_effects(path: str | Path) -> list[Effect]:
-    """Every :class:`lpm.model.effects.Effect` subclass defined in a Python file, instantiated.
+def candidate_library(
+    names: Sequence[str] | None = None, extra: Sequence[Effect] = ()
+) -> dict[str, Effect]:
+    """The candidates: the library's effects, the installed ``lpm.effects`` entry points' and
+    ``extra`` ones, all of them or those named.
 
     Raises
     ------
     LpmInputError
-        For a missing or unreadable file, an error while running it, no effect in it, or an
-        effect whose name is empty or already in the library.
+        For a name that is none of them (the message lists the known ones), or an entry point
+        that cannot be used (:func:`lpm.model.registry.known_effects`).
     """
-    path = Path(path)
-    source = f"--effects-from {path}"
-    if not path.is_file():
-        raise LpmInputError(source, "no such file")
-    module_name = f"lpm_user_effects_{zlib.crc32(str(path.resolve()).encode()):08x}"
-    if module_name in sys.modules:
-        return _effects_of(sys.modules[module_name], source)
-    spec = importlib.util.spec_from_file_location(module_name, path)
-    if spec is None or spec.loader is None:
-        raise LpmInputError(source, "not a Python module")
-    module = importlib.util.module_from_spec(spec)
-    # Registered (and its file remembered) so that the refits' worker processes, which load it
-    # again, can unpickle its effects.
-    sys.modules[module_name] = module
-    try:
-        spec.loader.exec_module(module)
-    except Exception as exc:  # a user's module may fail in any way: report it in one line
-        del sys.modules[module_name]
-        raise LpmInputError(source, f"running it failed: {type(exc).__name__}: {exc}") from None
-    _USER_FILES[module_name] = str(path.resolve())
-    return _effects_of(module, source)
-
-
-def _effects_of(module, source: str) -> list[Effect]:
-    """The effects a loaded user module defines, checked."""
-    found = [
-        value()
-        for value in vars(module).values()
-        if isinstance(value, type)
-        and issubclass(value, Effect)
-        and value is not Effect
-        and value.__module__ == module.__name__
-    ]
-    if not found:
-        raise LpmInputError(source, "defines no subclass of lpm.Effect")
-    for effect in found:
-        if not effect.name.isidentifier():
-            raise LpmInputError(source, f"{type(effect).__name__}.name must be an identifier")
-        if effect.name in EFFECTS:
-            raise LpmInputError(source, f"effect {effect.name!r} is already in the library")
-    return found
-
-
-def candidate_library(
-    names: Sequence[str] | None = None, extra: Sequence[Effect] = ()
-) -> dict[str, Effect]:
-    """The candidates: the library's effects and ``extra`` ones, all of them or those named.
-
-    Raises
-    ------
-    ValueError
-        For a name that is neither (the message lists the known ones).
-    """
-    known = {**EFFECTS, **{effect.name: effect for effect in extra}}
+    known = known_effects(extra)
     if not names:
         return known
     unknown = [name for name in names if name not in known]
     if unknown:
-        raise ValueError(f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        raise LpmInputError(
+            "--effects", f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(known)}"
+        )
     return {name: known[name] for name in names}
-
-
-_USER_FILES: dict[str, str] = {}  # modules of user effects loaded by load_effects: their files
 
 
 def _load_user_files(paths: Sequence[str]) -> None:
@@ -692,14 +666,7 @@ def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[st
         return results
     # Spawned workers, not forked: a fork of a process that has run CasADi and the compiled
     # code deadlocked (measured: workers idle at 5 % CPU for minutes).
-    files = sorted(
-        {
-            _USER_FILES[type(e).__module__]
-            for job in jobs
-            for e in job.base.effects + job.effects
-            if type(e).__module__ in _USER_FILES
-        }
-    )
+    files = user_effect_files(e for job in jobs for e in job.base.effects + job.effects)
     with ProcessPoolExecutor(
         max_workers=min(workers, len(jobs)),
         mp_context=multiprocessing.get_context("spawn"),
@@ -797,7 +764,8 @@ def discover(
     effects : sequence of str, optional
         The candidates by name (default: the library's and ``extra_effects``).
     extra_effects : sequence of Effect
-        Candidates besides the library's (e.g. from :func:`load_effects`).
+        Candidates besides the library's and the entry points' (e.g. from
+        :func:`lpm.model.registry.load_effects`).
     epochs : int
         Epochs of the identification's global stage.
     spread_per_parameter : int
@@ -830,6 +798,11 @@ def discover(
         f"floor of the fit: Etot {floor.total:.3g} (scheme {floor.scheme:.2g}, noise {noise}); "
         f"the baseline's Etot {gap:.3g} is {gap / floor.total:.3g} times it"
     )
+    if floor.total > gap:
+        notes.append(
+            "the floor exceeds the baseline's Etot: its refit ended above the fit it should "
+            "bound, so it is no lower reference here and a verdict none rests on it"
+        )
     steps: list[Step] = []
     remaining = dict(library)
     limit = len(library) if max_steps is None else max_steps

@@ -53,7 +53,7 @@ def model_with_values(
     data["parameters"] = {n: named[n] for n in names[:N_PARAMETERS]}
     data["effect_parameters"] = {n: named[n] for n in names[N_PARAMETERS:]}
     data["name"] = name or model.name
-    return VehicleModel.from_dict(data, source=source)
+    return VehicleModel.from_dict(data, source=source, effects=model.effects)
 
 
 def apply_changes(

@@ -18,7 +18,7 @@ import numpy as np
 from lpm.errors import LpmInputError
 from lpm.io.atomic import atomic_write_json
 from lpm.model.dynamics import check_integrator, step_limit_s
-from lpm.model.effects import Effect, effect_named, parameter_vector
+from lpm.model.effects import EFFECTS, Effect, parameter_vector
 from lpm.model.parameters import (
     BREAKPOINTS,
     DAMPER,
@@ -36,6 +36,7 @@ from lpm.model.parameters import (
     table1_info,
     theta_to_mapping,
 )
+from lpm.model.registry import effect_source, known_effects, missing_effect_problem
 
 Integrator = Literal["euler", "rk4"]
 MODEL_FORMAT = "lpm-single-mass-1"
@@ -271,6 +272,12 @@ class VehicleModel:
             # The first effect (null for none): the field of the one-effect format.
             "effect": self.effect_names[0] if self.effects else None,
             "effect_parameters": dict(self.effect_parameters),
+            # Where every effect that is not the library's came from (what to pass to load it).
+            "effect_sources": {
+                effect.name: source
+                for effect in self.effects
+                if (source := effect_source(effect)) is not None
+            },
             "parameter_info": {info.name: info.to_dict() for info in self.parameter_info},
         }
 
@@ -279,10 +286,18 @@ class VehicleModel:
         atomic_write_json(Path(path), self.to_dict())
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "model") -> VehicleModel:
-        """Build a model from the JSON form; bad content raises LpmInputError naming the key."""
+    def from_dict(
+        cls, data: dict[str, Any], source: str = "model", effects: tuple[Effect, ...] = ()
+    ) -> VehicleModel:
+        """Build a model from the JSON form; bad content raises LpmInputError naming the key.
+
+        Its effects are looked up among the library's, ``effects`` (e.g. from
+        :func:`lpm.model.registry.load_effects`) and the installed ``lpm.effects`` entry
+        points; an effect none of them has is refused with what ``model.json`` recorded of
+        where it came from (:func:`lpm.model.registry.missing_effect_problem`).
+        """
         try:
-            return _from_dict(cls, data)
+            return _from_dict(cls, data, tuple(effects))
         except _KeyProblem as exc:
             raise LpmInputError(source, str(exc)) from None
         except (KeyError, TypeError, ValueError) as exc:
@@ -305,7 +320,21 @@ def _number(data: dict, key: str, where: str = "") -> float:
     return float(value)
 
 
-def _from_dict(cls, data: dict[str, Any]) -> VehicleModel:
+def _effects_named(names: list[str], data: dict[str, Any], extra: tuple[Effect, ...]):
+    """The effects of these names: the library's and ``extra`` ones first, the entry points'
+    only when some name is neither."""
+    known = {**EFFECTS, **{effect.name: effect for effect in extra}}
+    if not set(names) <= set(known):
+        known = known_effects(extra)
+    sources = data.get("effect_sources")
+    sources = sources if isinstance(sources, dict) else {}
+    for name in names:
+        if name not in known:
+            raise _KeyProblem(missing_effect_problem(name, sources.get(name)))
+    return tuple(known[name] for name in names)
+
+
+def _from_dict(cls, data: dict[str, Any], extra: tuple[Effect, ...]) -> VehicleModel:
     if not isinstance(data.get("parameters"), dict):
         raise _KeyProblem("missing key parameters (an object of the 18 Table 1 values)")
     given = data["parameters"]
@@ -331,10 +360,7 @@ def _from_dict(cls, data: dict[str, Any]) -> VehicleModel:
         names = [data["effect"]] if data.get("effect") else []
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise _KeyProblem("effects must be a list of effect names")
-    try:
-        effects = tuple(effect_named(name) for name in names)
-    except KeyError as exc:
-        raise _KeyProblem(f"effects: {exc.args[0]}") from None
+    effects = _effects_named(names, data, extra)
     raw_effect = data.get("effect_parameters") or {}
     if not isinstance(raw_effect, dict):
         raise _KeyProblem("effect_parameters must be an object")
@@ -396,8 +422,9 @@ def paper_model() -> VehicleModel:
     return VehicleModel(theta=PAPER_VALUES.copy(), name="paper")
 
 
-def load_model(spec: str | Path) -> VehicleModel:
-    """``paper`` or the path of a ``model.json``."""
+def load_model(spec: str | Path, effects: tuple[Effect, ...] = ()) -> VehicleModel:
+    """``paper`` or the path of a ``model.json``; ``effects``: effects besides the library's
+    and the installed entry points' it may hold (:meth:`VehicleModel.from_dict`)."""
     if str(spec) == "paper":
         return paper_model()
     path = Path(spec)
@@ -409,4 +436,4 @@ def load_model(spec: str | Path) -> VehicleModel:
         raise LpmInputError(path, f"not JSON ({exc.__class__.__name__})") from None
     if not isinstance(data, dict):
         raise LpmInputError(path, "not a model file (expected a JSON object)")
-    return VehicleModel.from_dict(data, source=str(path))
+    return VehicleModel.from_dict(data, source=str(path), effects=effects)
