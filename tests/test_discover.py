@@ -142,8 +142,20 @@ def clean(tmp_path_factory):
 def test_clean_data_gives_none(clean):
     assert clean.verdict == "none" and clean.effects == [] and clean.effect == "none"
     assert clean.gap_after < FLOOR_MARGIN * clean.floor.total
+    # The truth plus noise: the floor is below the fit it bounds.
+    assert clean.floor.total <= clean.gap_before
     assert clean.unexplained is None
     assert clean.model.effects == ()
+
+
+def test_the_floor_is_below_the_fit_of_the_real_v10146(nhtsa_dir):
+    """On a stiff real test the floor's refit starts far from where the model fits its own
+    continuous crash (measured: Etot 0.13 there, the baseline 2.5e-4); it still ends below the
+    baseline, so a verdict none is reached with the baseline within the floor's margin."""
+    result = discover([str(nhtsa_dir / "v10146")], seed=0)
+    assert result.floor.total < result.gap_before < FLOOR_MARGIN * result.floor.total
+    assert result.verdict == "none"
+    assert not any("no lower reference" in note for note in result.notes)
 
 
 def test_a_mis_zeroed_series_gives_none_once_the_offset_is_removed(tmp_path):
