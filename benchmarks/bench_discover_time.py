@@ -1,60 +1,78 @@
-"""Wall time of ``lpm discover`` on the embedded series.
+"""Wall time of ``lpm discover`` on the embedded series, for one or several source trees side by
+side.
 
-    python benchmarks/bench_discover_time.py [--repeats 3] [--workers 1 2]
+    python benchmarks/bench_discover_time.py [--repeats 3] [--workers 1 2] [--tree DIR ...]
 
-Runs the command as a user would (``lpm.cli.main``, outputs into a temporary folder) once to
-compile and cache the generated C code, then ``--repeats`` times for each ``--workers`` count,
-and prints a Markdown table of the wall time, the CPU time of this process and of its workers,
-and the load average of the machine when each run ended (the machine is shared).
+Runs the command as a user would (``python -m lpm.cli discover``, outputs into a temporary
+folder) in a fresh process per run, with each ``--tree`` (a checkout of the project, default
+this one) first on the module path, so an old and a new version are timed in one run: once per
+tree to compile and cache the generated C code, then ``--repeats`` rounds, each running every
+tree and ``--workers`` count in turn (the machine is shared: interleaving spreads its load over
+all of them alike). Prints a Markdown table of the wall time, the CPU time of the run's
+processes and the load average of the machine when each run ended, then the median wall time
+per tree and workers count.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import os
 import resource
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from lpm.cli import main as lpm_main
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def _cpu_s() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+def _children_cpu_s() -> float:
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return used.ru_utime + used.ru_stime
 
 
-def run_once(workers: int) -> tuple[float, float]:
-    """Wall and CPU seconds of one ``lpm discover --workers N`` (its output swallowed)."""
+def run_once(tree: Path, workers: int) -> tuple[float, float]:
+    """Wall and CPU seconds of one ``lpm discover --workers N`` with ``tree``'s lpm."""
     with tempfile.TemporaryDirectory() as root:
-        argv = ["discover", "--out", str(Path(root) / "out"), "--workers", str(workers)]
-        started, cpu = time.perf_counter(), _cpu_s()
-        sink = io.StringIO()
-        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-            status = lpm_main(argv)
-        if status != 0:
-            raise SystemExit(f"lpm discover failed:\n{sink.getvalue()}")
-        return time.perf_counter() - started, _cpu_s() - cpu
+        argv = [sys.executable, "-m", "lpm.cli", "discover", "--out", str(Path(root) / "out")]
+        argv += ["--workers", str(workers)]
+        environment = {**os.environ, "PYTHONPATH": str(tree)}
+        started, cpu = time.perf_counter(), _children_cpu_s()
+        done = subprocess.run(argv, env=environment, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - started
+        if done.returncode != 0:
+            raise SystemExit(f"lpm discover ({tree}) failed:\n{done.stderr[-2000:]}")
+        return wall, _children_cpu_s() - cpu
 
 
 def main() -> None:
-    """Warm up, then time every workers count."""
+    """Warm up every tree, then time every tree and workers count, interleaved."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--workers", type=int, nargs="+", default=[1])
+    parser.add_argument("--tree", type=Path, action="append", help="a checkout (default: this)")
     args = parser.parse_args()
-    run_once(max(args.workers))  # compiles and caches the generated code
-    print("| workers | run | wall [s] | CPU, all processes [s] | load average (1 min) |")
-    print("|---|---|---|---|---|")
-    for workers in args.workers:
-        for repeat in range(1, args.repeats + 1):
-            wall, cpu = run_once(workers)
-            load = os.getloadavg()[0]
-            print(f"| {workers} | {repeat} | {wall:.1f} | {cpu:.1f} | {load:.1f} |", flush=True)
+    trees = [tree.resolve() for tree in args.tree or [ROOT]]
+    for tree in trees:
+        run_once(tree, max(args.workers))  # compiles and caches the generated code
+    print("| tree | workers | run | wall [s] | CPU, all processes [s] | load average (1 min) |")
+    print("|---|---|---|---|---|---|")
+    walls: dict[tuple[Path, int], list[float]] = {}
+    for repeat in range(1, args.repeats + 1):
+        for tree in trees:
+            for workers in args.workers:
+                wall, cpu = run_once(tree, workers)
+                walls.setdefault((tree, workers), []).append(wall)
+                load = os.getloadavg()[0]
+                print(
+                    f"| {tree} | {workers} | {repeat} | {wall:.1f} | {cpu:.1f} | {load:.1f} |",
+                    flush=True,
+                )
+    print()
+    for (tree, workers), values in walls.items():
+        print(f"median wall, {tree}, {workers} worker(s): {statistics.median(values):.1f} s")
 
 
 if __name__ == "__main__":

@@ -36,10 +36,8 @@ def _commands(model_path, out):
         "simulate": ["simulate", model_path, "--v0", 40, "--out", out / "sim.csv"],
         "sensitivity": ["sensitivity", model_path, "--v0", 40, "--out", out / "sens"],
         "predict": ["predict", model_path, "--v0", 40, "--out", out / "pred"],
-        "design": [
-            "design", model_path, "--v0", 40, "--max-crush", 0.8, "--vary", "k1_s",
-            "--out", out / "design",
-        ],  # fmt: skip
+        "design": ["design", model_path, "--v0", 40, "--max-crush", 0.8, "--vary", "k1_s"]
+        + ["--out", out / "design"],
         "identify": ["identify", "--stage", "local", "--start", model_path, "--out", out / "id"],
     }
 
@@ -84,7 +82,8 @@ def test_effects_from_loads_the_model_on_every_command(user_model, tmp_path, cap
     expected = simulate(model, 40.0).displacement_m
     assert np.allclose(simulated, expected, atol=1e-9)
     # The user effect acts: without it the crash differs.
-    assert np.max(np.abs(simulate(paper_model(), 40.0).displacement_m[:100] - expected[:100])) > 1e-3
+    plain = simulate(paper_model(), 40.0).displacement_m
+    assert np.max(np.abs(plain[:100] - expected[:100])) > 1e-3
     sensitivity = json.loads((out / "sens" / "sensitivity.json").read_text())
     assert "series_k_npm" in sensitivity["parameters"]
     # identify loads it too, then refuses it for what it is (a start with effects).

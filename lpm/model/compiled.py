@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 
 def cache_dir() -> Path:
@@ -72,10 +73,55 @@ def compile_cached(source: str, stem: str, flags: list[str]) -> Path:
     return target
 
 
-def compiled_function(function: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.Function:
-    """``function`` as generated C, compiled (cached) and loaded as a CasADi external.
+class CompiledFunction:
+    """A compiled CasADi external called on numpy arrays through CasADi's buffers: inputs are
+    read from the arrays and outputs written into arrays in place, without the conversion to
+    and from CasADi's ``DM`` of a plain call (measured on the residuals and Jacobian of the
+    embedded series with an engine, 656 x 23: 0.32 ms a call against 1.8 ms for the call and
+    ``numpy.asarray`` of its ``DM`` outputs).
 
-    Falls back to ``function`` itself, run by CasADi's virtual machine, without a compiler.
+    Called like the function, it returns one numpy array per output (the array itself for a
+    single output), shaped as the output, new on every call. Every input and output must be
+    dense (:func:`compiled_function` checks).
+    """
+
+    def __init__(self, name: str, library: str) -> None:
+        self.name, self.library = name, library
+        self.function = ca.external(name, library)
+        self.buffer, self.evaluate = self.function.buffer()
+        self.input_sizes = [self.function.nnz_in(i) for i in range(self.function.n_in())]
+        self.output_shapes = [self.function.size_out(i) for i in range(self.function.n_out())]
+
+    def __reduce__(self):
+        return (CompiledFunction, (self.name, self.library))
+
+    def __call__(self, *args):
+        if len(args) != len(self.input_sizes):
+            raise TypeError(f"{self.name} takes {len(self.input_sizes)} inputs, got {len(args)}")
+        inputs = []
+        for i, (arg, size) in enumerate(zip(args, self.input_sizes, strict=True)):
+            array = np.ascontiguousarray(np.asarray(arg, dtype=float).ravel(order="F"))
+            if array.size != size:
+                raise ValueError(f"{self.name}: input {i} has {array.size} values, not {size}")
+            inputs.append(array)  # kept alive until the evaluation
+            self.buffer.set_arg(i, memoryview(array))
+        # CasADi's matrices are column-major: an (n, m) output is written as m x n C-order.
+        outputs = [np.empty((columns, rows)) for rows, columns in self.output_shapes]
+        for i, output in enumerate(outputs):
+            self.buffer.set_res(i, memoryview(output))
+        self.evaluate()
+        shaped = [output.T for output in outputs]
+        return shaped[0] if len(shaped) == 1 else tuple(shaped)
+
+
+def compiled_function(
+    function: ca.Function, flags: tuple[str, ...] = ("-O2",)
+) -> CompiledFunction | ca.Function:
+    """``function`` as generated C, compiled (cached) and loaded as a CasADi external, called
+    on numpy arrays (:class:`CompiledFunction`).
+
+    Falls back to ``function`` itself, run by CasADi's virtual machine, without a compiler, and
+    to the plain external when an input or output is sparse.
     """
     name = function.name()
     generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -84,4 +130,9 @@ def compiled_function(function: ca.Function, flags: tuple[str, ...] = ("-O2",)) 
         library = compile_cached(generator.dump(), name, [*flags, "-fPIC", "-shared"])
     except CompileError:
         return function
-    return ca.external(name, str(library))
+    dense = all(function.sparsity_in(i).is_dense() for i in range(function.n_in())) and all(
+        function.sparsity_out(i).is_dense() for i in range(function.n_out())
+    )
+    if not dense:
+        return ca.external(name, str(library))
+    return CompiledFunction(name, str(library))
