@@ -216,9 +216,10 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="a known miss: step 1 adds a Maxwell element (Etot 0.448 -> 0.019; the engine's refit "
-    "0.0265, the unloading's 0.192), step 2 the engine (0.0037, never reaching the barrier), "
-    "and unloading then closes 59 % of what is left: unexplained at 103 times the floor",
+    reason="a known miss: step 1 adds the engine, never reaching the barrier (gap 1.5 m; Etot "
+    "0.0205 -> 0.0040), and the unloading then closes 44 % of what is left (0.0023): unexplained "
+    "at 98 times the floor; forward Euler at 1.25 ms cannot hold an engine in contact (see the "
+    "hidden engine alone)",
 )
 def test_two_hidden_effects_are_found_in_turn(tmp_path):
     result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
@@ -254,9 +255,12 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
             "second_mass",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="a known miss: from the neutral start and ten spread starts the engine's "
-                "refit ends in a soft-contact basin (gap 0.03 m, Etot 0.0073 from 0.5) and a "
-                "Maxwell element (0.0051) is added; the verdict is unexplained",
+                reason="a known miss, not of the starts: the engine's refit ends with the engine "
+                "never reaching the barrier (gap 1.5 m, Etot 0.0062 -> 0.0048, 24 % of the gap "
+                "above the floor 5.5e-5) from every start, a 268-epoch global stage over all "
+                "parameters included; forward Euler at 1.25 ms refitted to the exact continuous "
+                "truth from the synthesiser's own values ends there too (0.0049), where the "
+                "paper's model refits its own truth to 5.9e-5: unexplained at 115 times",
             ),
         ),
     ],
@@ -271,8 +275,9 @@ def test_a_hidden_effect_is_named(tmp_path, hidden, name):
 @pytest.mark.xfail(
     strict=True,
     reason="since the identification's bounds come from the energy balance (issue 13) the "
-    "paper's model alone fits this series to Etot 1.6e-4, 2.3 times the floor (6.7e-5; it was "
-    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (measured at 425b506)",
+    "paper's model alone fits this series to Etot 1.56e-4, 2.3 times the floor (6.7e-5; it was "
+    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (re-measured after the "
+    "floor's refit got its 300 iterations: this floor was converged before and is unchanged)",
 )
 def test_a_hidden_rate_sensitive_crush_is_explained(tmp_path):
     """Its refit meets every rule; a Maxwell element, also a force of the crush velocity

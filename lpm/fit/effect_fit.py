@@ -19,10 +19,15 @@ from lpm.model.effects import Effect
 from lpm.model.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
-# Ipopt starts with the new effects' parameters spread over their bounds, per parameter:
-# measured on a hidden engine, three starts for the engine's five parameters all missed its
-# basin (Etot 0.0066 with the gap at 0.03 m, where a Maxwell element reached 0.0051).
-SPREAD_STARTS_PER_PARAMETER = 2
+# Ipopt starts with the new effects' parameters spread over their bounds, per parameter
+# (measured on a hidden engine, three starts for the engine's five parameters all missed its
+# basin), each the best by Etot (the base at the model it extends) of SCREEN_FACTOR points of
+# a Latin hypercube: measured on the embedded series, one start per parameter screened from
+# eight reached what two unscreened ones did (unloading Etot 5.684e-5 both, engine 0.002846
+# against 0.002844, Maxwell 0.005082 against 0.005131, rate 0.006518 against 0.006520) with
+# 18 Ipopt runs instead of 30, 10.4 s against 18.7 s for the four refits on the loaded machine.
+SPREAD_STARTS_PER_PARAMETER = 1
+SCREEN_FACTOR = 8
 # Fits are equally good within this share of the best one's improvement on the baseline, and
 # within this ratio of what the best one leaves: measured on a hidden engine (baseline 0.215,
 # best refit 0.00094 near the truth), the improvement's share alone admitted a fit 2.9 times
@@ -88,6 +93,7 @@ def fit_effect(
     local_options: LocalOptions | None = None,
     spread_per_parameter: int = SPREAD_STARTS_PER_PARAMETER,
     theta_starts: Sequence[np.ndarray] = (),
+    screen_factor: int = SCREEN_FACTOR,
 ) -> EffectFitResult:
     """Refit the baseline extended by ``effects`` (none: the baseline refitted alike).
 
@@ -100,10 +106,11 @@ def fit_effect(
     :class:`lpm.fit.local_stage.LocalOptions`) runs from it through the whole smoothing
     schedule and through the schedule without its widest width (measured on two virtual tests
     with a hidden engine, each reached the true basin only with one of them), then from
-    ``spread_per_parameter`` starts per new parameter (:data:`SPREAD_STARTS_PER_PARAMETER`) on
-    a Latin hypercube of the new effects' bounds
-    (an effect's parameters are poorly known a priori, and a start in the wrong basin, say an
-    engine gap past the maximum crush, stays there), and from any ``theta_starts`` (the 18
+    ``spread_per_parameter`` starts per new parameter (:data:`SPREAD_STARTS_PER_PARAMETER`),
+    the lowest in Etot of ``screen_factor`` times as many points of a Latin hypercube of the new
+    effects' start ranges, the base at the model it extends (an effect's parameters are poorly
+    known a priori, and a start in the wrong basin, say an engine gap past the maximum crush,
+    stays there), and from any ``theta_starts`` (the 18
     paper parameters of other fits, with the effects neutral). ``epochs`` > 0 first runs the
     global stage (hybrid Firefly/HS with every physics constraint) with the neutral start in
     its first population and refines its best distinct members too. Every answer is judged on
@@ -127,9 +134,15 @@ def fit_effect(
     if spread:
         ranges = [p.start_range or (p.lower, p.upper) for e in effects for p in e.parameters]
         lower, upper = np.array(ranges, dtype=float).T
-        starts += [
-            np.concatenate([start[:n_base], e]) for e in spread_starts(rng, spread, lower, upper)
-        ]
+        screened = np.array(
+            [
+                np.concatenate([start[:n_base], e])
+                for e in spread_starts(rng, screen_factor * spread, lower, upper)
+            ]
+        )
+        totals = extended.total_error(screened)
+        order = np.argsort(np.where(np.isfinite(totals), totals, np.inf), kind="stable")
+        starts += list(screened[order[:spread]])
     starts += [np.concatenate([theta, start[theta.size :]]) for theta in theta_starts]
     search = None
     if epochs:
