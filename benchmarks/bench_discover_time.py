@@ -33,14 +33,35 @@ def _children_cpu_s() -> float:
     return used.ru_utime + used.ru_stime
 
 
+def _environment(tree: Path) -> dict[str, str]:
+    """The environment of a run: ``tree`` first on the module path (the run's working folder
+    is a temporary one, so that ``python -m`` does not put the current folder before it)."""
+    return {**os.environ, "PYTHONPATH": str(tree)}
+
+
+def package_file(tree: Path) -> str:
+    """The ``lpm/__init__.py`` a run with ``tree`` imports (checked before timing)."""
+    with tempfile.TemporaryDirectory() as root:
+        done = subprocess.run(
+            [sys.executable, "-c", "import lpm; print(lpm.__file__)"],
+            env=_environment(tree),
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    return done.stdout.strip()
+
+
 def run_once(tree: Path, workers: int) -> tuple[float, float]:
     """Wall and CPU seconds of one ``lpm discover --workers N`` with ``tree``'s lpm."""
     with tempfile.TemporaryDirectory() as root:
         argv = [sys.executable, "-m", "lpm.cli", "discover", "--out", str(Path(root) / "out")]
         argv += ["--workers", str(workers)]
-        environment = {**os.environ, "PYTHONPATH": str(tree)}
         started, cpu = time.perf_counter(), _children_cpu_s()
-        done = subprocess.run(argv, env=environment, capture_output=True, text=True, check=False)
+        done = subprocess.run(
+            argv, env=_environment(tree), cwd=root, capture_output=True, text=True, check=False
+        )
         wall = time.perf_counter() - started
         if done.returncode != 0:
             raise SystemExit(f"lpm discover ({tree}) failed:\n{done.stderr[-2000:]}")
@@ -56,6 +77,9 @@ def main() -> None:
     args = parser.parse_args()
     trees = [tree.resolve() for tree in args.tree or [ROOT]]
     for tree in trees:
+        imported = package_file(tree)
+        if not Path(imported).is_relative_to(tree):
+            raise SystemExit(f"a run with {tree} imports {imported}, not that tree's lpm")
         run_once(tree, max(args.workers))  # compiles and caches the generated code
     print("| tree | workers | run | wall [s] | CPU, all processes [s] | load average (1 min) |")
     print("|---|---|---|---|---|---|")
