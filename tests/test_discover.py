@@ -255,12 +255,12 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
             "second_mass",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="a known miss, not of the starts: the engine's refit ends with the engine "
-                "never reaching the barrier (gap 1.5 m, Etot 0.0062 -> 0.0048, 24 % of the gap "
-                "above the floor 5.5e-5) from every start, a 268-epoch global stage over all "
-                "parameters included; forward Euler at 1.25 ms refitted to the exact continuous "
-                "truth from the synthesiser's own values ends there too (0.0049), where the "
-                "paper's model refits its own truth to 5.9e-5: unexplained at 115 times",
+                reason="a known miss: the engine's refit ends with the engine never reaching "
+                "the barrier (gap 1.5 m, Etot 0.0062 -> 0.0048, 24 % of the gap above the floor "
+                "5.5e-5) from every start, a 268-epoch global stage over all parameters "
+                "included; on the recorded series forward Euler at 1.25 ms from the "
+                "synthesiser's own values ends out of contact too (0.0035; see "
+                "benchmarks/diagnose_hidden_engine.py): unexplained at 115 times the floor",
             ),
         ),
     ],
