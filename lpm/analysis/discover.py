@@ -774,12 +774,17 @@ def discover(
     max_steps : int, optional
         At most this many effects added (default: as many as there are candidates).
     workers : int, optional
-        Processes for the refits (default: the cores; 1 runs them in this process).
+        Processes for the refits (default: the cores, or 1 inside a daemonic process such as a
+        Dask worker, which may not start children; 1 runs them in this process).
     progress : bool
         Progress of the identification and the refits on stderr.
     """
     library = candidate_library(effects, extra_effects)
-    workers = workers or os.cpu_count() or 1
+    if workers is None:
+        # A daemonic process (a Dask or multiprocessing worker, as in lpm fleet) may not start
+        # children: the refits then run in it.
+        daemonic = multiprocessing.current_process().daemon
+        workers = 1 if daemonic else os.cpu_count() or 1
     baseline = identify(
         identification_paths,
         verification_paths,
