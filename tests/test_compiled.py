@@ -1,0 +1,56 @@
+"""Compiled CasADi functions called on numpy arrays agree with CasADi's own evaluation of the
+same function (its virtual machine), matrices in their orientation included."""
+
+from __future__ import annotations
+
+import pickle
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from lpm.model.compiled import CompiledFunction, compiled_function
+
+
+def _function() -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2)
+    scale = ca.SX.sym("scale")
+    vector = ca.sin(x) * scale
+    matrix = ca.mtimes(x, y.T) + ca.DM(np.arange(6.0).reshape(3, 2))  # 3 x 2, not symmetric
+    return ca.Function("lpm_test_compiled", [x, y, scale], [vector, matrix])
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    function = compiled_function(_function())
+    if not isinstance(function, CompiledFunction):
+        pytest.skip("no C compiler: the function runs in CasADi's virtual machine")
+    return function
+
+
+def test_outputs_equal_casadi_evaluation(compiled):
+    reference = _function()
+    x, y = np.array([0.3, -1.2, 2.0]), np.array([4.0, -0.5])
+    vector, matrix = compiled(x, y, 1.5)
+    expected_vector, expected_matrix = (np.asarray(out) for out in reference(x, y, 1.5))
+    assert vector.shape == (3, 1) and matrix.shape == (3, 2)
+    assert np.allclose(vector, expected_vector, rtol=1e-14, atol=0)
+    assert np.allclose(matrix, expected_matrix, rtol=1e-14, atol=0)
+    # Each call returns new arrays: an earlier answer is not overwritten.
+    again, _ = compiled(2 * x, y, 1.5)
+    assert np.allclose(vector, expected_vector) and not np.allclose(again, vector)
+
+
+def test_a_pickled_function_evaluates_alike(compiled):
+    clone = pickle.loads(pickle.dumps(compiled))
+    x, y = np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0])
+    for first, second in zip(compiled(x, y, 2.0), clone(x, y, 2.0), strict=True):
+        assert np.array_equal(first, second)
+
+
+def test_wrong_input_sizes_are_refused(compiled):
+    with pytest.raises(ValueError, match="input 0 has 2 values, not 3"):
+        compiled(np.zeros(2), np.zeros(2), 1.0)
+    with pytest.raises(TypeError, match="takes 3 inputs"):
+        compiled(np.zeros(3), np.zeros(2))
