@@ -26,7 +26,7 @@ GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global p
 # a Latin hypercube: measured on the embedded series, one start per parameter screened from
 # eight reached what two unscreened ones did (unloading Etot 5.684e-5 both, engine 0.002846
 # against 0.002844, Maxwell 0.005082 against 0.005131, rate 0.006518 against 0.006520) with
-# 18 Ipopt runs instead of 30, 10.4 s against 18.7 s for the four refits on the loaded machine.
+# 19 Ipopt runs instead of 30, 10.4 s against 18.7 s for the four refits on the loaded machine.
 SPREAD_STARTS_PER_PARAMETER = 1
 SCREEN_FACTOR = 8
 # Fits are equally good within this share of the best one's improvement on the baseline, and
