@@ -13,11 +13,13 @@ import pytest
 from lpm.analysis.discover import (
     FLOOR_MARGIN,
     discover,
+    fit_floor,
     integrated_noise_covariance,
     residual_hint,
 )
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF
+from lpm.fit.identify import identify
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
@@ -146,6 +148,17 @@ def test_clean_data_gives_none(clean):
     assert clean.floor.total <= clean.gap_before
     assert clean.unexplained is None
     assert clean.model.effects == ()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_the_floor_is_below_the_fit_of_clean_series(tmp_path, seed):
+    """The truth plus noise (other noise seeds than the clean fixture's): the floor, a minimum
+    over refits of the baseline to its own continuous crash, is below the baseline's fit."""
+    series = _series(tmp_path, seed=seed)
+    baseline = identify([series[s] for s in SPEEDS], seed=0)
+    floor = fit_floor(baseline)
+    assert floor.total <= float(np.sum(baseline.problem.errors_of(baseline.model)))
 
 
 def test_the_floor_is_below_the_fit_of_the_real_v10146(nhtsa_dir):

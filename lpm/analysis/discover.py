@@ -49,7 +49,7 @@ from lpm.fit.effect_fit import (
     fit_effect,
 )
 from lpm.fit.identify import IdentificationResult, identify, simulate_like, verification_error
-from lpm.fit.local_stage import LocalOptions, LocalRun, LocalSolver
+from lpm.fit.local_stage import LocalOptions, LocalSolver
 from lpm.fit.objective import residual_weight
 from lpm.fit.problem import IdentificationProblem
 from lpm.fit.residuals import Residuals
@@ -90,7 +90,11 @@ FLOOR_TAIL_S = 0.02  # the floor's continuous crash runs this much past the reco
 # (set for refining a global stage's best) the last width ended at its iteration limit at
 # 5.5e-4, above the baseline itself (2.5e-4): no floor. With 150 or more it ends by Ipopt's
 # stagnation test at 7.3e-5 (the global stage and Ipopt from its best: 7.3e-5 too); on the
-# embedded series 60 and 1000 give the same 6.0e-5. Resumed while still stopped by the limit.
+# embedded series 60 and 1000 give the same 6.0e-5. But a longer run is not always lower on
+# the exact model: on two clean development series (paper and wide families, seed 1) 300
+# iterations ended at 4.6e-4 and 3.9e-4 where 60 had reached 1.3e-4 and 1.2e-4, the first
+# above its baseline (4.3e-4). Both runs are upper bounds of the floor's minimum: the lower is
+# taken. Resumed while still stopped by the limit.
 FLOOR_MAX_ITER = 300
 FLOOR_RESUMES = 3
 FLOOR_RESUME_GAIN = 0.01
@@ -364,23 +368,29 @@ def recorded_crash(model: VehicleModel, data, length: int) -> np.ndarray:
     return np.interp(grid, np.arange(displacement.size) * dt, displacement)
 
 
-def _floor_refit(problem: IdentificationProblem, start: np.ndarray) -> LocalRun:
-    """The Ipopt stage with :data:`FLOOR_MAX_ITER` iterations a width from ``start`` through
-    the schedule without its widest width, run again from where it ended while a width was
+def _floor_refit(problem: IdentificationProblem, start: np.ndarray) -> float:
+    """The lowest Etot (exact model) the Ipopt stage reaches from ``start`` through the schedule
+    without its widest width, with the identification's iterations a width and with
+    :data:`FLOOR_MAX_ITER`; the longer run is resumed from where it ended while a width was
     stopped by the iteration limit and the run gained at least :data:`FLOOR_RESUME_GAIN` (at
-    most :data:`FLOOR_RESUMES` times)."""
+    most :data:`FLOOR_RESUMES` times). Every run is an upper bound of the floor's minimum, and
+    a longer one is not always lower on the exact model (it minimises the smooth one)."""
+    short = LocalSolver(problem)
+    widths = short.options.smoothing_steps_m[1:]
+    found = [short.solve(start, widths).objective]
     solver = LocalSolver(problem, LocalOptions(max_iter=FLOOR_MAX_ITER))
-    widths = solver.options.smoothing_steps_m[1:]
     run = solver.solve(start, widths)
+    found.append(run.objective)
     for _ in range(FLOOR_RESUMES):
         if "Maximum_Iterations_Exceeded" not in run.statuses:
             break
         resumed = solver.solve(run.values, widths)
         gained = run.objective - resumed.objective
         run = resumed
+        found.append(run.objective)
         if gained < FLOOR_RESUME_GAIN * (run.objective + gained):
             break
-    return run
+    return min(found)
 
 
 def fit_floor(result: IdentificationResult) -> Floor:
@@ -408,7 +418,7 @@ def fit_floor(result: IdentificationResult) -> Floor:
         for meas, data in zip(measurements, result.identification, strict=True)
     ]
     scheme_problem = replace(problem, template=model, measurements=continuous)
-    scheme = _floor_refit(scheme_problem, model.values).objective
+    scheme = _floor_refit(scheme_problem, model.values)
     blocks = []
     for data in result.identification:
         test = data.done.test
