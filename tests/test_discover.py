@@ -231,8 +231,8 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
     strict=True,
     reason="a known miss: step 1 adds the engine, never reaching the barrier (gap 1.5 m; Etot "
     "0.0205 -> 0.0040), and the unloading then closes 44 % of what is left (0.0023): unexplained "
-    "at 98 times the floor; forward Euler at 1.25 ms cannot hold an engine in contact (see the "
-    "hidden engine alone)",
+    "at 98 times the floor; on the recorded series forward Euler at 1.25 ms does not hold an "
+    "engine in contact (see the hidden engine alone)",
 )
 def test_two_hidden_effects_are_found_in_turn(tmp_path):
     result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
@@ -290,7 +290,7 @@ def test_a_hidden_effect_is_named(tmp_path, hidden, name):
     reason="since the identification's bounds come from the energy balance (issue 13) the "
     "paper's model alone fits this series to Etot 1.56e-4, 2.3 times the floor (6.7e-5; it was "
     "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (re-measured after the "
-    "floor's refit got its 300 iterations: this floor was converged before and is unchanged)",
+    "change of the floor's refit: this floor was converged before and is unchanged)",
 )
 def test_a_hidden_rate_sensitive_crush_is_explained(tmp_path):
     """Its refit meets every rule; a Maxwell element, also a force of the crush velocity
