@@ -7,16 +7,20 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from lpm.analysis.discover import (
     FLOOR_MARGIN,
     discover,
+    fit_floor,
     integrated_noise_covariance,
     residual_hint,
 )
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF
+from lpm.fit.identify import identify
+from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
 from lpm.synth import (
@@ -140,8 +144,31 @@ def clean(tmp_path_factory):
 def test_clean_data_gives_none(clean):
     assert clean.verdict == "none" and clean.effects == [] and clean.effect == "none"
     assert clean.gap_after < FLOOR_MARGIN * clean.floor.total
+    # The truth plus noise: the floor is below the fit it bounds.
+    assert clean.floor.total <= clean.gap_before
     assert clean.unexplained is None
     assert clean.model.effects == ()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_the_floor_is_below_the_fit_of_clean_series(tmp_path, seed):
+    """The truth plus noise (other noise seeds than the clean fixture's): the floor, a minimum
+    over refits of the baseline to its own continuous crash, is below the baseline's fit."""
+    series = _series(tmp_path, seed=seed)
+    baseline = identify([series[s] for s in SPEEDS], seed=0)
+    floor = fit_floor(baseline)
+    assert floor.total <= float(np.sum(baseline.problem.errors_of(baseline.model)))
+
+
+def test_the_floor_is_below_the_fit_of_the_real_v10146(nhtsa_dir):
+    """On a stiff real test the floor's refit starts far from where the model fits its own
+    continuous crash (measured: Etot 0.13 there, the baseline 2.5e-4); it still ends below the
+    baseline, so a verdict none is reached with the baseline within the floor's margin."""
+    result = discover([str(nhtsa_dir / "v10146")], seed=0)
+    assert result.floor.total < result.gap_before < FLOOR_MARGIN * result.floor.total
+    assert result.verdict == "none"
+    assert not any("no lower reference" in note for note in result.notes)
 
 
 def test_a_mis_zeroed_series_gives_none_once_the_offset_is_removed(tmp_path):
@@ -150,7 +177,7 @@ def test_a_mis_zeroed_series_gives_none_once_the_offset_is_removed(tmp_path):
     assert all(data.done.offset for data in result.baseline.identification)
 
 
-def test_a_user_effect_from_a_file_is_found(tmp_path):
+def test_a_user_effect_from_a_file_is_found_and_its_model_simulated(tmp_path, capsys):
     series = _series(tmp_path, maxwell=Maxwell(stiffness_npm=4e5, relaxation_s=0.03))
     effects = tmp_path / "my_effects.py"
     effects.write_text(USER_EFFECT)
@@ -168,6 +195,15 @@ def test_a_user_effect_from_a_file_is_found(tmp_path):
     found = doc["final_effect_parameters"]
     assert found["series_k_npm"] == pytest.approx(4e5, rel=0.2)
     assert found["series_tau_s"] == pytest.approx(0.03, rel=0.3)
+    # model.json -> simulate: it names the file it needs, and runs with it.
+    simulate_argv = ["simulate", str(out / "model.json"), "--v0", "40", "--out"]
+    assert main([*simulate_argv, str(tmp_path / "a.csv")]) == 2
+    assert f"pass --effects-from {effects.resolve()}" in capsys.readouterr().err
+    assert main([*simulate_argv, str(tmp_path / "b.csv"), "--effects-from", str(effects)]) == 0
+    model = load_model(out / "model.json", tuple(load_effects(effects)))
+    assert model.effect_parameters == found
+    simulated = pd.read_csv(tmp_path / "b.csv")["displacement [m]"].to_numpy()
+    assert np.allclose(simulated, simulate(model, 40.0).displacement_m, atol=1e-9)
 
 
 def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
@@ -193,9 +229,10 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="a known miss: step 1 adds a Maxwell element (Etot 0.448 -> 0.019; the engine's refit "
-    "0.0265, the unloading's 0.192), step 2 the engine (0.0037, never reaching the barrier), "
-    "and unloading then closes 59 % of what is left: unexplained at 103 times the floor",
+    reason="a known miss: step 1 adds the engine, never reaching the barrier (gap 1.5 m; Etot "
+    "0.0205 -> 0.0040), and the unloading then closes 44 % of what is left (0.0023): unexplained "
+    "at 98 times the floor; on the recorded series forward Euler at 1.25 ms does not hold an "
+    "engine in contact (see the hidden engine alone)",
 )
 def test_two_hidden_effects_are_found_in_turn(tmp_path):
     result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
@@ -231,9 +268,12 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
             "second_mass",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="a known miss: from the neutral start and ten spread starts the engine's "
-                "refit ends in a soft-contact basin (gap 0.03 m, Etot 0.0073 from 0.5) and a "
-                "Maxwell element (0.0051) is added; the verdict is unexplained",
+                reason="a known miss: the engine's refit ends with the engine never reaching "
+                "the barrier (gap 1.5 m, Etot 0.0062 -> 0.0048, 24 % of the gap above the floor "
+                "5.5e-5) from every start, a 268-epoch global stage over all parameters "
+                "included; on the recorded series forward Euler at 1.25 ms from the "
+                "synthesiser's own values ends out of contact too (0.0035; see "
+                "benchmarks/diagnose_hidden_engine.py): unexplained at 115 times the floor",
             ),
         ),
     ],
@@ -248,8 +288,9 @@ def test_a_hidden_effect_is_named(tmp_path, hidden, name):
 @pytest.mark.xfail(
     strict=True,
     reason="since the identification's bounds come from the energy balance (issue 13) the "
-    "paper's model alone fits this series to Etot 1.6e-4, 2.3 times the floor (6.7e-5; it was "
-    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (measured at 425b506)",
+    "paper's model alone fits this series to Etot 1.56e-4, 2.3 times the floor (6.7e-5; it was "
+    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (re-measured after the "
+    "change of the floor's refit: this floor was converged before and is unchanged)",
 )
 def test_a_hidden_rate_sensitive_crush_is_explained(tmp_path):
     """Its refit meets every rule; a Maxwell element, also a force of the crush velocity
