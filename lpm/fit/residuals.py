@@ -138,4 +138,5 @@ class Residuals:
         total, gradient, hessian = self._second_order(
             np.asarray(values, dtype=float), eps, *self._data
         )
-        return float(total), np.asarray(gradient).ravel(), np.asarray(hessian)
+        etot = float(np.asarray(total).ravel()[0])
+        return etot, np.asarray(gradient).ravel(), np.asarray(hessian)
