@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from lpm.analysis.design import CRUSH_TOLERANCE_M, PEAK_TOLERANCE_G, design
@@ -170,3 +171,17 @@ def test_a_limit_no_design_can_meet_is_refused_and_nothing_is_written(capsys, tm
     )
     assert_refused(code, err, "--vary", "no values of k1_s", "Infeasible_Problem_Detected")
     assert not out.exists()
+
+
+def test_a_generous_crush_limit_still_stops_the_car():
+    """With a crush limit the structure cannot reach in the base crash's horizon, softening
+    everything would lower the peak without end, the car still moving when the horizon ends.
+    The design must stop the car (its exact crash has a maximum crush, within the limit)."""
+    model = paper_model()
+    heights = ["k1_s", "k2_s", "k3_s", "k4_s", "c1_s", "c2_s", "c3_s", "c4_s"]
+    result = design(model, [40.0], heights, 2.0)
+    [after] = result.after
+    assert np.isfinite(after.max_crush_m) and after.max_crush_m <= 2.0 + CRUSH_TOLERANCE_M
+    assert not result.crush_violated
+    # The variant, simulated on its own, stops and rebounds: it is a crash, not a car at speed.
+    assert pulse_metrics(simulate(result.variant, 40.0)).rebound_speed_kmh >= 0

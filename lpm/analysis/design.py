@@ -71,11 +71,12 @@ class DesignResult:
 
     @property
     def crush_violated(self) -> list[float]:
-        """Speeds at which the exact design exceeds the crush limit."""
+        """Speeds at which the exact design exceeds the crush limit, or never stops (its
+        maximum crush is not defined)."""
         return [
             speed
             for speed, m in zip(self.speeds_kmh, self.after, strict=True)
-            if m.max_crush_m > self.max_crush_m + CRUSH_TOLERANCE_M
+            if not m.max_crush_m <= self.max_crush_m + CRUSH_TOLERANCE_M
         ]
 
     @property
@@ -181,9 +182,12 @@ def design(
     for k, (speed, pulse) in enumerate(zip(speeds_kmh, before_pulses, strict=True)):
         n_steps = int(DURATION_MARGIN * pulse.time_s.size) + 2
         sim = simulator(n_steps, model.effects, "smooth", model.integrator)
-        x, _, a = sim(theta, p, *model.crash_inputs(speed), DESIGN_SMOOTHING_M)
+        x, v, a = sim(theta, p, *model.crash_inputs(speed), DESIGN_SMOOTHING_M)
         x, a = x.T, a.T
         inequalities.append(x - max_crush_m)
+        # The crush limit holds over the horizon only if the car has stopped within it: at the
+        # last step it no longer moves into the barrier (a softer design would crush on).
+        inequalities.append(v[-1])
         if max_peak_g is not None and objective == "olc":
             inequalities.append(-a / STANDARD_GRAVITY - max_peak_g)
         if objective == "peak":

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
+import numpy as np
 
 from lpm.analysis.design import DesignResult
 from lpm.io.atomic import atomic_write_json
@@ -29,8 +30,10 @@ def plot_design(result: DesignResult, path: Path) -> None:
             bottom.plot(t_ms, pulse.displacement_m * 100, style, color=color)
     # Up to three times the latest maximum crush: a design that stops without rebounding rests
     # at its crush for the rest of the record.
-    latest = max(m.time_of_max_crush_s for m in result.before + result.after)
-    bottom.set_xlim(0, 3e3 * latest)
+    # (A crash that never stops has no time of maximum crush: then its whole record is shown.)
+    times = [m.time_of_max_crush_s for m in result.before + result.after]
+    if all(np.isfinite(times)):
+        bottom.set_xlim(0, 3e3 * max(times))
     bottom.axhline(result.max_crush_m * 100, color="k", lw=1, ls=":", label="crush limit")
     if result.max_peak_g is not None:
         top.axhline(-result.max_peak_g, color="k", lw=1, ls=":", label="peak cap")
