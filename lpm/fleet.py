@@ -581,6 +581,35 @@ def _write_table(table: pd.DataFrame, out: Path) -> list[Path]:
     return [*written, out / PARQUET_FILE]
 
 
+# What the fleet writes at the top of its output folder (figures aside: fleet_*.png).
+TOP_FILES = (TABLE_FILE, PARQUET_FILE, TESTS_FILE, REPORT_FILE)
+
+
+def refuse_overwriting_inputs(manifest: str | Path, planned: list[VehicleTask], out: Path) -> None:
+    """Refuse, before any work, an output folder where the fleet's files would replace the
+    manifest or a test: a top-level output of the same name, or a test inside a vehicle's
+    folder (which a rerun replaces).
+
+    Raises
+    ------
+    LpmInputError
+        Naming --out, the input and what would replace it.
+    """
+    out = out.resolve()
+    written = {out / name for name in TOP_FILES}
+    folders = {out / task.vehicle for task in planned}
+    inputs = [Path(manifest), *(Path(test.path) for task in planned for test in task.tests)]
+    for path in inputs:
+        resolved = path.resolve()
+        inside = [folder for folder in folders if resolved.is_relative_to(folder)]
+        top = resolved in written or (resolved.parent == out and resolved.name.startswith("fleet_"))
+        if top or inside:
+            raise LpmInputError(
+                f"--out {out}",
+                f"the fleet's outputs there would replace the input {path}; choose another output",
+            )
+
+
 def fleet(
     manifest: str | Path,
     out: str | Path,
@@ -654,6 +683,7 @@ def fleet(
         raise LpmInputError("--workers", "is for the local cluster; not with --scheduler")
     planned = read_manifest(manifest)
     out = Path(out)
+    refuse_overwriting_inputs(manifest, planned, out)
     tasks = [VehicleTask(task.vehicle, task.tests, task_digest(task, settings)) for task in planned]
     records = {}
     for task in tasks:

@@ -219,6 +219,28 @@ def test_bad_option_is_refused(fleet_dir, tmp_path, capsys, options, message):
     assert not (tmp_path / "o").exists()
 
 
+def test_an_output_folder_that_would_replace_an_input_is_refused(fleet_dir, tmp_path, capsys):
+    """The fleet writes fleet.csv and vehicle folders into --out: a manifest named fleet.csv in
+    that folder, or a test inside a vehicle's folder, would be replaced. Refused before any
+    work; the manifest is unchanged."""
+    manifest = fleet_dir / "fleet.csv"
+    before = manifest.read_bytes()
+    code = main(["fleet", str(manifest), "--out", str(fleet_dir), *BUDGET])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "would replace the input" in err and str(manifest) in err
+    assert manifest.read_bytes() == before
+    assert not (fleet_dir / "fleet-tests.csv").exists()
+    # A test inside a vehicle's folder of --out: a rerun would replace it.
+    inside = tmp_path / "alpha" / "alpha_30"
+    shutil.copytree(fleet_dir / "data" / "alpha_30", inside)
+    moved = tmp_path / "m.csv"
+    moved.write_text(f"vehicle,test,role\nalpha,{inside},identify\n")
+    code = main(["fleet", str(moved), "--out", str(tmp_path), *BUDGET])
+    err = capsys.readouterr().err
+    assert code == 2 and "would replace the input" in err and str(inside) in err
+
+
 def _start(*command: str, log: Path) -> subprocess.Popen:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     with log.open("w") as handle:
