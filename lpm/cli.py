@@ -331,8 +331,22 @@ def _warn_if_extrapolating(model: VehicleModel, impact_speed_kmh: float) -> None
 
 
 def _user_effects(args: argparse.Namespace) -> list[Effect]:
-    """The effects of every ``--effects-from FILE``."""
-    return [effect for path in args.effects_from or [] for effect in load_effects(path)]
+    """The effects of every ``--effects-from FILE``; two files defining one name are refused."""
+    found: dict[str, str] = {}
+    effects = []
+    for path in args.effects_from or []:
+        for effect in load_effects(path):
+            if found.get(effect.name) == path:
+                continue  # the same file given twice
+            if effect.name in found:
+                raise LpmInputError(
+                    f"--effects-from {path}",
+                    f"defines the effect {effect.name!r}, which --effects-from "
+                    f"{found[effect.name]} defines too: give one of them",
+                )
+            found[effect.name] = path
+            effects.append(effect)
+    return effects
 
 
 def _load_model(spec: str, args: argparse.Namespace) -> VehicleModel:

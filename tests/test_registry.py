@@ -146,3 +146,21 @@ def test_a_broken_entry_point_is_one_line_naming_it(installed_plugin, tmp_path, 
     assert "entry point other_name" in err and DISTRIBUTION in err
     assert "names the effect 'series_spring_damper'" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_two_files_defining_one_effect_name_are_refused(user_model, tmp_path, capsys):
+    """Which definition would run is not for the order of the options to decide: two files
+    defining the same effect name are refused in one line naming both; the same file given
+    twice is one file."""
+    path, _, _ = user_model
+    twin = tmp_path / "twin.py"
+    twin.write_text(path.read_text())
+    out = tmp_path / "sim.csv"
+    model = tmp_path / "model.json"
+    argv = ["simulate", model, "--v0", 40, "--out", out, "--effects-from", path]
+    code, _, err = _run(capsys, *argv, "--effects-from", twin)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"--effects-from {twin}" in err and f"--effects-from {path}" in err
+    assert "series_spring_damper" in err and not out.exists()
+    code, _, err = _run(capsys, *argv, "--effects-from", path)
+    assert code == 0, err

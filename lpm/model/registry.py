@@ -147,8 +147,13 @@ def known_effects(extra: Iterable[Effect] = ()) -> dict[str, Effect]:
         if effect.name in known and known[effect.name] != effect:
             files = user_effect_files([effect])
             where = f"--effects-from {files[0]}" if files else type(effect).__module__
-            offered = effect_source(known[effect.name])
-            by = f"the {offered['entry_point']} entry point" if offered else "the library"
+            offered = effect_source(known[effect.name]) or {}
+            if "entry_point" in offered:
+                by = f"the {offered['entry_point']} entry point"
+            elif "file" in offered:
+                by = f"--effects-from {offered['file']}"
+            else:
+                by = "the library"
             raise LpmInputError(where, f"effect {effect.name!r} is already offered by {by}")
         known[effect.name] = effect
     return known
