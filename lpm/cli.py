@@ -584,6 +584,8 @@ def run_predict(args: argparse.Namespace) -> int:
         write_outputs(result, out)
     names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
     for p in result.predictions:
+        for warning in p.metrics.warnings:
+            _warn(f"{p.impact_speed_kmh:g} km/h: {warning}")
         print(f"{p.impact_speed_kmh:g} km/h" + (f"  ({p.warning})" if p.warning else ""))
         for name in names:
             value = getattr(p.metrics, name)

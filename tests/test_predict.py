@@ -3,6 +3,8 @@ the delta-method spread against Monte Carlo, the CLI's outputs, and the coverage
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -211,3 +213,22 @@ def test_predictions_carry_the_speeds_as_given():
     assert 120 / 3.6 * 3.6 != 120.0
     result = predict(paper_model(), [120.0, 57.09])
     assert list(predictions_frame(result)["impact_speed_kmh"]) == [120.0, 57.09]
+
+
+def test_a_car_that_never_stops_is_warned_about_on_screen(tmp_path, capsys):
+    """A model so soft that the car is still moving when the simulation ends: the metrics that
+    need it to stop are undefined, and the warning reaches the screen (not only the JSON),
+    without numpy warnings."""
+    soft = paper_model().values.copy()
+    soft[:8] *= 1e-4
+    path = tmp_path / "soft.json"
+    paper_model().with_values(soft).save(path)
+    tests = [str(default_tests(DEFAULT_IDENTIFICATION)[0])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        code = main(
+            ["predict", str(path), "--v0", "45", "--tests", *tests, "--out", str(tmp_path / "p")]
+        )
+    assert code == 0
+    err = capsys.readouterr().err
+    assert "45 km/h: the car is still at" in err

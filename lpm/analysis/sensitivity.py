@@ -333,10 +333,13 @@ def elasticities(
 ) -> dict[str, np.ndarray]:
     """d ln y / d ln p for every output and parameter (and the impact speed)."""
     point = np.append(values_of_parameters, impact_speed_kmh)
-    return {
-        name: np.where(values[name] != 0, grads[name] * point / values[name], 0.0)
-        for name in values
-    }
+    # An output that is not defined (NaN: a car that never stops has no maximum crush) has no
+    # elasticity either; both branches of np.where are evaluated, hence the errstate.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return {
+            name: np.where(values[name] != 0, grads[name] * point / values[name], 0.0)
+            for name in values
+        }
 
 
 def prediction_band(t: Trajectories, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
