@@ -7,6 +7,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from lpm.analysis.discover import (
+    EQUAL_CANDIDATES_RATIO,
     FLOOR_MARGIN,
     MIN_SHRINK,
     VERIFICATION_TOLERANCE,
@@ -171,8 +172,10 @@ def report_markdown(document: dict) -> str:
         f"A candidate is accepted when it closes at least {MIN_SHRINK * 100:.0f} % of the gap "
         "above the floor (what sensor noise and the model's scheme would leave with the right "
         f"physics) and predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} "
-        "times the current model (when there are any); of the accepted, the lowest Etot is "
-        f"added. Rounds stop within {floor['margin']:g} times the floor.",
+        "times the current model (when there are any); of the accepted within "
+        f"{(EQUAL_CANDIDATES_RATIO - 1) * 100:.0f} % of the lowest Etot, the best prediction of "
+        "the verification tests is added (the lowest Etot without verification tests). Rounds "
+        f"stop within {floor['margin']:g} times the floor.",
         "",
         "## Where the gap was (baseline)",
         "",
