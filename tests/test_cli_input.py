@@ -418,6 +418,15 @@ def test_an_output_over_an_input_is_refused_and_nothing_changes(
     code, _, err = run(capsys, "simulate", "m.json", "--v0", "40", "--out", "m.csv")
     assert_refused(code, err, "replace the input m.json")
     assert paper.read_bytes() == model and not (tmp_path / "m.csv").exists()
+    # An identify folder: sensitivity writes no model.json, but would remove the previous
+    # run's, which is its input -- the message says which.
+    folder = tmp_path / "id"
+    folder.mkdir()
+    paper_model().save(folder / "model.json")
+    (folder / ".lpm-outputs.json").write_text('{"written_by": "lpm", "outputs": ["model.json"]}')
+    code, _, err = run(capsys, "sensitivity", folder / "model.json", "--out", folder)
+    assert_refused(code, err, "removing the previous run's model.json there would delete")
+    assert (folder / "model.json").is_file()
 
 
 @pytest.mark.parametrize(

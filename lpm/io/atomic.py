@@ -112,18 +112,21 @@ def _refuse_overwriting_inputs(
     staging: Path, target: Path, replace_previous: bool, inputs: list[Path], option: str
 ) -> None:
     """Raise when an output (or a previous output to remove) would replace one of ``inputs``."""
-    names = {entry.name for entry in staging.iterdir()}
-    if replace_previous:
-        names |= set(_previous_outputs(target))
+    written = {entry.name for entry in staging.iterdir()}
+    removed = set(_previous_outputs(target)) - written if replace_previous else set()
     sources = [(path, path.resolve()) for path in inputs]
-    for name in sorted(names):
+    for name in sorted(written | removed):
         destination = (target / name).resolve()
         for given, source in sources:
             inside_input = destination.is_relative_to(source) and destination.exists()
             if destination == source or source.is_relative_to(destination) or inside_input:
+                action = (
+                    f"writing {name} there would replace"
+                    if name in written
+                    else f"removing the previous run's {name} there would delete"
+                )
                 raise LpmInputError(
-                    f"{option} {target}",
-                    f"writing {name} there would replace the input {given}; choose another output",
+                    f"{option} {target}", f"{action} the input {given}; choose another output"
                 )
 
 
