@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -351,8 +352,20 @@ def _user_effects(args: argparse.Namespace) -> list[Effect]:
 
 def _load_model(spec: str, args: argparse.Namespace) -> VehicleModel:
     """A MODEL (``paper`` or a model.json) that may hold the effects of ``--effects-from``
-    besides the library's and the installed entry points'."""
-    return load_model(spec, tuple(_user_effects(args)))
+    besides the library's and the installed entry points'; a warning when an effect is taken
+    from another file than the one the model.json records."""
+    model = load_model(spec, tuple(_user_effects(args)))
+    recorded = model.to_dict().get("effect_sources", {}) if model.effects else {}
+    if recorded and Path(spec).is_file():
+        saved = json.loads(Path(spec).read_text(encoding="utf-8")).get("effect_sources") or {}
+        for name, source in recorded.items():
+            was = saved.get(name) if isinstance(saved, dict) else None
+            if isinstance(was, dict) and "file" in source and was.get("file") != source["file"]:
+                _warn(
+                    f"{spec}: effect {name!r} came from {was.get('file')}; it is taken from "
+                    f"{source['file']} (--effects-from)"
+                )
+    return model
 
 
 def _add_effects_from(parser: argparse.ArgumentParser, what: str) -> None:

@@ -164,3 +164,21 @@ def test_two_files_defining_one_effect_name_are_refused(user_model, tmp_path, ca
     assert "series_spring_damper" in err and not out.exists()
     code, _, err = _run(capsys, *argv, "--effects-from", path)
     assert code == 0, err
+
+
+def test_an_effect_taken_from_another_file_than_recorded_is_warned_about(
+    user_model, tmp_path, capsys
+):
+    """model.json records the file of its effect; given another file that defines it, the run
+    goes on with a warning naming both (the recorded one, not a copy, is what made it)."""
+    path, _, _ = user_model
+    copy = tmp_path / "elsewhere" / "copy.py"
+    copy.parent.mkdir()
+    copy.write_text(path.read_text())
+    model = tmp_path / "model.json"
+    argv = ["simulate", model, "--v0", 40, "--out", tmp_path / "s.csv"]
+    code, _, err = _run(capsys, *argv, "--effects-from", copy)
+    assert code == 0, err
+    assert f"came from {path.resolve()}; it is taken from {copy.resolve()}" in err
+    code, _, err = _run(capsys, *argv, "--effects-from", path)
+    assert code == 0 and "came from" not in err
