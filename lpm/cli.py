@@ -265,6 +265,8 @@ def run_preprocess(args: argparse.Namespace) -> int:
             f"{test.mass_kg:g} kg){flag}"
         )
         print(f"  channel(s): {chosen} - {test.choice_note}")
+        for warning in test.warnings:
+            _warn(f"{name}: {warning}")
         print(f"  {done.offset.describe()}")
         if args.onset:
             print(f"  impact detected at t = {done.onset_s * 1e3:.2f} ms of the export")
@@ -535,6 +537,8 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
         test = read_test(path, read_options)
         name = test_name(path)
         note = barrier_note(test, name, read_options, "analysed")
+        for warning in test.warnings:
+            _warn(f"{name}: {warning}")
         done = preprocess(test, options)
         require_stop(done)
         notes += [note] if note else []

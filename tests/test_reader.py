@@ -119,3 +119,12 @@ def test_onset_detector_finds_a_late_impact(tmp_path, virtual_export):
     assert abs(naive.max_crush_m - reference.max_crush_m) > 0.05  # 12 ms of flight too much
     assert found.max_crush_m == pytest.approx(reference.max_crush_m, abs=0.005)
     assert found.time_of_max_crush_s == pytest.approx(reference.time_of_max_crush_s, abs=0.002)
+
+
+def test_a_requested_channel_off_the_vehicle_structure_is_warned_about(nhtsa_dir):
+    """v10146's channel 1 is the driver's head (HDCG, a local axis XL); 93 and 94 are the rear
+    seat crossmembers (global XG), the structure the model describes."""
+    head = read_test(nhtsa_dir / "v10146", ReadOptions(channels=(1,)))
+    assert len(head.warnings) == 1 and "channel 1 (HDCG, axis XL" in head.warnings[0]
+    structure = read_test(nhtsa_dir / "v10146", ReadOptions(channels=(93, 94)))
+    assert structure.warnings == [] and read_test(nhtsa_dir / "v10146").warnings == []

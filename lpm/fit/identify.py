@@ -140,7 +140,9 @@ def load_tests(
     for path in paths:
         test = read_test(path, read_options)
         name = test_name(path)
-        note = barrier_note(test, name, read_options, role)
+        note = "; ".join(
+            filter(None, [barrier_note(test, name, read_options, role), *test.warnings])
+        )
         done = preprocess(test, options)
         require_stop(done)
         tests.append(TestData(name, str(path), done, note))

@@ -79,6 +79,11 @@ class CrashTest:
         Where it was read from.
     choice_note : str
         Why these channels were chosen.
+    extra : dict
+        Further header fields of the format.
+    warnings : list of str
+        What a user should know about the input (e.g. a requested channel that is not the
+        vehicle structure's).
     """
 
     test_number: str
@@ -93,6 +98,7 @@ class CrashTest:
     source: str
     choice_note: str = ""
     extra: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def is_barrier(self) -> bool:

@@ -323,6 +323,18 @@ def read_ev5(path: str | Path, channels: Sequence[int] | None = None) -> CrashTe
                 source, f"channel {info.curve} is sampled differently from {chosen[0].curve}"
             )
     acceleration = np.mean([values for _, values, _ in signals], axis=0)
+    # A requested channel off the vehicle structure (another vehicle, a local axis: an
+    # occupant's or a part's sensor, not an accelerometer) is not what the model describes.
+    warnings = [
+        f"channel {info.curve} ({info.attachment}, axis {info.axis}, vehicle {info.vehicle}) is "
+        "not a vehicle-1 structure X accelerometer (global axis XG): the model is of the "
+        "vehicle's structure"
+        for info in (chosen if channels else [])
+        if info.vehicle != 1
+        or not info.axis.startswith("X")
+        or info.axis.endswith("L")
+        or info.sensor_type not in ("AC", "")
+    ]
     number = next(
         (m.group(1) for c in comments if (m := re.search(r"Test Number:\s*(\S+)", c))),
         export.stem.lstrip("vV"),
@@ -340,6 +352,7 @@ def read_ev5(path: str | Path, channels: Sequence[int] | None = None) -> CrashTe
         acceleration_mps2=acceleration,
         source=str(path),
         choice_note=why,
+        warnings=warnings,
     )
 
 
