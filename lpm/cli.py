@@ -244,16 +244,17 @@ def run_preprocess(args: argparse.Namespace) -> int:
         results = []
         for path in paths:  # read and check everything before writing anything
             test = read_test(path, read_options)
-            results.append((test_name(path), test, preprocess(test, options)))
-        for name, test, done in results:
+            done = preprocess(test, options)
+            results.append((test_name(path), test, done, pulse_metrics(done.native)))
+        for name, test, done, metrics in results:
             done.pulse.write_csv(out / f"{name}.csv")
-            document = {"onset_s": done.onset_s, **pulse_metrics(done.native).to_dict()}
+            document = {"onset_s": done.onset_s, **metrics.to_dict()}
             atomic_write_json(out / f"{name}.json", document)
             title = (
                 f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
             )
             plot_pulse(done.native, title, out / f"{name}.png")
-    for name, test, done in results:
+    for name, test, done, metrics in results:
         chosen = ", ".join(info.label() for info in test.chosen) or test.choice_note
         flag = (
             ""
@@ -272,7 +273,6 @@ def run_preprocess(args: argparse.Namespace) -> int:
             print(f"  impact detected at t = {done.onset_s * 1e3:.2f} ms of the export")
         if done.offset.warning:
             _warn(f"{name}: {done.offset.warning}")
-        metrics = pulse_metrics(done.native)
         for warning in metrics.warnings:
             _warn(f"{name}: {warning}")
         _print_summary(
@@ -370,6 +370,11 @@ def _load_model(spec: str, args: argparse.Namespace) -> VehicleModel:
     return model
 
 
+def _effect_files(args: argparse.Namespace) -> list[Path]:
+    """The ``--effects-from`` files, inputs of the command."""
+    return [Path(path) for path in args.effects_from or []]
+
+
 def _add_effects_from(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument(
         "--effects-from",
@@ -415,7 +420,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     target = Path(args.out)
     if target.is_dir():
         raise LpmInputError(f"--out {target}", "is a folder; give the name of a CSV file")
-    inputs = [args.model, *(args.effects_from or [])]
+    inputs = [Path(args.model), *_effect_files(args)]
     with staged_outputs(target.parent, replace_previous=False, inputs=inputs) as out:
         own = _load_model(args.model, args)
         overrides = {"dt_s": args.dt, "integrator": args.integrator}
@@ -504,8 +509,8 @@ def run_identify(args: argparse.Namespace) -> int:
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
         start_theta = start.values
-    given = [args.start, *(args.effects_from or [])]
-    inputs = _inputs(tests + verify) + [Path(path) for path in given if path]
+    start = [Path(args.start)] if args.start else []
+    inputs = _inputs(tests + verify) + start + _effect_files(args)
     with staged_outputs(args.out, inputs=inputs) as out:
         result = identify(
             tests,
@@ -529,7 +534,7 @@ def run_identify(args: argparse.Namespace) -> int:
 def _measurements(model: VehicleModel, args: argparse.Namespace):
     """The measurements (name, impact speed, displacement on the model grid) of ``--tests``
     (default: the model's own tests), and the notes of reading them."""
-    paths = args.tests if args.tests is not None else model.source_tests
+    paths = _analysed_tests(model, args)
     read_options = _read_options(args)
     options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
     measured, notes = [], []
@@ -553,14 +558,9 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
     return measured, notes
 
 
-def _analysis_inputs(args: argparse.Namespace) -> list[Path]:
-    """MODEL and the ``--tests`` of sensitivity and predict (the model's own tests are read
-    when none are given)."""
-    model = Path(args.model)
-    tests = args.tests
-    if tests is None and model.is_file():
-        tests = _load_model(args.model, args).source_tests
-    return [model, *_inputs(tests or []), *map(Path, args.effects_from or [])]
+def _analysed_tests(model: VehicleModel, args: argparse.Namespace) -> list[str]:
+    """The tests sensitivity and predict read: ``--tests``, default the model's own."""
+    return args.tests if args.tests is not None else model.source_tests
 
 
 def run_sensitivity(args: argparse.Namespace) -> int:
@@ -568,8 +568,10 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     from lpm.analysis.sensitivity import analyse
     from lpm.reports.sensitivity import write_outputs
 
-    with staged_outputs(args.out, inputs=_analysis_inputs(args)) as out:
+    inputs = [Path(args.model), *_effect_files(args)]
+    with staged_outputs(args.out, inputs=inputs) as out:
         model = _load_model(args.model, args)
+        inputs += _inputs(_analysed_tests(model, args))
         measured, notes = _measurements(model, args)
         for speed in args.v0 or []:
             _warn_if_extrapolating(model, speed)
@@ -594,8 +596,10 @@ def run_predict(args: argparse.Namespace) -> int:
     from lpm.analysis.predict import predict
     from lpm.reports.predict import write_outputs
 
-    with staged_outputs(args.out, inputs=_analysis_inputs(args)) as out:
+    inputs = [Path(args.model), *_effect_files(args)]
+    with staged_outputs(args.out, inputs=inputs) as out:
         model = _model_for_speeds(args)
+        inputs += _inputs(_analysed_tests(model, args))
         measured, notes = _measurements(model, args)
         result = predict(model, args.v0, measured, args.free_flight, args.restraint)
         write_outputs(result, out)
@@ -619,7 +623,7 @@ def run_design(args: argparse.Namespace) -> int:
     from lpm.analysis.design import design
     from lpm.reports.design import write_outputs
 
-    with staged_outputs(args.out, inputs=[args.model, *(args.effects_from or [])]) as out:
+    with staged_outputs(args.out, inputs=[Path(args.model), *_effect_files(args)]) as out:
         model = _model_for_speeds(args)
         result = design(
             model, args.v0, args.vary, args.max_crush, args.minimize, max_peak_g=args.max_peak
@@ -648,7 +652,7 @@ def run_discover(args: argparse.Namespace) -> int:
     names = args.effects
     candidate_library(names, extra)  # unknown names are refused before anything runs
     tests, verify = _series(args)
-    inputs = _inputs(tests + verify) + [Path(path) for path in args.effects_from or []]
+    inputs = _inputs(tests + verify) + _effect_files(args)
     with staged_outputs(args.out, inputs=inputs) as out:
         result = discover(
             tests,

@@ -182,3 +182,7 @@ def test_an_effect_taken_from_another_file_than_recorded_is_warned_about(
     assert f"came from {path.resolve()}; it is taken from {copy.resolve()}" in err
     code, _, err = _run(capsys, *argv, "--effects-from", path)
     assert code == 0 and "came from" not in err
+    # Said once, though sensitivity also reads the model for the tests it names.
+    sensitivity = ["sensitivity", model, "--v0", 40, "--out", tmp_path / "sens"]
+    code, _, err = _run(capsys, *sensitivity, "--effects-from", copy)
+    assert code == 0 and err.count("came from") == 1, err

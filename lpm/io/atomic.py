@@ -84,7 +84,9 @@ def staged_outputs(
     held until the move is done. Before anything moves, the outputs (and the previous outputs
     to remove) are compared with ``inputs``, the command's input files and folders, by
     resolved path: an output that would replace an input, a folder holding one, or a file
-    inside an input folder is refused, and nothing is changed.
+    inside an input folder is refused, and nothing is changed. ``inputs`` is read then, when
+    the outputs are moved, so a command may add inputs it learns of while working (the tests a
+    model names).
 
     Raises
     ------
@@ -93,7 +95,6 @@ def staged_outputs(
         ``option``).
     """
     target = Path(target)
-    sources = [Path(path) for path in inputs]
     base = _writable_base(target, option)
     try:
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.lpm-", dir=base))
@@ -101,6 +102,7 @@ def staged_outputs(
         raise LpmInputError(f"{option} {target}", f"cannot write there ({exc.strerror})") from None
     try:
         yield staging
+        sources = [Path(path) for path in inputs]
         _refuse_overwriting_inputs(staging, target, replace_previous, sources, option)
         with _interrupts_held():
             _commit(staging, target, replace_previous)
