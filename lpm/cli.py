@@ -499,7 +499,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
-    start_theta = None
+    start_theta, integrator = None, args.integrator or "averaged"
     if args.effects_from and args.start is None:
         raise LpmInputError("--effects-from", "only a --start MODEL holds effects to load")
     if args.start is not None:
@@ -508,7 +508,7 @@ def run_identify(args: argparse.Namespace) -> int:
         start = _load_model(args.start, args)
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
-        start_theta = start.values
+        start_theta, integrator = start.values, args.integrator or start.integrator
     start = [Path(args.start)] if args.start else []
     inputs = _inputs(tests + verify) + start + _effect_files(args)
     with staged_outputs(args.out, inputs=inputs) as out:
@@ -524,6 +524,7 @@ def run_identify(args: argparse.Namespace) -> int:
             start_theta=start_theta,
             read_options=_read_options(args),
             bounds=args.bounds,
+            integrator=integrator,
         )
         document = write_outputs(result, out)
     for line in summary_lines(document, Path(args.out)):
@@ -757,7 +758,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="output CSV file (a PNG is written beside it)")
     sim.add_argument("--duration", type=_positive, help="fixed duration [s] (default: until x = 0)")
     sim.add_argument("--dt", type=_positive, help="override the model's step [s]")
-    sim.add_argument("--integrator", choices=("euler", "rk4"), help="override the integrator")
+    sim.add_argument(
+        "--integrator", choices=("euler", "rk4", "averaged"), help="override the integrator"
+    )
     sim.add_argument(
         "--set",
         type=_assignment,
@@ -804,6 +807,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
         "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
+    )
+    ide.add_argument(
+        "--integrator",
+        choices=("euler", "averaged"),
+        help="the model's scheme: Euler with the curves averaged over each step, whose "
+        "objective is continuously differentiable (default; a --start MODEL's own), or the "
+        "paper's forward Euler",
     )
     _add_effects_from(ide, "that the --start MODEL holds")
     ide.set_defaults(run=run_identify)

@@ -335,12 +335,10 @@ def test_refining_the_answer_is_a_fixed_point(fitted, series, tmp_path, capsys):
     assert "--stage local" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 13 target not met: the Ipopt solves end at their "
-    "iteration cap (near-flat directions of the Gauss-Newton model)",
-)
 def test_most_ipopt_solves_converge(fitted):
+    """With the averaged scheme (the default) the objective is continuously differentiable
+    and the solves meet Ipopt's strict tolerance (with the paper's Euler none did)."""
+    assert fitted.model.integrator == "averaged"
     runs = fitted.local_result.runs
     assert sum(run.converged for run in runs) >= 0.9 * len(runs)
 
@@ -514,3 +512,25 @@ def test_the_exact_hessian_is_the_derivative_of_the_gradient(series):
     r, jac = evaluator(z, eps)
     gauss_newton = 2.0 * jac.T @ jac
     assert np.abs(exact - gauss_newton).max() > 1e-3 * np.abs(exact).max()
+
+
+def test_the_averaged_scheme_identifies_a_model_that_restarts_in_place(series, tmp_path):
+    """``--integrator averaged`` from the paper's values: the model keeps its scheme, a
+    restart from it (the scheme taken from the start) changes Etot by at most 0.1 %, and the
+    model simulates."""
+    paths = [series[s] for s in SPEEDS]
+    first, again = tmp_path / "first", tmp_path / "again"
+    common = ["identify", *paths, "--stage", "local"]
+    assert main([*common, "--start", "paper", "--integrator", "averaged", "--out", str(first)]) == 0
+    model = load_model(first / "model.json")
+    assert model.integrator == "averaged"
+    assert main([*common, "--start", str(first / "model.json"), "--out", str(again)]) == 0
+    before = json.loads((first / "result.json").read_text())
+    after = json.loads((again / "result.json").read_text())
+    assert load_model(again / "model.json").integrator == "averaged"
+    total = before["objective"]["total"]
+    assert total * (1 - 1e-3) <= after["objective"]["total"] <= total
+    assert after["stages"][0]["converged"]
+    x = simulate(model, VERIFY, duration_s=0.15).displacement_m
+    reference = simulate(replace(model, integrator="euler"), VERIFY, duration_s=0.15)
+    assert 0 < np.max(np.abs(x - reference.displacement_m)) < 0.02

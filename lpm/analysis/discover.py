@@ -802,6 +802,7 @@ def discover(
         epochs=epochs,
         read_options=read_options,
         progress=progress,
+        integrator="euler",  # the scheme every library effect offers
     )
     notes: list[str] = []
     problem = baseline.problem

@@ -258,13 +258,15 @@ def build_problem(
     *,
     bounds: Bounds = "auto",
     warnings: list[str] | None = None,
+    integrator: str = "euler",
 ) -> tuple[IdentificationProblem, str]:
     """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values.
 
     ``bounds``: "data" widens the Table 1 height bounds by the energy balance
     (:func:`vehicle_info`), "paper" keeps Table 1, "auto" is "paper" for the embedded virtual
     Taurus (the car Table 1 was made for) and "data" for any other test. What a user must know
-    about the speeds (a single speed, two speeds) is appended to ``warnings``.
+    about the speeds (a single speed, two speeds) is appended to ``warnings``. ``integrator``
+    is the identified model's scheme (:mod:`lpm.model.dynamics`).
     """
     warnings = warnings if warnings is not None else []
     if bounds == "auto":
@@ -344,6 +346,7 @@ def build_problem(
         cest=cest,
         scaling_speeds_kmh=scaling_speeds,
         dt_s=dt_s,
+        integrator=integrator,
         source_tests=[t.path for t in tests],
         name="identified",
         parameter_info=info,
@@ -425,6 +428,7 @@ def identify(
     start_theta: np.ndarray | None = None,
     read_options: ReadOptions | None = None,
     bounds: Bounds = "auto",
+    integrator: str = "averaged",
 ) -> IdentificationResult:
     """Identify the single-mass model from crash tests.
 
@@ -455,6 +459,12 @@ def identify(
         The search box: Table 1 widened by the energy balance of the tests ("data"), Table 1
         as it is ("paper"), or "auto" (default): "paper" for the embedded virtual Taurus,
         "data" for any other tests.
+    integrator : {"averaged", "euler"}
+        The identified model's scheme: forward Euler with the spring and damper curves
+        averaged over each step's travel, whose objective is continuously differentiable
+        (default; :mod:`lpm.model.dynamics`), or the paper's forward Euler; both stages use it.
+        The default was chosen by a rule fixed before held-out virtual series were run
+        (``benchmarks/bench_integrator.py``, README).
 
     Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
     imposes. The answer is the feasible candidate with the lowest Etot (exact model); a
@@ -468,7 +478,9 @@ def identify(
     tests = load_tests(identification_paths, options, "identified", read_options)
     verification = load_tests(verification_paths, options, "verified", read_options)
     warnings: list[str] = []
-    problem, cest_note = build_problem(tests, dt_s, bounds=bounds, warnings=warnings)
+    problem, cest_note = build_problem(
+        tests, dt_s, bounds=bounds, warnings=warnings, integrator=integrator
+    )
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []
     if stage in ("both", "global"):

@@ -90,6 +90,26 @@ class LocalOptions:
             raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
 
 
+def default_options(integrator: str = "euler") -> LocalOptions:
+    """The Ipopt stage's default settings for a model's integrator.
+
+    The paper's Euler (and RK4) samples the piecewise-linear curves at each step, so the exact
+    objective has a kink wherever a sample crosses a node: the smooth model is solved at
+    shrinking widths, each step stopped once it stagnates. The ``averaged`` scheme's objective
+    is continuously differentiable in every parameter: one solve, strict tolerance only (Ipopt's
+    early acceptable-level exit disabled), at most 500 iterations (measured on the embedded
+    series and virtual in-family series: 150-220 iterations when it converges).
+    """
+    if integrator != "averaged":
+        return LocalOptions()
+    return LocalOptions(
+        smoothing_steps_m=SMOOTHING_STEPS_M[-1:],
+        max_iter=500,
+        stagnation=False,
+        ipopt={"acceptable_iter": 0},
+    )
+
+
 @dataclass
 class LocalRun:
     """One refinement from one start point."""
@@ -352,7 +372,7 @@ class LocalSolver:
         The model (with its effects), measurements, bounds, fixed parameters and physics
         constraints.
     options : LocalOptions, optional
-        Settings (default :class:`LocalOptions`).
+        Settings (default :func:`default_options` for the model's integrator).
     judge : callable, optional
         ``judge(values) -> Etot`` on the exact model; default the problem's own.
     """
@@ -364,7 +384,7 @@ class LocalSolver:
         judge: Callable[[np.ndarray], float] | None = None,
     ):
         self.problem = problem
-        self.options = options or LocalOptions()
+        self.options = options or default_options(problem.template.integrator)
         free = problem.free
         self.offset = problem.lower[free]
         self.span = problem.upper[free] - self.offset

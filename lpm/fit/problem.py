@@ -11,7 +11,7 @@ import numpy as np
 
 from lpm.fit.objective import Measurement, displacement_error
 from lpm.model.dynamics import Effects, simulator
-from lpm.model.fastsim import simulate_many
+from lpm.model.fastsim import SCHEMES, simulate_many
 from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
@@ -105,7 +105,8 @@ class IdentificationProblem:
     def per_test_errors(self, values: np.ndarray) -> np.ndarray:
         """E_n (Eq. 9) of every test for parameter vectors (P, n), exact model: (P, tests).
 
-        The paper's model runs in the compiled ``simulate_many``; a model with effects in
+        The paper's model (Euler or averaged) runs in the compiled ``simulate_many``; a model
+        with effects, or RK4, in
         CasADi's SX virtual machine, all candidates per call.
         """
         values = np.atleast_2d(values)
@@ -114,7 +115,7 @@ class IdentificationProblem:
         errors = np.empty((values.shape[0], len(self.measurements)))
         for column, meas in enumerate(self.measurements):
             n = meas.displacement_m.size
-            if model.effects or model.integrator != "euler":
+            if model.effects or model.integrator not in SCHEMES:
                 sim = _batch_simulator(model.effects, model.integrator, n)
                 x, _, _ = sim(theta.T, p.T, *model.crash_inputs(meas.impact_speed_kmh), 0.0)
                 x = np.asarray(x).reshape(values.shape[0], n)
@@ -127,6 +128,7 @@ class IdentificationProblem:
                     dt_s=model.dt_s,
                     cest=model.cest,
                     scaling_speeds_kmh=model.scaling_speeds_kmh,
+                    integrator=model.integrator,
                 )
             errors[:, column] = displacement_error(x, meas.displacement_m)
         return errors

@@ -7,6 +7,14 @@ simulator serve every model, the paper's (no effects) included, for both schemes
 - ``euler``: the paper's forward Euler, ``x+ = x + dt v``, ``v+ = v + dt a``; an effect's
   (position, velocity) pairs declared semi-implicit take the new velocity.
 - ``rk4``: classical Runge-Kutta on the integrated states.
+- ``averaged`` (the paper's model without effects): forward Euler with the spring force
+  k(|x|) x and the damper coefficient c(|x|) averaged over the step's travel from x to
+  x + dt v (their integrals over it divided by its length, in closed form). Euler samples the
+  piecewise-linear curves at one point per step, so a simulated sample jumps in slope
+  whenever a breakpoint crosses it and the identification objective has a kink there; the
+  averages are continuously differentiable in the breakpoints, heights and states, so the
+  objective is too (no smoothing is needed), and the force's work over a step is exactly the
+  change of the spring's energy.
 
 Memory states (a running maximum) are held during a step and set after it.
 """
@@ -21,8 +29,10 @@ import numpy as np
 from lpm.model.effects import Effect, MotionPoint
 from lpm.model.equations import (
     Form,
+    averaged_forces,
     characteristics,
     constants_function,
+    crash_constants,
     crush_of,
     n_constants,
 )
@@ -31,7 +41,7 @@ from lpm.model.parameters import N_PARAMETERS
 MAX_STEPS = 1_000_000  # a simulation longer than this is refused (memory and time)
 
 Effects = tuple[Effect, ...]
-INTEGRATORS = ("euler", "rk4")
+INTEGRATORS = ("euler", "rk4", "averaged")
 
 
 def check_integrator(effects: Effects, integrator: str) -> None:
@@ -145,7 +155,15 @@ def step_function(effects: Effects = (), form: Form = "exact", integrator: str =
         return rates(effects, s, q, m, eps, p, form)
 
     r1, acceleration = f(state)
-    if integrator == "euler":
+    if integrator == "averaged":
+        x, v = state[0], state[1]
+        x_next = x + dt * v
+        # Averaging makes the curves continuously differentiable: no smoothing, either form.
+        table = q if form == "exact" else crash_constants(q, "exact")
+        spring, damper = averaged_forces(x, x_next, table)
+        acceleration = -(spring + damper * v) / m
+        nxt = ca.vertcat(x_next, v + dt * acceleration)
+    elif integrator == "euler":
         nxt = state + dt * r1
         entries = [nxt[i] for i in range(nxt.numel())]
         for position, velocity in _semi_implicit_pairs(effects):

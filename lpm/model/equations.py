@@ -145,6 +145,50 @@ def characteristics(crush, constants, form: Form = "exact", eps=DEFAULT_SMOOTHIN
     return spring, damper
 
 
+def _segment_integrals(u, table):
+    """For ``u >= 0``: the integrals from 0 to ``u`` of ``f(w) w`` and of ``f(w)``, ``f`` the
+    curve of a segment table (:func:`segment_table`)."""
+    first = table[0]
+    moment, area = first * u * u / 2, first * u
+    for j in range(1, len(table), 4):
+        a, b, slope, step = table[j : j + 4]
+        inside = ca.fmin(ca.fmax(u, a), b)
+        rise, beyond, past = inside - a, ca.fmax(u, b), ca.fmax(u, a)
+        length = b - a
+        moment = moment + slope * (
+            rise * rise * (2 * inside + a) / 6 + length * (beyond * beyond - b * b) / 2
+        )
+        moment = moment + step * (past * past - a * a) / 2
+        area = area + slope * (rise * rise / 2 + length * (beyond - b)) + step * (past - a)
+    return moment, area
+
+
+def averaged_forces(x_start, x_end, constants, tiny_m=1e-12):
+    """The spring force k(|x|) x [N] and the damper coefficient c(|x|) [N s/m] averaged over
+    the travel from ``x_start`` to ``x_end`` (exact constants): the integrals of the curves
+    over the travel divided by its length, continuously differentiable in the travel's ends
+    and in the curves' nodes and heights; their point values where the travel is shorter than
+    ``tiny_m``."""
+    spring_table = [constants[i] for i in range(13)]
+    damper_table = [constants[i] for i in range(13, 26)]
+
+    def signed(x):
+        crush = ca.fabs(x)
+        moment_k, _ = _segment_integrals(crush, spring_table)
+        _, area_c = _segment_integrals(crush, damper_table)
+        return moment_k, ca.sign(x) * area_c
+
+    travel = x_end - x_start
+    moment_end, area_end = signed(x_end)
+    moment_start, area_start = signed(x_start)
+    spring_point, damper_point = characteristics(ca.fabs(x_start), constants, "exact")
+    short = ca.fabs(travel) < tiny_m
+    safe = ca.if_else(short, 1.0, travel)
+    spring = ca.if_else(short, spring_point * x_start, (moment_end - moment_start) / safe)
+    damper = ca.if_else(short, damper_point, (area_end - area_start) / safe)
+    return spring, damper
+
+
 def n_constants(form: Form) -> int:
     """Length of the per-crash constants of a form."""
     return N_SEGMENT_CONSTANTS if form == "exact" else N_COEFFICIENTS

@@ -4,7 +4,8 @@
 
     a_i = -(c(|x_i|) v_i + k(|x_i|) x_i) / m,  x_{i+1} = x_i + dt v_i,  v_{i+1} = v_i + dt a_i,
 
-for a whole population of parameter vectors. The model equations are the CasADi functions of
+(or the ``averaged`` scheme: the same steps, the curves averaged over [x_i, x_{i+1}]) for a
+whole population of parameter vectors. The model equations are the CasADi functions of
 :mod:`lpm.model.equations`, turned into C by CasADi's code generator; a small C loop around
 them runs the population over the available cores (OpenMP). The shared library is compiled once and
 cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``). Without a C compiler the same
@@ -22,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from lpm.model.compiled import CompileError, compile_cached
-from lpm.model.dynamics import rates, simulator
+from lpm.model.dynamics import simulator, step_function
 from lpm.model.equations import constants_function, n_constants
 from lpm.model.parameters import (
     N_PARAMETERS,
@@ -46,7 +47,7 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
   #pragma omp parallel for schedule(dynamic, 4)
   for (first = 0; first < n_candidates; first += LPM_BLOCK) {
     double q[LPM_BLOCK][LPM_N_CONSTANTS], w[64], x[LPM_BLOCK], v[LPM_BLOCK], a[LPM_BLOCK];
-    double eps = 0.0, x_next;
+    double x_next;
     casadi_int iw[8];
     const double* arg[5];
     double* res[1];
@@ -59,7 +60,7 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
       x[j] = 0.0;
       v[j] = impact_speed_kmh / 3.6;
     }
-    arg[3] = &mass_kg; arg[4] = &eps;
+    arg[3] = &mass_kg; arg[4] = &dt;
     for (i = 0; i < n_steps; ++i) {
       for (j = 0; j < n; ++j) {
         out[(first + j) * n_steps + i] = x[j];
@@ -77,16 +78,21 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
 _FLAGS = ["-std=gnu89", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared", "-fopenmp"]
 
 
-def _acceleration_function() -> ca.Function:
-    """``acc(x, v, constants, mass_kg, eps) -> x''`` of the paper's model (no effects)."""
-    x, v, m, eps = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "eps"))
+SCHEMES = ("euler", "averaged")  # the schemes whose step is x+ = x + dt v, v+ = v + dt a
+
+
+def _acceleration_function(integrator: str) -> ca.Function:
+    """``acc(x, v, constants, mass_kg, dt) -> a`` of the paper's model (no effects): the
+    acceleration a scheme of :data:`SCHEMES` steps the velocity with."""
+    x, v, m, dt = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "dt"))
     constants = ca.SX.sym("constants", n_constants("exact"))
-    _, acc = rates((), ca.vertcat(x, v), constants, m, eps, ca.SX(0, 1), "exact")
-    return ca.Function("acc_exact", [x, v, constants, m, eps], [acc])
+    step = step_function((), "exact", integrator)
+    _, acc = step(ca.vertcat(x, v), constants, m, dt, 0.0, ca.SX(0, 1))
+    return ca.Function(f"acc_{integrator}", [x, v, constants, m, dt], [acc])
 
 
-def _generated_source() -> str:
-    acc, coef = _acceleration_function(), constants_function("exact")
+def _generated_source(integrator: str) -> str:
+    acc, coef = _acceleration_function(integrator), constants_function("exact")
     for function in (acc, coef):
         if function.sz_w() > 64 or function.sz_iw() > 8:
             raise RuntimeError(f"work vector of {function.name()} exceeds the driver's buffers")
@@ -102,11 +108,13 @@ def _generated_source() -> str:
     return generator.dump() + defines + _DRIVER
 
 
-@lru_cache(maxsize=1)
-def _compiled_library() -> ctypes.CDLL | None:
-    """Compile (once, cached on disk) and load the C simulation; None without a compiler."""
+@lru_cache(maxsize=2)
+def _compiled_library(integrator: str = "euler") -> ctypes.CDLL | None:
+    """Compile (once, cached on disk) and load the C simulation of a scheme; None without a
+    compiler."""
     try:
-        target = compile_cached(_generated_source(), "fastsim", _FLAGS)
+        stem = "fastsim" if integrator == "euler" else f"fastsim_{integrator}"
+        target = compile_cached(_generated_source(integrator), stem, _FLAGS)
     except CompileError as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else "compilation failed"
         print(f"lpm: note: simulations run in CasADi's VM (slower): {reason}", file=sys.stderr)
@@ -142,6 +150,7 @@ def simulate_many(
     cest: Cest | None = None,
     scaling_speeds_kmh: tuple[float, float, float] = PAPER_SCALING_SPEEDS_KMH,
     backend: str = "auto",
+    integrator: str = "euler",
 ) -> np.ndarray:
     """Displacement of many candidate models in one crash.
 
@@ -163,6 +172,8 @@ def simulate_many(
         The three speeds of the scaling functions.
     backend : {"auto", "c", "casadi"}
         The compiled C loop (``auto`` falls back to CasADi's VM without a compiler).
+    integrator : {"euler", "averaged"}
+        The scheme (:mod:`lpm.model.dynamics`).
 
     Returns
     -------
@@ -174,13 +185,15 @@ def simulate_many(
         raise ValueError(f"theta must have shape (P, {N_PARAMETERS}), got {theta.shape}")
     if n_steps < 1:
         raise ValueError("n_steps must be positive")
+    if integrator not in SCHEMES:
+        raise ValueError(f"simulate_many runs the schemes {', '.join(SCHEMES)}, not {integrator}")
     cest = cest or PAPER_CEST
-    library = _compiled_library() if backend in ("auto", "c") else None
+    library = _compiled_library(integrator) if backend in ("auto", "c") else None
     if library is None and backend == "c":
         raise RuntimeError("the compiled backend is not available")
     if library is None:
         return _simulate_many_vm(
-            theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, scaling_speeds_kmh
+            theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, scaling_speeds_kmh, integrator
         )
     out = np.empty((theta.shape[0], n_steps))
     cest_abc = np.ascontiguousarray(cest.as_array())
@@ -199,11 +212,11 @@ def simulate_many(
     return out
 
 
-def _simulate_many_vm(theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, speeds):
+def _simulate_many_vm(theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, speeds, integrator):
     model = VehicleModel(
         theta=theta[0], mass_kg=mass_kg, cest=cest, scaling_speeds_kmh=speeds, dt_s=dt_s
     )
-    sim = simulator(max(n_steps, 2), (), "exact", "euler")
+    sim = simulator(max(n_steps, 2), (), "exact", integrator)
     batch = sim.map(theta.shape[0], "thread", os.cpu_count() or 1)
     x, _, _ = batch(
         theta.T, np.zeros((0, theta.shape[0])), *model.crash_inputs(impact_speed_kmh), 0.0

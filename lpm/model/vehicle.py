@@ -38,7 +38,7 @@ from lpm.model.parameters import (
 )
 from lpm.model.registry import effect_source, known_effects, missing_effect_problem
 
-Integrator = Literal["euler", "rk4"]
+Integrator = Literal["euler", "rk4", "averaged"]
 MODEL_FORMAT = "lpm-single-mass-1"
 
 
@@ -84,8 +84,9 @@ class VehicleModel:
         The three speeds [km/h] through which the scaling functions Sk, Sc pass.
     dt_s : float
         Simulation step [s].
-    integrator : {"euler", "rk4"}
-        Forward Euler as in the paper, or classical Runge-Kutta.
+    integrator : {"euler", "rk4", "averaged"}
+        Forward Euler as in the paper, classical Runge-Kutta, or forward Euler with the
+        curves averaged over each step's travel (:mod:`lpm.model.dynamics`).
     source_tests : list of str
         Paths of the tests the model was identified from (empty for presets).
     name : str
