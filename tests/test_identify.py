@@ -16,6 +16,7 @@ from lpm.fit.global_stage import run_global
 from lpm.fit.identify import bound_warnings, feasible, identify, verification_error
 from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
 from lpm.fit.objective import displacement_error
+from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions
 from lpm.model.equations import constants_function
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
@@ -534,3 +535,14 @@ def test_the_averaged_scheme_identifies_a_model_that_restarts_in_place(series, t
     x = simulate(model, VERIFY, duration_s=0.15).displacement_m
     reference = simulate(replace(model, integrator="euler"), VERIFY, duration_s=0.15)
     assert 0 < np.max(np.abs(x - reference.displacement_m)) < 0.02
+
+
+def test_a_bound_that_barely_matters_is_not_named():
+    """On the embedded series the answer's k1_s lies within 1 % of its range from its lower
+    bound (0), and beyond it Etot falls by far less than the 0.1 % a restart may gain: no
+    warning (it said 'Etot falls from 0.006396 to 0.006396')."""
+    result = identify([str(p) for p in default_tests(DEFAULT_IDENTIFICATION)], seed=0)
+    problem, values = result.problem, result.model.values
+    k1 = problem.names.index("k1_s")
+    assert values[k1] - problem.lower[k1] < 0.01 * (problem.upper[k1] - problem.lower[k1])
+    assert not any(w.startswith("k1_s") for w in result.warnings)

@@ -58,6 +58,9 @@ ON_BOUND_SHARE = 1e-6
 # A parameter this close to a bound (share of the span) is probed: moved as far beyond it, does
 # the fit improve? Then the bound, not the data, set its value.
 NEAR_BOUND_SHARE = 1e-2
+# ... and it is named when Etot falls by more than this share there (the tolerance of a fixed
+# point of the Ipopt stage: a restart from the answer may gain as much).
+HELD_BACK_GAIN = 1e-3
 ENERGY_MARGIN = 2.0
 EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
@@ -376,7 +379,8 @@ def identifiable_description(model: VehicleModel) -> VehicleModel:
 def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[str]:
     """A warning for every free parameter on a bound (within a millionth of its span), and
     for every one near a bound (within 1 % of the span) that the bound holds back: moved 1 %
-    of the span beyond the bound (the others unchanged), the exact model's Etot falls."""
+    of the span beyond the bound (the others unchanged), the exact model's Etot falls by more
+    than 0.1 %."""
     found = []
     etot = None
     for index, (name, free, value, low, high) in enumerate(
@@ -396,12 +400,12 @@ def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[s
             beyond[index] = bound + outward * NEAR_BOUND_SHARE * span
             etot = float(problem.total_error(values)[0]) if etot is None else etot
             moved = float(problem.total_error(beyond)[0])
-            if moved < etot:
+            if moved < etot * (1 - HELD_BACK_GAIN):
                 found.append(
                     f"{name} = {value:.6g} is held back by its {side} bound ({bound:g}): "
                     f"{100 * distance / span:.2g} % of its range from it, and moved "
                     f"{100 * NEAR_BOUND_SHARE:g} % of the range beyond it Etot falls from "
-                    f"{etot:.4g} to {moved:.4g}"
+                    f"{etot:.6g} to {moved:.6g} ({100 * (etot - moved) / etot:.2g} %)"
                 )
     return found
 
