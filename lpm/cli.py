@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from lpm.errors import LpmInputError
+from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, input_files, read_test, test_name
@@ -427,7 +428,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         try:
             base = replace(own, **{k: v for k, v in overrides.items() if v is not None})
         except ValueError as exc:  # a scheme one of the model's effects does not offer
-            raise LpmInputError(args.model, str(exc)) from None
+            raise LpmInputError(
+                "--integrator" if args.integrator else args.model, str(exc)
+            ) from None
         model, changes = apply_changes(base, args.set or [], args.scale or [])
         duration = args.duration or MAX_DURATION_S
         if args.dt is not None:
@@ -499,7 +502,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
-    start_theta, integrator = None, args.integrator or "averaged"
+    start_theta, integrator = None, args.integrator or DEFAULT_SCHEME
     if args.effects_from and args.start is None:
         raise LpmInputError("--effects-from", "only a --start MODEL holds effects to load")
     if args.start is not None:
@@ -508,7 +511,9 @@ def run_identify(args: argparse.Namespace) -> int:
         start = _load_model(args.start, args)
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
-        start_theta, integrator = start.values, args.integrator or start.integrator
+        start_theta = start.values
+        if args.integrator is None and Path(args.start).is_file():  # a model.json keeps its scheme
+            integrator = start.integrator
     start = [Path(args.start)] if args.start else []
     inputs = _inputs(tests + verify) + start + _effect_files(args)
     with staged_outputs(args.out, inputs=inputs) as out:
@@ -706,7 +711,7 @@ def run_fleet(args: argparse.Namespace) -> int:
     """``lpm fleet``: every vehicle of a manifest on Dask; exit 1 when some vehicle failed."""
     from lpm.fleet import fleet
 
-    names = ("workers", "scheduler", "seed", "discover", "starts", "assume_barrier")
+    names = ("workers", "scheduler", "seed", "discover", "starts", "assume_barrier", "integrator")
     options = {k: getattr(args, k) for k in names}
     try:
         table = fleet(args.manifest, args.out, epochs=args.epochs, progress=True, **options)
@@ -810,10 +815,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ide.add_argument(
         "--integrator",
-        choices=("euler", "averaged"),
+        choices=SCHEMES,
         help="the model's scheme: Euler with the curves averaged over each step, whose "
-        "objective is continuously differentiable (default; a --start MODEL's own), or the "
-        "paper's forward Euler",
+        "objective is continuously differentiable (default; a --start model.json's own), or "
+        "the paper's forward Euler",
     )
     _add_effects_from(ide, "that the --start MODEL holds")
     ide.set_defaults(run=run_identify)
@@ -926,6 +931,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--assume-barrier",
         action="store_true",
         help="use CSV pulses and tests of unknown configuration as rigid-barrier tests",
+    )
+    fle.add_argument(
+        "--integrator",
+        choices=SCHEMES,
+        help="the models' scheme, as for lpm identify (averaged); not with --discover",
     )
     fle.set_defaults(run=run_fleet)
 

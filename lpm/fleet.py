@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lpm.errors import LpmInputError
+from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.reader import ReadOptions
@@ -67,6 +68,7 @@ TABLE_COLUMNS = [
     "Etot",
     "verification_E",
     "effects",
+    "integrator",
     "converged",
     "seconds",
     "warnings",
@@ -116,6 +118,7 @@ class FleetSettings:
     starts: int | None = None
     discover: bool = False
     assume_barrier: bool = False
+    integrator: str | None = None
 
     def check(self) -> None:
         """Refuse settings no identification can run with.
@@ -133,6 +136,13 @@ class FleetSettings:
             raise LpmInputError(
                 "--starts", "does not apply with --discover (lpm discover has none)"
             )
+        if self.discover and self.integrator is not None:
+            raise LpmInputError(
+                "--integrator",
+                "does not apply with --discover (its baseline is euler)",
+            )
+        if self.integrator not in (None, *SCHEMES):
+            raise LpmInputError("--integrator", f"must be one of {', '.join(SCHEMES)}")
 
 
 def _number(manifest: Path, line: int, column: str, text: str) -> float | None:
@@ -242,7 +252,8 @@ def _files(location: Path) -> tuple[Path, list[Path]]:
 def task_digest(task: VehicleTask, settings: FleetSettings) -> str:
     """SHA-256 of a vehicle's test files' content, their roles and values, and the settings.
 
-    The settings are the seed, epochs, starts, discover and the installed lpm version; a test
+    The settings are the seed, epochs, starts, discover, the scheme and the installed lpm
+    version; a test
     that does not exist hashes as missing (its vehicle will be refused by identification).
     """
     digest = hashlib.sha256()
@@ -339,6 +350,7 @@ def _identify_vehicle(
             epochs=settings.epochs,
             starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
             read_options=reading,
+            integrator=settings.integrator or DEFAULT_SCHEME,
         )
     if settings.discover:
         document = discover_report.write_outputs(found, folder)
@@ -362,6 +374,7 @@ def _identify_vehicle(
         "Etot": total,
         "verification_E": float(np.sum(verification_e)) if verification_e else float("nan"),
         **extra,
+        "integrator": model.integrator,
         "converged": is_converged,
         "warnings": "; ".join(found.notes),
         **model.parameters,
@@ -622,6 +635,7 @@ def fleet(
     starts: int | None = None,
     progress: bool = False,
     assume_barrier: bool = False,
+    integrator: str | None = None,
 ) -> pd.DataFrame:
     """Identify every vehicle of a manifest on Dask; one row per vehicle.
 
@@ -651,6 +665,9 @@ def fleet(
     assume_barrier : bool
         Use CSV pulses and tests of blank or unknown configuration as rigid-barrier tests (as
         ``lpm identify --assume-barrier``); without it they are refused, vehicle by vehicle.
+    integrator : {"averaged", "euler"}, optional
+        The identified models' scheme (as ``lpm identify --integrator``; default averaged);
+        not with ``discover``, whose baseline is Euler.
 
     Returns
     -------
@@ -658,9 +675,10 @@ def fleet(
         The content of ``fleet.csv``: ``vehicle``, ``status`` (``ok`` or ``error``),
         ``error``, ``n_tests``, ``impact_speeds_kmh`` (the identification speeds, ``;``
         separated), ``mass_kg``, ``Etot``, ``verification_E`` (summed over the verification
-        tests), ``effects`` (with ``discover``), ``converged`` (see :func:`converged`),
-        ``seconds``, ``warnings`` (the result's notes and Python warnings), then the 18
-        parameters. ``attrs["skipped"]`` is the number of vehicles reused from a previous run.
+        tests), ``effects`` (with ``discover``), ``integrator`` (the model's scheme),
+        ``converged`` (see :func:`converged`), ``seconds``, ``warnings`` (the result's notes
+        and Python warnings), then the 18 parameters. ``attrs["skipped"]`` is the number of
+        vehicles reused from a previous run.
 
     Raises
     ------
@@ -674,7 +692,12 @@ def fleet(
     from lpm.reports.fleet import write_report
 
     settings = FleetSettings(
-        seed=seed, epochs=epochs, starts=starts, discover=discover, assume_barrier=assume_barrier
+        seed=seed,
+        epochs=epochs,
+        starts=starts,
+        discover=discover,
+        assume_barrier=assume_barrier,
+        integrator=integrator,
     )
     settings.check()
     if workers is not None and workers < 1:

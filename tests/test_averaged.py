@@ -4,19 +4,24 @@ an identification that recovers a known truth."""
 
 from __future__ import annotations
 
+import json
+
 import casadi as ca
 import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from lpm.cli import main
 from lpm.fit.identify import IdentificationProblem
 from lpm.fit.local_stage import LocalSolver
 from lpm.fit.objective import Measurement
-from lpm.model.equations import averaged_forces, crash_constants
+from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
+from lpm.model.dynamics import step_function, step_limit_s
+from lpm.model.equations import averaged_forces, constants_function, crash_constants
 from lpm.model.fastsim import simulate_many
-from lpm.model.parameters import PAPER_VALUES
+from lpm.model.parameters import PAPER_CEST, PAPER_VALUES
 from lpm.model.simulate import simulate
-from lpm.model.vehicle import VehicleModel
+from lpm.model.vehicle import VehicleModel, load_model
 from tests.test_fastsim import _population
 
 
@@ -133,3 +138,38 @@ def test_ipopt_converges_to_a_known_truth_from_a_distant_start():
     assert run.statuses == ["Solve_Succeeded"]
     assert run.start_objective > 1e-3
     assert run.objective < 1e-10
+
+
+def test_the_step_limit_is_where_the_linearised_step_turns_unstable():
+    """Constant curves (a linear, overdamped model): the spectral radius of the step's Jacobian
+    (CasADi, of the scheme itself) crosses 1 at the averaged scheme's step limit."""
+    mass_kg, spring, damper = 1500.0, 2e5, 6e4
+    theta = np.concatenate([[spring] * 4, [damper] * 4, PAPER_VALUES[8:12], [1.0] * 6])
+    limit = step_limit_s(
+        theta, 40.0, PAPER_CEST.as_array(), (15.5, 32.4, 48.3), mass_kg, "averaged"
+    )
+    state = ca.SX.sym("state", 2)
+    constants = constants_function("exact")(theta, 40.0, PAPER_CEST.as_array(), [15.5, 32.4, 48.3])
+    dt = ca.SX.sym("dt")
+    nxt = step_function((), "exact", "averaged")(state, constants, mass_kg, dt, 0.0, ca.DM(0, 1))[0]
+    jacobian = ca.Function("j", [state, dt], [ca.jacobian(nxt, state)])
+
+    def radius(step_s):
+        return max(abs(np.linalg.eigvals(np.asarray(jacobian([0.2, 5.0], step_s)))))
+
+    assert radius(0.99 * limit) <= 1.0 < radius(1.01 * limit)
+
+
+def test_the_scheme_is_recorded_and_a_preset_start_takes_the_default(tmp_path, capsys):
+    """result.json, report.md and the summary name the scheme; ``--start paper`` (a preset in
+    the paper's Euler) identifies with the default scheme unless --integrator says otherwise."""
+    tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    common = ["identify", *tests, "--stage", "local", "--start", "paper"]
+    assert main([*common, "--out", str(tmp_path / "a")]) == 0
+    assert "averaged scheme" in capsys.readouterr().out
+    document = json.loads((tmp_path / "a" / "result.json").read_text())
+    assert document["integrator"] == "averaged"
+    assert load_model(tmp_path / "a" / "model.json").integrator == "averaged"
+    assert "(averaged scheme)" in (tmp_path / "a" / "report.md").read_text()
+    assert main([*common, "--integrator", "euler", "--out", str(tmp_path / "b")]) == 0
+    assert json.loads((tmp_path / "b" / "result.json").read_text())["integrator"] == "euler"

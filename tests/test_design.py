@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -62,9 +63,13 @@ def test_olc_design_is_the_olc_of_its_exact_crash():
     assert max(m.olc_g for m in peak_design.after) > after + 1
 
 
-def test_cli_design_is_reproduced_by_simulate(tmp_path, capsys):
+@pytest.mark.parametrize("integrator", ["euler", "averaged"])
+def test_cli_design_is_reproduced_by_simulate(tmp_path, capsys, integrator):
     out = tmp_path / "d"
-    args = ["design", "paper", "--v0", "40", "56", "--max-crush", str(LIMIT_M), "--vary", *VARY]
+    base_model = replace(paper_model(), integrator=integrator)
+    base_model.save(tmp_path / "model.json")
+    model_path = str(tmp_path / "model.json")
+    args = ["design", model_path, "--v0", "40", "56", "--max-crush", str(LIMIT_M), "--vary", *VARY]
     assert main([*args, "--out", str(out)]) == 0
     document = json.loads((out / "design.json").read_text())
     assert document["converged"] and document["ipopt_status"] == "Solve_Succeeded"
@@ -76,7 +81,7 @@ def test_cli_design_is_reproduced_by_simulate(tmp_path, capsys):
         assert code == 0
         simulated = json.loads(target.with_suffix(".json").read_text())
         after, before = document["after"]["metrics"][k], document["before"]["metrics"][k]
-        base = pulse_metrics(simulate(paper_model(), float(speed))).to_dict()
+        base = pulse_metrics(simulate(base_model, float(speed))).to_dict()
         for written in (simulated, after, before, base):
             assert written.pop("warnings") == []  # every crash stops: no metric undefined
         assert simulated == pytest.approx(after, rel=1e-9)

@@ -126,6 +126,7 @@ def test_each_vehicle_equals_identify_alone(fleet_dir, first_run):
         fleet_theta = rows.loc[vehicle, list(PARAMETER_NAMES)].to_numpy(dtype=float)
         np.testing.assert_allclose(fleet_theta, alone.model.theta, rtol=1e-12, atol=0)
         assert rows.loc[vehicle, "mass_kg"] == alone.model.mass_kg
+        assert rows.loc[vehicle, "integrator"] == alone.model.integrator == "averaged"
         if verification:
             verify_e = sum(alone.verification_errors())
             assert rows.loc[vehicle, "verification_E"] == pytest.approx(verify_e, rel=1e-12)
@@ -173,6 +174,8 @@ def test_digest_follows_content_and_settings(fleet_dir, tmp_path):
     before = task_digest(task, settings)
     assert task_digest(task, FleetSettings(epochs=3, starts=0)) == before
     assert task_digest(task, FleetSettings(seed=1, epochs=3, starts=0)) != before
+    other_scheme = FleetSettings(epochs=3, starts=0, integrator="euler")
+    assert task_digest(task, other_scheme) != before
     channel = tmp_path / "beta_45" / "beta_45.001"
     channel.write_text(channel.read_text().replace("\t0.", "\t1.", 1))
     assert task_digest(task, settings) != before
@@ -209,6 +212,7 @@ def test_malformed_manifest_is_refused(fleet_dir, tmp_path, capsys, manifest, me
         (["--epochs", "0"], "--epochs: must be at least 1"),
         (["--starts", "-1"], "--starts: must be 0 or more"),
         (["--discover", "--starts", "1"], "--starts: does not apply with --discover"),
+        (["--discover", "--integrator", "euler"], "--integrator: does not apply with --discover"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not with --scheduler"),
     ],
 )

@@ -4,6 +4,7 @@ the delta-method spread against Monte Carlo, the CLI's outputs, and the coverage
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -78,11 +79,15 @@ def test_delta_method_spread_matches_monte_carlo(embedded):
         assert np.std(samples[name]) == pytest.approx(shrink * prediction.std[name], rel=0.15), name
 
 
-def test_cli_writes_predictions_with_bands(tmp_path, capsys):
+@pytest.mark.parametrize("integrator", ["euler", "averaged"])
+def test_cli_writes_predictions_with_bands(tmp_path, capsys, integrator):
     out = tmp_path / "p"
     tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    model = replace(paper_model(), integrator=integrator)
+    model.save(tmp_path / "model.json")
     code = main(
-        ["predict", "paper", "--v0", "20", "40", "60", "--tests", *tests, "--out", str(out)]
+        ["predict", str(tmp_path / "model.json"), "--v0", "20", "40", "60", "--tests", *tests]
+        + ["--out", str(out)]
     )
     assert code == 0
     captured = capsys.readouterr()
@@ -93,7 +98,7 @@ def test_cli_writes_predictions_with_bands(tmp_path, capsys):
         assert {name, f"{name}_low", f"{name}_high"} <= set(frame)
         assert np.all(frame[f"{name}_low"] <= frame[name] + 1e-12)
         assert np.all(frame[name] <= frame[f"{name}_high"] + 1e-12)
-    expected = pulse_metrics(simulate(paper_model(), 40.0))
+    expected = pulse_metrics(simulate(model, 40.0))
     assert frame["olc_g"][1] == pytest.approx(expected.olc_g)
     width = frame["max_crush_m_high"] - frame["max_crush_m"]
     assert np.all(width > 0)

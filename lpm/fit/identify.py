@@ -19,6 +19,7 @@ from typing import Literal
 import numpy as np
 
 from lpm.errors import LpmInputError
+from lpm.fit import DEFAULT_SCHEME
 from lpm.fit.cest import fit_cest
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
@@ -432,7 +433,7 @@ def identify(
     start_theta: np.ndarray | None = None,
     read_options: ReadOptions | None = None,
     bounds: Bounds = "auto",
-    integrator: str = "averaged",
+    integrator: str = DEFAULT_SCHEME,
 ) -> IdentificationResult:
     """Identify the single-mass model from crash tests.
 

@@ -53,7 +53,7 @@ def check_integrator(effects: Effects, integrator: str) -> None:
         With one line naming the scheme and what refuses it.
     """
     if integrator not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {integrator!r} (euler or rk4)")
+        raise ValueError(f"unknown integrator {integrator!r} ({', '.join(INTEGRATORS)})")
     for effect in effects:
         if integrator not in effect.integrators:
             raise ValueError(
@@ -253,8 +253,20 @@ def fastest_rate(spring_npm: float, damper_nspm: float, mass_kg: float) -> float
     return float((a + discriminant**0.5) / 2 if discriminant >= 0 else b**0.5)
 
 
-# Where the stability region of each scheme ends on the negative real axis (|s| dt).
-STABILITY_BOUNDARY = {"euler": 2.0, "rk4": 2.785}
+def averaged_rate(spring_npm: float, damper_nspm: float, mass_kg: float) -> float:
+    """The rate [1/s] whose product with the step must stay below 2 for the averaged scheme
+    on the linearised model: the larger of c / m and sqrt(k / m).
+
+    On m x'' + c x' + k x = 0 the averaged step is x+ = x + dt v,
+    v+ = v - dt (k (x + dt v / 2) + c v) / m; its amplification matrix has the eigenvalue -1
+    exactly where dt c / m = 2, whatever k (forward Euler: where dt |s| = 2 for the faster
+    real root s); in the oscillatory case the bound dt sqrt(k / m) < 2 is Euler's.
+    """
+    return max(damper_nspm / mass_kg, (spring_npm / mass_kg) ** 0.5)
+
+
+# Where the stability region of each scheme ends on the negative real axis (rate x dt).
+STABILITY_BOUNDARY = {"euler": 2.0, "rk4": 2.785, "averaged": 2.0}
 
 
 def step_limit_s(
@@ -266,11 +278,13 @@ def step_limit_s(
     integrator: str = "euler",
 ) -> float:
     """The stability limit of the step at the model's stiffest point for one impact speed [s]:
-    the scheme's boundary (2 for forward Euler, 2.785 for RK4) over |s| of
-    :func:`fastest_rate` with the largest speed-scaled spring and damper heights (the effects'
-    own springs are not counted)."""
+    the scheme's boundary (2 for forward Euler, 2.785 for RK4, 2 for the averaged scheme) over
+    the rate of :func:`fastest_rate` (:func:`averaged_rate` for the averaged scheme) with the
+    largest speed-scaled spring and damper heights (the effects' own springs are not
+    counted)."""
     q = np.asarray(
         constants_function("smooth")(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh)
     ).ravel()
-    rate = fastest_rate(float(q[0:4].max()), float(q[4:8].max()), mass_kg)
+    rate_of = averaged_rate if integrator == "averaged" else fastest_rate
+    rate = rate_of(float(q[0:4].max()), float(q[4:8].max()), mass_kg)
     return float("inf") if rate == 0 else STABILITY_BOUNDARY[integrator] / rate

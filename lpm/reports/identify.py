@@ -177,6 +177,7 @@ def result_document(result: IdentificationResult, barrier: dict) -> dict[str, An
         "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": result.cest_note},
         "mass_kg": result.model.mass_kg,
         "dt_s": result.model.dt_s,
+        "integrator": result.model.integrator,
         "seed": result.seed,
         "seconds": result.seconds,
         "tests": [data.path for data in result.identification],
@@ -264,7 +265,8 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
     lines += [
         f"Tests: {', '.join(d.name for d in result.identification)}; verification: "
         f"{', '.join(d.name for d in result.verification) or 'none'}. Mass "
-        f"{result.model.mass_kg:g} kg, step {result.model.dt_s * 1e3:g} ms, seed "
+        f"{result.model.mass_kg:g} kg, step {result.model.dt_s * 1e3:g} ms "
+        f"({result.model.integrator} scheme), seed "
         f"{result.seed}. Answer from the {result.chosen_stage} stage.",
         "",
     ]
@@ -458,7 +460,7 @@ def summary_lines(document: dict[str, Any], out: Path) -> list[str]:
         + ", ".join(
             f"{r['test']} {r['share_percent']:.1f} %" for r in document["objective"]["per_test"]
         )
-        + ")"
+        + f"; {document['integrator']} scheme, step {document['dt_s']:g} s)"
     ]
     for row in document["verification"]:
         lines.append(
