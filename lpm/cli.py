@@ -447,6 +447,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         _check_simulation(model, args.v0, duration, cause)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
         metrics = replace(pulse_metrics(pulse), impact_speed_kmh=args.v0)  # the speed as given
+        if int(pulse.acceleration_g.argmin()) == 0:
+            metrics = replace(metrics, warnings=[*metrics.warnings, _PEAK_AT_IMPACT])
         # The model's own step and scheme are part of it (it was identified with them); another
         # step or scheme is checked against half of it.
         if (model.dt_s, model.integrator) != (own.dt_s, own.integrator):
@@ -494,6 +496,13 @@ def run_simulate(args: argparse.Namespace) -> int:
     else:
         _print_summary(f"{title}: {written}", metrics, pulse.note)
     return 0
+
+
+_PEAK_AT_IMPACT = (
+    "the peak deceleration is at the impact instant, the damper's force at zero crush: the "
+    "first step's value (with the averaged scheme the mean over the first step's travel), so "
+    "it depends on the step"
+)
 
 
 def run_identify(args: argparse.Namespace) -> int:

@@ -7,6 +7,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from lpm.cli import main
@@ -271,3 +272,21 @@ def test_a_coarse_step_is_checked_against_half_of_it(tmp_path, capsys):
     assert f"maximum crush {coarse:.4g} m at it, {half:.4g} m at 0.01 s" in err
     code, _, err = run(capsys, "simulate", "paper", "--v0", "48.3", "--out", tmp_path / "b.csv")
     assert code == 0 and err == ""
+
+
+@pytest.mark.parametrize(("c1_s", "at_impact"), [(None, False), (100000.0, True)])
+def test_a_peak_at_the_impact_instant_is_said_to_depend_on_the_step(
+    tmp_path, capsys, c1_s, at_impact
+):
+    """With a damper of 1e5 N s/m at zero crush the paper's car peaks at 197 g at the first
+    sample (the damper's force c1 v0), not inside the crash: simulate says so, in the JSON too."""
+    target = tmp_path / "a.csv"
+    extra = ["--set", f"c1_s={c1_s}"] if c1_s else []
+    assert main(["simulate", "paper", "--v0", "29.9", *extra, "--out", str(target)]) == 0
+    err = capsys.readouterr().err
+    pulse = pd.read_csv(target)
+    at_first_sample = pulse["acceleration [g]"].idxmin() == 0
+    assert at_first_sample == at_impact
+    assert ("impact instant" in err) == at_impact
+    written = json.loads(target.with_suffix(".json").read_text())["warnings"]
+    assert any("impact instant" in w for w in written) == at_impact
