@@ -61,26 +61,35 @@ STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 
 @dataclass
 class Coverage:
-    """Per metric and series: prediction, half width of the band, held-out and true values."""
+    """Per metric and series: prediction, its band's ends, held-out and true values."""
 
     predicted: dict[str, np.ndarray]
-    half_width: dict[str, np.ndarray]
+    low: dict[str, np.ndarray]
+    high: dict[str, np.ndarray]
     measured: dict[str, np.ndarray]
     true: dict[str, np.ndarray]
 
     def rate(self, name: str, against: str = "measured") -> float:
         """Share of series whose band holds the held-out (or true) value."""
         value = getattr(self, against)[name]
-        return float(np.mean(np.abs(value - self.predicted[name]) <= self.half_width[name]))
+        return float(np.mean((self.low[name] <= value) & (value <= self.high[name])))
 
     def relative_width(self, name: str) -> float:
-        """Median half width over |prediction|."""
-        return float(np.median(self.half_width[name] / np.abs(self.predicted[name])))
+        """Median half width (half the band's length) over |prediction|."""
+        half = (self.high[name] - self.low[name]) / 2
+        return float(np.median(half / np.abs(self.predicted[name])))
+
+    def standardised_error(self, name: str) -> np.ndarray:
+        """(held-out - prediction) over the band's extent on that side: the band is [-1, 1]."""
+        error = self.measured[name] - self.predicted[name]
+        above, below = self.high[name] - self.predicted[name], self.predicted[name] - self.low[name]
+        side = np.where(error >= 0, above, below)
+        return error / side
 
     def median_normalised_error(self, name: str) -> float:
-        """Median |held-out - prediction| / half width (0.34 for a calibrated normal band)."""
-        error = np.abs(self.measured[name] - self.predicted[name])
-        return float(np.median(error / self.half_width[name]))
+        """Median |held-out - prediction| over the band's extent on that side (0.34 for a
+        calibrated normal band)."""
+        return float(np.median(np.abs(self.standardised_error(name))))
 
     def pooled_rate(self, names: tuple[str, ...], against: str = "measured") -> float:
         """Share over every series and the given metrics."""
@@ -109,7 +118,7 @@ def coverage_study(
     rng = np.random.default_rng(family.seed)
     rows: dict[str, dict[str, list[float]]] = {
         key: {name: [] for name in STUDIED}
-        for key in ("predicted", "half_width", "measured", "true")
+        for key in ("predicted", "low", "high", "measured", "true")
     }
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(n_series):
@@ -137,9 +146,8 @@ def coverage_study(
             true = pulse_metrics(simulate(truth, family.held_out_kmh))
             for name in STUDIED:
                 rows["predicted"][name].append(getattr(prediction.metrics, name))
-                rows["half_width"][name].append(
-                    prediction.high(name) - getattr(prediction.metrics, name)
-                )
+                rows["low"][name].append(prediction.low(name))
+                rows["high"][name].append(prediction.high(name))
                 rows["measured"][name].append(getattr(held_out, name))
                 rows["true"][name].append(getattr(true, name))
     arrays = {
@@ -155,7 +163,7 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(10, 4.5))
     for j, name in enumerate(STUDIED):
-        z = (coverage.measured[name] - coverage.predicted[name]) / coverage.half_width[name]
+        z = coverage.standardised_error(name)
         jitter = np.linspace(-0.25, 0.25, z.size)
         ax.plot(j + jitter, z, "o", ms=4, alpha=0.7)
         ax.text(

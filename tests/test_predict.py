@@ -4,6 +4,7 @@ the delta-method spread against Monte Carlo, the CLI's outputs, and the coverage
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -19,7 +20,8 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, paper_model
 from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
 from lpm.signal.preprocess import preprocess
-from lpm.synth import VirtualTestSpec, write_virtual_test
+from lpm.signal.pulse import Pulse
+from lpm.synth import VirtualTestSpec, simulate_truth, write_virtual_test
 
 CHECKED = ("max_crush_m", "time_of_max_crush_s", "esw_g", "olc_g", "rebound_speed_kmh")
 
@@ -101,30 +103,57 @@ def test_cli_writes_predictions_with_bands(tmp_path, capsys):
     assert "occupant load criterion" in captured.out
 
 
-def test_band_is_the_delta_method(embedded):
+def test_band_is_the_delta_method_and_the_step_error(embedded):
     result = predict(paper_model(), [30.0], embedded)
     p = result.predictions[0]
     covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
     for name in CHECKED:
         g = p.gradients[name]
         half = p.quantile * np.sqrt(g @ covariance @ g)
-        assert p.high(name) - getattr(p.metrics, name) == pytest.approx(half)
+        value, error = getattr(p.metrics, name), p.step_error[name]
+        assert p.high(name) - value == pytest.approx(half + max(error, 0.0))
+        assert value - p.low(name) == pytest.approx(half - min(error, 0.0))
         assert half > 0
+
+
+@pytest.mark.parametrize("integrator", ["averaged", "euler"])
+def test_step_error_is_the_continuous_crash_minus_the_prediction(integrator):
+    """The known truth is the paper's vehicle integrated by the synthesiser (RK4 at 1/40 ms):
+    Richardson's estimate from the step and its half recovers the step's error of every metric
+    but the peak (a maximum over samples) within 5 % of that error (measured: within 1.5 %;
+    the time of maximum crush is 2.2-2.5 % early at the step)."""
+    model = replace(paper_model(), integrator=integrator)
+    truth = simulate_truth(VirtualTestSpec(model, 40.0))
+    continuous = pulse_metrics(
+        Pulse(
+            truth["time_s"],
+            truth["acceleration_mps2"],
+            truth["velocity_mps"],
+            truth["displacement_m"],
+        )
+    )
+    p = predict(model, [40.0]).predictions[0]
+    for name in CHECKED + ("delta_v_kmh", "restitution"):
+        actual = getattr(continuous, name) - getattr(p.metrics, name)
+        assert abs(actual) > 0.002 * abs(getattr(continuous, name)), name
+        assert p.step_error[name] == pytest.approx(actual, rel=0.05), name
 
 
 @pytest.mark.slow
 def test_band_covers_held_out_crashes_at_about_its_nominal_rate():
-    """The development family (the held-out family is run by the benchmark, once)."""
+    """The development family (the held-out families are run by the benchmark, once)."""
     from benchmarks.bench_coverage import FAMILIES, STUDIED, coverage_study
 
     coverage = coverage_study(20, FAMILIES["development"])
     assert coverage.predicted["olc_g"].size == 20
-    # Near the nominal rate over every metric (92 % measured) ...
+    # Near the nominal rate over every metric (94 % measured) ...
     assert coverage.pooled_rate(STUDIED) >= 0.85
-    # ... the crush neither far too narrow nor far too wide (0.34 for a calibrated band; the
-    # rule before measured 0.09) ...
+    # ... the time of maximum crush too (85 % measured; 55 % without the step's error) ...
+    assert coverage.rate("time_of_max_crush_s") >= 0.75
+    # ... the crush neither far too narrow nor far too wide (0.34 for a calibrated band;
+    # measured 0.26) ...
     assert 0.17 <= coverage.median_normalised_error("max_crush_m") <= 0.68
-    # ... and not vacuous: the crush, the ESW, the OLC and delta-v within 3 %.
+    # ... and not vacuous: the crush, the ESW, the OLC and delta-v within 3 % (1.2-1.9 %).
     for name in ("max_crush_m", "esw_g", "olc_g", "delta_v_kmh"):
         assert coverage.relative_width(name) < 0.03, name
 
@@ -162,7 +191,10 @@ def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
     for k, name in enumerate(names):
         if covariance[k, k] > 0:
             conditional = covariance - np.outer(covariance[:, k], covariance[k]) / covariance[k, k]
-            narrowed[name] = p.quantile * np.sqrt(g @ conditional @ g) / peak
+            narrowed[name] = (
+                p.quantile * np.sqrt(g @ conditional @ g)
+                + max(p.step_error["peak_deceleration_g"], 0.0)
+            ) / peak
     best = min(narrowed, key=narrowed.get)
     assert f"with {best} known" in note
     assert note.endswith(f"it would be +-{100 * narrowed[best]:.0f} %")

@@ -12,6 +12,14 @@ metric functions are piecewise linear in the samples, so for a small move this i
 of the metric at the sample where its extremum or crossing lies. Parameters without a standard
 error (fixed, on a bound, or not identifiable) are held at their values: the band does not
 include their uncertainty, and the notes say which they are.
+
+The band also holds the scheme's discretisation error, estimated by the model itself: each
+metric is simulated again at half the model's step, and Richardson's estimate of the continuous
+crash's metric, m(dt) + (m(dt/2) - m(dt)) 2^p / (2^p - 1) for a scheme of order p, extends the
+band on its side (the band spans the prediction at the step and that estimate, each widened by
+the delta method's half width). The fit absorbs the step's error where the objective sees it
+(the displacement, so the crush) but not in every metric: the time of maximum crush is read off
+the velocity, which forward Euler's step lags by about a step.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ import numpy as np
 from scipy.stats import t as student_t
 
 from lpm.analysis.sensitivity import SensitivityResult, Trajectories, analyse
+from lpm.model.dynamics import SCHEME_ORDER
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.metrics import (
@@ -66,7 +75,12 @@ class Prediction:
     warning : str or None
         The model's extrapolation warning at this speed.
     quantile : float
-        The band is the metric plus or minus ``quantile`` times its standard deviation.
+        The delta method's part of the band is the metric plus or minus ``quantile`` times its
+        standard deviation.
+    step_error : dict of str to float
+        Each metric's discretisation error at the model's step, (continuous crash - at the
+        step), Richardson's estimate from the step and its half (0 where a metric is undefined
+        at either); the band extends by it on its side.
     """
 
     impact_speed_kmh: float
@@ -76,14 +90,23 @@ class Prediction:
     pulse: Pulse
     warning: str | None
     quantile: float
+    step_error: dict[str, float]
 
     def low(self, name: str) -> float:
         """Lower end of the 95 % band of a metric."""
-        return getattr(self.metrics, name) - self.quantile * self.std[name]
+        return (
+            getattr(self.metrics, name)
+            + min(self.step_error[name], 0.0)
+            - self.quantile * self.std[name]
+        )
 
     def high(self, name: str) -> float:
         """Upper end of the 95 % band of a metric."""
-        return getattr(self.metrics, name) + self.quantile * self.std[name]
+        return (
+            getattr(self.metrics, name)
+            + max(self.step_error[name], 0.0)
+            + self.quantile * self.std[name]
+        )
 
     def row(self) -> dict[str, float]:
         """One row of predictions.csv: every metric, ``<metric>_low``, ``<metric>_high``."""
@@ -144,6 +167,28 @@ def metric_gradients(
             if up[name] is not None and down[name] is not None:
                 gradients[name][k] = (up[name] - down[name]) / (2 * h)
     return gradients
+
+
+def step_errors(
+    model: VehicleModel,
+    impact_speed_kmh: float,
+    at_step: PulseMetrics,
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+) -> dict[str, float]:
+    """Richardson's estimate of each metric's discretisation error (continuous crash minus
+    ``at_step``, the metrics at the model's step): the crash simulated again at half the step,
+    (m(dt/2) - m(dt)) 2^p / (2^p - 1) for the model's scheme of order p; 0 for a metric that
+    is undefined at either step."""
+    half = pulse_metrics(
+        simulate(replace(model, dt_s=model.dt_s / 2), impact_speed_kmh), free_flight_m, restraint_m
+    )
+    gain = 2.0 ** SCHEME_ORDER[model.integrator]
+    errors = {}
+    for name in METRIC_NAMES:
+        change = getattr(half, name) - getattr(at_step, name)
+        errors[name] = float(change * gain / (gain - 1)) if np.isfinite(change) else 0.0
+    return errors
 
 
 def predict(
@@ -222,16 +267,18 @@ def predict(
             exact, analysis.trajectories, n_all, free_flight_m, restraint_m
         )
         std = {name: float(np.sqrt(max(g @ covariance @ g, 0.0))) for name, g in gradients.items()}
+        metrics = pulse_metrics(exact, free_flight_m, restraint_m)
         predictions.append(
             Prediction(
                 speed,
                 # the speed as given, not v0 * 3.6 / 3.6 (which may differ in the last digit)
-                replace(pulse_metrics(exact, free_flight_m, restraint_m), impact_speed_kmh=speed),
+                replace(metrics, impact_speed_kmh=speed),
                 std,
                 gradients,
                 exact,
                 model.extrapolation_warning(speed),
                 quantile,
+                step_errors(model, speed, metrics, free_flight_m, restraint_m),
             )
         )
     notes.extend(
@@ -278,6 +325,7 @@ def wide_peak_note(
     known_gain = np.where(diagonal > 0, spread**2 / np.where(diagonal > 0, diagonal, 1.0), 0.0)
     top = int(np.argmax(known_gain))
     rest = max(float(g @ spread) - known_gain[top], 0.0)
+    narrowed = prediction.quantile * np.sqrt(rest) + max(prediction.step_error[name], 0.0)
     i = int(np.argmin(prediction.pulse.acceleration_mps2))
     where = (
         "at the impact instant (the damper's force at zero crush)"
@@ -288,5 +336,5 @@ def wide_peak_note(
         f"peak deceleration at {prediction.impact_speed_kmh:g} km/h: band +-"
         f"{100 * half / peak:.0f} % of the peak, which lies {where}; with {names[top]} known "
         f"(standard error {100 * np.sqrt(diagonal[top]) / abs(values[top]):.0f} % of its value)"
-        f" it would be +-{100 * prediction.quantile * np.sqrt(rest) / peak:.0f} %"
+        f" it would be +-{100 * narrowed / peak:.0f} %"
     )

@@ -253,6 +253,9 @@ def fastest_rate(spring_npm: float, damper_nspm: float, mass_kg: float) -> float
     return float((a + discriminant**0.5) / 2 if discriminant >= 0 else b**0.5)
 
 
+# The order of each scheme's global error in the step (forward Euler and the averaged Euler: 1).
+SCHEME_ORDER = {"euler": 1, "averaged": 1, "rk4": 4}
+
 # Where the stability region of each scheme ends on the negative real axis (|s| dt).
 STABILITY_BOUNDARY = {"euler": 2.0, "rk4": 2.785}
 

@@ -78,6 +78,7 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
                 "impact_speed_kmh": p.impact_speed_kmh,
                 "metrics": p.metrics.to_dict(),
                 "std": p.std,
+                "step_error": p.step_error,
                 "warning": p.warning,
             }
             for p in result.predictions
