@@ -14,6 +14,9 @@ fixed before the band's rule was changed: ``development`` (generator seed 0, s =
 model's scaling passes through 20/40/56 km/h, the synthesiser's vehicles' through the paper's
 15.5/32.4/48.3 km/h, so it is not in the model's family; ``held-out-2`` (seed 31415, s = 0.25,
 the paper's speeds, held out 40 km/h) is, and was added after that run, the rule unchanged.
+The band's step-error term was then chosen on ``development`` (``held-out-2`` looked at too),
+and ``held-out-3`` (seed 27182818, s = 0.25, the paper's speeds, held out 24 km/h) defined in
+``benchmarks/PREREGISTERED.md`` before it was run once.
 Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
 band's half width relative to the prediction. Prints a Markdown table; with ``--figure``
@@ -55,6 +58,7 @@ FAMILIES = {
     "development": Family(0, 0.2, (15.5, 32.4, 48.3), 29.9),
     "held-out": Family(20261215, 0.25, (20.0, 40.0, 56.0), 35.0),
     "held-out-2": Family(31415, 0.25, (15.5, 32.4, 48.3), 40.0),
+    "held-out-3": Family(27182818, 0.25, (15.5, 32.4, 48.3), 24.0),
 }
 STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 
