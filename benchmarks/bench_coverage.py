@@ -1,7 +1,8 @@
 """How often the 95 % band of ``lpm predict`` covers a crash it was not identified from.
 
-    python benchmarks/bench_coverage.py [--family development|held-out] [--series 24]
-                                        [--noise integrated|ar1|white] [--figure docs/img/x.png]
+    python benchmarks/bench_coverage.py [--family development|held-out|held-out-2|held-out-3]
+                                        [--series 24] [--noise integrated|ar1|white]
+                                        [--figure docs/img/x.png]
 
 For each series, a random in-family vehicle (the paper's values times U(1 - s, 1 + s), kept
 inside the Table 1 bounds, spring kept non-decreasing) is crashed at three identification speeds
@@ -19,9 +20,9 @@ and ``held-out-3`` (seed 27182818, s = 0.25, the paper's speeds, held out 24 km/
 ``benchmarks/PREREGISTERED.md`` before it was run once.
 Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
-band's half width relative to the prediction. Prints a Markdown table; with ``--figure``
-writes the standardised errors (measured - predicted) / half width per series. A few seconds a
-series.
+band's half length relative to the prediction. Prints a Markdown table; with ``--figure``
+writes the standardised errors, (measured - predicted) over the band's extent on that side,
+per series. A few seconds a series.
 """
 
 from __future__ import annotations
@@ -180,7 +181,7 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
         )
     ax.axhspan(-1, 1, color="C0", alpha=0.12, label="95 % band")
     ax.set_xticks(range(len(STUDIED)), STUDIED, rotation=20, fontsize=8)
-    ax.set_ylabel("(held-out - predicted) / band half width")
+    ax.set_ylabel("(held-out - predicted) / band on that side")
     ax.set_ylim(-4, 4)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
