@@ -239,15 +239,32 @@ def test_simulate_refuses_a_step_the_scheme_cannot_take(capsys, tmp_path, option
     assert not out.exists()
 
 
-def test_the_stability_limit_is_where_forward_euler_blows_up(tmp_path):
-    """Just below the limit the crash is bounded; well above it forward Euler diverges (the
+@pytest.mark.parametrize("integrator", ["euler", "averaged"])
+def test_the_stability_limit_is_where_the_scheme_blows_up(integrator):
+    """Just below the limit the crash is bounded; well above it the scheme diverges (the
     limit is a property of the scheme, computed independently of a simulation)."""
-    model = paper_model()
+    model = replace(paper_model(), integrator=integrator)
     limit = model.step_limit_s(48.3)
     below = simulate(replace(model, dt_s=0.9 * limit), 48.3, duration_s=1.0)
     above = simulate(replace(model, dt_s=1.5 * limit), 48.3, duration_s=1.0)
     assert np.max(np.abs(below.displacement_m)) < 2.0
     assert np.max(np.abs(above.displacement_m)) > 100 * np.max(np.abs(below.displacement_m))
+
+
+def test_simulate_and_predict_run_a_model_of_the_averaged_scheme(capsys, tmp_path):
+    """``lpm identify``'s default scheme: its step limit is checked like Euler's (a KeyError
+    before the averaged scheme had one)."""
+    path = tmp_path / "averaged.json"
+    replace(paper_model(), integrator="averaged").save(path)
+    code, _, stderr = run(
+        capsys, "simulate", str(path), "--v0", "40", "--out", str(tmp_path / "s.csv")
+    )
+    assert code == 0, stderr
+    simulated = pd.read_csv(tmp_path / "s.csv")
+    expected = simulate(replace(paper_model(), integrator="averaged"), 40.0)
+    assert simulated["displacement [m]"].max() == pytest.approx(expected.displacement_m.max())
+    code, _, stderr = run(capsys, "predict", str(path), "--v0", "40", "--out", str(tmp_path / "p"))
+    assert code == 0, stderr
 
 
 def test_simulate_warns_when_extrapolating(capsys, tmp_path):

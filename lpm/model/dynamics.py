@@ -271,9 +271,15 @@ def step_limit_s(
     """The stability limit of the step at the model's stiffest point for one impact speed [s]:
     the scheme's boundary (2 for forward Euler, 2.785 for RK4) over |s| of
     :func:`fastest_rate` with the largest speed-scaled spring and damper heights (the effects'
-    own springs are not counted)."""
+    own springs are not counted); for the averaged scheme 2 m / c with the largest damper
+    height, where its linearised step has an eigenvalue at -1."""
     q = np.asarray(
         constants_function("smooth")(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh)
     ).ravel()
-    rate = fastest_rate(float(q[0:4].max()), float(q[4:8].max()), mass_kg)
+    spring, damper = float(q[0:4].max()), float(q[4:8].max())
+    if integrator == "averaged":
+        # Linearised, x+ = x + dt v, v+ = v - dt (k (x + dt v / 2) + c v) / m: an eigenvalue
+        # of the step crosses -1 where dt c / m = 2, whatever the spring.
+        return float("inf") if damper == 0 else 2.0 * mass_kg / damper
+    rate = fastest_rate(spring, damper, mass_kg)
     return float("inf") if rate == 0 else STABILITY_BOUNDARY[integrator] / rate
