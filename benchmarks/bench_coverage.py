@@ -1,7 +1,8 @@
 """How often the 95 % band of ``lpm predict`` covers a crash it was not identified from.
 
-    python benchmarks/bench_coverage.py [--family development|held-out] [--series 24]
-                                        [--noise integrated|ar1|white] [--figure docs/img/x.png]
+    python benchmarks/bench_coverage.py [--family development|held-out|held-out-2|held-out-3]
+                                        [--series 24] [--noise integrated|ar1|white]
+                                        [--figure docs/img/x.png]
 
 For each series, a random in-family vehicle (the paper's values times U(1 - s, 1 + s), kept
 inside the Table 1 bounds, spring kept non-decreasing) is crashed at three identification speeds
@@ -14,11 +15,14 @@ fixed before the band's rule was changed: ``development`` (generator seed 0, s =
 model's scaling passes through 20/40/56 km/h, the synthesiser's vehicles' through the paper's
 15.5/32.4/48.3 km/h, so it is not in the model's family; ``held-out-2`` (seed 31415, s = 0.25,
 the paper's speeds, held out 40 km/h) is, and was added after that run, the rule unchanged.
+The band's step-error term was then chosen on ``development`` (``held-out-2`` looked at too),
+and ``held-out-3`` (seed 27182818, s = 0.25, the paper's speeds, held out 24 km/h) defined in
+``benchmarks/PREREGISTERED.md`` before it was run once.
 Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
-band's half width relative to the prediction. Prints a Markdown table; with ``--figure``
-writes the standardised errors (measured - predicted) / half width per series. A few seconds a
-series.
+band's half length relative to the prediction. Prints a Markdown table; with ``--figure``
+writes the standardised errors, (measured - predicted) over the band's extent on that side,
+per series. A few seconds a series.
 """
 
 from __future__ import annotations
@@ -55,32 +59,42 @@ FAMILIES = {
     "development": Family(0, 0.2, (15.5, 32.4, 48.3), 29.9),
     "held-out": Family(20261215, 0.25, (20.0, 40.0, 56.0), 35.0),
     "held-out-2": Family(31415, 0.25, (15.5, 32.4, 48.3), 40.0),
+    "held-out-3": Family(27182818, 0.25, (15.5, 32.4, 48.3), 24.0),
 }
 STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 
 
 @dataclass
 class Coverage:
-    """Per metric and series: prediction, half width of the band, held-out and true values."""
+    """Per metric and series: prediction, its band's ends, held-out and true values."""
 
     predicted: dict[str, np.ndarray]
-    half_width: dict[str, np.ndarray]
+    low: dict[str, np.ndarray]
+    high: dict[str, np.ndarray]
     measured: dict[str, np.ndarray]
     true: dict[str, np.ndarray]
 
     def rate(self, name: str, against: str = "measured") -> float:
         """Share of series whose band holds the held-out (or true) value."""
         value = getattr(self, against)[name]
-        return float(np.mean(np.abs(value - self.predicted[name]) <= self.half_width[name]))
+        return float(np.mean((self.low[name] <= value) & (value <= self.high[name])))
 
     def relative_width(self, name: str) -> float:
-        """Median half width over |prediction|."""
-        return float(np.median(self.half_width[name] / np.abs(self.predicted[name])))
+        """Median half width (half the band's length) over |prediction|."""
+        half = (self.high[name] - self.low[name]) / 2
+        return float(np.median(half / np.abs(self.predicted[name])))
+
+    def standardised_error(self, name: str) -> np.ndarray:
+        """(held-out - prediction) over the band's extent on that side: the band is [-1, 1]."""
+        error = self.measured[name] - self.predicted[name]
+        above, below = self.high[name] - self.predicted[name], self.predicted[name] - self.low[name]
+        side = np.where(error >= 0, above, below)
+        return error / side
 
     def median_normalised_error(self, name: str) -> float:
-        """Median |held-out - prediction| / half width (0.34 for a calibrated normal band)."""
-        error = np.abs(self.measured[name] - self.predicted[name])
-        return float(np.median(error / self.half_width[name]))
+        """Median |held-out - prediction| over the band's extent on that side (0.34 for a
+        calibrated normal band)."""
+        return float(np.median(np.abs(self.standardised_error(name))))
 
     def pooled_rate(self, names: tuple[str, ...], against: str = "measured") -> float:
         """Share over every series and the given metrics."""
@@ -109,7 +123,7 @@ def coverage_study(
     rng = np.random.default_rng(family.seed)
     rows: dict[str, dict[str, list[float]]] = {
         key: {name: [] for name in STUDIED}
-        for key in ("predicted", "half_width", "measured", "true")
+        for key in ("predicted", "low", "high", "measured", "true")
     }
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(n_series):
@@ -137,9 +151,8 @@ def coverage_study(
             true = pulse_metrics(simulate(truth, family.held_out_kmh))
             for name in STUDIED:
                 rows["predicted"][name].append(getattr(prediction.metrics, name))
-                rows["half_width"][name].append(
-                    prediction.high(name) - getattr(prediction.metrics, name)
-                )
+                rows["low"][name].append(prediction.low(name))
+                rows["high"][name].append(prediction.high(name))
                 rows["measured"][name].append(getattr(held_out, name))
                 rows["true"][name].append(getattr(true, name))
     arrays = {
@@ -155,7 +168,7 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(10, 4.5))
     for j, name in enumerate(STUDIED):
-        z = (coverage.measured[name] - coverage.predicted[name]) / coverage.half_width[name]
+        z = coverage.standardised_error(name)
         jitter = np.linspace(-0.25, 0.25, z.size)
         ax.plot(j + jitter, z, "o", ms=4, alpha=0.7)
         ax.text(
@@ -168,7 +181,7 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
         )
     ax.axhspan(-1, 1, color="C0", alpha=0.12, label="95 % band")
     ax.set_xticks(range(len(STUDIED)), STUDIED, rotation=20, fontsize=8)
-    ax.set_ylabel("(held-out - predicted) / band half width")
+    ax.set_ylabel("(held-out - predicted) / band on that side")
     ax.set_ylim(-4, 4)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)

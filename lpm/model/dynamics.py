@@ -265,6 +265,9 @@ def averaged_rate(spring_npm: float, damper_nspm: float, mass_kg: float) -> floa
     return max(damper_nspm / mass_kg, (spring_npm / mass_kg) ** 0.5)
 
 
+# The order of each scheme's global error in the step (forward Euler and the averaged Euler: 1).
+SCHEME_ORDER = {"euler": 1, "averaged": 1, "rk4": 4}
+
 # Where the stability region of each scheme ends on the negative real axis (rate x dt).
 STABILITY_BOUNDARY = {"euler": 2.0, "rk4": 2.785, "averaged": 2.0}
 
