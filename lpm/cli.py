@@ -450,12 +450,19 @@ def run_simulate(args: argparse.Namespace) -> int:
         if int(pulse.acceleration_g.argmin()) == 0:
             metrics = replace(metrics, warnings=[*metrics.warnings, _PEAK_AT_IMPACT])
         # The model's own step and scheme are part of it (it was identified with them); another
-        # step or scheme is checked against half of it.
-        if (model.dt_s, model.integrator) != (own.dt_s, own.integrator):
+        # step or scheme, or a variant (--set, --scale: not what was identified), is checked
+        # against half of the step.
+        new_step = (model.dt_s, model.integrator) != (own.dt_s, own.integrator)
+        if changes or new_step:
             if 2 * duration / model.dt_s > MAX_STEPS:
                 _warn(f"the accuracy of a step of {model.dt_s:g} s is not checked (too many steps)")
             elif accuracy := half_step_warning(
-                model, args.v0, pulse, duration_s=args.duration, max_duration_s=MAX_DURATION_S
+                model,
+                args.v0,
+                pulse,
+                duration_s=args.duration,
+                max_duration_s=MAX_DURATION_S,
+                base=None if new_step else base,
             ):
                 _warn(accuracy)
         for warning in metrics.warnings:

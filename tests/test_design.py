@@ -190,3 +190,14 @@ def test_a_generous_crush_limit_still_stops_the_car():
     assert not result.crush_violated
     # The variant, simulated on its own, stops and rebounds: it is a crash, not a car at speed.
     assert pulse_metrics(simulate(result.variant, 40.0)).rebound_speed_kmh >= 0
+
+
+def test_a_designed_peak_at_the_impact_instant_is_noted():
+    """On the paper's car (peak inside the crash) no note; with a damper of 1e5 N s/m at zero
+    crush, held, the designed peak is the first sample's c1 v0 and the note says so."""
+    inside = design(paper_model(), [40.0], ["k1_s", "k2_s"], LIMIT_M)
+    assert not any("impact instant" in note for note in inside.notes)
+    stiff = paper_model().with_theta(np.where(np.arange(18) == 4, 1e5, paper_model().theta))
+    at_impact = design(stiff, [40.0], ["k1_s", "k2_s"], LIMIT_M)
+    assert int(np.argmin(at_impact.pulses_after[0].acceleration_g)) == 0
+    assert any("impact instant at 40 km/h" in note for note in at_impact.notes)

@@ -290,3 +290,25 @@ def test_a_peak_at_the_impact_instant_is_said_to_depend_on_the_step(
     assert ("impact instant" in err) == at_impact
     written = json.loads(target.with_suffix(".json").read_text())["warnings"]
     assert any("impact instant" in w for w in written) == at_impact
+
+
+def test_a_variant_whose_step_error_outgrows_the_models_is_warned_about(tmp_path, capsys):
+    """The step is part of the identified model, not of a variant: springs x10 and dampers
+    x0.05 make the paper's car 27 % off at half the step (the model itself 1.2 %), a 1 %
+    stiffer k1_s does not change that error."""
+    stiff = [f"--scale={n}=10" for n in ("k1_s", "k2_s", "k3_s", "k4_s")]
+    soft = [f"--scale={n}=0.05" for n in ("c1_s", "c2_s", "c3_s", "c4_s")]
+    cases = [([*stiff, *soft, "--duration", "0.3"], True), (["--scale", "k1_s=1.01"], False)]
+    for k, (options, warned) in enumerate(cases):
+        target = tmp_path / str(k) / "a.csv"
+        assert main(["simulate", "paper", "--v0", "48.3", *options, "--out", str(target)]) == 0
+        err = capsys.readouterr().err
+        assert ("the variant's step of 0.00125 s is too coarse" in err) == warned
+    fine = simulate(
+        replace(paper_model(), dt_s=1e-5).with_theta(
+            paper_model().theta * np.array([10] * 4 + [0.05] * 4 + [1] * 10)
+        ),
+        48.3,
+        duration_s=0.3,
+    )
+    assert fine.summary().max_crush_m < 0.30  # the coarse step's 0.365 m is the step's error

@@ -306,6 +306,21 @@ def design(
             + ", ".join(f"{v:g}" for v in result.peak_violated)
             + " km/h"
         )
+    at_impact = [
+        v for v, pulse in zip(speeds_kmh, after_pulses, strict=True) if _peak_at_impact(pulse)
+    ]
+    if at_impact and (objective == "peak" or max_peak_g is not None):
+        result.notes.append(
+            "the designed peak deceleration is at the impact instant at "
+            + ", ".join(f"{v:g}" for v in at_impact)
+            + " km/h (the damper's force at zero crush): the first step's value, so the peak "
+            "optimised there depends on the model's step"
+        )
     if not result.converged:
         result.notes.append(f"Ipopt did not converge ({result.status})")
     return result
+
+
+def _peak_at_impact(pulse) -> bool:
+    """Whether a crash's largest deceleration is its first sample."""
+    return int(np.argmin(pulse.acceleration_g)) == 0

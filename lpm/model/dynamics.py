@@ -260,7 +260,11 @@ def averaged_rate(spring_npm: float, damper_nspm: float, mass_kg: float) -> floa
     On m x'' + c x' + k x = 0 the averaged step is x+ = x + dt v,
     v+ = v - dt (k (x + dt v / 2) + c v) / m; its amplification matrix has the eigenvalue -1
     exactly where dt c / m = 2, whatever k (forward Euler: where dt |s| = 2 for the faster
-    real root s); in the oscillatory case the bound dt sqrt(k / m) < 2 is Euler's.
+    real root s), and dt sqrt(k / m) < 2 keeps its oscillatory eigenvalues from turning real
+    below -1. Neither bound stops a lightly damped oscillation from growing a little every
+    step (the determinant is 1 - dt c / m + dt^2 k / (2 m); forward Euler's
+    1 - dt c / m + dt^2 k / m), at any step: what that does to a crash is measured by
+    simulating at half the step (``lpm simulate``'s check), not by this limit.
     """
     return max(damper_nspm / mass_kg, (spring_npm / mass_kg) ** 0.5)
 

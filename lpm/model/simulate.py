@@ -63,18 +63,19 @@ def simulate(
 STEP_TOLERANCE = 0.01  # the relative change of crush or peak at half the step that is warned of
 
 
-def half_step_warning(
+def _half_step_changes(
     model: VehicleModel,
     impact_speed_kmh: float,
-    pulse: Pulse,
-    *,
-    duration_s: float | None = None,
-    max_duration_s: float = 2.0,
-) -> str:
-    """Simulate again at half the model's step and say when the maximum crush or the peak
-    deceleration of ``pulse`` (the simulation at the model's step) moves by more than
-    ``STEP_TOLERANCE`` of its value; ``""`` when neither does. The maximum crush is compared
-    only when both simulations have one (the car stops)."""
+    pulse: Pulse | None,
+    duration_s: float | None,
+    max_duration_s: float,
+) -> dict[str, tuple[float, float, float]]:
+    """Maximum crush and peak deceleration at the model's step (``pulse``, simulated when
+    None) and at half of it, with the relative change; only the finite ones."""
+    if pulse is None:
+        pulse = simulate(
+            model, impact_speed_kmh, duration_s=duration_s, max_duration_s=max_duration_s
+        )
     fine = simulate(
         replace(model, dt_s=model.dt_s / 2),
         impact_speed_kmh,
@@ -82,23 +83,58 @@ def half_step_warning(
         max_duration_s=max_duration_s,
     )
     coarse_metrics, fine_metrics = pulse_metrics(pulse), pulse_metrics(fine)
+    changes = {}
+    for name in ("max_crush_m", "peak_deceleration_g"):
+        at_step, at_half = getattr(coarse_metrics, name), getattr(fine_metrics, name)
+        if math.isfinite(at_step) and math.isfinite(at_half) and at_half != 0:
+            changes[name] = (at_step, at_half, at_step / at_half - 1)
+    return changes
+
+
+def half_step_warning(
+    model: VehicleModel,
+    impact_speed_kmh: float,
+    pulse: Pulse,
+    *,
+    duration_s: float | None = None,
+    max_duration_s: float = 2.0,
+    base: VehicleModel | None = None,
+) -> str:
+    """Simulate again at half the model's step and say when the maximum crush or the peak
+    deceleration of ``pulse`` (the simulation at the model's step) moves by more than
+    ``STEP_TOLERANCE`` of its value; ``""`` when neither does. The maximum crush is compared
+    only when both simulations have one (the car stops).
+
+    With ``base`` (the model a variant was made from, at the same step) the variant's change
+    is compared with the base model's own: the step is part of the identified model, so what
+    is warned of is a variant whose step error exceeds the base model's by more than
+    ``STEP_TOLERANCE``.
+    """
+    changes = _half_step_changes(model, impact_speed_kmh, pulse, duration_s, max_duration_s)
+    own = (
+        _half_step_changes(base, impact_speed_kmh, None, duration_s, max_duration_s)
+        if base is not None
+        else {}
+    )
     moved = []
     for name, label, unit in (
         ("max_crush_m", "maximum crush", "m"),
         ("peak_deceleration_g", "peak deceleration", "g"),
     ):
-        at_step, at_half = getattr(coarse_metrics, name), getattr(fine_metrics, name)
-        if math.isfinite(at_step) and math.isfinite(at_half) and at_half != 0:
-            change = at_step / at_half - 1
-            if abs(change) > STEP_TOLERANCE:
-                moved.append(
-                    f"{label} {at_step:.4g} {unit} at it, {at_half:.4g} {unit} at "
-                    f"{model.dt_s / 2:g} s ({100 * change:+.1f} %)"
-                )
+        if name not in changes:
+            continue
+        at_step, at_half, change = changes[name]
+        reference = own[name][2] if name in own else 0.0
+        if abs(change) > abs(reference) + STEP_TOLERANCE:
+            against = f", the base model's {100 * reference:+.1f} %" if base is not None else ""
+            moved.append(
+                f"{label} {at_step:.4g} {unit} at it, {at_half:.4g} {unit} at "
+                f"{model.dt_s / 2:g} s ({100 * change:+.1f} %{against})"
+            )
     if not moved:
         return ""
+    subject = "the variant's" if base is not None else "a"
     return (
-        f"a step of {model.dt_s:g} s is too coarse for {100 * STEP_TOLERANCE:g} % accuracy: "
-        + "; ".join(moved)
-        + "; give a smaller --dt"
+        f"{subject} step of {model.dt_s:g} s is too coarse for {100 * STEP_TOLERANCE:g} % "
+        "accuracy: " + "; ".join(moved) + "; give a smaller --dt"
     )
