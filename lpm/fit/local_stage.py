@@ -98,7 +98,9 @@ def default_options(integrator: str = "euler") -> LocalOptions:
     shrinking widths, each step stopped once it stagnates. The ``averaged`` scheme's objective
     is continuously differentiable in every parameter: one solve, strict tolerance only (Ipopt's
     early acceptable-level exit disabled), at most 500 iterations (measured on the embedded
-    series and virtual in-family series: 150-220 iterations when it converges).
+    series and virtual in-family series: 150-220 iterations when it converges), and no
+    second-order corrections: every constraint is linear, so they cannot help, and on the
+    embedded series they ended two of three solves in a failed line search.
     """
     if integrator != "averaged":
         return LocalOptions()
@@ -106,7 +108,7 @@ def default_options(integrator: str = "euler") -> LocalOptions:
         smoothing_steps_m=SMOOTHING_STEPS_M[-1:],
         max_iter=500,
         stagnation=False,
-        ipopt={"acceptable_iter": 0},
+        ipopt={"acceptable_iter": 0, "max_soc": 0},
     )
 
 
