@@ -284,19 +284,11 @@ def read_options(task: VehicleTask, settings: FleetSettings) -> ReadOptions:
     )
 
 
-def converged(result: IdentificationResult, document: dict[str, Any]) -> bool:
-    """Whether the local stage converged.
-
-    The ``converged`` field of result.json's local stage is used when present; without it (it
-    is being added under issue 13) convergence is derived from the recorded Ipopt statuses: the
-    best usable local run succeeded (every smoothing step ended with an accepted status, see
-    :attr:`lpm.fit.local_stage.LocalRun.succeeded`).
-    """
-    local = next((s for s in document.get("stages", []) if s["name"] == "local"), {})
-    if "converged" in local:
-        return bool(local["converged"])
+def converged(result: IdentificationResult) -> bool:
+    """Whether the local stage converged: its best usable run met Ipopt's strict tolerance
+    (result.json's ``converged``; for ``discover``, its baseline identification's)."""
     best = result.local_result.best if result.local_result is not None else None
-    return best is not None and best.succeeded
+    return best is not None and best.converged
 
 
 def _test_rows(
@@ -358,14 +350,14 @@ def _identify_vehicle(
         total = document["gap_after"]
         verification_e = [row["E"] for row in document["verification_after"]]
         extra = {"effects": ";".join(document["effects"]) or "none"}
-        is_converged = converged(baseline, {})
+        is_converged = converged(baseline)
     else:
         document = identify_report.write_outputs(found, folder)
         baseline, model = found, found.model
         total = document["objective"]["total"]
         verification_e = [row["E"] for row in document["verification"]]
         extra = {}
-        is_converged = converged(found, document)
+        is_converged = converged(found)
     row = {
         "impact_speeds_kmh": ";".join(
             f"{d.done.test.impact_speed_kmh:g}" for d in baseline.identification
