@@ -13,6 +13,11 @@ own clean truth; last, the same from the synthesiser's values on the recorded se
 test (written by :func:`lpm.synth.write_virtual_test` with the test's seeds, preprocessed, with
 the identification's bounds and the paper's Cest). A diagnosis, not a fit: the synthesiser's
 values are a start here only to show which basin holds.
+
+First it prints what the recording pipeline does to the paper's car at 48.3 km/h (no noise):
+E (Eq. 9, at the export's 8 kHz over 0.2 s) of the exact acceleration integrated by forward
+Euler and by the trapezoidal rule, and of the J211-filtered one integrated by the trapezoidal
+rule (quiet before impact, cropped at t = 0 as preprocessing does), against the exact crush.
 """
 
 from __future__ import annotations
@@ -30,6 +35,8 @@ from lpm.fit.objective import Measurement
 from lpm.fit.problem import IdentificationProblem
 from lpm.model.effects import EFFECTS
 from lpm.model.vehicle import paper_model
+from lpm.signal.filters import cfc_filter
+from lpm.signal.preprocess import integrate_trapezoid
 from lpm.synth import SecondMass, VirtualTestSpec, simulate_truth, write_virtual_test
 
 SPEEDS_KMH = (15.5, 32.4, 48.3)
@@ -75,8 +82,38 @@ def report(label: str, model, measurements: list[Measurement], problem=None) -> 
     print(f"{label}, euler refitted from the truth: Etot {run.objective:.3g} {effect or ''}")
 
 
+def forward_euler(acceleration_mps2: np.ndarray, dt_s: float, impact_speed_mps: float):
+    """The paper's integration: v[i+1] = v[i] + dt a[i], x[i+1] = x[i] + dt v[i]."""
+    a = np.asarray(acceleration_mps2)
+    velocity = impact_speed_mps + dt_s * np.concatenate([[0.0], np.cumsum(a[:-1])])
+    return velocity, dt_s * np.concatenate([[0.0], np.cumsum(velocity[:-1])])
+
+
+def pipeline_errors(speed_kmh: float = 48.3, rate_hz: float = 8000.0) -> None:
+    """E of the integration schemes and of the filter against the exact crush (no noise)."""
+    truth = simulate_truth(VirtualTestSpec(paper_model(), speed_kmh))
+    dt = 1.0 / rate_hz
+    grid = np.arange(0.0, 0.2, dt)
+    exact = np.interp(grid, truth["time_s"], truth["displacement_m"])
+    acceleration = np.interp(grid, truth["time_s"], truth["acceleration_mps2"])
+    before = round(0.02 * rate_hz)
+    filtered = cfc_filter(np.concatenate([np.zeros(before), acceleration]), dt, 180)[before:]
+    peak = int(np.argmax(exact))
+    for label, (integrate, signal) in {
+        "forward Euler": (forward_euler, acceleration),
+        "trapezoidal rule": (integrate_trapezoid, acceleration),
+        "J211 filter, trapezoidal rule": (integrate_trapezoid, filtered),
+    }.items():
+        x = integrate(signal, dt, speed_kmh / 3.6)[1]
+        print(
+            f"recording at {speed_kmh:g} km/h, {label}: E {np.mean((x - exact) ** 2) * 1e3:.3g}, "
+            f"{(x[peak] - exact[peak]) * 1e3:+.2f} mm at the maximum crush"
+        )
+
+
 def main() -> None:
     """Print the diagnosis."""
+    pipeline_errors()
     base = paper_model()
     engine = base.with_effects(
         (EFFECTS["second_mass"],), per_unit_engine_mass(ENGINE, base.mass_kg)
@@ -94,7 +131,7 @@ def main() -> None:
             )
             for speed in SPEEDS_KMH
         ]
-        problem = identify(paths, seed=0, stage="local").problem
+        problem = identify(paths, seed=0, stage="local", integrator="euler").problem
     recorded = replace(
         problem.template.with_effects(engine.effects, engine.effect_parameters),
         theta=base.theta,

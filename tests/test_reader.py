@@ -83,8 +83,8 @@ def test_virtual_test_round_trip(virtual_export):
     summary = preprocess(test).native.summary()
     spec = VirtualTestSpec(paper_model(), 32.4)
     true_crush = float(np.max(simulate_truth(spec)["displacement_m"]))
-    # Forward Euler at 8 kHz lags half a step in velocity: about 1 mm too much crush here.
-    assert summary.max_crush_m == pytest.approx(true_crush, abs=2e-3)
+    # Measured 0.08 mm (the noise; forward Euler's one-sample lag left about 1 mm too much).
+    assert summary.max_crush_m == pytest.approx(true_crush, abs=3e-4)
 
 
 def test_csv_reader(tmp_path, virtual_export):

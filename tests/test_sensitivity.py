@@ -24,7 +24,7 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model, paper_model
 from lpm.reports.sensitivity import write_outputs
 from lpm.signal.filters import cfc_filter
-from lpm.signal.preprocess import integrate_euler
+from lpm.signal.preprocess import integrate_trapezoid
 from tests.differences import central_difference
 
 EPS = 1e-3
@@ -102,7 +102,7 @@ def _noisy(x_true: np.ndarray, dt_s: float, noise_g: float, rng) -> np.ndarray:
     dt = 1 / 8000
     count = int(x_true.size * dt_s / dt) + 10
     acc = cfc_filter(rng.normal(0, noise_g * 9.80665, count), dt, 180)
-    _, x = integrate_euler(acc, dt, 0.0)
+    _, x = integrate_trapezoid(acc, dt, 0.0)
     return x_true + np.interp(np.arange(x_true.size) * dt_s, np.arange(count) * dt, x)
 
 

@@ -59,7 +59,7 @@ from lpm.model.registry import known_effects, load_effects, user_effect_files
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.filters import cfc_filter
-from lpm.signal.preprocess import DEFAULT_CFC, integrate_euler
+from lpm.signal.preprocess import DEFAULT_CFC, integrate_trapezoid
 from lpm.signal.pulse import Pulse
 
 SEPARATION_FORCE = 0.02  # of the peak force: below it the car has left the barrier
@@ -363,7 +363,7 @@ def recorded_crash(model: VehicleModel, data, length: int) -> np.ndarray:
     before = int(np.sum(test.time_s < 0))
     acceleration = np.concatenate([np.zeros(before), crash.acceleration_mps2])
     filtered = cfc_filter(acceleration, dt, DEFAULT_CFC)[before:]
-    _, displacement = integrate_euler(filtered, dt, test.impact_speed_kmh / 3.6)
+    _, displacement = integrate_trapezoid(filtered, dt, test.impact_speed_kmh / 3.6)
     grid = np.arange(length) * model.dt_s
     return np.interp(grid, np.arange(displacement.size) * dt, displacement)
 

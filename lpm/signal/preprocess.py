@@ -1,5 +1,10 @@
-"""Preprocessing as in the paper: CFC filter, crop from impact, forward-Euler integration,
-resampling onto the model step."""
+"""Preprocessing as in the paper: CFC filter, crop from impact, integration, resampling onto the
+model step. The integration is the trapezoidal rule, not the paper's forward Euler: forward
+Euler at the export's sample interval h applies each acceleration sample one interval late to
+the velocity and again to the displacement, which leaves x about h (v0 - v(t)) too large (a
+one-sample lag of the pulse): 1.7 mm at the maximum crush at 48.3 km/h and 8 kHz, E 3.0e-3 of
+Eq. 9 against the exact crash, where the J211 filter leaves 8.6e-7 (measured on the paper's car
+by ``benchmarks/diagnose_hidden_engine.py``)."""
 
 from __future__ import annotations
 
@@ -155,13 +160,16 @@ def detect_onset(time_s: np.ndarray, acceleration_g: np.ndarray, threshold_g: fl
     return float(time_s[quiet[-1]]) if quiet.size else float(time_s[0])
 
 
-def integrate_euler(acceleration_mps2: np.ndarray, dt_s: float, impact_speed_mps: float):
-    """Forward-Euler velocity and displacement from x = 0, v = v0.
+def integrate_trapezoid(acceleration_mps2: np.ndarray, dt_s: float, impact_speed_mps: float):
+    """Velocity and displacement from x = 0, v = v0 by the trapezoidal rule.
 
-    v[i+1] = v[i] + dt a[i], x[i+1] = x[i] + dt v[i].
+    v[i+1] = v[i] + dt (a[i] + a[i+1]) / 2, x[i+1] = x[i] + dt (v[i] + v[i+1]) / 2: exact for a
+    constant deceleration, second order in dt otherwise (forward Euler is first order, a
+    one-sample lag; module docstring).
     """
-    velocity = impact_speed_mps + dt_s * np.concatenate([[0.0], np.cumsum(acceleration_mps2[:-1])])
-    displacement = dt_s * np.concatenate([[0.0], np.cumsum(velocity[:-1])])
+    a = np.asarray(acceleration_mps2, dtype=float)
+    velocity = impact_speed_mps + np.concatenate([[0.0], np.cumsum(0.5 * dt_s * (a[1:] + a[:-1]))])
+    displacement = np.concatenate([[0.0], np.cumsum(0.5 * dt_s * (velocity[1:] + velocity[:-1]))])
     return velocity, displacement
 
 
@@ -245,7 +253,7 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     if abs(time_s[start] - t0) > 0.5 * dt or start >= time_s.size - 2:
         raise LpmInputError(test.source, "the record holds no impact at t = 0")
     acc = filtered[start:]
-    velocity, displacement = integrate_euler(acc, dt, test.impact_speed_kmh / 3.6)
+    velocity, displacement = integrate_trapezoid(acc, dt, test.impact_speed_kmh / 3.6)
     keep, returned = crop_at_return(displacement)
     note = (
         "" if returned else "record ended before the displacement returned to 0; cropped at its end"
