@@ -229,10 +229,10 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="a known miss: step 1 adds the engine, never reaching the barrier (gap 1.5 m; Etot "
-    "0.0205 -> 0.0040), and the unloading then closes 44 % of what is left (0.0023): unexplained "
-    "at 98 times the floor; on the recorded series forward Euler at 1.25 ms does not hold an "
-    "engine in contact (see the hidden engine alone)",
+    reason="a known miss: step 1 adds the engine (Etot 0.0187 -> 0.00056 after the control), "
+    "in a wrong basin (fraction 0.42, gap 0.215 m; true 0.2 and 0.12 m); the unloading on it "
+    "then closes 66 % of what lies above the floor (0.00023), short of 70 %: unexplained at "
+    "9.1 times the floor",
 )
 def test_two_hidden_effects_are_found_in_turn(tmp_path):
     result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
@@ -263,19 +263,7 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
     ("hidden", "name"),
     [
         ({"maxwell": Maxwell(stiffness_npm=4e5, relaxation_s=0.03)}, "maxwell_element"),
-        pytest.param(
-            {"second_mass": ENGINE},
-            "second_mass",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="a known miss: the engine's refit ends with the engine never reaching "
-                "the barrier (gap 1.5 m, Etot 0.0062 -> 0.0048, 24 % of the gap above the floor "
-                "5.5e-5) from every start, a 268-epoch global stage over all parameters "
-                "included; on the recorded series forward Euler at 1.25 ms from the "
-                "synthesiser's own values ends out of contact too (0.0035; see "
-                "benchmarks/diagnose_hidden_engine.py): unexplained at 115 times the floor",
-            ),
-        ),
+        ({"second_mass": ENGINE}, "second_mass"),
     ],
 )
 def test_a_hidden_effect_is_named(tmp_path, hidden, name):
@@ -288,9 +276,9 @@ def test_a_hidden_effect_is_named(tmp_path, hidden, name):
 @pytest.mark.xfail(
     strict=True,
     reason="since the identification's bounds come from the energy balance (issue 13) the "
-    "paper's model alone fits this series to Etot 1.56e-4, 2.3 times the floor (6.7e-5; it was "
-    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (re-measured after the "
-    "change of the floor's refit: this floor was converged before and is unchanged)",
+    "paper's model alone fits this series to Etot 1.68e-4, 2.05 times the floor (8.2e-5; it was "
+    "1.6e-3 in Table 1's box), inside the 8x margin: the verdict is none (measured with the "
+    "trapezoidal integration of preprocessing)",
 )
 def test_a_hidden_rate_sensitive_crush_is_explained(tmp_path):
     """Its refit meets every rule; a Maxwell element, also a force of the crush velocity

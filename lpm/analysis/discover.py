@@ -5,11 +5,12 @@ effects one after another, add them, refit, and say what is left.
    what sensor noise and the model's scheme would leave had the model the right physics.
 2. If the baseline is within :data:`FLOOR_MARGIN` times its floor there is nothing to explain:
    the verdict is ``none``.
-3. Otherwise a round (a *step*) refits every remaining candidate effect on the current model
+3. Otherwise the paper's model is first refitted alike (the control: if it beats the
+   identification, it is the baseline and the candidates extend it), then a round (a *step*)
+   refits every remaining candidate effect on the current model
    (:func:`lpm.fit.effect_fit.fit_effect`, from the current model itself among its starts: every
    candidate is nested, so none ends worse than its base), in parallel over the cores, in the
-   order of the data-driven hint (:func:`residual_hint`), and, in the first step, the paper's
-   model refitted alike (the control: if it beats the identification, it is the baseline). A
+   order of the data-driven hint (:func:`residual_hint`). A
    candidate is accepted when it closes at least :data:`MIN_SHRINK` of the gap above the floor
    and, with verification tests, predicts them no worse than :data:`VERIFICATION_TOLERANCE`
    times the current model; of the accepted ones within :data:`EQUAL_CANDIDATES_RATIO` of the
@@ -823,6 +824,24 @@ def discover(
     remaining = dict(library)
     limit = len(library) if max_steps is None else max_steps
     hint = residual_hint(baseline, model)
+    if gap >= FLOOR_MARGIN * floor.total and remaining and limit:
+        # The control, first: the paper's model refitted alike. If it beats the identification
+        # it is the baseline, and the candidates extend it.
+        bar = _Progress(progress, 1, "discover control")
+        try:
+            control = _refit_all(
+                [_Refit("(control)", problem, model, (), candidate_seed(seed, 1, ""), 0)], 1, bar
+            )["(control)"]
+        finally:
+            bar.close()
+        if control.objective < gap:
+            notes.append(
+                f"the control refit of the paper's model improved the baseline ({gap:.4g} -> "
+                f"{control.objective:.4g}); candidates extend it and must beat it"
+            )
+            model, gap = control.model, control.objective
+            baseline = replace(baseline, model=model)
+            hint = residual_hint(baseline, model)
     while gap >= FLOOR_MARGIN * floor.total and remaining and len(steps) < limit:
         number = len(steps) + 1
         ranked = sorted(remaining, key=lambda name: -hint_share(hint, remaining[name]))
@@ -837,23 +856,11 @@ def discover(
             )
             for name in ranked
         ]
-        if number == 1:  # the control: the paper's model refitted alike
-            jobs.append(_Refit("(control)", problem, model, (), candidate_seed(seed, 1, ""), 0))
         bar = _Progress(progress, len(jobs), f"discover step {number}")
         try:
             fits = _refit_all(jobs, workers, bar)
         finally:
             bar.close()
-        control = fits.pop("(control)", None)
-        if control is not None and control.objective < gap:
-            notes.append(
-                f"the control refit of the paper's model improved the baseline ({gap:.4g} -> "
-                f"{control.objective:.4g}); candidates must beat it"
-            )
-            model, gap = control.model, control.objective
-            baseline = replace(baseline, model=model)
-            if gap < FLOOR_MARGIN * floor.total:
-                break
         base_verification = verification_errors(baseline, model)
         candidates = [
             _judge(

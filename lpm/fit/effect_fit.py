@@ -27,6 +27,10 @@ GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global p
 # eight reached what two unscreened ones did (unloading Etot 5.684e-5 both, engine 0.002846
 # against 0.002844, Maxwell 0.005082 against 0.005131, rate 0.006518 against 0.006520) with
 # 19 Ipopt runs instead of 30, 10.4 s against 18.7 s for the four refits on the loaded machine.
+# Three per parameter found the hidden engine of tests/test_discover.py near its truth (Etot
+# 5.4e-5, 0.8 times the floor; gap 0.124 m, true 0.12) where one ends at 7.1e-4 (gap 0.32 m),
+# but took discover on the embedded series from 20.5 s to 31.2 s (load 4): not adopted (the
+# command's 20 s target; discover's ``spread_per_parameter`` sets it).
 SPREAD_STARTS_PER_PARAMETER = 1
 SCREEN_FACTOR = 8
 # Fits are equally good within this share of the best one's improvement on the baseline, and
@@ -36,6 +40,12 @@ SCREEN_FACTOR = 8
 EQUAL_FIT_SHARE = 0.02
 EQUAL_FIT_RATIO = 0.25
 FEASIBILITY_TOLERANCE = 1e-4  # of a candidate's physics constraints, as A values <= this
+# Ipopt's barrier parameter at a refit's first iterate. Its default, 0.1, suits a cold start:
+# against an objective of Etot 1e-5 to 1e-2 the barrier term rules the first iterations, which
+# head for the centre of the box and discard the start (measured on the hidden engine of
+# tests/test_discover.py: from an engine in contact at Etot 9.6e-5 the default ended with the
+# engine out of contact at 0.0026, 1e-6 in contact at 1.2e-5).
+WARM_START_MU = 1e-6
 
 
 @dataclass
@@ -104,7 +114,8 @@ def fit_effect(
     effect that is the baseline exactly, so the answer, the best of every start's run and of
     the start itself, is never worse than the baseline (:attr:`EffectFitResult.no_worse`). The
     identification's Ipopt stage (``local_options``, default
-    :class:`lpm.fit.local_stage.LocalOptions`) runs from it through the whole smoothing
+    :class:`lpm.fit.local_stage.LocalOptions` with Ipopt's barrier parameter starting at
+    :data:`WARM_START_MU`, as for a warm start) runs from it through the whole smoothing
     schedule and through the schedule without its widest width (measured on two virtual tests
     with a hidden engine, each reached the true basin only with one of them), then from
     ``spread_per_parameter`` starts per new parameter (:data:`SPREAD_STARTS_PER_PARAMETER`),
@@ -155,7 +166,7 @@ def fit_effect(
             initial=start[None, :],
         )
         starts += distinct_starts(search.population, GLOBAL_STARTS)
-    local = LocalSolver(extended, local_options)
+    local = LocalSolver(extended, local_options or LocalOptions(ipopt={"mu_init": WARM_START_MU}))
     widths = local.options.smoothing_steps_m
     schedules = [(0, start)] + [(1, start)] * (len(widths) > 1) + [(0, s) for s in starts[1:]]
     runs = [local.solve(values, widths[first:]) for first, values in schedules]
