@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -40,11 +40,15 @@ SCREEN_FACTOR = 8
 EQUAL_FIT_SHARE = 0.02
 EQUAL_FIT_RATIO = 0.25
 FEASIBILITY_TOLERANCE = 1e-4  # of a candidate's physics constraints, as A values <= this
-# Ipopt's barrier parameter at a refit's first iterate. Its default, 0.1, suits a cold start:
-# against an objective of Etot 1e-5 to 1e-2 the barrier term rules the first iterations, which
-# head for the centre of the box and discard the start (measured on the hidden engine of
-# tests/test_discover.py: from an engine in contact at Etot 9.6e-5 the default ended with the
-# engine out of contact at 0.0026, 1e-6 in contact at 1.2e-5).
+# Ipopt's barrier parameter at the first iterate of a warm run. Its default, 0.1, suits a cold
+# start: against an objective of Etot 1e-5 to 1e-2 the barrier term rules the first
+# iterations, which head for the centre of the box and discard the start (measured on the
+# hidden engine of tests/test_discover.py: from an engine in contact at Etot 9.6e-5 the default
+# ended with the engine out of contact at 0.0026, 1e-6 in contact at 1.2e-5; the control refit
+# of that series' identification 0.0062 -> 0.0048 warm, 0.00616 cold). Cold runs explore: on
+# the embedded series only warm runs left the unloading's refit at Etot 5.11e-5 predicting the
+# verification crash with E 0.0025 (the identification 0.0022), a cold one reached 5.06e-5 and
+# 0.0011. The neutral start runs both ways, the spread starts warm.
 WARM_START_MU = 1e-6
 
 
@@ -114,10 +118,11 @@ def fit_effect(
     effect that is the baseline exactly, so the answer, the best of every start's run and of
     the start itself, is never worse than the baseline (:attr:`EffectFitResult.no_worse`). The
     identification's Ipopt stage (``local_options``, default
-    :class:`lpm.fit.local_stage.LocalOptions` with Ipopt's barrier parameter starting at
-    :data:`WARM_START_MU`, as for a warm start) runs from it through the whole smoothing
-    schedule and through the schedule without its widest width (measured on two virtual tests
-    with a hidden engine, each reached the true basin only with one of them), then from
+    :class:`lpm.fit.local_stage.LocalOptions`) runs from it through the whole smoothing
+    schedule, as it is (cold) and with Ipopt's barrier parameter starting at
+    :data:`WARM_START_MU` (warm), and cold through the schedule without its widest width
+    (measured on two virtual tests with a hidden engine, each reached the true basin only with
+    one of them), then warm from
     ``spread_per_parameter`` starts per new parameter (:data:`SPREAD_STARTS_PER_PARAMETER`),
     the lowest in Etot of ``screen_factor`` times as many points of a Latin hypercube of the new
     effects' start ranges, the base at the model it extends (an effect's parameters are poorly
@@ -166,10 +171,15 @@ def fit_effect(
             initial=start[None, :],
         )
         starts += distinct_starts(search.population, GLOBAL_STARTS)
-    local = LocalSolver(extended, local_options or LocalOptions(ipopt={"mu_init": WARM_START_MU}))
-    widths = local.options.smoothing_steps_m
-    schedules = [(0, start)] + [(1, start)] * (len(widths) > 1) + [(0, s) for s in starts[1:]]
-    runs = [local.solve(values, widths[first:]) for first, values in schedules]
+    cold = LocalSolver(extended, local_options)
+    options = cold.options
+    warm = LocalSolver(
+        extended, replace(options, ipopt={"mu_init": WARM_START_MU, **options.ipopt})
+    )
+    widths = options.smoothing_steps_m
+    schedules = [(0, start, cold), (0, start, warm)]
+    schedules += [(1, start, cold)] * (len(widths) > 1) + [(0, s, warm) for s in starts[1:]]
+    runs = [solver.solve(values, widths[first:]) for first, values, solver in schedules]
     pool = [run.values for run in runs if run.usable] + ([search.values] if search else [])
     feasible = [
         values
