@@ -229,9 +229,9 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="a known miss: step 1 adds the engine (Etot 0.0187 -> 0.00056 after the control), "
+    reason="a known miss: step 1 adds the engine (Etot 0.0192 -> 0.00056 after the control), "
     "in a wrong basin (fraction 0.42, gap 0.215 m; true 0.2 and 0.12 m); the unloading on it "
-    "then closes 66 % of what lies above the floor (0.00023), short of 70 %: unexplained at "
+    "then closes 68 % of what lies above the floor (0.00022), short of 70 %: unexplained at "
     "9.1 times the floor",
 )
 def test_two_hidden_effects_are_found_in_turn(tmp_path):

@@ -385,7 +385,9 @@ def test_a_stiff_vehicle_beyond_table1_identifies_to_its_floor(tmp_path):
     # Table 1's box holds the spring back, and the answer says which bounds do.
     held_back = [w for w in paper.warnings if "bound" in w]
     assert any(w.startswith(("k4_s", "h3_k", "h2_k")) for w in held_back), paper.warnings
-    assert not [w for w in result.warnings if "bound" in w], result.warnings
+    # The box from the energy balance holds back no upper bound. (k1_s = 39 N/m sits at its
+    # physical lower bound 0: measured, 1 % of the range below it Etot falls by 0.05 %.)
+    assert not [w for w in result.warnings if "upper bound" in w], result.warnings
 
 
 def test_a_car_with_flat_speed_scaling_tested_at_other_speeds_identifies_to_its_floor(
@@ -480,7 +482,12 @@ def test_sensitivity_gets_a_standard_error_for_every_identified_parameter(fitted
     assert all(std[name] is not None for name in model.parameter_names if name not in fixed)
     table1 = replace(model, parameter_info=fitted.problem.template.parameter_info)
     std_table1 = analyse(table1, measured, []).std_error()
-    assert sum(value is None for value in std_table1.values()) >= 12
+    # The products' null directions (spring heights with h_k, damper heights with h_d) leave only
+    # heights and scalings without one; a height near 0 (measured: k1 255 N/m, c1 0.56 N s/m)
+    # carries no weight in them and keeps one.
+    none = {name for name, value in std_table1.items() if value is None}
+    assert none <= {*PARAMETER_NAMES[0:8], *PARAMETER_NAMES[12:18]}
+    assert {"k2_s", "h2_k", "c2_s", "h2_d"} <= none
 
 
 @pytest.mark.slow  # compiling the exact Hessian takes about a minute
