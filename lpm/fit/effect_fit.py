@@ -29,8 +29,8 @@ GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global p
 # 19 Ipopt runs instead of 30, 10.4 s against 18.7 s for the four refits on the loaded machine.
 # Three per parameter found the hidden engine of tests/test_discover.py near its truth (Etot
 # 5.4e-5, 0.8 times the floor; gap 0.124 m, true 0.12) where one ends at 7.1e-4 (gap 0.32 m),
-# but took discover on the embedded series from 20.5 s to 31.2 s (load 4): not adopted (the
-# command's 20 s target; discover's ``spread_per_parameter`` sets it).
+# but took discover on the embedded series from 20.5 s to 31.2 s (load 4; both with warm runs
+# only): not adopted (the command's 20 s target; discover's ``spread_per_parameter`` sets it).
 SPREAD_STARTS_PER_PARAMETER = 1
 SCREEN_FACTOR = 8
 # Fits are equally good within this share of the best one's improvement on the baseline, and
