@@ -28,9 +28,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.stats import t as student_t
 
-from lpm.analysis.sensitivity import SensitivityResult, Trajectories, analyse
+from lpm.analysis.sensitivity import (
+    SensitivityResult,
+    Trajectories,
+    analyse,
+    band_quantile,
+)
 from lpm.model.dynamics import SCHEME_ORDER
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
@@ -42,15 +46,6 @@ from lpm.signal.metrics import (
     pulse_metrics,
 )
 from lpm.signal.pulse import Pulse
-
-LEVEL = 0.95  # the bands' confidence
-
-
-def band_quantile(level_dof: float) -> float:
-    """The two-sided 95 % quantile of Student's t with the noise level's degrees of freedom
-    (the normal's, 1.96, when they are infinite)."""
-    return float(student_t.ppf(0.5 + LEVEL / 2, level_dof))
-
 
 WIDE_PEAK_SHARE = 0.25  # a peak band whose half width exceeds this share of the peak gets a note
 RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration

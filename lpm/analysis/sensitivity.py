@@ -18,6 +18,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy.stats import t as student_t
 
 from lpm.fit.objective import residual_weight
 from lpm.model.dynamics import Effects, simulator
@@ -135,6 +136,15 @@ def effective_sample_size(residuals: np.ndarray) -> float:
         return float(r.size)
     rho = float(np.clip((r[:-1] @ r[1:]) / denominator, -0.99, 0.999))
     return float(np.clip(r.size * (1 - rho) / (1 + rho), 1.0, r.size))
+
+
+LEVEL = 0.95  # the confidence of every prediction band
+
+
+def band_quantile(level_dof: float) -> float:
+    """The two-sided 95 % quantile of Student's t with the noise level's degrees of freedom
+    (the normal's, 1.96, when they are infinite)."""
+    return float(student_t.ppf(0.5 + LEVEL / 2, level_dof))
 
 
 @dataclass
@@ -390,6 +400,13 @@ class SensitivityResult:
     statistics: Statistics | None
     speeds: list[SpeedAnalysis]
     test_jacobians: list[Trajectories]
+
+    @property
+    def band_quantile(self) -> float:
+        """The multiplier of a standard deviation for a 95 % band (Student's t with the noise
+        level's degrees of freedom; 1.96 without statistics)."""
+        dof = self.statistics.level_dof if self.statistics is not None else math.inf
+        return band_quantile(dof)
 
     def std_error(self, corrected: bool = True) -> dict[str, float | None]:
         """Standard error per parameter, None where it cannot be estimated."""

@@ -334,7 +334,8 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
         lines += [
             "",
             "The verification figures shade the prediction band of the sensitivity analysis "
-            "(± 2 standard deviations of the displacement, from the identification tests).",
+            "(the displacement's 95 % band, Student's t standard deviations, from the "
+            "identification tests).",
         ]
     else:
         lines.append("No verification test given.")
@@ -405,9 +406,9 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
 
 
 def verification_bands(result: IdentificationResult) -> dict[str, tuple]:
-    """The displacement prediction band (± 2 standard deviations, delta method, covariance
-    from the identification tests: :func:`lpm.analysis.sensitivity.analyse`) per verification
-    test, as (time [s], lower [m], upper [m])."""
+    """The displacement's 95 % prediction band (± Student's t standard deviations, delta
+    method, covariance from the identification tests: :func:`lpm.analysis.sensitivity.analyse`)
+    per verification test, as (time [s], lower [m], upper [m])."""
     if not result.verification:
         return {}
     measured = [
@@ -416,11 +417,12 @@ def verification_bands(result: IdentificationResult) -> dict[str, tuple]:
     ]
     speeds = [d.done.test.impact_speed_kmh for d in result.verification]
     analysis = analyse(result.model, measured, speeds)
+    z = analysis.band_quantile
     return {
         data.name: (
             s.trajectories.time_s,
-            s.trajectories.x - 2 * s.band_x_m,
-            s.trajectories.x + 2 * s.band_x_m,
+            s.trajectories.x - z * s.band_x_m,
+            s.trajectories.x + z * s.band_x_m,
         )
         for data, s in zip(result.verification, analysis.speeds, strict=True)
     }

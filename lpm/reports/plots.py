@@ -73,7 +73,7 @@ def plot_overlay(
             upper_m * 100,
             color="C0",
             alpha=0.25,
-            label="prediction band, ± 2 standard deviations",
+            label="95 % prediction band",
         )
     axes[0].set_title(title)
     axes[0].legend()

@@ -9,7 +9,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from lpm.analysis.predict import LEVEL, PredictionResult
+from lpm.analysis.predict import PredictionResult
+from lpm.analysis.sensitivity import LEVEL
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
 from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES

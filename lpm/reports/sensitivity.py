@@ -71,25 +71,26 @@ def plot_tornado(result: SensitivityResult, path: Path) -> None:
 
 
 def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
-    """Prediction band (plus and minus two standard deviations) at one speed."""
+    """The 95 % prediction band (Student's t standard deviations) at one speed."""
     s = result.speeds[index]
+    z = result.band_quantile
     t = s.trajectories
     fig, (ax_x, ax_a) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     ms = t.time_s * 1e3
     ax_x.plot(ms, t.x * 100, "C0")
     ax_x.fill_between(
         ms,
-        (t.x - 2 * s.band_x_m) * 100,
-        (t.x + 2 * s.band_x_m) * 100,
+        (t.x - z * s.band_x_m) * 100,
+        (t.x + z * s.band_x_m) * 100,
         color="C0",
         alpha=0.3,
-        label="± 2 standard deviations",
+        label=f"95 % band (± {z:.2f} standard deviations)",
     )
     ax_a.plot(ms, t.a / STANDARD_GRAVITY, "C1")
     ax_a.fill_between(
         ms,
-        (t.a - 2 * s.band_a_mps2) / STANDARD_GRAVITY,
-        (t.a + 2 * s.band_a_mps2) / STANDARD_GRAVITY,
+        (t.a - z * s.band_a_mps2) / STANDARD_GRAVITY,
+        (t.a + z * s.band_a_mps2) / STANDARD_GRAVITY,
         color="C1",
         alpha=0.3,
     )
