@@ -153,3 +153,25 @@ def test_the_offset_messages_agree():
     shifted = ZeroOffset(500, 0.5, 0.01, removed=True)
     assert "mis-zeroed" in shifted.warning and "50.0 standard errors" in shifted.warning
     assert ZeroOffset(500, 0.1, 0.01).warning == ""
+
+
+@pytest.mark.parametrize("offset_g", [0.0, 0.5])
+def test_a_noise_free_record_before_impact_is_described_not_divided_by(tmp_path, capsys, offset_g):
+    """A half-sine CSV pulse (50 km/h, 80 ms, 1500 kg) read by a sensor with a constant offset
+    and no noise, 20 ms of it before impact: the level's standard error is 0 (it divided by 0,
+    a traceback). A non-zero offset is removed and the crush is the closed form's, v0 T / 2."""
+    v0, period, rate = 50 / 3.6, 0.08, 10_000.0
+    t = np.arange(-0.02, 0.15, 1 / rate)
+    peak = v0 * np.pi / (2 * period)  # the half-sine that takes v0 to 0 in the period
+    inside = (t >= 0) & (t <= period)
+    a_g = np.where(inside, -peak * np.sin(np.pi * t / period), 0.0) / STANDARD_GRAVITY
+    a_g = a_g + offset_g
+    path = tmp_path / "pulse.csv"
+    pd.DataFrame({"time [s]": t, "acceleration [g]": a_g}).to_csv(path, index=False)
+    out = tmp_path / "out"
+    code = main(["preprocess", str(path), "--v0", "50", "--mass", "1500", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "noise-free" in captured.out + captured.err
+    metrics = pd.read_json(out / "pulse.json", typ="series")
+    assert metrics["max_crush_m"] == pytest.approx(v0 * period / 2, rel=2e-3)

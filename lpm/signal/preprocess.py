@@ -81,6 +81,14 @@ class ZeroOffset:
     removed: bool = False
 
     @property
+    def standard_errors(self) -> float:
+        """|offset| in standard errors: 0 for a zero offset, inf for a non-zero offset of a
+        noise-free pre-impact record."""
+        if not self.offset_g:
+            return 0.0
+        return abs(self.offset_g) / self.standard_error_g if self.standard_error_g else np.inf
+
+    @property
     def significant(self) -> bool:
         """Beyond ``OFFSET_SIGNIFICANCE`` standard errors from zero."""
         if self.offset_g is None or self.standard_error_g is None:
@@ -97,8 +105,7 @@ class ZeroOffset:
         if self.significant and abs(self.offset_g) > OFFSET_WARNING_G:
             return (
                 f"the acceleration reads {self.offset_g:+.3g} g before impact "
-                f"({abs(self.offset_g) / self.standard_error_g:.1f} standard errors): the sensor "
-                "looks mis-zeroed; check the channel"
+                f"({self._spread()}): the sensor looks mis-zeroed; check the channel"
             )
         detectable_g = OFFSET_SIGNIFICANCE * self.standard_error_g
         if not self.significant and detectable_g > OFFSET_WARNING_G:
@@ -109,6 +116,14 @@ class ZeroOffset:
             )
         return ""
 
+    def _spread(self) -> str:
+        if not self.standard_error_g:
+            return "the record before impact is noise-free"
+        return (
+            f"standard error {self.standard_error_g:.3g} g, {self.standard_errors:.1f} "
+            "standard errors"
+        )
+
     def describe(self) -> str:
         """One line: the zero level and what was done with it."""
         if self.offset_g is None:
@@ -116,10 +131,9 @@ class ZeroOffset:
                 f"zero offset: not checked, {self.n_samples} pre-impact samples (t < 0) "
                 f"(at least {MIN_PRE_IMPACT_SAMPLES} needed)"
             )
-        z = abs(self.offset_g) / self.standard_error_g if self.standard_error_g else np.inf
         level = (
-            f"zero offset {self.offset_g:+.3g} g before impact (standard error "
-            f"{self.standard_error_g:.3g} g, {z:.1f} standard errors, {self.n_samples} samples)"
+            f"zero offset {self.offset_g:+.3g} g before impact ({self._spread()}, "
+            f"{self.n_samples} samples)"
         )
         if self.removed:
             return f"{level}: removed"
