@@ -312,3 +312,18 @@ def test_a_variant_whose_step_error_outgrows_the_models_is_warned_about(tmp_path
         duration_s=0.3,
     )
     assert fine.summary().max_crush_m < 0.30  # the coarse step's 0.365 m is the step's error
+
+
+def test_a_rebound_faster_than_the_impact_is_warned_about():
+    """A pulse whose car leaves the barrier at 60 km/h after hitting it at 50 (a constant
+    deceleration for longer than the stop) gains energy: warned; the same pulse cut where the
+    car leaves at 10 km/h is not."""
+    dt, v0 = 1e-4, 50 / 3.6
+    for leave_kmh, warned in ((60.0, True), (10.0, False)):
+        duration = (v0 + leave_kmh / 3.6) / (20 * 9.80665)
+        t = np.arange(0, duration, dt)
+        a = np.full(t.size, -20 * 9.80665)
+        v = v0 + np.concatenate([[0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)])
+        x = np.concatenate([[0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
+        found = pulse_metrics(Pulse(t, a, v, x)).warnings
+        assert any("faster than its impact" in w for w in found) == warned

@@ -70,8 +70,8 @@ def _half_step_changes(
     duration_s: float | None,
     max_duration_s: float,
 ) -> dict[str, tuple[float, float, float]]:
-    """Maximum crush and peak deceleration at the model's step (``pulse``, simulated when
-    None) and at half of it, with the relative change; only the finite ones."""
+    """Maximum crush, peak deceleration and rebound speed at the model's step (``pulse``,
+    simulated when None) and at half of it, with the relative change; only the finite ones."""
     if pulse is None:
         pulse = simulate(
             model, impact_speed_kmh, duration_s=duration_s, max_duration_s=max_duration_s
@@ -84,7 +84,7 @@ def _half_step_changes(
     )
     coarse_metrics, fine_metrics = pulse_metrics(pulse), pulse_metrics(fine)
     changes = {}
-    for name in ("max_crush_m", "peak_deceleration_g"):
+    for name in ("max_crush_m", "peak_deceleration_g", "rebound_speed_kmh"):
         at_step, at_half = getattr(coarse_metrics, name), getattr(fine_metrics, name)
         if math.isfinite(at_step) and math.isfinite(at_half) and at_half != 0:
             changes[name] = (at_step, at_half, at_step / at_half - 1)
@@ -100,10 +100,10 @@ def half_step_warning(
     max_duration_s: float = 2.0,
     base: VehicleModel | None = None,
 ) -> str:
-    """Simulate again at half the model's step and say when the maximum crush or the peak
-    deceleration of ``pulse`` (the simulation at the model's step) moves by more than
-    ``STEP_TOLERANCE`` of its value; ``""`` when neither does. The maximum crush is compared
-    only when both simulations have one (the car stops).
+    """Simulate again at half the model's step and say when the maximum crush, the peak
+    deceleration or the rebound speed of ``pulse`` (the simulation at the model's step) moves
+    by more than ``STEP_TOLERANCE`` of its value; ``""`` when none does. The maximum crush and
+    the rebound speed are compared only when both simulations have one (the car stops).
 
     With ``base`` (the model a variant was made from, at the same step) the variant's change
     is compared with the base model's own: the step is part of the identified model, so what
@@ -120,6 +120,7 @@ def half_step_warning(
     for name, label, unit in (
         ("max_crush_m", "maximum crush", "m"),
         ("peak_deceleration_g", "peak deceleration", "g"),
+        ("rebound_speed_kmh", "rebound speed", "km/h"),
     ):
         if name not in changes:
             continue

@@ -116,9 +116,10 @@ def format_metric(value: float, spec: str, width: int = 0) -> str:
 def pulse_warnings(pulse: Pulse) -> tuple[str, ...]:
     """What is wrong with a pulse as a frontal barrier crash, one sentence each.
 
-    Two findings: the velocity never falls to 0 within the pulse (the car has not stopped, so
-    it has no maximum crush); and the pulse accelerates the car, its velocity rising above the
-    impact speed by more than it ever falls below it (a sign flipped or the units wrong).
+    Three findings: the velocity never falls to 0 within the pulse (the car has not stopped, so
+    it has no maximum crush); the pulse accelerates the car, its velocity rising above the
+    impact speed by more than it ever falls below it (a sign flipped or the units wrong); and
+    the car rebounds faster than it hit (the crash gains energy).
     """
     v, t = pulse.velocity_mps, pulse.time_s
     v0 = float(v[0])
@@ -135,6 +136,12 @@ def pulse_warnings(pulse: Pulse) -> tuple[str, ...]:
             f"the pulse accelerates the car from {v0 * 3.6:.1f} to {float(np.max(v)) * 3.6:.1f} "
             f"km/h (it slows it by at most {max(fall, 0.0) * 3.6:.1f} km/h): check the sign of "
             "the acceleration and its units"
+        )
+    elif -float(np.min(v)) > v0 > 0:
+        found.append(
+            f"the car rebounds at {-float(np.min(v)) * 3.6:.1f} km/h, faster than its impact at "
+            f"{v0 * 3.6:.1f} km/h (restitution above 1): the crash gains energy, which no "
+            "barrier crash does; for a simulation, the step is too coarse for the model"
         )
     return tuple(found)
 
