@@ -689,6 +689,8 @@ def run_discover(args: argparse.Namespace) -> int:
         document = write_outputs(result, out)
     print(f"verdict: {document['verdict']}")
     print(f"effects: {', '.join(document['effects']) or 'none'}")
+    for warning in document["warnings"]:
+        _warn(warning)
     print(
         f"gap (identification Etot): {document['gap_before']:.5g} -> {document['gap_after']:.5g}"
         f" ({100 * document['gap_shrink']:.1f} % smaller; floor {document['floor']['total']:.3g})"

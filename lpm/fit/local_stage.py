@@ -72,6 +72,10 @@ class LocalOptions:
         Gauss-Newton step is unbounded; the damping keeps the steps in proportion.
     ipopt : dict
         Further Ipopt options, passed as they are.
+    restart_best : bool
+        After every start, solve once more from the best answer (:func:`run_local`): Ipopt's
+        barrier, started afresh, moves parameters that converged against a bound back inside,
+        so a converged answer on the boundary can still fall (default False).
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
@@ -82,6 +86,7 @@ class LocalOptions:
     ipopt: dict = field(default_factory=dict)
     scale_objective: bool = False
     stagnation: bool = True
+    restart_best: bool = False
 
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
@@ -100,7 +105,10 @@ def default_options(integrator: str = "euler") -> LocalOptions:
     early acceptable-level exit disabled), at most 500 iterations (measured on the embedded
     series and virtual in-family series: 150-220 iterations when it converges), and no
     second-order corrections: every constraint is linear, so they cannot help, and on the
-    embedded series they ended two of three solves in a failed line search.
+    embedded series they ended two of three solves in a failed line search; then one more
+    solve from the best answer (``restart_best``: on in-family 12 a converged answer with
+    parameters against their bounds fell 4.1 % and predicted its verification crash 5.6 times
+    better).
     """
     if integrator != "averaged":
         return LocalOptions()
@@ -109,6 +117,7 @@ def default_options(integrator: str = "euler") -> LocalOptions:
         max_iter=500,
         stagnation=False,
         ipopt={"acceptable_iter": 0, "max_soc": 0},
+        restart_best=True,
     )
 
 
@@ -528,8 +537,12 @@ def distinct_starts(
 def run_local(
     problem: IdentificationProblem, starts: list[np.ndarray], options: LocalOptions | None = None
 ) -> LocalResult:
-    """Refine from each start; every Ipopt status is recorded."""
+    """Refine from each start, then (``restart_best``) once more from the best answer; every
+    Ipopt status is recorded."""
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
     runs = [solver.solve(start) for start in starts]
+    best = LocalResult(runs).best
+    if solver.options.restart_best and best is not None:
+        runs.append(solver.solve(best.values))
     return LocalResult(runs, time.perf_counter() - started)

@@ -78,7 +78,20 @@ def discovery_document(result: DiscoveryResult) -> dict:
         "final_parameters": result.model.parameters,
         "final_effect_parameters": dict(result.model.effect_parameters),
         "notes": result.notes + baseline.notes,
+        "warnings": discovery_warnings(result, before),
     }
+
+
+def discovery_warnings(result: DiscoveryResult, baseline_etot: float) -> list[str]:
+    """What a user must know about the verdict: a floor above the baseline bounds nothing,
+    so a verdict of none does not rest on it."""
+    if result.floor.total <= baseline_etot:
+        return []
+    return [
+        f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
+        f"({baseline_etot:.3g}): its refit ended above the fit it should bound, so the verdict "
+        f"{result.verdict} is not supported by a floor"
+    ]
 
 
 def plot_loops(result: DiscoveryResult, path: Path) -> None:
