@@ -4,6 +4,7 @@ describes, and on clean data. Series and runs are shared per module: a run costs
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from lpm.fit.identify import identify
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
+from lpm.reports.discover import discovery_document
 from lpm.synth import (
     Maxwell,
     RateSensitivity,
@@ -326,3 +328,14 @@ def test_twice_integrated_noise_covariance_matches_monte_carlo():
     sampled = np.cov(displacement[:, picks].T)
     assert np.allclose(sampled, expected[picks, picks], rtol=0.1, atol=0)
     assert np.allclose(np.diag(expected), sigma**2 * h * time_s**3 / 3)
+
+
+def test_a_floor_above_the_baseline_is_a_warning_on_the_verdict(clean):
+    """On the clean series the floor lies below the baseline: no warning. Were the floor's
+    refit to end above the baseline (an outside tester's clean car did, 3.6 times), a verdict
+    none would rest on nothing: discovery.json's ``warnings`` says so."""
+    assert clean.floor.total < clean.gap_before
+    assert discovery_document(clean)["warnings"] == []
+    unsupported = replace(clean, floor=replace(clean.floor, scheme=3.6 * clean.gap_before))
+    (warning,) = discovery_document(unsupported)["warnings"]
+    assert "exceeds the baseline's Etot" in warning and "verdict none" in warning
