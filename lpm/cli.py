@@ -447,7 +447,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         _check_simulation(model, args.v0, duration, cause)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
         metrics = replace(pulse_metrics(pulse), impact_speed_kmh=args.v0)  # the speed as given
-        if int(pulse.acceleration_g.argmin()) == 0:
+        if pulse.peak_index == 0:
             metrics = replace(metrics, warnings=[*metrics.warnings, _PEAK_AT_IMPACT])
         # The model's own step and scheme are part of it (it was identified with them); another
         # step or scheme, or a variant (--set, --scale: not what was identified), is checked

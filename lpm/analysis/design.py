@@ -307,7 +307,7 @@ def design(
             + " km/h"
         )
     at_impact = [
-        v for v, pulse in zip(speeds_kmh, after_pulses, strict=True) if _peak_at_impact(pulse)
+        v for v, pulse in zip(speeds_kmh, after_pulses, strict=True) if pulse.peak_index == 0
     ]
     if at_impact and (objective == "peak" or max_peak_g is not None):
         result.notes.append(
@@ -319,8 +319,3 @@ def design(
     if not result.converged:
         result.notes.append(f"Ipopt did not converge ({result.status})")
     return result
-
-
-def _peak_at_impact(pulse) -> bool:
-    """Whether a crash's largest deceleration is its first sample."""
-    return int(np.argmin(pulse.acceleration_g)) == 0

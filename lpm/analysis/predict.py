@@ -321,7 +321,7 @@ def wide_peak_note(
     top = int(np.argmax(known_gain))
     rest = max(float(g @ spread) - known_gain[top], 0.0)
     narrowed = prediction.quantile * np.sqrt(rest) + max(prediction.step_error[name], 0.0)
-    i = int(np.argmin(prediction.pulse.acceleration_mps2))
+    i = prediction.pulse.peak_index
     where = (
         "at the impact instant (the damper's force at zero crush)"
         if i == 0

@@ -78,6 +78,11 @@ class Pulse:
         """Acceleration in g."""
         return self.acceleration_mps2 / STANDARD_GRAVITY
 
+    @property
+    def peak_index(self) -> int:
+        """Index of the largest deceleration (0: at the impact instant)."""
+        return int(np.argmin(self.acceleration_mps2))
+
     def summary(self) -> CrashSummary:
         """Maximum crush, its time, peak deceleration and rebound speed."""
         i_max = int(np.argmax(self.displacement_m))
