@@ -453,6 +453,11 @@ def run_simulate(args: argparse.Namespace) -> int:
         # step or scheme, or a variant (--set, --scale: not what was identified), is checked
         # against half of the step.
         new_step = (model.dt_s, model.integrator) != (own.dt_s, own.integrator)
+        base_pulse = (
+            simulate(base, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
+            if changes
+            else None
+        )
         if changes or new_step:
             if 2 * duration / model.dt_s > MAX_STEPS:
                 _warn(f"the accuracy of a step of {model.dt_s:g} s is not checked (too many steps)")
@@ -463,6 +468,7 @@ def run_simulate(args: argparse.Namespace) -> int:
                 duration_s=args.duration,
                 max_duration_s=MAX_DURATION_S,
                 base=None if new_step else base,
+                base_pulse=base_pulse,
             ):
                 _warn(accuracy)
         for warning in metrics.warnings:
@@ -477,10 +483,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             f"{model.name} at {args.v0:g} km/h ({model.integrator}, dt {model.dt_s:g} s, "
             f"effects: {effects})"
         )
-        if changes:
-            base_pulse = simulate(
-                base, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S
-            )
+        if base_pulse is not None:
             base_metrics = replace(pulse_metrics(base_pulse), impact_speed_kmh=args.v0)
             document["changes"] = [c.to_dict() for c in changes]
             document["base"] = base_metrics.to_dict()

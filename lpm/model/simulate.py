@@ -60,7 +60,13 @@ def simulate(
     return Pulse(np.arange(x.size) * model.dt_s, a, v, x, note)
 
 
-STEP_TOLERANCE = 0.01  # the relative change of crush or peak at half the step that is warned of
+STEP_TOLERANCE = 0.01  # the relative change of a metric at half the step that is warned of
+# The metrics the half-step check compares: name, label, unit.
+STEP_CHECKED = (
+    ("max_crush_m", "maximum crush", "m"),
+    ("peak_deceleration_g", "peak deceleration", "g"),
+    ("rebound_speed_kmh", "rebound speed", "km/h"),
+)
 
 
 def _half_step_changes(
@@ -84,7 +90,7 @@ def _half_step_changes(
     )
     coarse_metrics, fine_metrics = pulse_metrics(pulse), pulse_metrics(fine)
     changes = {}
-    for name in ("max_crush_m", "peak_deceleration_g", "rebound_speed_kmh"):
+    for name, _, _ in STEP_CHECKED:
         at_step, at_half = getattr(coarse_metrics, name), getattr(fine_metrics, name)
         if math.isfinite(at_step) and math.isfinite(at_half) and at_half != 0:
             changes[name] = (at_step, at_half, at_step / at_half - 1)
@@ -99,6 +105,7 @@ def half_step_warning(
     duration_s: float | None = None,
     max_duration_s: float = 2.0,
     base: VehicleModel | None = None,
+    base_pulse: Pulse | None = None,
 ) -> str:
     """Simulate again at half the model's step and say when the maximum crush, the peak
     deceleration or the rebound speed of ``pulse`` (the simulation at the model's step) moves
@@ -108,20 +115,17 @@ def half_step_warning(
     With ``base`` (the model a variant was made from, at the same step) the variant's change
     is compared with the base model's own: the step is part of the identified model, so what
     is warned of is a variant whose step error exceeds the base model's by more than
-    ``STEP_TOLERANCE``.
+    ``STEP_TOLERANCE``. ``base_pulse``: the base model's simulation at its step, when the
+    caller has it (else it is simulated here).
     """
     changes = _half_step_changes(model, impact_speed_kmh, pulse, duration_s, max_duration_s)
     own = (
-        _half_step_changes(base, impact_speed_kmh, None, duration_s, max_duration_s)
+        _half_step_changes(base, impact_speed_kmh, base_pulse, duration_s, max_duration_s)
         if base is not None
         else {}
     )
     moved = []
-    for name, label, unit in (
-        ("max_crush_m", "maximum crush", "m"),
-        ("peak_deceleration_g", "peak deceleration", "g"),
-        ("rebound_speed_kmh", "rebound speed", "km/h"),
-    ):
+    for name, label, unit in STEP_CHECKED:
         if name not in changes:
             continue
         at_step, at_half, change = changes[name]
