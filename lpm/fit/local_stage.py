@@ -542,7 +542,6 @@ def run_local(
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
     runs = [solver.solve(start) for start in starts]
-    best = LocalResult(runs).best
-    if solver.options.restart_best and best is not None:
+    if solver.options.restart_best and (best := LocalResult(runs).best) is not None:
         runs.append(solver.solve(best.values))
     return LocalResult(runs, time.perf_counter() - started)
