@@ -166,7 +166,8 @@ def read_manifest(path: str | Path) -> list[VehicleTask]:
     ----------
     path : str or Path
         A CSV file with columns ``vehicle``, ``test``, ``role`` (``identify`` or ``verify``)
-        and optionally ``v0_kmh`` and ``mass_kg`` (needed for CSV pulses, for them only). Test
+        and optionally ``v0_kmh`` and ``mass_kg`` (for CSV pulses only: both, or neither when the
+        pulse has a sidecar ``<pulse>.json`` holding them). Test
         paths are relative to the manifest's folder, or absolute.
 
     Returns
@@ -179,7 +180,8 @@ def read_manifest(path: str | Path) -> list[VehicleTask]:
     LpmInputError
         Missing or unreadable file, missing or unknown columns, an empty field, an unknown
         role, a vehicle name that cannot be a folder, a vehicle without identification test, a
-        CSV pulse without impact speed or mass, or a value given for an EV5 export.
+        CSV pulse without impact speed or mass (in the manifest or a sidecar), or a value given
+        for an EV5 export.
     """
     manifest = Path(path)
     if not manifest.is_file():
@@ -223,9 +225,15 @@ def read_manifest(path: str | Path) -> list[VehicleTask]:
         mass = _number(manifest, line, "mass_kg", row.get("mass_kg", ""))
         location = Path(test) if Path(test).is_absolute() else manifest.parent / test
         is_csv = location.suffix.lower() == ".csv"
-        if is_csv and (speed is None or mass is None):
+        if is_csv and (speed is None) != (mass is None):
             raise LpmInputError(
-                manifest, f"line {line}: the CSV pulse {test} needs v0_kmh and mass_kg"
+                manifest, f"line {line}: the CSV pulse {test} needs both v0_kmh and mass_kg"
+            )
+        if is_csv and speed is None and not location.with_suffix(".json").is_file():
+            raise LpmInputError(
+                manifest,
+                f"line {line}: the CSV pulse {test} needs v0_kmh and mass_kg "
+                f"(or a sidecar {location.with_suffix('.json').name})",
             )
         if not is_csv and (speed is not None or mass is not None):
             raise LpmInputError(
@@ -246,7 +254,9 @@ def _files(location: Path) -> tuple[Path, list[Path]]:
         location = location.parent
     if location.is_dir():
         return location, sorted(p for p in location.rglob("*") if p.is_file())
-    return location.parent, [location] if location.is_file() else []
+    sidecar = location.with_suffix(".json")
+    found = [p for p in (location, sidecar) if p.is_file()] if location.is_file() else []
+    return location.parent, found
 
 
 def task_digest(task: VehicleTask, settings: FleetSettings) -> str:

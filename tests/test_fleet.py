@@ -181,6 +181,21 @@ def test_digest_follows_content_and_settings(fleet_dir, tmp_path):
     assert task_digest(task, settings) != before
 
 
+def test_csv_pulse_with_sidecar_needs_no_manifest_values(tmp_path):
+    """A CSV pulse's speed and mass may come from its sidecar, as for `lpm identify`; the
+    sidecar is part of the resume hash."""
+    pulse, sidecar = tmp_path / "sled.csv", tmp_path / "sled.json"
+    pulse.write_text("time [s],acceleration [g]\n0,0\n0.001,-20\n")
+    sidecar.write_text('{"impact_speed_kmh": 50, "mass_kg": 1400}')
+    (tmp_path / "m.csv").write_text("vehicle,test,role\nsled,sled.csv,identify\n")
+    (task,) = read_manifest(tmp_path / "m.csv")
+    assert task.tests[0].impact_speed_kmh is None and task.tests[0].mass_kg is None
+    settings = FleetSettings(epochs=3, starts=0)
+    before = task_digest(task, settings)
+    sidecar.write_text('{"impact_speed_kmh": 56, "mass_kg": 1400}')
+    assert task_digest(task, settings) != before
+
+
 @pytest.mark.parametrize(
     ("manifest", "message"),
     [
@@ -188,7 +203,8 @@ def test_digest_follows_content_and_settings(fleet_dir, tmp_path):
         ("vehicle,test,role\na,data/alpha_30,fit\n", "line 2: role 'fit'"),
         ("vehicle,test,role\na,data/alpha_30,verify\n", "vehicle a has no identify test"),
         ("vehicle,test,role\n../a,data/alpha_30,identify\n", "cannot name a folder"),
-        ("vehicle,test,role,v0_kmh\na,x.csv,identify,50\n", "needs v0_kmh and mass_kg"),
+        ("vehicle,test,role,v0_kmh\na,x.csv,identify,50\n", "needs both v0_kmh and mass_kg"),
+        ("vehicle,test,role\na,x.csv,identify\n", "needs v0_kmh and mass_kg (or a sidecar x.json)"),
         ("vehicle,test,role,v0_kmh,mass_kg\na,x.csv,identify,fast,1\n", "positive number"),
         ("vehicle,test,role,speed\na,data/alpha_30,identify,1\n", "unknown column(s) speed"),
         ("vehicle,test,role\n", "no vehicle listed"),
