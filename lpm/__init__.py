@@ -1,30 +1,62 @@
-"""lpm: lumped-parameter crash models identified from NHTSA crash-test exports."""
+"""lpm: lumped-parameter crash models identified from NHTSA crash-test exports.
 
-from lpm.fleet import fleet
-from lpm.model.effects import EFFECTS, Effect, EffectParameter, Motion, MotionPoint
-from lpm.model.fastsim import simulate_many
-from lpm.model.parameters import PARAMETER_NAMES, Cest, ParameterInfo
-from lpm.model.simulate import simulate
-from lpm.model.vehicle import VehicleModel, load_model, paper_model
-from lpm.signal.pulse import CrashSummary, Pulse
+The public names below are imported on first use, so that the command line (:func:`main`)
+starts without importing CasADi, SciPy and Dask first, and a Ctrl-C while it imports them ends
+in one line, not a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from importlib import import_module
+from typing import Any
+
+from lpm.errors import INTERRUPTED
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "EFFECTS",
-    "PARAMETER_NAMES",
-    "Cest",
-    "CrashSummary",
-    "Effect",
-    "EffectParameter",
-    "Motion",
-    "MotionPoint",
-    "ParameterInfo",
-    "Pulse",
-    "VehicleModel",
-    "fleet",
-    "load_model",
-    "paper_model",
-    "simulate",
-    "simulate_many",
-]
+# Public name -> the module that defines it.
+_EXPORTS = {
+    "EFFECTS": "lpm.model.effects",
+    "Effect": "lpm.model.effects",
+    "EffectParameter": "lpm.model.effects",
+    "Motion": "lpm.model.effects",
+    "MotionPoint": "lpm.model.effects",
+    "PARAMETER_NAMES": "lpm.model.parameters",
+    "Cest": "lpm.model.parameters",
+    "ParameterInfo": "lpm.model.parameters",
+    "CrashSummary": "lpm.signal.pulse",
+    "Pulse": "lpm.signal.pulse",
+    "VehicleModel": "lpm.model.vehicle",
+    "load_model": "lpm.model.vehicle",
+    "paper_model": "lpm.model.vehicle",
+    "fleet": "lpm.fleet",
+    "simulate": "lpm.model.simulate",
+    "simulate_many": "lpm.model.fastsim",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'lpm' has no attribute {name!r}")
+    value = getattr(import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``lpm`` command: :func:`lpm.cli.main`, imported here so that a Ctrl-C during its
+    imports ends with one line and exit status 130."""
+    try:
+        from lpm.cli import main as run
+    except KeyboardInterrupt:
+        print("lpm: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    return run(argv)

@@ -13,7 +13,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import NoReturn
 
-from lpm.errors import LpmInputError
+from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
@@ -44,8 +44,6 @@ from lpm.signal.preprocess import (
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
-INTERRUPTED = 130  # the shell's status for a command stopped by SIGINT
-BROKEN_PIPE = 141  # the shell's status for a command whose output pipe was closed (SIGPIPE)
 # Test masses within this share of the model's are the same vehicle (ballast, instruments).
 MASS_TOLERANCE = 0.01
 
@@ -738,7 +736,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         table = fleet(args.manifest, args.out, epochs=args.epochs, progress=True, **options)
     except KeyboardInterrupt:
         print("lpm: interrupted; finished vehicles are kept, run again to resume", file=sys.stderr)
-        return 130
+        return INTERRUPTED
     return 0 if (table["status"] == "ok").all() else 1
 
 

@@ -20,3 +20,8 @@ class LpmInputError(ValueError):
         self.source = str(source)
         self.problem = problem
         super().__init__(f"{self.source}: {problem}")
+
+
+# Exit statuses of the command line, as the shell reports commands stopped by a signal.
+INTERRUPTED = 130  # SIGINT (Ctrl-C)
+BROKEN_PIPE = 141  # SIGPIPE: the output pipe was closed

@@ -348,6 +348,24 @@ def test_ctrl_c_during_identify_stops_with_130_and_no_files(tmp_path):
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
+def test_ctrl_c_while_the_command_imports_its_libraries_is_one_line(tmp_path):
+    """The installed ``lpm`` script, interrupted 0.3 s after it started (it imports NumPy,
+    SciPy and CasADi for a second or more): exit 130 and one line, no traceback."""
+    script = Path(sys.executable).with_name("lpm")
+    process = subprocess.Popen(
+        [str(script), "identify", "--out", str(tmp_path / "o")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    time.sleep(0.3)
+    process.send_signal(signal.SIGINT)
+    stderr = process.communicate(timeout=60)[1]
+    assert_stopped(process.returncode, stderr, ())
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_simulate_out_must_be_a_file_name(capsys, tmp_path):
     code, _, err = run(capsys, "simulate", "paper", "--v0", 30, "--out", tmp_path)
     assert_refused(code, err, "--out", "is a folder")
