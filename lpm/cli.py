@@ -16,6 +16,7 @@ from typing import NoReturn
 from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
+from lpm.io.crashtest import CrashTest
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, input_files, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
@@ -37,6 +38,7 @@ from lpm.signal.metrics import (
 from lpm.signal.preprocess import (
     DEFAULT_CFC,
     DEFAULT_DT_S,
+    PreprocessedTest,
     PreprocessOptions,
     preprocess,
     require_stop,
@@ -229,6 +231,15 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
     _add_reading_arguments(parser)
 
 
+def _preprocess_warnings(
+    test: CrashTest, done: PreprocessedTest, metrics: PulseMetrics
+) -> list[str]:
+    """What ``lpm preprocess`` warns of for one test (on stderr and in its JSON): the reader's
+    warnings, a sensor that looks mis-zeroed, the pulse's own."""
+    offset = [done.offset.warning] if done.offset.warning else []
+    return [*test.warnings, *offset, *metrics.warnings]
+
+
 def run_preprocess(args: argparse.Namespace) -> int:
     """``lpm preprocess``: filter, crop, integrate and resample; CSV + Figure 1 per test."""
     paths = args.tests or [
@@ -248,6 +259,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
         for name, test, done, metrics in results:
             done.pulse.write_csv(out / f"{name}.csv")
             document = {"onset_s": done.onset_s, **metrics.to_dict()}
+            document["warnings"] = _preprocess_warnings(test, done, metrics)
             atomic_write_json(out / f"{name}.json", document)
             title = (
                 f"{name}: test {test.test_number}, {test.impact_speed_kmh:g} km/h, CFC{args.cfc:g}"
@@ -265,14 +277,10 @@ def run_preprocess(args: argparse.Namespace) -> int:
             f"{test.mass_kg:g} kg){flag}"
         )
         print(f"  channel(s): {chosen} - {test.choice_note}")
-        for warning in test.warnings:
-            _warn(f"{name}: {warning}")
         print(f"  {done.offset.describe()}")
         if args.onset:
             print(f"  impact detected at t = {done.onset_s * 1e3:.2f} ms of the export")
-        if done.offset.warning:
-            _warn(f"{name}: {done.offset.warning}")
-        for warning in metrics.warnings:
+        for warning in _preprocess_warnings(test, done, metrics):
             _warn(f"{name}: {warning}")
         _print_summary(
             f"  written {target / name}.csv, {target / name}.json, {target / name}.png",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 
 import numpy as np
@@ -13,7 +14,14 @@ from lpm.cli import main
 from lpm.fit import identify as identify_module
 from lpm.fit import local_stage
 from lpm.fit.global_stage import run_global
-from lpm.fit.identify import bound_warnings, feasible, identify, verification_error
+from lpm.fit.identify import (
+    bound_warnings,
+    build_problem,
+    feasible,
+    identify,
+    load_tests,
+    verification_error,
+)
 from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
 from lpm.fit.objective import displacement_error
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
@@ -23,6 +31,7 @@ from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UP
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model
 from lpm.reports.identify import write_outputs
+from lpm.signal.preprocess import PreprocessOptions
 from lpm.synth import VirtualTestSpec, write_virtual_test
 
 SPEEDS = (15.5, 32.4, 48.3)
@@ -112,6 +121,7 @@ def test_a_failed_refinement_never_replaces_the_global_answer(series, monkeypatc
     statuses = [s for run in result.local_result.runs for s in run.statuses]
     assert statuses and not any(run.succeeded for run in result.local_result.runs)
     assert any("beat" in note for note in result.notes)
+    assert any("every Ipopt solve failed" in warning for warning in result.warnings)
 
 
 def test_cli_outputs_follow_the_schema(series, tmp_path, capsys):
@@ -553,3 +563,28 @@ def test_a_bound_that_barely_matters_is_not_named():
     k1 = problem.names.index("k1_s")
     assert values[k1] - problem.lower[k1] < 0.01 * (problem.upper[k1] - problem.lower[k1])
     assert not any(w.startswith("k1_s") for w in result.warnings)
+
+
+def test_masses_that_differ_and_a_test_given_twice_are_warned(series, truth, tmp_path):
+    """The model has one mass: a test of a heavier car is fitted as a crash of the first
+    test's mass, and a test copied under another name counts twice; both go to warnings."""
+    copy = tmp_path / "copy"
+    shutil.copytree(series[SPEEDS[1]], copy / "twin")
+    heavy = write_virtual_test(
+        VirtualTestSpec(replace(truth, mass_kg=2000.0), SPEEDS[2]), tmp_path / "heavy", seed=1
+    )
+    paths = [series[SPEEDS[0]], series[SPEEDS[1]], str(copy / "twin"), str(heavy)]
+    options = PreprocessOptions(dt_s=0.00125)
+    tests = load_tests(paths, options, "identified", ReadOptions())
+    warnings = _warnings(tests)
+    masses = [w for w in warnings if w.startswith("test masses differ")]
+    assert len(masses) == 1 and "2000 kg" in masses[0] and f"{truth.mass_kg:g} kg" in masses[0]
+    twins = [w for w in warnings if "are the same measurement" in w]
+    assert len(twins) == 1 and "twin" in twins[0]
+    assert not any("test masses" in w or "same measurement" in w for w in _warnings(tests[:2]))
+
+
+def _warnings(tests) -> list[str]:
+    warnings: list[str] = []
+    build_problem(tests, 0.00125, warnings=warnings)
+    return warnings

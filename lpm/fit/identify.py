@@ -282,15 +282,33 @@ def build_problem(
     masses = [t.done.test.mass_kg for t in tests]
     notes = []
     if max(masses) > 1.01 * min(masses):
-        notes.append(
-            f"test masses differ ({', '.join(f'{m:g}' for m in masses)} kg); "
-            f"the first, {masses[0]:g} kg, is used"
+        listed = ", ".join(f"{t.name} {m:g}" for t, m in zip(tests, masses, strict=True))
+        warnings.append(
+            f"test masses differ ({listed} kg): "
+            f"the model has one mass, the first test's {masses[0]:g} kg, and the other tests "
+            "are fitted as crashes of a car of that mass"
         )
+    for i, first in enumerate(tests):
+        for second in tests[i + 1 :]:
+            one, other = first.measurement, second.measurement
+            same_speed = one.impact_speed_kmh == other.impact_speed_kmh
+            if same_speed and np.array_equal(one.displacement_m, other.displacement_m):
+                warnings.append(
+                    f"{first.name} and {second.name} are the same measurement (speed and "
+                    "displacement): it counts twice in Etot"
+                )
     for t in tests:
         notes += t.notes
+        if t.done.offset.warning:
+            warnings.append(f"{t.name}: {t.done.offset.warning}")
         if t.done.pulse.note:
             notes.append(f"{t.name}: {t.done.pulse.note}")
     cest, cest_note = fit_cest(speeds, crushes)
+    if len(tests) == len(set(speeds)) == 3 and "largest miss" in cest_note:
+        warnings.append(
+            f"Cest: {cest_note}: the three crushes are not monotonic in speed (or bent beyond "
+            "the exponential's range), so the breakpoints do not scale with the measured crushes"
+        )
     ordered = sorted(speeds)
     distinct = sorted(set(ordered))
     theta = np.zeros(len(PARAMETER_NAMES))
@@ -505,7 +523,13 @@ def identify(
         candidates += [("local", run.values) for run in local_result.runs if run.usable]
         best_run = local_result.best
         converged = sum(run.converged for run in local_result.runs)
-        if best_run is not None and not best_run.converged:
+        if best_run is None:
+            final = sorted({run.statuses[-1] for run in local_result.runs if run.statuses})
+            warnings.append(
+                f"every Ipopt solve failed ({'; '.join(final) or 'not run'}): the answer is "
+                "not refined"
+            )
+        elif not best_run.converged:
             warnings.append(
                 f"the Ipopt stage did not converge ({converged} of {len(local_result.runs)} "
                 f"solves met its tolerance; the best run's last status: {best_run.statuses[-1]}, "

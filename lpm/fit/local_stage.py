@@ -32,12 +32,18 @@ SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 STAGNATION = {"acceptable_tol": 1e-3, "acceptable_obj_change_tol": 1e-5, "acceptable_iter": 5}
 HESSIANS = ("gauss-newton", "exact", "limited-memory")
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-# Ipopt stopped by a limit: the iterate it returns is a valid point, judged on its merits.
+# Ipopt stopped by a limit or without a step: the iterate it returns is a valid point, judged on
+# its merits (never counted as converged).
 STOPPED_STATUSES = (
     "Maximum_Iterations_Exceeded",
     "Maximum_CpuTime_Exceeded",
     "Maximum_WallTime_Exceeded",
     "Search_Direction_Becomes_Too_Small",
+    # Ipopt could not compute a step (or restore feasibility) from its last accepted iterate;
+    # that iterate is still a valid point (on an outside tester's three offset-removed pulses
+    # every solve ended so, at Etot 0.00436 from a global answer at 5.16, which was kept).
+    "Error_In_Step_Computation",
+    "Restoration_Failed",
 )
 
 
@@ -147,8 +153,9 @@ class LocalRun:
 
     @property
     def usable(self) -> bool:
-        """The last step converged or was stopped by a limit, and the answer is finite; a run
-        that failed (invalid numbers, step or restoration failure...) is never used."""
+        """The last step converged, was stopped by a limit or found no further step, and the
+        answer is finite; a run that failed otherwise (invalid numbers, an internal error...)
+        is never used."""
         final = self.statuses[-1] if self.statuses else "not run"
         finite = bool(np.all(np.isfinite(self.values)) and np.isfinite(self.objective))
         return finite and final in ACCEPTED_STATUSES + STOPPED_STATUSES
