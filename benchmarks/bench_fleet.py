@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lpm.fit.identify import identify
-from lpm.fleet import fleet
+from lpm.fleet_run import fleet
 from lpm.model.vehicle import paper_model
 from lpm.reports.identify import write_outputs
 from lpm.synth import VirtualTestSpec, write_virtual_test

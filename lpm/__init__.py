@@ -31,7 +31,7 @@ _EXPORTS = {
     "VehicleModel": "lpm.model.vehicle",
     "load_model": "lpm.model.vehicle",
     "paper_model": "lpm.model.vehicle",
-    "fleet": "lpm.fleet",
+    "fleet": "lpm.fleet_run",
     "simulate": "lpm.model.simulate",
     "simulate_many": "lpm.model.fastsim",
 }

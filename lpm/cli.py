@@ -736,7 +736,7 @@ def _version() -> str:
 
 def run_fleet(args: argparse.Namespace) -> int:
     """``lpm fleet``: every vehicle of a manifest on Dask; exit 1 when some vehicle failed."""
-    from lpm.fleet import fleet
+    from lpm.fleet_run import fleet
 
     names = ("workers", "scheduler", "seed", "discover", "starts", "assume_barrier", "integrator")
     options = {k: getattr(args, k) for k in names}

@@ -20,7 +20,7 @@ import pytest
 import lpm
 from lpm.cli import main
 from lpm.fit.identify import identify
-from lpm.fleet import FleetSettings, read_manifest, task_digest
+from lpm.fleet_run import FleetSettings, read_manifest, task_digest
 from lpm.model.parameters import PARAMETER_NAMES
 from lpm.model.vehicle import paper_model
 from lpm.synth import SensorNoise, VirtualTestSpec, write_virtual_test
@@ -132,6 +132,11 @@ def test_each_vehicle_equals_identify_alone(fleet_dir, first_run):
             assert rows.loc[vehicle, "verification_E"] == pytest.approx(verify_e, rel=1e-12)
         saved = json.loads((out / vehicle / "result.json").read_text())
         assert saved["objective"]["total"] == pytest.approx(etot, rel=1e-12)
+        # alpha (two speeds) and beta (one) are warned so; the row carries result.json's
+        # warnings, and its notes apart.
+        assert saved["warnings"]
+        assert rows.loc[vehicle, "warnings"].startswith("; ".join(saved["warnings"]))
+        assert rows.loc[vehicle, "notes"] == "; ".join(saved["notes"])
 
 
 def test_csv_pulse_takes_the_manifest_speed_and_mass(fleet_dir, first_run):

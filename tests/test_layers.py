@@ -16,7 +16,7 @@ LAYERS = (
     ("lpm.fit",),
     ("lpm.analysis",),
     ("lpm.reports",),
-    ("lpm.cli", "lpm.synth", "lpm.fleet", "lpm"),
+    ("lpm.cli", "lpm.synth", "lpm.fleet_run", "lpm"),
 )
 MAX_TOP_LEVEL_MODULES = 6
 

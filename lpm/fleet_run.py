@@ -72,6 +72,7 @@ TABLE_COLUMNS = [
     "converged",
     "seconds",
     "warnings",
+    "notes",
     *PARAMETER_NAMES,
 ]
 
@@ -361,6 +362,7 @@ def _identify_vehicle(
         verification_e = [row["E"] for row in document["verification_after"]]
         extra = {"effects": ";".join(document["effects"]) or "none"}
         is_converged = converged(baseline)
+        said = [*baseline.warnings, *document["warnings"]]
     else:
         document = identify_report.write_outputs(found, folder)
         baseline, model = found, found.model
@@ -368,6 +370,7 @@ def _identify_vehicle(
         verification_e = [row["E"] for row in document["verification"]]
         extra = {}
         is_converged = converged(found)
+        said = list(found.warnings)
     row = {
         "impact_speeds_kmh": ";".join(
             f"{d.done.test.impact_speed_kmh:g}" for d in baseline.identification
@@ -378,7 +381,8 @@ def _identify_vehicle(
         **extra,
         "integrator": model.integrator,
         "converged": is_converged,
-        "warnings": "; ".join(found.notes),
+        "warnings": "; ".join(said),
+        "notes": "; ".join(found.notes),
         **model.parameters,
     }
     return row, _test_rows(task.vehicle, baseline, model)
@@ -578,7 +582,7 @@ def _table(records: Sequence[dict[str, Any]], settings: FleetSettings) -> pd.Dat
     columns = [c for c in TABLE_COLUMNS if settings.discover or c != "effects"]
     table = pd.DataFrame([record["row"] for record in records]).reindex(columns=columns)
     table["error"] = table["error"].fillna("")
-    table["warnings"] = table["warnings"].fillna("")
+    table[["warnings", "notes"]] = table[["warnings", "notes"]].fillna("")
     if settings.discover:
         table["effects"] = table["effects"].fillna("")
     table["converged"] = table["converged"].astype("boolean")
@@ -678,9 +682,10 @@ def fleet(
         ``error``, ``n_tests``, ``impact_speeds_kmh`` (the identification speeds, ``;``
         separated), ``mass_kg``, ``Etot``, ``verification_E`` (summed over the verification
         tests), ``effects`` (with ``discover``), ``integrator`` (the model's scheme),
-        ``converged`` (see :func:`converged`), ``seconds``, ``warnings`` (the result's notes
-        and Python warnings), then the 18 parameters. ``attrs["skipped"]`` is the number of
-        vehicles reused from a previous run.
+        ``converged`` (see :func:`converged`), ``seconds``, ``warnings`` (the result's
+        warnings, with ``discover`` its baseline's and discovery.json's, and Python warnings),
+        ``notes`` (the result's notes), then the 18 parameters. ``attrs["skipped"]`` is the
+        number of vehicles reused from a previous run.
 
     Raises
     ------
