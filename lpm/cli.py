@@ -189,6 +189,11 @@ def _add_reading_arguments(
         action="store_true",
         help="keep the acceleration's pre-impact zero level (removed when significant)",
     )
+    parser.add_argument(
+        "--onset",
+        action="store_true",
+        help="detect the impact in the record instead of taking it at t = 0",
+    )
     if barrier:
         parser.add_argument(
             "--assume-barrier",
@@ -205,6 +210,7 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
         channels=tuple(args.channel) if getattr(args, "channel", None) else None,
         assume_barrier=getattr(args, "assume_barrier", False),
         keep_offset=args.keep_offset,
+        detect_onset=args.onset,
         override_speed=args.override_speed,
         speed_option=args.speed_option,
         mass_option=args.mass_option,
@@ -245,9 +251,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
     paths = args.tests or [
         str(p) for p in default_tests(DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION)
     ]
-    options = PreprocessOptions(
-        cfc=args.cfc, dt_s=args.dt, detect_onset=args.onset, remove_offset=not args.keep_offset
-    )
+    options = replace(PreprocessOptions.reading(args.dt, _read_options(args)), cfc=args.cfc)
     read_options = _read_options(args)
     target = Path(args.out)
     with staged_outputs(target, inputs=_inputs(paths)) as out:
@@ -567,7 +571,7 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
     (default: the model's own tests), and the notes of reading them."""
     paths = _analysed_tests(model, args)
     read_options = _read_options(args)
-    options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
+    options = PreprocessOptions.reading(model.dt_s, read_options)
     measured, notes = [], []
     for path in paths:
         test = read_test(path, read_options)
@@ -775,7 +779,6 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         help="EV5 curve or ISO-MME channel number (repeatable)",
     )
-    pre.add_argument("--onset", action="store_true", help="detect the impact instead of t = 0")
     _add_reading_arguments(pre, barrier=False)
     pre.set_defaults(run=run_preprocess)
 

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -514,3 +515,26 @@ def test_onset_is_printed_and_written_and_follows_a_shift_of_the_clock(
         documents.append(document)
     assert documents[1]["onset_s"] == pytest.approx(documents[0]["onset_s"] + 0.5, abs=1e-6)
     assert documents[1]["max_crush_m"] == pytest.approx(documents[0]["max_crush_m"], abs=1e-6)
+
+
+def test_identify_onset_finds_the_impact_of_a_record_whose_clock_is_off(
+    virtual_export, tmp_path, capsys
+):
+    """The same crash as a CSV pulse twice, once with its clock 50 ms late: with ``--onset``
+    both identify alike (same global-stage answer), the instant found is in the notes."""
+    test = read_test(virtual_export)
+    on_time = _csv(tmp_path / "on_time.csv", test, {"impact_speed_kmh": 32.4, "mass_kg": 1591})
+    late = replace(test, time_s=test.time_s + 0.05)
+    late_csv = _csv(tmp_path / "late.csv", late, {"impact_speed_kmh": 32.4, "mass_kg": 1591})
+    budget = ["--stage", "global", "--epochs", "2", "--assume-barrier", "--onset"]
+    results = []
+    for pulse in (on_time, late_csv):
+        out = tmp_path / f"out_{pulse.stem}"
+        code, _, err = run(capsys, "identify", pulse, "--out", out, *budget)
+        assert code == 0, err
+        results.append(json.loads((out / "result.json").read_text()))
+    totals = [r["objective"]["total"] for r in results]
+    assert totals[1] == pytest.approx(totals[0], rel=1e-6)
+    found = [n for n in results[1]["notes"] if "impact detected at t = " in n]
+    onset_ms = float(found[0].split("t = ")[1].split(" ms")[0])
+    assert 49.0 < onset_ms < 51.0

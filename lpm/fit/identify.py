@@ -83,6 +83,8 @@ class TestData:
         reported = offset.removed or offset.significant or offset.offset_g is None
         lines = [self.note] if self.note else []
         lines += [f"{self.name}: {offset.describe()}"] if reported else []
+        if self.done.onset_s:
+            lines.append(f"{self.name}: impact detected at t = {1e3 * self.done.onset_s:.2f} ms")
         return lines + ([f"{self.name}: {offset.warning}"] if offset.warning else [])
 
     @property
@@ -497,7 +499,7 @@ def identify(
     """
     started = time.perf_counter()
     read_options = read_options or ReadOptions()
-    options = PreprocessOptions(dt_s=dt_s, remove_offset=not read_options.keep_offset)
+    options = PreprocessOptions.reading(dt_s, read_options)
     tests = load_tests(identification_paths, options, "identified", read_options)
     verification = load_tests(verification_paths, options, "verified", read_options)
     warnings: list[str] = []

@@ -30,6 +30,9 @@ class ReadOptions:
     keep_offset : bool
         Leave the acceleration's pre-impact zero level in place (preprocessing removes it when
         it is significant).
+    detect_onset : bool
+        Find the impact in the record (preprocessing's onset detection) instead of taking it
+        at t = 0.
     override_speed : bool
         Let ``impact_speed_kmh`` and ``mass_kg`` replace a test's own values.
     speed_option, mass_option : str
@@ -44,6 +47,7 @@ class ReadOptions:
     channels: tuple[int, ...] | None = None
     assume_barrier: bool = False
     keep_offset: bool = False
+    detect_onset: bool = False
     override_speed: bool = False
     speed_option: str = "--v0"
     mass_option: str = "--mass"

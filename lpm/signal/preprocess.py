@@ -14,6 +14,7 @@ import numpy as np
 
 from lpm.errors import LpmInputError
 from lpm.io.crashtest import CrashTest
+from lpm.io.reader import ReadOptions
 from lpm.signal.filters import cfc_filter, check_rate
 from lpm.signal.pulse import Pulse, crop_at_return, velocity_crossing
 from lpm.units import STANDARD_GRAVITY
@@ -57,6 +58,16 @@ class PreprocessOptions:
             raise ValueError("dt_s must be positive")
         if not self.onset_threshold_g > 0:
             raise ValueError("onset_threshold_g must be positive")
+
+    @classmethod
+    def reading(cls, dt_s: float, read_options: ReadOptions) -> PreprocessOptions:
+        """The settings for tests read with ``read_options`` (their zero offset and impact
+        instant options) on a model step ``dt_s`` [s]; the filter class the default."""
+        return cls(
+            dt_s=dt_s,
+            detect_onset=read_options.detect_onset,
+            remove_offset=not read_options.keep_offset,
+        )
 
 
 @dataclass(frozen=True)
