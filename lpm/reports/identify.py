@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import platform
+from collections import Counter
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ import numpy as np
 
 from lpm.analysis.sensitivity import analyse
 from lpm.fit.identify import IdentificationResult, simulate_like
-from lpm.fit.local_stage import ipopt_version
+from lpm.fit.local_stage import LocalResult, ipopt_version
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
 from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
@@ -94,8 +95,7 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
         ]
         usable = [run.objective for run in local.runs if run.usable]
         objective = min(usable) if usable else float("nan")
-        final = sorted({run.statuses[-1] for run in local.runs if run.statuses})
-        status = ("; ".join(final) or "not run") + ("" if best is not None else " (failed)")
+        status = _local_status(local)
         stages.append(
             {
                 "name": "local",
@@ -134,6 +134,20 @@ OPTIMALITY_DEFINITION = (
     "Ipopt's first-order optimality error at the last iterate of the answer's last smoothing "
     "step (the larger of its dual and primal infeasibility), on the NLP as Ipopt solved it"
 )
+
+
+def _local_status(local: LocalResult) -> str:
+    """The local stage's status in a few words: the best run's last Ipopt status, then how
+    many runs ended with each status ("Solve_Succeeded (best); runs: 3 Solve_Succeeded, 1
+    Error_In_Step_Computation"), or that every run failed."""
+    counts = Counter(run.statuses[-1] for run in local.runs if run.statuses)
+    runs = ", ".join(f"{n} {status}" for status, n in sorted(counts.items(), key=lambda i: -i[1]))
+    if not runs:
+        return "not run"
+    best = local.best
+    if best is None:
+        return f"failed; runs: {runs}"
+    return f"{best.statuses[-1]} (best); runs: {runs}"
 
 
 def _finite(value: float) -> float | None:
