@@ -1,8 +1,9 @@
 """How often the 95 % band of ``lpm predict`` covers a crash it was not identified from.
 
-    python benchmarks/bench_coverage.py [--family development|held-out|held-out-2|held-out-3]
+    python benchmarks/bench_coverage.py [--family development|held-out|held-out-2|held-out-3|
+                                                  held-out-4]
                                         [--series 24] [--noise integrated|ar1|white]
-                                        [--figure docs/img/x.png]
+                                        [--figure docs/img/x.png] [--cases]
 
 For each series, a random in-family vehicle (the paper's values times U(1 - s, 1 + s), kept
 inside the Table 1 bounds, spring kept non-decreasing) is crashed at three identification speeds
@@ -17,32 +18,44 @@ model's scaling passes through 20/40/56 km/h, the synthesiser's vehicles' throug
 the paper's speeds, held out 40 km/h) is, and was added after that run, the rule unchanged.
 The band's step-error term was then chosen on ``development`` (``held-out-2`` looked at too),
 and ``held-out-3`` (seed 27182818, s = 0.25, the paper's speeds, held out 24 km/h) defined in
-``benchmarks/PREREGISTERED.md`` before it was run once.
+``benchmarks/PREREGISTERED.md`` before it was run once. The band's Cest term and misfit floor
+were chosen on ``development`` and ``held-out-2`` (both looked at), and ``held-out-4`` (seed
+16180339, s = 0.3, 20/36/52 km/h with the true vehicles' scaling passing through them, held
+out 44 km/h) defined in ``benchmarks/PREREGISTERED.md`` before it was run once.
 Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
 band's half length relative to the prediction. Prints a Markdown table; with ``--figure``
 writes the standardised errors, (measured - predicted) over the band's extent on that side,
-per series. A few seconds a series.
+per series. About 20 s a series. ``--cases`` runs instead two cases of an outside tester's
+(:func:`outside_cases`): a heavy stiff vehicle and a half-sine CSV series.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from lpm.analysis.predict import predict
-from lpm.fit.identify import identify
+from lpm.fit.identify import IdentificationResult, identify
 from lpm.io.reader import ReadOptions, read_test
-from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from lpm.model.parameters import (
+    LOWER_BOUNDS,
+    PAPER_SCALING_SPEEDS_KMH,
+    PAPER_VALUES,
+    UPPER_BOUNDS,
+)
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
-from lpm.signal.metrics import METRIC_NAMES, pulse_metrics
+from lpm.signal.metrics import METRIC_NAMES, PulseMetrics, pulse_metrics
 from lpm.signal.preprocess import preprocess
 from lpm.synth import VirtualTestSpec, write_virtual_test
+from lpm.units import STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)
@@ -53,6 +66,7 @@ class Family:
     spread: float
     speeds_kmh: tuple[float, float, float]
     held_out_kmh: float
+    truth_scaling_kmh: tuple[float, float, float] = PAPER_SCALING_SPEEDS_KMH
 
 
 FAMILIES = {
@@ -60,6 +74,7 @@ FAMILIES = {
     "held-out": Family(20261215, 0.25, (20.0, 40.0, 56.0), 35.0),
     "held-out-2": Family(31415, 0.25, (15.5, 32.4, 48.3), 40.0),
     "held-out-3": Family(27182818, 0.25, (15.5, 32.4, 48.3), 24.0),
+    "held-out-4": Family(16180339, 0.3, (20.0, 36.0, 52.0), 44.0, (20.0, 36.0, 52.0)),
 }
 STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 
@@ -101,33 +116,43 @@ class Coverage:
         return float(np.mean([self.rate(name, against) for name in names]))
 
 
-def in_family_vehicle(rng: np.random.Generator, spread: float = 0.2) -> VehicleModel:
+def in_family_vehicle(
+    rng: np.random.Generator,
+    spread: float = 0.2,
+    scaling_speeds_kmh: tuple[float, float, float] = PAPER_SCALING_SPEEDS_KMH,
+) -> VehicleModel:
     """The paper's vehicle with every parameter scaled by U(1 - spread, 1 + spread), inside
-    Table 1."""
+    Table 1, its speed scaling passing through ``scaling_speeds_kmh``."""
     theta = PAPER_VALUES * rng.uniform(1 - spread, 1 + spread, PAPER_VALUES.size)
     theta = np.clip(theta, LOWER_BOUNDS, 0.98 * UPPER_BOUNDS)
     theta[0:4] = np.sort(theta[0:4])
     theta[8:10] = np.sort(theta[8:10])
     theta[10:12] = np.sort(theta[10:12])
-    return VehicleModel(theta=theta, name="truth")
+    return VehicleModel(theta=theta, scaling_speeds_kmh=scaling_speeds_kmh, name="truth")
 
 
-def coverage_study(
-    n_series: int,
-    family: Family = FAMILIES["development"],
-    epochs: int = 60,
-    noise: str = "integrated",
-) -> Coverage:
-    """Run the study on ``n_series`` random vehicles of a family (one generator from its
-    seed); ``noise`` is the covariance estimate of :func:`lpm.analysis.predict.predict`."""
+@dataclass
+class SeriesFit:
+    """One series of a study: the identified model, its identification tests (as ``predict``
+    takes them: the displacements and the measured metrics) and the held-out crash."""
+
+    model: VehicleModel
+    measured: list[tuple[str, float, np.ndarray]]
+    measured_metrics: list[PulseMetrics]
+    held_out: PulseMetrics
+    true: PulseMetrics
+
+
+def series_fits(
+    n_series: int, family: Family = FAMILIES["development"], epochs: int = 60
+) -> list[SeriesFit]:
+    """Draw ``n_series`` random vehicles of a family (one generator from its seed), crash each
+    virtually and identify it from its three identification tests."""
     rng = np.random.default_rng(family.seed)
-    rows: dict[str, dict[str, list[float]]] = {
-        key: {name: [] for name in STUDIED}
-        for key in ("predicted", "low", "high", "measured", "true")
-    }
+    fits = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(n_series):
-            truth = in_family_vehicle(rng, family.spread)
+            truth = in_family_vehicle(rng, family.spread, family.truth_scaling_kmh)
             series_seed = int(rng.integers(2**31))
             paths = [
                 str(
@@ -140,26 +165,104 @@ def coverage_study(
                 for i, speed in enumerate((*family.speeds_kmh, family.held_out_kmh))
             ]
             result = identify(paths[:3], seed=series_seed, epochs=epochs, starts=1)
-            measured = [
-                (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
-                for d in result.identification
-            ]
-            prediction = predict(
-                result.model, [family.held_out_kmh], measured, noise=noise
-            ).predictions[0]
-            held_out = pulse_metrics(preprocess(read_test(paths[3], ReadOptions())).native)
             true = pulse_metrics(simulate(truth, family.held_out_kmh))
-            for name in STUDIED:
-                rows["predicted"][name].append(getattr(prediction.metrics, name))
-                rows["low"][name].append(prediction.low(name))
-                rows["high"][name].append(prediction.high(name))
-                rows["measured"][name].append(getattr(held_out, name))
-                rows["true"][name].append(getattr(true, name))
+            fits.append(fit_of(result, paths[3], true))
+    return fits
+
+
+def fit_of(result: IdentificationResult, held_out_path: str, true: PulseMetrics) -> SeriesFit:
+    """A series from its identification and the path of its held-out crash."""
+    return SeriesFit(
+        result.model,
+        [
+            (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+            for d in result.identification
+        ],
+        [pulse_metrics(d.done.native) for d in result.identification],
+        pulse_metrics(preprocess(read_test(held_out_path, ReadOptions())).native),
+        true,
+    )
+
+
+def coverage_of(fits: list[SeriesFit], held_out_kmh: float, noise: str = "integrated") -> Coverage:
+    """Predict each series' metrics at the held-out speed with their bands (estimated from its
+    identification tests; ``noise`` is the covariance estimate of
+    :func:`lpm.analysis.predict.predict`) and collect them."""
+    rows: dict[str, dict[str, list[float]]] = {
+        key: {name: [] for name in STUDIED}
+        for key in ("predicted", "low", "high", "measured", "true")
+    }
+    for fit in fits:
+        prediction = predict(
+            fit.model,
+            [held_out_kmh],
+            fit.measured,
+            noise=noise,
+            measured_metrics=fit.measured_metrics,
+        ).predictions[0]
+        for name in STUDIED:
+            rows["predicted"][name].append(getattr(prediction.metrics, name))
+            rows["low"][name].append(prediction.low(name))
+            rows["high"][name].append(prediction.high(name))
+            rows["measured"][name].append(getattr(fit.held_out, name))
+            rows["true"][name].append(getattr(fit.true, name))
     arrays = {
         key: {name: np.array(values) for name, values in table.items()}
         for key, table in rows.items()
     }
     return Coverage(**arrays)
+
+
+def coverage_study(
+    n_series: int,
+    family: Family = FAMILIES["development"],
+    epochs: int = 60,
+    noise: str = "integrated",
+) -> Coverage:
+    """Run the study on ``n_series`` random vehicles of a family (:func:`series_fits`, then
+    :func:`coverage_of`)."""
+    return coverage_of(series_fits(n_series, family, epochs), family.held_out_kmh, noise)
+
+
+def outside_cases(epochs: int = 60) -> dict[str, tuple[SeriesFit, float]]:
+    """Two crash series from an outside tester's, identified at 25/40/56 km/h and predicted at
+    48 km/h: a heavy stiff vehicle (2300 kg, the paper's springs times 2.5 and dampers times
+    1.5; virtual EV5 exports, its scaling through the paper's speeds: not the model's family)
+    and a noise-free half-sine CSV pulse (80 ms at every speed, 1500 kg: a shape outside the
+    model's family, with no rebound). Each with the speed it is predicted at."""
+    theta = PAPER_VALUES.copy()
+    theta[0:4] *= 2.5
+    theta[4:8] *= 1.5
+    heavy = VehicleModel(theta=theta, mass_kg=2300.0, name="heavy")
+    speeds = (25.0, 40.0, 56.0, 48.0)
+    options = ReadOptions(assume_barrier=True)
+    cases = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = [
+            str(write_virtual_test(VirtualTestSpec(heavy, v), Path(tmp) / f"heavy_{v:g}", seed=i))
+            for i, v in enumerate(speeds, start=1)
+        ]
+        cases["heavy stiff vehicle"] = paths, pulse_metrics(simulate(heavy, speeds[3]))
+        paths = []
+        period_s, rate_hz = 0.08, 10_000.0
+        t = np.arange(-0.02, 0.2, 1 / rate_hz)
+        for v in speeds:
+            peak = v / 3.6 * np.pi / (2 * period_s)  # takes v to 0 in the period
+            inside = (t >= 0) & (t <= period_s)
+            a_g = np.where(inside, -peak * np.sin(np.pi * t / period_s), 0.0) / STANDARD_GRAVITY
+            path = Path(tmp) / f"half_sine_{v:g}.csv"
+            pd.DataFrame({"time [s]": t, "acceleration [g]": a_g}).to_csv(path, index=False)
+            path.with_suffix(".json").write_text(
+                json.dumps({"impact_speed_kmh": v, "mass_kg": 1500.0})
+            )
+            paths.append(str(path))
+        half_sine = pulse_metrics(preprocess(read_test(paths[3], ReadOptions())).native)
+        cases["half-sine CSV"] = paths, half_sine
+        fits = {}
+        for name, (paths, true) in cases.items():
+            result = identify(paths[:3], seed=1, epochs=epochs, starts=1, read_options=options)
+            fits[name] = (fit_of(result, paths[3], true), speeds[3])
+    return fits
 
 
 def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
@@ -195,6 +298,25 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
     save_figure(fig, path)
 
 
+def print_cases(cases: dict[str, tuple[SeriesFit, float]]) -> None:
+    """For each case and metric: the held-out measurement, the prediction, its band and the
+    band's Cest term and misfit floor."""
+    print("| case | metric | measured | predicted [band] | Cest term | misfit | covered |")
+    print("|---|---|---|---|---|---|---|")
+    for case, (fit, speed) in cases.items():
+        p = predict(
+            fit.model, [speed], fit.measured, measured_metrics=fit.measured_metrics
+        ).predictions[0]
+        for name in STUDIED:
+            value, low, high = getattr(fit.held_out, name), p.low(name), p.high(name)
+            below, above = p.cest_error[name]
+            print(
+                f"| {case} | {name} | {value:.4g} | {getattr(p.metrics, name):.4g} "
+                f"[{low:.4g}, {high:.4g}] | {below:.2g} / +{above:.2g} | {p.misfit[name]:.2g} "
+                f"| {'yes' if low <= value <= high else 'no'} |"
+            )
+
+
 def main() -> None:
     """Run the study and print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -202,7 +324,11 @@ def main() -> None:
     parser.add_argument("--family", choices=tuple(FAMILIES), default="development")
     parser.add_argument("--noise", choices=("integrated", "ar1", "white"), default="integrated")
     parser.add_argument("--figure", type=Path)
+    parser.add_argument("--cases", action="store_true", help="the outside tester's two cases")
     args = parser.parse_args()
+    if args.cases:
+        print_cases(outside_cases())
+        return
     family = FAMILIES[args.family]
     coverage = coverage_study(args.series, family, noise=args.noise)
     print(

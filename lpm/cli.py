@@ -558,11 +558,12 @@ def run_identify(args: argparse.Namespace) -> int:
 
 def _measurements(model: VehicleModel, args: argparse.Namespace):
     """The measurements (name, impact speed, displacement on the model grid) of ``--tests``
-    (default: the model's own tests), and the notes of reading them."""
+    (default: the model's own tests), their pulses at the export's rate (``native``), and the
+    notes of reading them."""
     paths = _analysed_tests(model, args)
     read_options = _read_options(args)
     options = PreprocessOptions(dt_s=model.dt_s, remove_offset=not args.keep_offset)
-    measured, notes = [], []
+    measured, natives, notes = [], [], []
     for path in paths:
         test = read_test(path, read_options)
         name = test_name(path)
@@ -580,7 +581,8 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
         if done.offset.removed or done.offset.warning:
             notes.append(f"{name}: {done.offset.describe()}")
         measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
-    return measured, notes
+        natives.append(done.native)
+    return measured, natives, notes
 
 
 def _analysed_tests(model: VehicleModel, args: argparse.Namespace) -> list[str]:
@@ -597,7 +599,7 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     with staged_outputs(args.out, inputs=inputs) as out:
         model = _load_model(args.model, args)
         inputs += _inputs(_analysed_tests(model, args))
-        measured, notes = _measurements(model, args)
+        measured, _, notes = _measurements(model, args)
         for speed in args.v0 or []:
             _warn_if_extrapolating(model, speed)
         result = analyse(model, measured, args.v0 or [])
@@ -625,8 +627,11 @@ def run_predict(args: argparse.Namespace) -> int:
     with staged_outputs(args.out, inputs=inputs) as out:
         model = _model_for_speeds(args)
         inputs += _inputs(_analysed_tests(model, args))
-        measured, notes = _measurements(model, args)
-        result = predict(model, args.v0, measured, args.free_flight, args.restraint)
+        measured, natives, notes = _measurements(model, args)
+        observed = [pulse_metrics(n, args.free_flight, args.restraint) for n in natives]
+        result = predict(
+            model, args.v0, measured, args.free_flight, args.restraint, measured_metrics=observed
+        )
         write_outputs(result, out)
     names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
     for p in result.predictions:

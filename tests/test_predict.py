@@ -3,6 +3,7 @@ the delta-method spread against Monte Carlo, the CLI's outputs, and the coverage
 
 from __future__ import annotations
 
+import json
 import warnings
 from dataclasses import replace
 
@@ -27,12 +28,19 @@ CHECKED = ("max_crush_m", "time_of_max_crush_s", "esw_g", "olc_g", "rebound_spee
 
 
 @pytest.fixture(scope="module")
-def embedded():
-    measured = []
+def embedded_tests():
+    """The embedded identification tests: (name, speed, displacement) and their metrics."""
+    measured, metrics = [], []
     for path in default_tests(DEFAULT_IDENTIFICATION):
-        test = read_test(str(path), ReadOptions())
-        measured.append((path.name, test.impact_speed_kmh, preprocess(test).pulse.displacement_m))
-    return measured
+        done = preprocess(read_test(str(path), ReadOptions()))
+        measured.append((path.name, done.test.impact_speed_kmh, done.pulse.displacement_m))
+        metrics.append(pulse_metrics(done.native))
+    return measured, metrics
+
+
+@pytest.fixture(scope="module")
+def embedded(embedded_tests):
+    return embedded_tests[0]
 
 
 def test_metric_gradients_match_finite_differences_of_the_exact_model():
@@ -105,19 +113,98 @@ def test_cli_writes_predictions_with_bands(tmp_path, capsys, integrator):
     assert np.all(width > 0)
     assert (out / "predictions.png").stat().st_size > 20000
     assert "occupant load criterion" in captured.out
+    document = json.loads((out / "predictions.json").read_text())
+    for entry in document["predictions"]:
+        assert set(entry["cest_error"]) == set(entry["misfit"]) == set(METRIC_NAMES)
+    # at 40 km/h, between the tests' speeds, Cest is uncertain; the misfit is the tests'
+    assert entry["misfit"]["max_crush_m"] > 0
+    assert document["predictions"][1]["cest_error"]["max_crush_m"] != [0.0, 0.0]
 
 
-def test_band_is_the_delta_method_and_the_step_error(embedded):
-    result = predict(paper_model(), [30.0], embedded)
+def test_band_is_the_delta_method_the_step_and_cest_errors_and_the_misfit(embedded_tests):
+    measured, metrics = embedded_tests
+    result = predict(paper_model(), [30.0], measured, measured_metrics=metrics)
     p = result.predictions[0]
     covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
     for name in CHECKED:
         g = p.gradients[name]
         half = p.quantile * np.sqrt(g @ covariance @ g)
         value, error = getattr(p.metrics, name), p.step_error[name]
-        assert p.high(name) - value == pytest.approx(half + max(error, 0.0))
-        assert value - p.low(name) == pytest.approx(half - min(error, 0.0))
-        assert half > 0
+        below, above = p.cest_error[name]
+        floor = p.misfit[name]
+        assert p.high(name) - value == pytest.approx(max(half + max(error, 0.0) + above, floor))
+        assert value - p.low(name) == pytest.approx(max(half - min(error, 0.0) - below, floor))
+        assert half > 0 and below <= 0 <= above
+
+
+def test_cest_interpolants_recover_a_known_crush_curve():
+    """Nodes on C = k v0^2: the quadratic and the broken power law are the curve itself,
+    between the nodes and beyond them; the broken line is the chord of the neighbours (its
+    end segment extended beyond). On C = k v0 all three are the curve."""
+    from lpm.analysis.predict import cest_interpolants
+
+    speeds = np.array([15.5, 32.4, 48.3])
+    k = 1.2e-4
+    for v in (20.0, 40.0, 60.0):
+        values = cest_interpolants(speeds, k * speeds**2, v)
+        assert values["quadratic"] == pytest.approx(k * v**2, rel=1e-10)
+        assert values["power"] == pytest.approx(k * v**2, rel=1e-10)
+        low, high = (15.5, 32.4) if v < 32.4 else (32.4, 48.3)
+        chord = k * low**2 + k * (high**2 - low**2) / (high - low) * (v - low)
+        assert values["linear"] == pytest.approx(chord, rel=1e-12)
+        for value in cest_interpolants(speeds, 6e-3 * speeds, v).values():
+            assert value == pytest.approx(6e-3 * v, rel=1e-10)
+    # two nodes: no quadratic; one node: none
+    assert set(cest_interpolants(speeds[:2], k * speeds[:2] ** 2, 40.0)) == {"linear", "power"}
+    assert cest_interpolants(speeds[:1], k * speeds[:1] ** 2, 40.0) == {}
+
+
+def test_cest_error_is_zero_where_cest_is_known_or_does_not_matter():
+    """At an identification speed every interpolant is Cest: the term is 0. A vehicle whose
+    spring and damper are the same at every crush (and every speed) crashes alike whatever
+    Cest is (its breakpoints move along flat curves): the term is 0 although the interpolants
+    are millimetres apart there; the paper's vehicle, whose curves rise, gets a term."""
+    from lpm.analysis.predict import cest_errors, cest_interpolants
+
+    speeds = (15.5, 32.4, 48.3)
+    paper = paper_model()
+    theta = paper.theta.copy()
+    theta[0:4] = 6.0e4
+    theta[4:8] = 1.0e4
+    theta[12:18] = 1.0
+    flat = replace(paper, theta=theta)
+    spread = cest_interpolants(speeds, paper.cest(np.array(speeds)), 40.0)
+    assert max(abs(v - paper.cest(40.0)) for v in spread.values()) > 2e-3
+    for model, speed, zero in ((paper, 32.4, True), (flat, 40.0, True), (paper, 40.0, False)):
+        at_step = pulse_metrics(simulate(model, speed))
+        errors = cest_errors(model, speed, at_step, speeds)
+        for name in CHECKED:
+            below, above = errors[name]
+            if zero:
+                assert below == pytest.approx(0.0, abs=1e-12 * abs(getattr(at_step, name)))
+                assert above == pytest.approx(0.0, abs=1e-12 * abs(getattr(at_step, name)))
+        if not zero:
+            assert errors["max_crush_m"][1] - errors["max_crush_m"][0] > 1e-3
+
+
+def test_band_at_an_identification_speed_holds_its_test(embedded_tests):
+    """The misfit floor: the paper's model against the embedded series (whose hidden unloading
+    the model lacks), without parameter uncertainty (a zero covariance). At each test's speed
+    the band holds every metric the test measured; the step's error alone misses some."""
+    measured, metrics = embedded_tests
+    speeds = [speed for _, speed, _ in measured]
+    zero = np.zeros((18, 18))
+    floored = predict(
+        paper_model(), speeds, measured, covariance=zero, measured_metrics=metrics
+    ).predictions
+    bare = predict(paper_model(), speeds, measured, covariance=zero).predictions
+    missed = 0
+    for with_floor, without, observed in zip(floored, bare, metrics, strict=True):
+        for name in CHECKED:
+            value = getattr(observed, name)
+            assert with_floor.low(name) <= value <= with_floor.high(name), name
+            missed += not without.low(name) <= value <= without.high(name)
+    assert missed > 0
 
 
 @pytest.mark.parametrize("integrator", ["averaged", "euler"])
@@ -150,13 +237,14 @@ def test_band_covers_held_out_crashes_at_about_its_nominal_rate():
 
     coverage = coverage_study(20, FAMILIES["development"])
     assert coverage.predicted["olc_g"].size == 20
-    # Near the nominal rate over every metric (94 % measured) ...
+    # At least the nominal rate over every metric (99 % measured) ...
     assert coverage.pooled_rate(STUDIED) >= 0.85
-    # ... the time of maximum crush too (85 % measured; 55 % without the step's error) ...
+    # ... the time of maximum crush too (100 % measured; 55 % without the step's error) ...
     assert coverage.rate("time_of_max_crush_s") >= 0.75
-    # ... the crush neither far too narrow nor far too wide (0.34 for a calibrated band;
-    # measured 0.26) ...
-    assert 0.17 <= coverage.median_normalised_error("max_crush_m") <= 0.68
+    # ... the crush's band wider than a calibrated one (0.34; Cest's term is the envelope of
+    # the interpolants, not a 95 % quantile: measured 0.16) but not far too
+    # narrow or vacuous ...
+    assert 0.1 <= coverage.median_normalised_error("max_crush_m") <= 0.68
     # ... and not vacuous: the crush, the ESW, the OLC and delta-v within 3 % (1.2-1.9 %).
     for name in ("max_crush_m", "esw_g", "olc_g", "delta_v_kmh"):
         assert coverage.relative_width(name) < 0.03, name
@@ -182,7 +270,8 @@ def test_a_given_covariance_with_known_parameters(embedded):
 def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
     """The paper's model against the embedded series at 30 km/h: the peak's band is wider than
     a quarter of the peak; the note names the parameter whose knowledge narrows it most, and
-    the narrowed width is the conditional covariance's (C - C e_k e_k^T C / C_kk)."""
+    the narrowed width is the conditional covariance's (C - C e_k e_k^T C / C_kk), the step's
+    and Cest's errors added."""
     result = predict(paper_model(), [30.0], embedded)
     p = result.predictions[0]
     peak = p.metrics.peak_deceleration_g
@@ -198,6 +287,7 @@ def test_a_wide_peak_band_is_explained_in_the_notes(embedded):
             narrowed[name] = (
                 p.quantile * np.sqrt(g @ conditional @ g)
                 + max(p.step_error["peak_deceleration_g"], 0.0)
+                + p.cest_error["peak_deceleration_g"][1]
             ) / peak
     best = min(narrowed, key=narrowed.get)
     assert f"with {best} known" in note

@@ -20,6 +20,24 @@ band on its side (the band spans the prediction at the step and that estimate, e
 the delta method's half width). The fit absorbs the step's error where the objective sees it
 (the displacement, so the crush) but not in every metric: the time of maximum crush is read off
 the velocity, which forward Euler's step lags by about a step.
+
+The band holds Cest's interpolation error too. The model's curves end at Cest(v0) (their
+breakpoints are fractions of it), and Cest is an interpolant of the identification crushes:
+between or beyond the identification speeds the crush the car can reach is known only as well
+as the interpolant. The nodes are Cest at the distinct speeds of the tests the band is
+estimated from; the defensible interpolants through them are the model's own
+a exp(b v0) + c, the quadratic in v0 (three or more speeds), the broken line in v0 and the
+broken power law (a straight line in log v0, log C) between neighbouring speeds, the last two
+extended by their end segments. The crash is simulated again with Cest(v0) moved to each
+(its offset c shifted), and the band extends by the largest change of each metric on either
+side (``cest_error``). Every interpolant passes through the nodes, so at an identification
+speed the term is 0; with one identification speed there is none (the notes say so).
+
+Last, a floor from the fit's own misfit: with the tests' measured metrics given, the band of
+each metric reaches on each side at least the largest |measured - model| of that metric over
+those tests (``misfit``), the model simulated at each test's speed. The parameter covariance
+and Cest hold what the model could be; the misfit holds what it is not (a pulse shape outside
+the model's family).
 """
 
 from __future__ import annotations
@@ -49,6 +67,7 @@ from lpm.signal.pulse import Pulse
 
 WIDE_PEAK_SHARE = 0.25  # a peak band whose half width exceeds this share of the peak gets a note
 RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration
+NODE_TOLERANCE_KMH = 1e-9  # a prediction this close to a test's speed is at that speed
 
 
 @dataclass(frozen=True)
@@ -76,6 +95,13 @@ class Prediction:
         Each metric's discretisation error at the model's step, (continuous crash - at the
         step), Richardson's estimate from the step and its half (0 where a metric is undefined
         at either); the band extends by it on its side.
+    cest_error : dict of str to tuple of float
+        Each metric's change (below <= 0, above >= 0) with Cest(v0) moved to the defensible
+        interpolants of the identification crushes (:func:`cest_errors`); the band extends by
+        it on each side.
+    misfit : dict of str to float
+        Each metric's largest |measured - model| over the tests the band is estimated from (0
+        without their metrics); the band reaches at least this far on each side.
     """
 
     impact_speed_kmh: float
@@ -86,22 +112,27 @@ class Prediction:
     warning: str | None
     quantile: float
     step_error: dict[str, float]
+    cest_error: dict[str, tuple[float, float]]
+    misfit: dict[str, float]
 
     def low(self, name: str) -> float:
         """Lower end of the 95 % band of a metric."""
-        return (
-            getattr(self.metrics, name)
-            + min(self.step_error[name], 0.0)
-            - self.quantile * self.std[name]
+        reach = (
+            -min(self.step_error[name], 0.0)
+            - self.cest_error[name][0]
+            + self.quantile * self.std[name]
         )
+        return getattr(self.metrics, name) - max(reach, self.misfit[name])
 
     def high(self, name: str) -> float:
         """Upper end of the 95 % band of a metric."""
-        return (
-            getattr(self.metrics, name)
-            + max(self.step_error[name], 0.0)
-            + self.quantile * self.std[name]
-        )
+        return getattr(self.metrics, name) + self.reach_above(name, self.std[name])
+
+    def reach_above(self, name: str, std: float) -> float:
+        """How far the band of a metric reaches above the prediction for a delta-method
+        standard deviation ``std``."""
+        reach = max(self.step_error[name], 0.0) + self.cest_error[name][1] + self.quantile * std
+        return max(reach, self.misfit[name])
 
     def row(self) -> dict[str, float]:
         """One row of predictions.csv: every metric, ``<metric>_low``, ``<metric>_high``."""
@@ -186,6 +217,79 @@ def step_errors(
     return errors
 
 
+def cest_interpolants(
+    speeds_kmh: Sequence[float], crushes_m: Sequence[float], impact_speed_kmh: float
+) -> dict[str, float]:
+    """The maximum crush [m] at ``impact_speed_kmh`` by each defensible interpolant through
+    the nodes (distinct increasing speeds [km/h], crushes [m]) other than Cest's own form: the
+    quadratic in v0 (three or more nodes; least squares beyond three), and between neighbouring
+    nodes the straight line in v0 and in (log v0, log crush), each extended by its end segment
+    beyond the nodes. Empty for fewer than two nodes."""
+    v = np.asarray(speeds_kmh, dtype=float)
+    crush = np.asarray(crushes_m, dtype=float)
+    if v.size < 2:
+        return {}
+    i = int(np.clip(np.searchsorted(v, impact_speed_kmh) - 1, 0, v.size - 2))
+    slope = (crush[i + 1] - crush[i]) / (v[i + 1] - v[i])
+    power = np.log(crush[i + 1] / crush[i]) / np.log(v[i + 1] / v[i])
+    values = {
+        "linear": float(crush[i] + slope * (impact_speed_kmh - v[i])),
+        "power": float(crush[i] * (impact_speed_kmh / v[i]) ** power),
+    }
+    if v.size >= 3:
+        values["quadratic"] = float(np.polyval(np.polyfit(v, crush, 2), impact_speed_kmh))
+    return values
+
+
+def cest_errors(
+    model: VehicleModel,
+    impact_speed_kmh: float,
+    at_step: PulseMetrics,
+    node_speeds_kmh: Sequence[float],
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+) -> dict[str, tuple[float, float]]:
+    """Each metric's change (below <= 0, above >= 0) when Cest at ``impact_speed_kmh`` is
+    moved to each of :func:`cest_interpolants` through the model's Cest at the node speeds:
+    the crash simulated again with Cest's offset c shifted by the interpolant minus Cest there;
+    (0, 0) for a metric undefined in either crash, and for every metric with fewer than two
+    node speeds, and at a node speed (within ``NODE_TOLERANCE_KMH``)."""
+    nodes = np.unique(np.asarray(node_speeds_kmh, dtype=float))
+    changes: dict[str, list[float]] = {name: [0.0] for name in METRIC_NAMES}
+    if np.any(np.abs(nodes - impact_speed_kmh) <= NODE_TOLERANCE_KMH):
+        # at a node every interpolant is Cest: the term is 0 (not a rounding error's change)
+        return {name: (0.0, 0.0) for name in METRIC_NAMES}
+    cest = model.cest
+    here = float(cest(impact_speed_kmh))
+    for crush in cest_interpolants(nodes, cest(nodes), impact_speed_kmh).values():
+        moved = replace(model, cest=replace(cest, c=cest.c + crush - here))
+        metrics = pulse_metrics(simulate(moved, impact_speed_kmh), free_flight_m, restraint_m)
+        for name in METRIC_NAMES:
+            change = getattr(metrics, name) - getattr(at_step, name)
+            if np.isfinite(change):
+                changes[name].append(float(change))
+    return {name: (min(values), max(values)) for name, values in changes.items()}
+
+
+def misfits(
+    model: VehicleModel,
+    measured: Sequence[tuple[str, float, np.ndarray]],
+    measured_metrics: Sequence[PulseMetrics],
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+) -> dict[str, float]:
+    """Each metric's largest |measured - model| over the tests (the model simulated at each
+    test's speed); 0 for a metric undefined in every pair, and without measured metrics."""
+    worst = {name: 0.0 for name in METRIC_NAMES}
+    for (_, speed, _), observed in zip(measured, measured_metrics, strict=True):
+        model_metrics = pulse_metrics(simulate(model, speed), free_flight_m, restraint_m)
+        for name in METRIC_NAMES:
+            gap = abs(getattr(observed, name) - getattr(model_metrics, name))
+            if np.isfinite(gap):
+                worst[name] = max(worst[name], float(gap))
+    return worst
+
+
 def predict(
     model: VehicleModel,
     speeds_kmh: Sequence[float],
@@ -196,6 +300,7 @@ def predict(
     covariance: np.ndarray | None = None,
     known: Sequence[str] = (),
     level_dof: float = np.inf,
+    measured_metrics: Sequence[PulseMetrics] = (),
 ) -> PredictionResult:
     """Predict every metric at each speed, with its 95 % band.
 
@@ -224,6 +329,10 @@ def predict(
         (:attr:`lpm.analysis.sensitivity.Statistics.level_dof` of the model it came from);
         the band's quantile is Student's t with them. Estimated from ``measured``, they are
         the estimate's.
+    measured_metrics : sequence of PulseMetrics
+        The metrics of the ``measured`` tests' pulses (as ``lpm preprocess`` computes them), in
+        their order: the band's floor is the model's largest misfit of each (:func:`misfits`).
+        Without them there is no floor, which the notes say.
     """
     sensitivity = analyse(
         model, () if covariance is not None else measured, speeds_kmh, noise=noise
@@ -254,6 +363,14 @@ def predict(
         covariance[:, index] = 0.0
         notes.append("chosen, without uncertainty: " + ", ".join(known))
     quantile = band_quantile(level_dof)
+    node_speeds = sorted({float(speed) for _, speed, _ in measured})
+    if len(node_speeds) < 2:
+        notes.append("fewer than two test speeds: the bands do not hold Cest's interpolation error")
+    if measured_metrics:
+        misfit = misfits(model, measured, measured_metrics, free_flight_m, restraint_m)
+    else:
+        misfit = {name: 0.0 for name in METRIC_NAMES}
+        notes.append("no measured metrics: the bands have no floor from the model's misfit")
     predictions = []
     for given, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
         speed = float(given)
@@ -274,6 +391,8 @@ def predict(
                 model.extrapolation_warning(speed),
                 quantile,
                 step_errors(model, speed, metrics, free_flight_m, restraint_m),
+                cest_errors(model, speed, metrics, node_speeds, free_flight_m, restraint_m),
+                misfit,
             )
         )
     notes.extend(
@@ -320,7 +439,7 @@ def wide_peak_note(
     known_gain = np.where(diagonal > 0, spread**2 / np.where(diagonal > 0, diagonal, 1.0), 0.0)
     top = int(np.argmax(known_gain))
     rest = max(float(g @ spread) - known_gain[top], 0.0)
-    narrowed = prediction.quantile * np.sqrt(rest) + max(prediction.step_error[name], 0.0)
+    narrowed = prediction.reach_above(name, np.sqrt(rest))
     i = prediction.pulse.peak_index
     where = (
         "at the impact instant (the damper's force at zero crush)"

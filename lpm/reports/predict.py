@@ -80,6 +80,8 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
                 "metrics": p.metrics.to_dict(),
                 "std": p.std,
                 "step_error": p.step_error,
+                "cest_error": {name: list(pair) for name, pair in p.cest_error.items()},
+                "misfit": p.misfit,
                 "warning": p.warning,
             }
             for p in result.predictions
