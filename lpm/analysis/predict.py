@@ -117,12 +117,8 @@ class Prediction:
 
     def low(self, name: str) -> float:
         """Lower end of the 95 % band of a metric."""
-        reach = (
-            -min(self.step_error[name], 0.0)
-            - self.cest_error[name][0]
-            + self.quantile * self.std[name]
-        )
-        return getattr(self.metrics, name) - max(reach, self.misfit[name])
+        reach = -min(self.step_error[name], 0.0) - self.cest_error[name][0]
+        return getattr(self.metrics, name) - self._floored(name, reach, self.std[name])
 
     def high(self, name: str) -> float:
         """Upper end of the 95 % band of a metric."""
@@ -131,8 +127,13 @@ class Prediction:
     def reach_above(self, name: str, std: float) -> float:
         """How far the band of a metric reaches above the prediction for a delta-method
         standard deviation ``std``."""
-        reach = max(self.step_error[name], 0.0) + self.cest_error[name][1] + self.quantile * std
-        return max(reach, self.misfit[name])
+        reach = max(self.step_error[name], 0.0) + self.cest_error[name][1]
+        return self._floored(name, reach, std)
+
+    def _floored(self, name: str, reach: float, std: float) -> float:
+        """The band's reach on one side: the step's and Cest's errors on that side
+        (``reach``) plus the delta method's, at least the misfit."""
+        return max(reach + self.quantile * std, self.misfit[name])
 
     def row(self) -> dict[str, float]:
         """One row of predictions.csv: every metric, ``<metric>_low``, ``<metric>_high``."""
@@ -253,7 +254,8 @@ def cest_errors(
     moved to each of :func:`cest_interpolants` through the model's Cest at the node speeds:
     the crash simulated again with Cest's offset c shifted by the interpolant minus Cest there;
     (0, 0) for a metric undefined in either crash, and for every metric with fewer than two
-    node speeds, and at a node speed (within ``NODE_TOLERANCE_KMH``)."""
+    node speeds, and at a node speed (within ``NODE_TOLERANCE_KMH``). An interpolant that is
+    not a positive crush there (extended far below the nodes) is left out."""
     nodes = np.unique(np.asarray(node_speeds_kmh, dtype=float))
     changes: dict[str, list[float]] = {name: [0.0] for name in METRIC_NAMES}
     if np.any(np.abs(nodes - impact_speed_kmh) <= NODE_TOLERANCE_KMH):
@@ -262,6 +264,8 @@ def cest_errors(
     cest = model.cest
     here = float(cest(impact_speed_kmh))
     for crush in cest_interpolants(nodes, cest(nodes), impact_speed_kmh).values():
+        if not crush > 0:  # an interpolant extended to no crush is no crash's (nor NaN)
+            continue
         moved = replace(model, cest=replace(cest, c=cest.c + crush - here))
         metrics = pulse_metrics(simulate(moved, impact_speed_kmh), free_flight_m, restraint_m)
         for name in METRIC_NAMES:
