@@ -30,8 +30,18 @@ SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 # objective is corrugated (each sample crossing a breakpoint adds a kink), so Ipopt's strict
 # tolerance is rarely met and further iterations only dither.
 STAGNATION = {"acceptable_tol": 1e-3, "acceptable_obj_change_tol": 1e-5, "acceptable_iter": 5}
-HESSIANS = ("gauss-newton", "exact", "limited-memory")
+HESSIANS = ("gauss-newton", "structured-secant", "exact", "limited-memory")
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# The model's exact flat directions: multiplying a curve's four heights by a and its three speed
+# scalings by 1/a changes no force at any speed. Each is (the heights, the scalings, the scaling
+# held fixed while it is solved).
+FLAT_DIRECTIONS = (
+    (("k1_s", "k2_s", "k3_s", "k4_s"), ("h1_k", "h2_k", "h3_k"), "h2_k"),
+    (("c1_s", "c2_s", "c3_s", "c4_s"), ("h1_d", "h2_d", "h3_d"), "h2_d"),
+)
+# Solves of one smoothing step with the flat directions held (a new round re-centres the answer
+# when a bound it could leave along a flat direction holds it).
+FLAT_ROUNDS = 3
 # Ipopt stopped by a limit: the iterate it returns is a valid point, judged on its merits.
 STOPPED_STATUSES = (
     "Maximum_Iterations_Exceeded",
@@ -54,10 +64,12 @@ class LocalOptions:
         clean virtual tests and on v10146, 100 iterations gain nothing at twice the time).
     tol : float
         Ipopt tolerance (default 1e-8).
-    hessian : {"gauss-newton", "limited-memory"}
+    hessian : {"gauss-newton", "structured-secant", "exact", "limited-memory"}
         Hessian of the Lagrangian. Default Gauss-Newton: 2 J^T J of the residuals, exact
         derivatives of a least-squares objective without its second-order term, which is small
-        near a good fit and never indefinite.
+        near a good fit and never indefinite. ``structured-secant`` adds that term as estimated
+        from the iterates (:class:`_StructuredSecant`, no extra evaluation); ``exact``
+        computes it (CasADi, about 20 times a Jacobian's time).
     scale_objective : bool
         Divide the objective of each smoothing step by its value at that step's start, so that
         Ipopt's tolerances are relative to Etot (default False: measured on the embedded
@@ -76,6 +88,14 @@ class LocalOptions:
         After every start, solve once more from the best answer (:func:`run_local`): Ipopt's
         barrier, started afresh, moves parameters that converged against a bound back inside,
         so a converged answer on the boundary can still fall (default False).
+    hold_flat : bool
+        Remove the exact flat directions of :data:`FLAT_DIRECTIONS` (default False): before a
+        solve the point is moved along each to the geometric centre of the range the bounds
+        allow (Etot does not change), and the middle scaling (h2_k, h2_d) is held at that
+        value, so that the NLP has an isolated solution; when the answer sits on a bound that
+        the flat direction could leave, it is re-centred and solved again (at most
+        :data:`FLAT_ROUNDS` solves). The answer is a first-order point of the full problem:
+        along a flat direction the gradient is exactly zero.
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
@@ -87,6 +107,7 @@ class LocalOptions:
     scale_objective: bool = False
     stagnation: bool = True
     restart_best: bool = False
+    hold_flat: bool = False
 
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
@@ -206,6 +227,8 @@ class _Evaluator:
         self.interrupted = False
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
+        self._residual_key: tuple | None = None
+        self._residual = np.empty(0)
         self._hessian_key: tuple | None = None
         self._hessian = np.empty((0, 0))
 
@@ -214,11 +237,16 @@ class _Evaluator:
         return self.problem.full(self.offset + self.span * z)[0]
 
     def value(self, z: np.ndarray, eps: float) -> np.ndarray:
-        """Residuals alone (line-search trial points need no Jacobian)."""
+        """Residuals alone (line-search trial points need no Jacobian), remembered for the
+        last point: CasADi evaluates the objective again with its gradient at the point Ipopt
+        accepted."""
         key = (z.tobytes(), float(eps))
         if key == self._key:
             return self._value[0]
-        return self._guarded(lambda: self.residuals.residuals(self.full(z), eps))
+        if key != self._residual_key:
+            r = self._guarded(lambda: self.residuals.residuals(self.full(z), eps))
+            self._residual_key, self._residual = key, r
+        return self._residual
 
     def __call__(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Residuals and their Jacobian in z."""
@@ -349,9 +377,10 @@ class _Hessian(_Callback):
     (the large-residual case of a model that misses an effect)."""
 
     def __init__(
-        self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float, exact: bool
+        self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float, kind: str
     ) -> None:
-        self.damping, self.exact = damping, exact
+        self.damping, self.exact = damping, kind == "exact"
+        self.secant = _StructuredSecant(size) if kind == "structured-secant" else None
         dense = ca.Sparsity.dense
         super().__init__(
             "lpm_hessian",
@@ -369,9 +398,49 @@ class _Hessian(_Callback):
         weight = float(args[2]) / self.scale(args)
         if self.exact:
             return [ca.triu(ca.DM(weight * self.evaluator.hessian(*self.point(args))))]
-        _, jac = self.evaluator(*self.point(args))
-        hessian = 2.0 * weight * (jac.T @ jac + self.damping * np.eye(jac.shape[1]))
-        return [ca.triu(ca.DM(hessian))]
+        z, eps = self.point(args)
+        r, jac = self.evaluator(z, eps)
+        hessian = jac.T @ jac + self.damping * np.eye(jac.shape[1])
+        if self.secant is not None:
+            hessian = hessian + self.secant.update(z, r, jac)
+        return [ca.triu(ca.DM(2.0 * weight * hessian))]
+
+
+class _StructuredSecant:
+    """The second-order term of the residuals, sum r_i Hess(r_i), estimated from the iterates
+    by the structured secant update of Dennis, Gay and Welsch (NL2SOL, ACM TOMS 7, 1981):
+    between two points at which the Hessian is asked, s = z+ - z, y = J+^T r+ - J^T r (the
+    change of half the gradient) and y# = (J+ - J)^T r+ (the part of it the Gauss-Newton
+    term misses); S is sized by min(1, |s^T y#| / |s^T S s|) and updated by the symmetric
+    rank-two correction that gives S+ s = y#. An update with y^T s <= 0 is skipped.
+    :meth:`reset` starts a solve at S = 0 (Gauss-Newton)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.reset()
+
+    def reset(self) -> None:
+        """S = 0, no previous point."""
+        self.matrix = np.zeros((self.size, self.size))
+        self._previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def update(self, z: np.ndarray, r: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        """S at point z (residuals r, Jacobian jac), updated from the previous point."""
+        if self._previous is not None:
+            z_old, r_old, jac_old = self._previous
+            s = z - z_old
+            y = jac.T @ r - jac_old.T @ r_old
+            ys = float(y @ s)
+            if ys > 0:
+                y_sharp = (jac - jac_old).T @ r
+                curvature = float(s @ self.matrix @ s)
+                if curvature != 0.0:
+                    self.matrix *= min(1.0, abs(float(s @ y_sharp)) / abs(curvature))
+                w = y_sharp - self.matrix @ s
+                self.matrix += (np.outer(w, y) + np.outer(y, w)) / ys
+                self.matrix -= float(w @ s) / ys**2 * np.outer(y, y)
+        self._previous = (z.copy(), r.copy(), jac.copy())
+        return self.matrix
 
 
 class LocalSolver:
@@ -422,6 +491,7 @@ class LocalSolver:
         # No CasADi warning per failed evaluation: after a Ctrl-C every evaluation answers NaN
         # on purpose, and otherwise the statuses say what failed.
         solver_options: dict = {"print_time": False, "show_eval_warnings": False, "ipopt": ipopt}
+        self.secant = None
         if self.options.hessian == "limited-memory":
             ipopt["hessian_approximation"] = "limited-memory"
         else:
@@ -430,15 +500,57 @@ class LocalSolver:
                 size,
                 rows.shape[0],
                 self.options.damping,
-                self.options.hessian == "exact",
+                self.options.hessian,
             )
             solver_options["hess_lag"] = self.hessian
+            self.secant = self.hessian.secant
         self.solver = ca.nlpsol("local", "ipopt", nlp, solver_options)
+        names = [name for name, free_ in zip(problem.names, free, strict=True) if free_]
+        self.flat = [
+            (
+                [names.index(n) for n in heights],
+                [names.index(n) for n in scalings],
+                names.index(held),
+            )
+            for heights, scalings, held in FLAT_DIRECTIONS
+            if self.options.hold_flat and all(n in names for n in heights + scalings)
+        ]
 
     def to_unit(self, values: np.ndarray) -> np.ndarray:
         """Decision variables of a full parameter vector (clipped into the bounds)."""
         free_values = np.asarray(values, dtype=float)[self.problem.free]
         return np.clip((free_values - self.offset) / self.span, 0.0, 1.0)
+
+    def centred(self, z: np.ndarray) -> np.ndarray:
+        """``z`` moved along each flat direction to the geometric centre of the factors a the
+        bounds allow (heights times a, scalings divided by a); unchanged where that range is
+        empty or unbounded."""
+        values = self.offset + self.span * z
+        lower, upper = self.offset, self.offset + self.span
+        for heights, scalings, _ in self.flat:
+            low, high = 0.0, np.inf
+            for i in heights:
+                if values[i] > 0:
+                    low, high = max(low, lower[i] / values[i]), min(high, upper[i] / values[i])
+            for j in scalings:
+                if values[j] > 0:
+                    low = max(low, values[j] / upper[j])
+                    high = min(high, values[j] / lower[j]) if lower[j] > 0 else high
+            if 0 < low < high < np.inf:
+                factor = np.sqrt(low * high)
+                values[heights] *= factor
+                values[scalings] /= factor
+        return np.clip((values - self.offset) / self.span, 0.0, 1.0)
+
+    def _held_back(self, z: np.ndarray) -> bool:
+        """A height or scaling sits on a bound that its flat direction could leave."""
+        moved = self.centred(z)
+        for heights, scalings, _ in self.flat:
+            group = heights + scalings
+            at_bound = (z[group] >= 1 - 1e-6) | ((z[group] <= 1e-6) & (self.offset[group] > 0))
+            if np.any(at_bound) and np.max(np.abs(moved[group] - z[group])) > 1e-6:
+                return True
+        return False
 
     def solve(
         self, start: np.ndarray, smoothing_steps_m: tuple[float, ...] | None = None
@@ -455,28 +567,16 @@ class LocalSolver:
         z = self.to_unit(start)
         statuses, iterations, optimality = [], 0, float("nan")
         for eps in smoothing_steps_m or self.options.smoothing_steps_m:
-            scale = 1.0
-            if self.options.scale_objective:
-                r = self.evaluator.value(z, eps)
-                scale = float(r @ r) if np.isfinite(r @ r) and r @ r > 0 else 1.0
-            try:
-                with _ctrl_c_sets(self.evaluator):
-                    solution = self.solver(
-                        x0=z, p=[eps, scale], lbx=0.0, ubx=1.0, lbg=-np.inf, ubg=0.0
-                    )
-            except RuntimeError:
-                if self.evaluator.interrupted:  # CasADi's report of the refused evaluations
-                    raise KeyboardInterrupt from None
-                raise
-            if self.evaluator.interrupted:
-                raise KeyboardInterrupt
-            stats = self.solver.stats()
-            statuses.append(str(stats.get("return_status", "unknown")))
-            iterations += int(stats.get("iter_count", 0))
-            optimality = _final_optimality(stats)
-            candidate = np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0)
-            if np.all(np.isfinite(candidate)):
-                z = candidate
+            for _ in range(FLAT_ROUNDS if self.flat else 1):
+                z = self.centred(z)
+                candidate, stats = self._solve_once(z, eps)
+                statuses.append(str(stats.get("return_status", "unknown")))
+                iterations += int(stats.get("iter_count", 0))
+                optimality = _final_optimality(stats)
+                if np.all(np.isfinite(candidate)):
+                    z = candidate
+                if not self.flat or not self._held_back(z):
+                    break
         values = self.evaluator.full(z)
         start_values = self.evaluator.full(self.to_unit(start))
         start_objective, objective = self.judge(start_values), self.judge(values)
@@ -498,6 +598,31 @@ class LocalSolver:
             optimality,
             kept_start,
         )
+
+    def _solve_once(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, dict]:
+        """One Ipopt solve at smoothing width ``eps`` from ``z`` (the held scalings fixed at
+        their values in ``z``): its answer, clipped into the box, and Ipopt's statistics."""
+        scale = 1.0
+        if self.options.scale_objective:
+            r = self.evaluator.value(z, eps)
+            scale = float(r @ r) if np.isfinite(r @ r) and r @ r > 0 else 1.0
+        if self.secant is not None:
+            self.secant.reset()
+        lower, upper = np.zeros_like(z), np.ones_like(z)
+        held = [index for _, _, index in self.flat]
+        lower[held] = upper[held] = z[held]
+        try:
+            with _ctrl_c_sets(self.evaluator):
+                solution = self.solver(
+                    x0=z, p=[eps, scale], lbx=lower, ubx=upper, lbg=-np.inf, ubg=0.0
+                )
+        except RuntimeError:
+            if self.evaluator.interrupted:  # CasADi's report of the refused evaluations
+                raise KeyboardInterrupt from None
+            raise
+        if self.evaluator.interrupted:
+            raise KeyboardInterrupt
+        return np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0), self.solver.stats()
 
 
 @lru_cache(maxsize=1)

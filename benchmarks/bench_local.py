@@ -1,0 +1,102 @@
+"""The Ipopt stage before issue 13's change and with it, side by side.
+
+    python benchmarks/bench_local.py [--seeds 0] [--family 11 12 13 14]
+
+For the embedded virtual Taurus series (global-stage seeds ``--seeds``) and virtual in-family
+series (``bench_integrator.family_case``, global-stage seed 0), the whole identification
+(``lpm.fit.identify.identify``, averaged scheme) with each Ipopt stage of :data:`VARIANTS` in
+one run: Etot, verification E, the Ipopt stage's converged share, iterations and wall time, and
+the change of Etot when ``stage="local"`` restarts from the answer (a fixed point gains at most
+0.1 %). The last lines give the quantities of the rule in ``benchmarks/PREREGISTERED_13.md``
+(section "Flat directions held") over the series run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from bench_integrator import family_case
+
+from lpm.fit.identify import identify
+from lpm.fit.local_stage import default_options
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
+
+DEFAULT = default_options("averaged")
+# The stage before issue 13's change, and the change: the flat directions held, the structured
+# secant Hessian, no Levenberg-Marquardt damping (it was there for the flat directions).
+VARIANTS = {
+    "today": replace(DEFAULT, hold_flat=False, hessian="gauss-newton", damping=1e-4),
+    "held flat": replace(DEFAULT, hold_flat=True, hessian="structured-secant", damping=0.0),
+}
+
+
+def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[str, tuple]:
+    """Both variants on one series; prints one row each and returns (Etot, verification E,
+    converged, solves, seconds, restart change %) per variant."""
+    rows = {}
+    for name, options in VARIANTS.items():
+        result = identify(tests, verify, seed=seed, local_options=options)
+        etot = float(result.per_test_errors().sum())
+        local = result.local_result
+        converged = sum(run.converged for run in local.runs)
+        iterations = sum(run.iterations for run in local.runs)
+        restart = identify(
+            tests, verify, stage="local", start_theta=result.model.values, local_options=options
+        )
+        change = 100 * (float(restart.per_test_errors().sum()) - etot) / etot
+        verification = result.verification_errors()[0]
+        rows[name] = (etot, verification, converged, len(local.runs), local.seconds, change)
+        print(
+            f"| {label} | {name} | {etot:.6g} | {verification:.5g} | {converged}/{len(local.runs)} "
+            f"| {iterations} | {local.seconds:.2f} | {change:+.3f} |",
+            flush=True,
+        )
+    return rows
+
+
+def main() -> None:
+    """Print the table and the rule's quantities (held flat against today)."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0])
+    parser.add_argument("--family", type=int, nargs="*", default=[11, 12, 13, 14])
+    args = parser.parse_args()
+    tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+    verify = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]
+    identify(tests, verify, seed=0, epochs=2, starts=0)  # warm-up: compile and cache
+    print(
+        "| series | Ipopt stage | Etot | verification E | converged | iterations | "
+        "Ipopt stage [s] | restart dEtot [%] |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    rows = [compare(f"embedded, seed {seed}", tests, verify, seed) for seed in args.seeds]
+    with tempfile.TemporaryDirectory() as root:
+        for seed in args.family:
+            rows.append(compare(f"in-family {seed}", *family_case(seed, Path(root)), 0))
+    new, old = "held flat", "today"
+    etot = np.array([r[new][0] / r[old][0] for r in rows])
+    verification = np.array([r[new][1] / r[old][1] for r in rows])
+    seconds = np.array([r[new][4] / r[old][4] for r in rows])
+    converged = {k: (sum(r[k][2] for r in rows), sum(r[k][3] for r in rows)) for k in VARIANTS}
+    fixed = {k: sum(abs(r[k][5]) <= 0.1 for r in rows) for k in VARIANTS}
+    print()
+    print(
+        f"held flat / today over {len(rows)} series: Etot ratio max {etot.max():.4f} (median "
+        f"{np.median(etot):.4f}); verification ratio median {np.median(verification):.3f}, max "
+        f"{verification.max():.3f}; Ipopt-stage time ratio median {np.median(seconds):.2f}; "
+        f"Ipopt stage [s] median today {np.median([r[old][4] for r in rows]):.2f}, held flat "
+        f"{np.median([r[new][4] for r in rows]):.2f}"
+    )
+    print(
+        "converged solves: "
+        + ", ".join(f"{k} {c}/{n} ({100 * c / n:.0f} %)" for k, (c, n) in converged.items())
+        + "; fixed points (restart gains <= 0.1 %): "
+        + ", ".join(f"{k} {v}/{len(rows)}" for k, v in fixed.items())
+    )
+
+
+if __name__ == "__main__":
+    main()
