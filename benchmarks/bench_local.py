@@ -26,11 +26,11 @@ from lpm.fit.local_stage import default_options
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 
 DEFAULT = default_options("averaged")
-# The stage before issue 13's change, and the change: the flat directions held, the structured
-# secant Hessian, no Levenberg-Marquardt damping (it was there for the flat directions).
+# The stage before issue 13's change (damped Gauss-Newton) and the change: the flat directions
+# held and the structured secant Hessian, the damping as it was.
 VARIANTS = {
     "today": replace(DEFAULT, hold_flat=False, hessian="gauss-newton", damping=1e-4),
-    "held flat": replace(DEFAULT, hold_flat=True, hessian="structured-secant", damping=0.0),
+    "held flat": replace(DEFAULT, hold_flat=True, hessian="structured-secant", damping=1e-4),
 }
 
 

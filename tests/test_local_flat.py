@@ -18,7 +18,7 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 
 HOLD = replace(
-    default_options("averaged"), hold_flat=True, hessian="structured-secant", damping=0.0
+    default_options("averaged"), hold_flat=True, hessian="structured-secant", damping=1e-4
 )
 
 
