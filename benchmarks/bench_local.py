@@ -8,7 +8,7 @@ series (``bench_integrator.family_case``, global-stage seed 0), the whole identi
 one run: Etot, verification E, the Ipopt stage's converged share, iterations and wall time, and
 the change of Etot when ``stage="local"`` restarts from the answer (a fixed point gains at most
 0.1 %). The last lines give the quantities of the rule in ``benchmarks/PREREGISTERED_13.md``
-(section "Flat directions held") over the series run.
+(section "flat directions held and the structured secant Hessian") over the series run.
 """
 
 from __future__ import annotations

@@ -84,7 +84,6 @@ def test_held_flat_directions_recover_a_known_truth(known_truth):
     assert np.max(np.abs(predicted - expected)) < 1e-4 * np.max(np.abs(expected))
 
 
-@pytest.mark.slow
 def test_held_flat_directions_converge_on_the_embedded_series():
     """The embedded series (seed 0, both stages): at least 90 % of the solves meet Ipopt's
     strict tolerance, and a restart of the stage from the answer gains at most 0.1 %."""

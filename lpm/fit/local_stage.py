@@ -568,7 +568,7 @@ class LocalSolver:
         statuses, iterations, optimality = [], 0, float("nan")
         for eps in smoothing_steps_m or self.options.smoothing_steps_m:
             for _ in range(FLAT_ROUNDS if self.flat else 1):
-                z = self.centred(z)
+                z = self.centred(z) if self.flat else z
                 candidate, stats = self._solve_once(z, eps)
                 statuses.append(str(stats.get("return_status", "unknown")))
                 iterations += int(stats.get("iter_count", 0))
