@@ -21,9 +21,19 @@ U(2.5, 12), an engine (fraction U(0.1, 0.3), mount U(1e5, 6e5) N/m, gap U(0.08, 
 a rate-sensitive crush (gain U(0.2, 0.6), q U(3, 8)), a Maxwell element (stiffness
 log-U(2e5, 8e5) N/m, relaxation U(0.01, 0.06) s), and none.
 
+``heldout2``: defined and committed (``benchmarks/PREREGISTERED_14.md``, branch h14c) before it
+was first run: the paper's values times U(0.8, 1.2) with the mass U(950, 2400) kg, crashes at
+22, 38 and 56 km/h with verification at 45 km/h (between them), sampled at 20 kHz with 0.3 g
+noise and a 4 g ringing at 700 Hz; hidden: unloading factor U(3, 20); an engine (fraction
+U(0.12, 0.28), mount U(1.5e5, 8e5) N/m, mount damping U(1000, 4000) N s/m, gap U(0.08, 0.28) m,
+contact log-U(1.5e6, 8e6) N/m); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); a
+Maxwell element (stiffness log-U(2.5e5, 1.2e6) N/m, relaxation U(0.015, 0.07) s); unloading
+and a Maxwell element together (both to be found, in either order); and none.
+
 Prints the verdict and the effects found, the gap and the verification E before and after as a
-Markdown table, then the share of correct answers (the hidden effect alone added, or ``none``
-for a clean case) and the seconds per case.
+Markdown table, then the share of correct answers (the hidden effects added and no other, in
+any order, or nothing for a clean case), and the share with the verdict as well (``explained``
+with exactly the hidden effects, ``none`` for a clean case), and the seconds per case.
 """
 
 from __future__ import annotations
@@ -52,6 +62,7 @@ FAMILIES = {
     "paper": {"speeds": (15.5, 32.4, 48.3), "verify": 29.9, "spread": 0.2},
     "wide": {"speeds": (20.0, 35.0, 56.0), "verify": 40.0, "spread": 0.3},
     "heldout": {"speeds": (25.0, 40.0, 64.0), "verify": 50.0, "spread": 0.25},
+    "heldout2": {"speeds": (22.0, 38.0, 56.0), "verify": 45.0, "spread": 0.2},
 }
 HIDDEN = {
     "paper": ("unloading_hysteresis", "second_mass", "none"),
@@ -61,6 +72,14 @@ HIDDEN = {
         "second_mass",
         "rate_sensitive_crush",
         "maxwell_element",
+        "none",
+    ),
+    "heldout2": (
+        "unloading_hysteresis",
+        "second_mass",
+        "rate_sensitive_crush",
+        "maxwell_element",
+        "unloading_hysteresis+maxwell_element",
         "none",
     ),
 }
@@ -97,6 +116,27 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
             contact_stiffness_npm=_log_uniform(rng, 1e6, 1e7),
         )
         recording = {"sample_rate_hz": 10000.0, "noise": SensorNoise(noise_g=0.25)}
+    elif family == "heldout2":
+        mass_kg = float(rng.uniform(950, 2400))
+        unloading = Unloading(float(rng.uniform(3, 20)))
+        engine = SecondMass(
+            mass_fraction=float(rng.uniform(0.12, 0.28)),
+            mount_stiffness_npm=float(rng.uniform(1.5e5, 8e5)),
+            mount_damping_nspm=float(rng.uniform(1000, 4000)),
+            gap_m=float(rng.uniform(0.08, 0.28)),
+            contact_stiffness_npm=_log_uniform(rng, 1.5e6, 8e6),
+        )
+        rate = RateSensitivity(float(rng.uniform(0.3, 0.8)), float(rng.uniform(3, 6)))
+        maxwell = Maxwell(_log_uniform(rng, 2.5e5, 1.2e6), float(rng.uniform(0.015, 0.07)))
+        extra = {
+            "rate_sensitive_crush": {"rate_sensitivity": rate},
+            "maxwell_element": {"maxwell": maxwell},
+            "unloading_hysteresis+maxwell_element": {"unloading": unloading, "maxwell": maxwell},
+        }
+        recording = {
+            "sample_rate_hz": 20000.0,
+            "noise": SensorNoise(noise_g=0.3, ringing_g=4.0, ringing_hz=700.0),
+        }
     else:
         mass_kg = float(rng.uniform(1100, 2000))
         unloading = Unloading(float(rng.uniform(2.5, 12)))
@@ -139,7 +179,7 @@ def main() -> None:
         "| verification before | after | seconds |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
-    correct = 0
+    correct = with_verdict = 0
     cases = [(h, s) for h in HIDDEN[args.family] for s in args.seeds]
     for hidden, seed in cases:
         truth, settings = random_case(seed, hidden, args.family)
@@ -159,15 +199,17 @@ def main() -> None:
             seconds = time.perf_counter() - started
         v_before = verification_errors(result.baseline, result.baseline.model)[0]
         v_after = verification_errors(result.baseline, result.model)[0]
-        expected = [] if hidden == "none" else [hidden]
-        correct += result.effects == expected
+        expected = [] if hidden == "none" else sorted(hidden.split("+"))
+        found = sorted(result.effects) == expected
+        correct += found
+        with_verdict += found and result.verdict == ("explained" if expected else "none")
         print(
             f"| {hidden} | {seed} | {result.verdict} | {', '.join(result.effects) or '-'} | "
             f"{result.gap_before:.4g} | {result.gap_after:.4g} | {result.floor.total:.3g} | "
             f"{v_before:.4g} | {v_after:.4g} | {seconds:.0f} |",
             flush=True,
         )
-    print(f"\n{correct} of {len(cases)} correct")
+    print(f"\n{correct} of {len(cases)} correct; {with_verdict} with the verdict as well")
 
 
 if __name__ == "__main__":

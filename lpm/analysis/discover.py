@@ -106,6 +106,14 @@ FLOOR_RESUME_GAIN = 0.01
 # the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way. (Raised from
 # 1.5 after a development benchmark; fixed since, before the held-out family was run.)
 VERIFICATION_TOLERANCE = 2.0
+# Once the model holds effects, every refit spreads their parameters afresh with the new
+# effect's (an effect fitted without the one still missing may sit in a wrong basin; see
+# :func:`lpm.fit.effect_fit.fit_effect`), with this many times the starts per parameter:
+# measured on the development series with a hidden engine and unloading, the engine and the
+# unloading refitted together from the control with one start per parameter ended at Etot
+# 2.3e-4 (engine fraction 0.30, gap 0.20 m, unloading share 0.40), with two at 6.3e-6 (0.19,
+# 0.121 m and 1.0; the truth 0.2, 0.12 m, the plastic unloading alone).
+LATER_STEP_SPREAD = 2
 HINT_THRESHOLD = 0.05  # STLSQ: a term stays when it carries this share of the residual's RMS
 HINT_TERMS_REPORTED = 3
 HINT_SMOOTHING_S = 0.02  # moving average of the residual force and the terms: no ringing
@@ -780,8 +788,9 @@ def discover(
     epochs : int
         Epochs of the identification's global stage.
     spread_per_parameter : int
-        Starts per refit and parameter of the candidate with its parameters spread, besides
-        its neutral start.
+        Spread starts per refit and parameter of the effects (the candidate's and, once the
+        model holds effects, theirs, :data:`LATER_STEP_SPREAD` times as many), besides the
+        neutral start.
     max_steps : int, optional
         At most this many effects added (default: as many as there are candidates).
     workers : int, optional
@@ -852,7 +861,7 @@ def discover(
                 model,
                 (remaining[name],),
                 candidate_seed(seed, number, name),
-                spread_per_parameter,
+                spread_per_parameter * (LATER_STEP_SPREAD if model.effects else 1),
             )
             for name in ranked
         ]

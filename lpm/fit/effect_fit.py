@@ -17,6 +17,7 @@ from lpm.fit.global_stage import run_global
 from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
 from lpm.fit.problem import IdentificationProblem
 from lpm.model.effects import Effect
+from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
@@ -31,6 +32,10 @@ GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global p
 # 5.4e-5, 0.8 times the floor; gap 0.124 m, true 0.12) where one ends at 7.1e-4 (gap 0.32 m),
 # but took discover on the embedded series from 20.5 s to 31.2 s (load 4; both with warm runs
 # only): not adopted (the command's 20 s target; discover's ``spread_per_parameter`` sets it).
+# One start in each of five strata of the gap from 0 to the largest measured crush (0.32 m)
+# instead of the five lowest in Etot of the same 40 points reached it with one per parameter
+# (Etot 5.4e-5 for candidate seeds 0 and 1, fraction 0.23, gap 0.124 m; seed 2 still 7.2e-4 at
+# gap 0.315 m): the lowest in Etot are those closest to the model it extends.
 SPREAD_STARTS_PER_PARAMETER = 1
 SCREEN_FACTOR = 8
 # Fits are equally good within this share of the best one's improvement on the baseline, and
@@ -98,6 +103,21 @@ def spread_starts(
     return np.where(logarithmic, geometric, lower + (upper - lower) * unit)
 
 
+def best_per_stratum(
+    totals: np.ndarray, points: np.ndarray, count: int, column: int | None
+) -> np.ndarray:
+    """Indices of ``count`` points, the lowest in ``totals`` (non-finite last): overall, or,
+    with a ``column``, one in each of ``count`` equal strata of the points ranked by it (for a
+    Latin hypercube, its strata of that parameter, grouped)."""
+    order = np.argsort(np.where(np.isfinite(totals), totals, np.inf), kind="stable")
+    if column is None:
+        return order[:count]
+    strata = np.array_split(np.argsort(points[:, column], kind="stable"), count)
+    rank = np.empty(order.size, dtype=int)
+    rank[order] = np.arange(order.size)
+    return np.array([stratum[np.argmin(rank[stratum])] for stratum in strata])
+
+
 def fit_effect(
     problem: IdentificationProblem,
     baseline: VehicleModel,
@@ -123,11 +143,16 @@ def fit_effect(
     :data:`WARM_START_MU` (warm), and cold through the schedule without its widest width
     (measured on two virtual tests with a hidden engine, each reached the true basin only with
     one of them), then warm from
-    ``spread_per_parameter`` starts per new parameter (:data:`SPREAD_STARTS_PER_PARAMETER`),
-    the lowest in Etot of ``screen_factor`` times as many points of a Latin hypercube of the new
-    effects' start ranges, the base at the model it extends (an effect's parameters are poorly
-    known a priori, and a start in the wrong basin, say an engine gap past the maximum crush,
-    stays there), and from any ``theta_starts`` (the 18
+    ``spread_per_parameter`` starts per parameter of every effect, the base's included (an
+    effect fitted without the one still missing may sit in a wrong basin)
+    (:data:`SPREAD_STARTS_PER_PARAMETER`), picked from ``screen_factor`` times as many points
+    of a Latin hypercube of the effects' start ranges (:meth:`Effect.start_ranges`, from the
+    largest measured crush) with the 18 parameters at the model it extends: the lowest in
+    Etot, or, for an effect with a ``basin_parameter`` (an engine's gap), the lowest in each of
+    as many equal strata of that parameter (an effect's parameters are poorly known a priori,
+    and a start in the wrong basin, say an engine gap past the maximum crush, stays there; the
+    lowest in Etot overall are those nearest to the model it extends), and from any
+    ``theta_starts`` (the 18
     paper parameters of other fits, with the effects neutral). ``epochs`` > 0 first runs the
     global stage (hybrid Firefly/HS with every physics constraint) with the neutral start in
     its first population and refines its best distinct members too. Every answer is judged on
@@ -147,19 +172,23 @@ def fit_effect(
     start = start_model.values
     n_base = baseline.values.size
     starts = [start]
-    spread = spread_per_parameter * (start.size - n_base)
+    spread_over = baseline.effects + effects
+    spread = spread_per_parameter * (start.size - N_PARAMETERS)
     if spread:
-        ranges = [p.start_range or (p.lower, p.upper) for e in effects for p in e.parameters]
+        crush = max(float(np.max(m.displacement_m)) for m in problem.measurements)
+        ranges = [e.start_ranges(crush)[p.name] for e in spread_over for p in e.parameters]
         lower, upper = np.array(ranges, dtype=float).T
         screened = np.array(
             [
-                np.concatenate([start[:n_base], e])
+                np.concatenate([start[:N_PARAMETERS], e])
                 for e in spread_starts(rng, screen_factor * spread, lower, upper)
             ]
         )
         totals = extended.total_error(screened)
-        order = np.argsort(np.where(np.isfinite(totals), totals, np.inf), kind="stable")
-        starts += list(screened[order[:spread]])
+        names = [p.name for e in spread_over for p in e.parameters]
+        basins = [names.index(e.basin_parameter) for e in spread_over if e.basin_parameter]
+        column = N_PARAMETERS + basins[0] if basins else None
+        starts += list(screened[best_per_stratum(totals, screened, spread, column)])
     starts += [np.concatenate([theta, start[theta.size :]]) for theta in theta_starts]
     search = None
     if epochs:

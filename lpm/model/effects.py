@@ -177,6 +177,11 @@ class Effect:
     hint_terms : tuple of str
         Terms of the discovery's residual regression (:func:`lpm.analysis.discover.hint_library`)
         its missing force would load, for ranking the candidates (default none).
+    basin_parameter : str or None
+        The parameter whose value decides which basin a refit ends in (an engine's gap: a
+        start past the contact stays out of contact): refits spread their starts over its
+        start range in equal strata, one start each (:func:`lpm.fit.effect_fit.fit_effect`;
+        default none: the starts are the lowest in Etot wherever they lie).
 
     Effects hold no data (their values live in the model), so all instances of a class are
     equal.
@@ -190,6 +195,7 @@ class Effect:
     semi_implicit: ClassVar[tuple[tuple[str, str], ...]] = ()
     integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4")
     hint_terms: ClassVar[tuple[str, ...]] = ()
+    basin_parameter: ClassVar[str | None] = None
 
     def __eq__(self, other: object) -> bool:
         return type(self) is type(other)
@@ -208,6 +214,11 @@ class Effect:
     def defaults(self) -> dict[str, float]:
         """Start values of the effect's parameters."""
         return {p.name: p.default for p in self.parameters}
+
+    def start_ranges(self, largest_crush_m: float) -> dict[str, tuple[float, float]]:
+        """Where refits spread the starts of each parameter, given the largest measured crush
+        of the tests [m] (default: each parameter's ``start_range``, else its bounds)."""
+        return {p.name: p.start_range or (p.lower, p.upper) for p in self.parameters}
 
     def neutral(self) -> dict[str, float]:
         """The parameters at the limit that is the model it extends: the neutral value where a
@@ -328,14 +339,7 @@ class SecondMass(Effect):
         ),
         EffectParameter("mount_damping_ratio", "-", 0.0, 2.0, 0.3, None, "mount damping ratio"),
         EffectParameter(
-            "gap_m",
-            "m",
-            0.0,
-            3.0,
-            0.3,
-            None,
-            "engine travel before it meets the barrier",
-            (0.0, 0.6),
+            "gap_m", "m", 0.0, 3.0, 0.3, None, "engine travel before it meets the barrier"
         ),
         EffectParameter(
             "contact_frequency_hz",
@@ -353,6 +357,13 @@ class SecondMass(Effect):
     # true parameters gave Etot 0.38 with forward Euler for the engine and 0.040 stepped
     # semi-implicitly.
     semi_implicit = (("engine_x", "engine_v"),)
+    basin_parameter = "gap_m"
+
+    def start_ranges(self, largest_crush_m: float) -> dict[str, tuple[float, float]]:
+        """The gap's starts from the measured crushes: from 0 to the largest crush (an engine
+        that meets the barrier only past it leaves its tests as the model it extends, and a
+        refit started there stays out of contact); the others over their bounds."""
+        return {**super().start_ranges(largest_crush_m), "gap_m": (0.0, largest_crush_m)}
 
     def initial_state(self, impact_speed_mps: float) -> dict[str, float]:
         return {"engine_x": 0.0, "engine_v": impact_speed_mps}
