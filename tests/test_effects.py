@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lpm.fit.effect_fit import spread_starts
+from lpm.fit.effect_fit import best_per_stratum, spread_starts
 from lpm.fit.objective import Measurement
 from lpm.fit.residuals import Residuals
 from lpm.model.dynamics import simulator
@@ -210,3 +210,44 @@ def test_every_library_effect_contains_its_base_model_exactly(name):
         for speed in (15.5, 48.3):
             ours = simulate(extended, speed, duration_s=0.25).displacement_m
             assert np.array_equal(ours, simulate(base, speed, duration_s=0.25).displacement_m)
+
+
+def test_starts_are_the_lowest_in_etot_or_the_lowest_of_each_stratum():
+    """Etot growing with one parameter: the lowest five all lie in its first fifth; taken per
+    stratum, one in each fifth of that axis, the lowest there (its smallest value)."""
+    points = spread_starts(np.random.default_rng(4), 40, np.zeros(3), np.ones(3))
+    totals = points[:, 1] + 0.01 * points[:, 0]
+    assert np.all(points[best_per_stratum(totals, points, 5, None), 1] < 0.2)
+    picked = points[best_per_stratum(totals, points, 5, 1), 1]
+    assert sorted(np.floor(picked * 5).astype(int)) == list(range(5))
+    for k, value in enumerate(sorted(picked)):
+        stratum = points[(points[:, 1] >= k / 5) & (points[:, 1] < (k + 1) / 5), 1]
+        assert value == stratum.min()
+
+
+def test_an_engine_acts_only_when_it_meets_the_barrier_after_a_gap():
+    """A body at constant speed carries its engine along (the mount never stretches), so the
+    engine's travel is the body's, v0 t: a gap inside it acts, one past it never meets the
+    barrier, one shorter than a step's travel meets it at impact; of a body that turns back
+    halfway, a gap past its maximum crush is not met while the car crushes."""
+    effect = EFFECTS["second_mass"]
+    values = dict(CASES["second_mass"][0])
+    dt, v0, n = 1.25e-3, 10.0, 121
+    x = v0 * dt * np.arange(n)
+    crash = [(x, np.full(n, v0))]
+    assert effect.inactive({**values, "gap_m": 0.5 * x[-1]}, dt, crash) is None
+    never = effect.inactive({**values, "gap_m": 2.0 * x[-1]}, dt, crash)
+    assert "does not meet the barrier while the car crushes" in never
+    assert f"largest travel to the maximum crush {x[-1]:.3g} m" in never
+    at_impact = effect.inactive({**values, "gap_m": 0.3 * v0 * dt}, dt, crash)
+    assert "within the model's first step" in at_impact
+    back = np.concatenate([x[:61], x[60::-1]])  # the body turns back at x[60]; the engine too
+    later = effect.inactive({**values, "gap_m": 0.75 * x[-1]}, dt, [(back, np.gradient(back, dt))])
+    assert "does not meet the barrier while the car crushes" in later
+    # The engine of a virtual test, in the model's own crash at 48.3 km/h: it meets the wall.
+    pulse = simulate(_with("second_mass"), 48.3, duration_s=0.15)
+    assert (
+        effect.inactive(values, pulse.time_s[1], [(pulse.displacement_m, pulse.velocity_mps)])
+        is None
+    )
+    assert EFFECTS["maxwell_element"].inactive({}, dt, crash) is None  # always acts

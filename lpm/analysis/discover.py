@@ -11,9 +11,12 @@ effects one after another, add them, refit, and say what is left.
    (:func:`lpm.fit.effect_fit.fit_effect`, from the current model itself among its starts: every
    candidate is nested, so none ends worse than its base), in parallel over the cores, in the
    order of the data-driven hint (:func:`residual_hint`). A
-   candidate is accepted when it closes at least :data:`MIN_SHRINK` of the gap above the floor
-   and, with verification tests, predicts them no worse than :data:`VERIFICATION_TOLERANCE`
-   times the current model; of the accepted ones within :data:`EQUAL_CANDIDATES_RATIO` of the
+   candidate is accepted when it closes at least :data:`MIN_SHRINK` of the gap above the floor,
+   with verification tests predicts them no worse than :data:`VERIFICATION_TOLERANCE` times
+   the current model, and acts as it describes in the refitted model's crashes
+   (:meth:`lpm.model.effects.Effect.inactive`: an engine that meets the barrier at impact, or
+   only after the maximum crush, is no engine stopped after a gap); of the accepted ones
+   within :data:`EQUAL_CANDIDATES_RATIO` of the
    lowest Etot, the best prediction of the verification tests is added.
 4. Rounds go on until the fit is within the floor's margin (``explained``) or no candidate is
    accepted while a gap above the floor remains (``unexplained``: where it is, how large, and
@@ -705,9 +708,20 @@ def _judge(
     floor: Floor,
     verification: list[float],
     base_verification: list[float],
+    crashes: list[Pulse],
 ) -> Candidate:
-    """A candidate with every rule it fails, in words with the numbers."""
+    """A candidate with every rule it fails, in words with the numbers (``crashes``: the
+    refitted model's identification crashes, in which its effect must act as it describes,
+    :meth:`lpm.model.effects.Effect.inactive`)."""
     reasons = []
+    effect = next(e for e in fit.model.effects if e.name == name)
+    inactive = effect.inactive(
+        fit.model.effect_parameters,
+        fit.model.dt_s,
+        [(crash.displacement_m, crash.velocity_mps) for crash in crashes],
+    )
+    if inactive:
+        reasons.append(inactive)
     above = gap - floor.total
     closed = (gap - fit.objective) / above if above > 0 else 0.0
     if closed < MIN_SHRINK:
@@ -873,7 +887,13 @@ def discover(
         base_verification = verification_errors(baseline, model)
         candidates = [
             _judge(
-                name, fit, gap, floor, verification_errors(baseline, fit.model), base_verification
+                name,
+                fit,
+                gap,
+                floor,
+                verification_errors(baseline, fit.model),
+                base_verification,
+                [simulate_like(fit.model, data) for data in baseline.identification],
             )
             for name, fit in ((name, fits[name]) for name in ranked)
         ]

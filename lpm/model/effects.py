@@ -32,7 +32,7 @@ exactly the model it extends, so a refit started there can only improve on its b
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -220,6 +220,14 @@ class Effect:
         of the tests [m] (default: each parameter's ``start_range``, else its bounds)."""
         return {p.name: p.start_range or (p.lower, p.upper) for p in self.parameters}
 
+    def inactive(
+        self, parameters: dict[str, float], dt_s: float, crashes: Sequence[tuple[Any, Any]]
+    ) -> str | None:
+        """Why the effect, at these parameter values, does not act as it describes in these
+        crashes of the model (the body's displacement and velocity, numpy arrays every
+        ``dt_s``), or None when it does (the default: a mechanism that always acts)."""
+        return None
+
     def neutral(self) -> dict[str, float]:
         """The parameters at the limit that is the model it extends: the neutral value where a
         parameter has one, the default otherwise (it then does not act)."""
@@ -382,6 +390,46 @@ class SecondMass(Effect):
             body_force_n=point.mass_kg * fraction * mount,
             mass_share=fraction,
             rates={"engine_x": s["engine_v"], "engine_v": -mount - contact},
+        )
+
+    def inactive(
+        self, parameters: dict[str, float], dt_s: float, crashes: Sequence[tuple[Any, Any]]
+    ) -> str | None:
+        """The engine must meet the barrier while the car crushes, after a gap, in some crash
+        (as Kamal's engine does; the synthesiser's is stopped "once the front end has crushed
+        by a gap"): one that meets it within the model's first step is an engine against the
+        barrier at impact (no gap the model resolves), one that meets it only after the
+        maximum crush, or never, a mass moving inside the car; neither is this effect. Its
+        travel is stepped as the model steps it (semi-implicitly), driven by the body's motion
+        up to the maximum crush."""
+        mount_w = 2 * np.pi * parameters["mount_frequency_hz"]
+        contact_w = 2 * np.pi * parameters["contact_frequency_hz"]
+        zeta, gap = parameters["mount_damping_ratio"], parameters["gap_m"]
+        travel, first_step, at_impact = 0.0, 0.0, False
+        for x, v in crashes:
+            engine_x, engine_v = 0.0, float(v[0])
+            first_step = max(first_step, dt_s * engine_v)
+            loading = int(np.argmax(x)) + 1
+            for step, (body_x, body_v) in enumerate(zip(x[:loading], v[:loading], strict=True)):
+                if engine_x > gap:
+                    if step > 1:
+                        return None
+                    at_impact = True  # in contact from the first step on: no gap here
+                    break
+                travel = max(travel, engine_x)
+                mount = mount_w**2 * (engine_x - body_x) + 2 * zeta * mount_w * (engine_v - body_v)
+                engine_v -= dt_s * (mount + contact_w**2 * max(engine_x - gap, 0.0))
+                engine_x += dt_s * engine_v
+        if at_impact:
+            return (
+                f"its engine meets the barrier within the model's first step (gap {gap:.3g} m, "
+                f"a step's travel {first_step:.3g} m): an engine against the barrier at impact, "
+                "not one stopped after a gap"
+            )
+        return (
+            f"its engine does not meet the barrier while the car crushes (gap {gap:.3g} m, its "
+            f"largest travel to the maximum crush {travel:.3g} m): a mass moving inside the car, "
+            "not an engine stopped by the barrier"
         )
 
 
