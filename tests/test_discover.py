@@ -229,20 +229,21 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="a known miss: step 1 adds the engine (Etot 0.0192 -> 0.00056 after the control), "
-    "in a wrong basin (fraction 0.42, gap 0.215 m; true 0.2 and 0.12 m); the unloading on it "
-    "then closes 68 % of what lies above the floor (0.00022), short of 70 %: unexplained at "
-    "9.1 times the floor",
-)
 def test_two_hidden_effects_are_found_in_turn(tmp_path):
+    """Step 1 adds the engine in a wrong basin (measured: fraction 0.42, gap 0.215 m); step 2
+    spreads its parameters afresh with the unloading's and finds both near the truth."""
     result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
     assert result.verdict == "explained"
     assert sorted(result.effects) == ["second_mass", "unloading_hysteresis"]
     assert len(result.steps) == 2
     assert result.steps[1].gap_before == result.steps[0].gap_after
     assert result.gap_after < FLOOR_MARGIN * result.floor.total
+    found = result.model.effect_parameters
+    assert found["gap_m"] == pytest.approx(ENGINE.gap_m, rel=0.15)
+    assert found["engine_fraction"] == pytest.approx(ENGINE.mass_fraction, rel=0.2)
+    assert found["unloading_share"] > 0.9
+    for c in result.candidates:  # nested: none ends worse than the model it extends
+        assert c.objective <= c.base_objective * (1 + ROUND_OFF), c.effect
 
 
 @pytest.mark.slow
@@ -262,16 +263,28 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("hidden", "name"),
+    ("hidden", "name", "truth"),
     [
-        ({"maxwell": Maxwell(stiffness_npm=4e5, relaxation_s=0.03)}, "maxwell_element"),
-        ({"second_mass": ENGINE}, "second_mass"),
+        (
+            {"maxwell": Maxwell(stiffness_npm=4e5, relaxation_s=0.03)},
+            "maxwell_element",
+            {"maxwell_stiffness_npm": 4e5},
+        ),
+        ({"second_mass": ENGINE}, "second_mass", {"gap_m": ENGINE.gap_m}),
     ],
 )
-def test_a_hidden_effect_is_named(tmp_path, hidden, name):
+def test_a_hidden_effect_is_explained(tmp_path, hidden, name, truth):
+    """Named, in its true basin, and what is left within the floor's margin. On the Maxwell
+    series the engine's refit is a mass moving inside the car (measured: gap 1.0 m, a 1 Hz
+    mount, Etot below the Maxwell element's): rejected for it, not for its fit."""
     result = _run(_series(tmp_path, **hidden))
-    assert result.effects[:1] == [name]
-    assert result.gap_after <= 0.3 * result.gap_before
+    assert result.verdict == "explained" and result.effects == [name]
+    assert result.gap_after < FLOOR_MARGIN * result.floor.total
+    for parameter, value in truth.items():
+        assert result.model.effect_parameters[parameter] == pytest.approx(value, rel=0.15)
+    if name == "maxwell_element":
+        (engine,) = [c for c in result.steps[0].candidates if c.effect == "second_mass"]
+        assert any("does not meet the barrier" in reason for reason in engine.reasons)
 
 
 @pytest.mark.slow
