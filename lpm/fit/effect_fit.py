@@ -1,8 +1,9 @@
 """Refitting a model extended by effects: Ipopt from the model it extends (the effects at their
-neutral values, which is that model exactly) and from a few starts with the effects' parameters
-spread over their start ranges (the best by Etot of a larger Latin hypercube), all free
-parameters at once (true constraints, exact derivatives
-compiled, Gauss-Newton Hessian), judged on the exact model; optionally after a global search."""
+neutral values, which is that model exactly) and from a few starts with every effect's
+parameters spread over their start ranges (picked from a larger Latin hypercube, per stratum
+of a parameter that decides the basin), all free parameters at once (true constraints, exact
+derivatives compiled, Gauss-Newton Hessian), judged on the exact model; optionally after a
+global search."""
 
 from __future__ import annotations
 
