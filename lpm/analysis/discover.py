@@ -11,9 +11,12 @@ effects one after another, add them, refit, and say what is left.
    (:func:`lpm.fit.effect_fit.fit_effect`, from the current model itself among its starts: every
    candidate is nested, so none ends worse than its base), in parallel over the cores, in the
    order of the data-driven hint (:func:`residual_hint`). A
-   candidate is accepted when it closes at least :data:`MIN_SHRINK` of the gap above the floor
-   and, with verification tests, predicts them no worse than :data:`VERIFICATION_TOLERANCE`
-   times the current model; of the accepted ones within :data:`EQUAL_CANDIDATES_RATIO` of the
+   candidate is accepted when it closes at least :data:`MIN_SHRINK` of the gap above the floor,
+   with verification tests predicts them no worse than :data:`VERIFICATION_TOLERANCE` times
+   the current model, and acts as it describes in the refitted model's crashes
+   (:meth:`lpm.model.effects.Effect.inactive`: an engine that meets the barrier at impact, or
+   only after the maximum crush, is no engine stopped after a gap); of the accepted ones
+   within :data:`EQUAL_CANDIDATES_RATIO` of the
    lowest Etot, the best prediction of the verification tests is added.
 4. Rounds go on until the fit is within the floor's margin (``explained``) or no candidate is
    accepted while a gap above the floor remains (``unexplained``: where it is, how large, and
@@ -106,6 +109,14 @@ FLOOR_RESUME_GAIN = 0.01
 # the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way. (Raised from
 # 1.5 after a development benchmark; fixed since, before the held-out family was run.)
 VERIFICATION_TOLERANCE = 2.0
+# Once the model holds effects, every refit spreads their parameters afresh with the new
+# effect's (an effect fitted without the one still missing may sit in a wrong basin; see
+# :func:`lpm.fit.effect_fit.fit_effect`), with this many times the starts per parameter:
+# measured on the development series with a hidden engine and unloading, the engine and the
+# unloading refitted together from the control with one start per parameter ended at Etot
+# 2.3e-4 (engine fraction 0.30, gap 0.20 m, unloading share 0.40), with two at 6.3e-6 (0.19,
+# 0.121 m and 1.0; the truth 0.2, 0.12 m, the plastic unloading alone).
+LATER_STEP_SPREAD = 2
 HINT_THRESHOLD = 0.05  # STLSQ: a term stays when it carries this share of the residual's RMS
 HINT_TERMS_REPORTED = 3
 HINT_SMOOTHING_S = 0.02  # moving average of the residual force and the terms: no ringing
@@ -697,9 +708,20 @@ def _judge(
     floor: Floor,
     verification: list[float],
     base_verification: list[float],
+    crashes: list[Pulse],
 ) -> Candidate:
-    """A candidate with every rule it fails, in words with the numbers."""
+    """A candidate with every rule it fails, in words with the numbers (``crashes``: the
+    refitted model's identification crashes, in which its effect must act as it describes,
+    :meth:`lpm.model.effects.Effect.inactive`)."""
     reasons = []
+    effect = next(e for e in fit.model.effects if e.name == name)
+    inactive = effect.inactive(
+        fit.model.effect_parameters,
+        fit.model.dt_s,
+        [(crash.displacement_m, crash.velocity_mps) for crash in crashes],
+    )
+    if inactive:
+        reasons.append(inactive)
     above = gap - floor.total
     closed = (gap - fit.objective) / above if above > 0 else 0.0
     if closed < MIN_SHRINK:
@@ -780,8 +802,9 @@ def discover(
     epochs : int
         Epochs of the identification's global stage.
     spread_per_parameter : int
-        Starts per refit and parameter of the candidate with its parameters spread, besides
-        its neutral start.
+        Spread starts per refit and parameter of the effects (the candidate's and, once the
+        model holds effects, theirs, :data:`LATER_STEP_SPREAD` times as many), besides the
+        neutral start.
     max_steps : int, optional
         At most this many effects added (default: as many as there are candidates).
     workers : int, optional
@@ -852,7 +875,7 @@ def discover(
                 model,
                 (remaining[name],),
                 candidate_seed(seed, number, name),
-                spread_per_parameter,
+                spread_per_parameter * (LATER_STEP_SPREAD if model.effects else 1),
             )
             for name in ranked
         ]
@@ -864,7 +887,13 @@ def discover(
         base_verification = verification_errors(baseline, model)
         candidates = [
             _judge(
-                name, fit, gap, floor, verification_errors(baseline, fit.model), base_verification
+                name,
+                fit,
+                gap,
+                floor,
+                verification_errors(baseline, fit.model),
+                base_verification,
+                [simulate_like(fit.model, data) for data in baseline.identification],
             )
             for name, fit in ((name, fits[name]) for name in ranked)
         ]

@@ -32,7 +32,7 @@ exactly the model it extends, so a refit started there can only improve on its b
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -177,6 +177,11 @@ class Effect:
     hint_terms : tuple of str
         Terms of the discovery's residual regression (:func:`lpm.analysis.discover.hint_library`)
         its missing force would load, for ranking the candidates (default none).
+    basin_parameter : str or None
+        The parameter whose value decides which basin a refit ends in (an engine's gap: a
+        start past the contact stays out of contact): refits spread their starts over its
+        start range in equal strata, one start each (:func:`lpm.fit.effect_fit.fit_effect`;
+        default none: the starts are the lowest in Etot wherever they lie).
 
     Effects hold no data (their values live in the model), so all instances of a class are
     equal.
@@ -190,6 +195,7 @@ class Effect:
     semi_implicit: ClassVar[tuple[tuple[str, str], ...]] = ()
     integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4")
     hint_terms: ClassVar[tuple[str, ...]] = ()
+    basin_parameter: ClassVar[str | None] = None
 
     def __eq__(self, other: object) -> bool:
         return type(self) is type(other)
@@ -208,6 +214,19 @@ class Effect:
     def defaults(self) -> dict[str, float]:
         """Start values of the effect's parameters."""
         return {p.name: p.default for p in self.parameters}
+
+    def start_ranges(self, largest_crush_m: float) -> dict[str, tuple[float, float]]:
+        """Where refits spread the starts of each parameter, given the largest measured crush
+        of the tests [m] (default: each parameter's ``start_range``, else its bounds)."""
+        return {p.name: p.start_range or (p.lower, p.upper) for p in self.parameters}
+
+    def inactive(
+        self, parameters: dict[str, float], dt_s: float, crashes: Sequence[tuple[Any, Any]]
+    ) -> str | None:
+        """Why the effect, at these parameter values, does not act as it describes in these
+        crashes of the model (the body's displacement and velocity, numpy arrays every
+        ``dt_s``), or None when it does (the default: a mechanism that always acts)."""
+        return None
 
     def neutral(self) -> dict[str, float]:
         """The parameters at the limit that is the model it extends: the neutral value where a
@@ -328,14 +347,7 @@ class SecondMass(Effect):
         ),
         EffectParameter("mount_damping_ratio", "-", 0.0, 2.0, 0.3, None, "mount damping ratio"),
         EffectParameter(
-            "gap_m",
-            "m",
-            0.0,
-            3.0,
-            0.3,
-            None,
-            "engine travel before it meets the barrier",
-            (0.0, 0.6),
+            "gap_m", "m", 0.0, 3.0, 0.3, None, "engine travel before it meets the barrier"
         ),
         EffectParameter(
             "contact_frequency_hz",
@@ -353,6 +365,13 @@ class SecondMass(Effect):
     # true parameters gave Etot 0.38 with forward Euler for the engine and 0.040 stepped
     # semi-implicitly.
     semi_implicit = (("engine_x", "engine_v"),)
+    basin_parameter = "gap_m"
+
+    def start_ranges(self, largest_crush_m: float) -> dict[str, tuple[float, float]]:
+        """The gap's starts from the measured crushes: from 0 to the largest crush (an engine
+        that meets the barrier only past it leaves its tests as the model it extends, and a
+        refit started there stays out of contact); the others over their bounds."""
+        return {**super().start_ranges(largest_crush_m), "gap_m": (0.0, largest_crush_m)}
 
     def initial_state(self, impact_speed_mps: float) -> dict[str, float]:
         return {"engine_x": 0.0, "engine_v": impact_speed_mps}
@@ -371,6 +390,46 @@ class SecondMass(Effect):
             body_force_n=point.mass_kg * fraction * mount,
             mass_share=fraction,
             rates={"engine_x": s["engine_v"], "engine_v": -mount - contact},
+        )
+
+    def inactive(
+        self, parameters: dict[str, float], dt_s: float, crashes: Sequence[tuple[Any, Any]]
+    ) -> str | None:
+        """The engine must meet the barrier while the car crushes, after a gap, in some crash
+        (as Kamal's engine does; the synthesiser's is stopped "once the front end has crushed
+        by a gap"): one that meets it within the model's first step is an engine against the
+        barrier at impact (no gap the model resolves), one that meets it only after the
+        maximum crush, or never, a mass moving inside the car; neither is this effect. Its
+        travel is stepped as the model steps it (semi-implicitly), driven by the body's motion
+        up to the maximum crush."""
+        mount_w = 2 * np.pi * parameters["mount_frequency_hz"]
+        contact_w = 2 * np.pi * parameters["contact_frequency_hz"]
+        zeta, gap = parameters["mount_damping_ratio"], parameters["gap_m"]
+        travel, first_step, at_impact = 0.0, 0.0, False
+        for x, v in crashes:
+            engine_x, engine_v = 0.0, float(v[0])
+            first_step = max(first_step, dt_s * engine_v)
+            loading = int(np.argmax(x)) + 1
+            for step, (body_x, body_v) in enumerate(zip(x[:loading], v[:loading], strict=True)):
+                if engine_x > gap:
+                    if step > 1:
+                        return None
+                    at_impact = True  # in contact from the first step on: no gap here
+                    break
+                travel = max(travel, engine_x)
+                mount = mount_w**2 * (engine_x - body_x) + 2 * zeta * mount_w * (engine_v - body_v)
+                engine_v -= dt_s * (mount + contact_w**2 * max(engine_x - gap, 0.0))
+                engine_x += dt_s * engine_v
+        if at_impact:
+            return (
+                f"its engine meets the barrier within the model's first step (gap {gap:.3g} m, "
+                f"a step's travel {first_step:.3g} m): an engine against the barrier at impact, "
+                "not one stopped after a gap"
+            )
+        return (
+            f"its engine does not meet the barrier while the car crushes (gap {gap:.3g} m, its "
+            f"largest travel to the maximum crush {travel:.3g} m): a mass moving inside the car, "
+            "not an engine stopped by the barrier"
         )
 
 
