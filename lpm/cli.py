@@ -13,6 +13,8 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import NoReturn
 
+import numpy as np
+
 from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
@@ -43,6 +45,7 @@ from lpm.signal.preprocess import (
     preprocess,
     require_stop,
 )
+from lpm.signal.pulse import Pulse
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
@@ -337,6 +340,19 @@ def _check_simulation(
     _warn_if_extrapolating(model, impact_speed_kmh)
 
 
+def _require_finite(pulse: Pulse, cause: str) -> None:
+    """Refuse a simulation that diverged (a state overflowed): the scheme was unstable at the
+    step, which the stability limit, a linearisation, did not foresee."""
+    states = np.column_stack([pulse.displacement_m, pulse.velocity_mps, pulse.acceleration_mps2])
+    bad = ~np.isfinite(states).all(axis=1)
+    if bad.any():
+        raise LpmInputError(
+            cause,
+            f"the simulation diverged (no finite state from t = {pulse.time_s[bad][0]:.4g} s): "
+            "the scheme is unstable at this step; give a smaller --dt",
+        )
+
+
 def _warn_if_extrapolating(model: VehicleModel, impact_speed_kmh: float) -> None:
     """One warning line on stderr for a speed the model was not identified at."""
     warning = model.extrapolation_warning(impact_speed_kmh)
@@ -456,6 +472,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             )
         _check_simulation(model, args.v0, duration, cause)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
+        _require_finite(pulse, cause or args.model)
         metrics = replace(pulse_metrics(pulse), impact_speed_kmh=args.v0)  # the speed as given
         if pulse.peak_index == 0:
             metrics = replace(metrics, warnings=[*metrics.warnings, _PEAK_AT_IMPACT])

@@ -8,14 +8,18 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pandas as pd
 import pytest
 
 from lpm.cli import main
 from lpm.fit.identify import single_speed_info
+from lpm.model.dynamics import largest_stiffness
+from lpm.model.equations import characteristics, constants_function
 from lpm.model.simulate import simulate
-from lpm.model.vehicle import paper_model
+from lpm.model.variant import apply_changes
+from lpm.model.vehicle import VehicleModel, paper_model
 
 
 def run(capsys, *argv):
@@ -294,3 +298,41 @@ def test_simulate_warns_when_extrapolating(capsys, tmp_path):
         str(tmp_path / "c.csv"),
     )
     assert code == 0 and "extrapolating" in stderr and "57.09 km/h only" in stderr
+
+
+def test_the_step_limit_counts_the_spring_force_tangent():
+    """The spring force k(x) x stiffens faster than its node heights where k rises: the
+    largest tangent stiffness equals central differences of the force curve itself."""
+    model, _ = apply_changes(paper_model(), [], [("k4_s", 40.0)])
+    for speed_kmh in (15.5, 48.3):
+        q = np.asarray(
+            constants_function("smooth")(
+                model.theta, speed_kmh, model.cest.as_array(), np.array(model.scaling_speeds_kmh)
+            )
+        ).ravel()
+        x = np.linspace(1e-4, 1.2 * q[12], 20001)
+        spring = np.asarray(
+            [float(characteristics(u, ca.DM(q), "smooth", 1e-9)[0]) * u for u in x]
+        ).ravel()
+        by_differences = np.max(np.gradient(spring, x))
+        assert largest_stiffness(q) == pytest.approx(by_differences, rel=2e-3)
+        assert largest_stiffness(q) > 1.5 * q[0:4].max()
+
+
+def test_a_stiffened_variant_below_the_node_limit_is_refused_or_never_diverges(
+    capsys, tmp_path, monkeypatch
+):
+    """k4_s x 4000 on the paper's car: its node heights allow the step, its force's tangent
+    does not (it diverged to 1e149 with exit 0 before); with the limit switched off, the
+    divergence itself is refused, nothing written."""
+    out = tmp_path / "s.csv"
+    code, _, stderr = run(
+        capsys, "simulate", "paper", "--v0", "40", "--scale", "k4_s=4000", "--out", str(out)
+    )
+    assert code == 2 and "--scale k4_s=4000: makes the model too stiff" in stderr
+    monkeypatch.setattr(VehicleModel, "step_limit_s", lambda self, v: float("inf"))
+    code, _, stderr = run(
+        capsys, "simulate", "paper", "--v0", "40", "--scale", "k4_s=4000", "--out", str(out)
+    )
+    assert code == 2 and "the simulation diverged" in stderr, stderr
+    assert list(tmp_path.iterdir()) == []

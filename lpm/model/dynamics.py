@@ -287,11 +287,32 @@ def step_limit_s(
     """The stability limit of the step at the model's stiffest point for one impact speed [s]:
     the scheme's boundary (2 for forward Euler, 2.785 for RK4, 2 for the averaged scheme) over
     the rate of :func:`fastest_rate` (:func:`averaged_rate` for the averaged scheme) with the
-    largest speed-scaled spring and damper heights (the effects' own springs are not
-    counted)."""
+    largest speed-scaled damper height and the spring force's largest tangent stiffness
+    (:func:`largest_stiffness`; the effects' own springs are not counted)."""
     q = np.asarray(
         constants_function("smooth")(theta, impact_speed_kmh, cest_abc, scaling_speeds_kmh)
     ).ravel()
-    rate_of = averaged_rate if integrator == "averaged" else fastest_rate
-    rate = rate_of(float(q[0:4].max()), float(q[4:8].max()), mass_kg)
+    stiffness, damper = largest_stiffness(q), float(q[4:8].max())
+    if integrator == "averaged":
+        rate = averaged_rate(stiffness, damper, mass_kg)
+    else:
+        # The fastest root is not monotonic in k (from c / m at k = 0 down to c / 2m at
+        # critical damping, then sqrt(k / m)): the crash passes every stiffness from 0 to
+        # the largest, so the larger of the two ends.
+        rate = max(damper / mass_kg, fastest_rate(stiffness, damper, mass_kg))
     return float("inf") if rate == 0 else STABILITY_BOUNDARY[integrator] / rate
+
+
+def largest_stiffness(constants: np.ndarray) -> float:
+    """The largest tangent stiffness [N/m] of the spring force k(x) x: k(x) + x k'(x),
+    largest at a segment's end b (k_b + b (k_b - k_a) / (b - a)). (The node heights alone
+    understate it: a spring height scaled by 1000 between two close nodes blew an outside
+    tester's simulation up below the limit they gave.)"""
+    springs = constants[0:4]
+    nodes = (0.0, constants[8], constants[9], constants[12])
+    tangent = float(springs.max())
+    for i in range(1, 4):
+        length = nodes[i] - nodes[i - 1]
+        if length > 0:
+            tangent = max(tangent, springs[i] + nodes[i] * (springs[i] - springs[i - 1]) / length)
+    return float(tangent)
