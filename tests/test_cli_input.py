@@ -538,3 +538,17 @@ def test_identify_onset_finds_the_impact_of_a_record_whose_clock_is_off(
     found = [n for n in results[1]["notes"] if "impact detected at t = " in n]
     onset_ms = float(found[0].split("t = ")[1].split(" ms")[0])
     assert 49.0 < onset_ms < 51.0
+
+
+def test_a_test_given_twice_is_refused_naming_the_repeated_one(virtual_export, tmp_path, capsys):
+    pulse = _csv(
+        tmp_path / "a.csv", read_test(virtual_export), {"impact_speed_kmh": 32.4, "mass_kg": 1591}
+    )
+    other = tmp_path / "b"
+    other.mkdir()
+    twin = _csv(
+        other / "a.csv", read_test(virtual_export), {"impact_speed_kmh": 32.4, "mass_kg": 1591}
+    )
+    code, _, err = run(capsys, "identify", pulse, twin, "--assume-barrier", "--out", tmp_path / "o")
+    assert_refused(code, err, str(twin), "a second test named a", str(pulse))
+    assert not (tmp_path / "o").exists()

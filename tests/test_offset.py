@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -175,3 +177,16 @@ def test_a_noise_free_record_before_impact_is_described_not_divided_by(tmp_path,
     assert "noise-free" in captured.out + captured.err
     metrics = pd.read_json(out / "pulse.json", typ="series")
     assert metrics["max_crush_m"] == pytest.approx(v0 * period / 2, rel=2e-3)
+
+
+def test_with_onset_the_offset_is_read_before_the_impact_found(twins):
+    """A record whose clock is 30 ms late (no sample lies before t = 0): with onset detection the zero level is read before the onset found, removed, and the
+    crush is the offset-free twin's (onset detection on both)."""
+    clean, offset = (read_test(series[SPEEDS[1]]) for series in twins)
+    late = replace(offset, time_s=offset.time_s + 0.03)
+    options = PreprocessOptions(detect_onset=True)
+    done, reference = preprocess(late, options), preprocess(clean, options)
+    found = done.offset
+    assert found.removed and abs(found.offset_g - OFFSET_G) < 3 * found.standard_error_g
+    crush = done.native.summary().max_crush_m
+    assert crush == pytest.approx(reference.native.summary().max_crush_m, abs=5e-4)

@@ -152,9 +152,15 @@ def load_tests(
         done = preprocess(test, options)
         require_stop(done)
         tests.append(TestData(name, str(path), done, note))
-    names = [t.name for t in tests]
-    if len(set(names)) != len(names):
-        raise LpmInputError(paths[0], "two tests have the same name")
+    seen: dict[str, str] = {}
+    for test in tests:
+        if test.name in seen:
+            raise LpmInputError(
+                test.path,
+                f"a second test named {test.name} (the first: {seen[test.name]}); every test "
+                "needs its own name",
+            )
+        seen[test.name] = test.path
     return tests
 
 

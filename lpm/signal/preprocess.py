@@ -77,7 +77,7 @@ class ZeroOffset:
     Attributes
     ----------
     n_samples : int
-        Pre-impact samples (t < 0) it was estimated from.
+        Pre-impact samples (before t = 0, or the onset found) it was estimated from.
     offset_g : float or None
         Mean of the pre-impact samples [g]; None with too few of them.
     standard_error_g : float or None
@@ -139,7 +139,7 @@ class ZeroOffset:
         """One line: the zero level and what was done with it."""
         if self.offset_g is None:
             return (
-                f"zero offset: not checked, {self.n_samples} pre-impact samples (t < 0) "
+                f"zero offset: not checked, {self.n_samples} pre-impact samples "
                 f"(at least {MIN_PRE_IMPACT_SAMPLES} needed)"
             )
         level = (
@@ -264,7 +264,15 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     problem = check_rate(options.cfc, dt)
     if problem:
         raise LpmInputError(test.source, problem)
-    offset = zero_offset(test.time_s, test.acceleration_mps2)
+    # The record before impact is what the zero level is read from: before t = 0, or with
+    # onset detection before the onset found on the record as it is (an outside tester's
+    # record with its clock 30 ms off and a +0.5 g offset: no sample before t = 0, so the
+    # offset went unchecked and the crush came out 4.8 % deep).
+    origin_s = 0.0
+    if options.detect_onset:
+        raw = cfc_filter(test.acceleration_mps2, dt, options.cfc) / STANDARD_GRAVITY
+        origin_s = detect_onset(test.time_s, raw, options.onset_threshold_g)
+    offset = zero_offset(test.time_s - origin_s, test.acceleration_mps2)
     acceleration = test.acceleration_mps2
     if options.remove_offset and offset.significant:
         acceleration = acceleration - offset.offset_g * STANDARD_GRAVITY
