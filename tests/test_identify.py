@@ -20,6 +20,7 @@ from lpm.fit.identify import (
     feasible,
     identify,
     load_tests,
+    peak_warnings,
     verification_error,
 )
 from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
@@ -588,3 +589,16 @@ def _warnings(tests) -> list[str]:
     warnings: list[str] = []
     build_problem(tests, 0.00125, warnings=warnings)
     return warnings
+
+
+def test_a_peak_the_model_misses_by_more_than_a_quarter_is_warned(series, truth):
+    """The truth's own peaks are within a quarter of the measured ones; a damper at zero crush
+    three times the truth's largest (a peak at the impact instant) is warned of, test by
+    test."""
+    options = PreprocessOptions(dt_s=truth.dt_s)
+    tests = load_tests([series[s] for s in SPEEDS], options, "identified", ReadOptions())
+    assert peak_warnings(truth, tests) == []
+    stiff_start = truth.theta.copy()
+    stiff_start[4] = 3.0 * stiff_start[4:8].max()  # c1_s
+    warned = peak_warnings(replace(truth, theta=stiff_start), tests)
+    assert len(warned) == len(SPEEDS) and all("does not determine the peak" in w for w in warned)

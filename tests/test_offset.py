@@ -180,8 +180,9 @@ def test_a_noise_free_record_before_impact_is_described_not_divided_by(tmp_path,
 
 
 def test_with_onset_the_offset_is_read_before_the_impact_found(twins):
-    """A record whose clock is 30 ms late (no sample lies before t = 0): with onset detection the zero level is read before the onset found, removed, and the
-    crush is the offset-free twin's (onset detection on both)."""
+    """A record whose clock is 30 ms late (no sample lies before t = 0): with onset
+    detection the zero level is read before the onset found and removed, and the crush is the
+    offset-free twin's (onset detection on both)."""
     clean, offset = (read_test(series[SPEEDS[1]]) for series in twins)
     late = replace(offset, time_s=offset.time_s + 0.03)
     options = PreprocessOptions(detect_onset=True)

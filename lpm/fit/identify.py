@@ -38,6 +38,7 @@ from lpm.model.parameters import (
 )
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
+from lpm.signal.metrics import pulse_metrics
 from lpm.signal.preprocess import (
     DEFAULT_DT_S,
     PreprocessedTest,
@@ -63,6 +64,9 @@ NEAR_BOUND_SHARE = 1e-2
 # point of the Ipopt stage: a restart from the answer may gain as much).
 HELD_BACK_GAIN = 1e-3
 ENERGY_MARGIN = 2.0
+# A test's peak deceleration missed by more than this share is warned of (a quarter, as
+# predict's note on a wide peak band).
+PEAK_WARNING_SHARE = 0.25
 EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
 
@@ -437,6 +441,24 @@ def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[s
     return found
 
 
+def peak_warnings(model: VehicleModel, tests: list[TestData]) -> list[str]:
+    """A warning per test whose peak deceleration the model misses by more than
+    :data:`PEAK_WARNING_SHARE`: the fit matches displacements, which the peak (a maximum over
+    samples of their second derivative) barely moves (an outside tester's stiff car: model
+    41.6-93.1 g against 25.6-57.4 g measured, nothing said)."""
+    found = []
+    for data in tests:
+        measured = pulse_metrics(data.done.native).peak_deceleration_g
+        modelled = pulse_metrics(simulate_like(model, data)).peak_deceleration_g
+        if measured > 0 and abs(modelled / measured - 1) > PEAK_WARNING_SHARE:
+            found.append(
+                f"{data.name}: the model's peak deceleration is {modelled:.3g} g against "
+                f"{measured:.3g} g measured ({100 * (modelled / measured - 1):+.0f} %): the fit "
+                "matches displacements and does not determine the peak"
+            )
+    return found
+
+
 def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
     """Inside the bounds and every local-stage constraint holds."""
     inside = np.all(values >= problem.lower - 1e-12) and np.all(values <= problem.upper + 1e-9)
@@ -576,6 +598,7 @@ def identify(
         notes.append("no refinement beat the global stage's answer, which is kept")
     model = identifiable_description(problem.model_at(values))
     warnings += bound_warnings(problem, values)
+    warnings += peak_warnings(model, tests)
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
         if warning:
