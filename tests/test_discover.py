@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -13,6 +14,8 @@ import pytest
 
 from lpm.analysis.discover import (
     FLOOR_MARGIN,
+    Candidate,
+    Step,
     discover,
     fit_floor,
     integrated_noise_covariance,
@@ -24,7 +27,7 @@ from lpm.fit.identify import identify
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
-from lpm.reports.discover import discovery_document
+from lpm.reports.discover import discovery_document, discovery_warnings
 from lpm.synth import (
     Maxwell,
     RateSensitivity,
@@ -360,3 +363,25 @@ def test_a_floor_above_the_baseline_is_a_warning_on_the_verdict(clean):
     unsupported = replace(clean, floor=replace(clean.floor, scheme=3.6 * clean.gap_before))
     (warning,) = discovery_document(unsupported)["warnings"]
     assert "exceeds the baseline's Etot" in warning and "verdict none" in warning
+
+
+def test_a_rival_that_met_every_rule_too_is_a_warning(clean):
+    """An outside tester's car with unloading that differs from loading: second_mass was added
+    (Etot 9.31e-6) while unloading_hysteresis (1.24e-5) met every rule too; discovery.json's
+    warnings say the data do not single out the effect added."""
+
+    def candidate(effect, objective, verification):
+        fit = SimpleNamespace(objective=objective, base_objective=1e-3)
+        return Candidate(effect, fit, [verification], objective / 1e-6)
+
+    added, rival = candidate("second_mass", 9.31e-6, 0.002), candidate("unloading", 1.24e-5, 0.001)
+
+    def single_out(rivals):
+        step = Step("second_mass", 1e-3, 9.31e-6, [added, rival], {}, rivals)
+        found = discovery_warnings(replace(clean, steps=[step]), clean.gap_before)
+        return [w for w in found if "single out" in w]
+
+    assert single_out([]) == []
+    (warning,) = single_out([rival])
+    assert warning.startswith("step 1: unloading (Etot 1.24e-05, verification E 0.001)")
+    assert "beside second_mass (Etot 9.31e-06, verification E 0.002)" in warning

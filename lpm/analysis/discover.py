@@ -178,6 +178,9 @@ class Step:
     gap_after: float
     candidates: list[Candidate]
     hint: dict
+    # Candidates that met every rule but were not added (a better or equal fit was): the data
+    # do not single out the one added.
+    rivals: list[Candidate] = field(default_factory=list)
 
 
 @dataclass
@@ -897,13 +900,16 @@ def discover(
             )
             for name, fit in ((name, fits[name]) for name in ranked)
         ]
-        chosen = _choose([c for c in candidates if not c.reasons])
+        accepted = [c for c in candidates if not c.reasons]
+        chosen = _choose(accepted)
+        rivals = [c for c in accepted if c is not chosen]
         gap_before = gap
         if chosen is not None:
             chosen.verdict = "chosen"
             model, gap = chosen.fit.model, chosen.objective
             del remaining[chosen.effect]
-        steps.append(Step(chosen.effect if chosen else None, gap_before, gap, candidates, hint))
+        added = chosen.effect if chosen else None
+        steps.append(Step(added, gap_before, gap, candidates, hint, rivals))
         hint = residual_hint(baseline, model)
         if chosen is None:
             break

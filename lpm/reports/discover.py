@@ -84,14 +84,29 @@ def discovery_document(result: DiscoveryResult) -> dict:
 
 def discovery_warnings(result: DiscoveryResult, baseline_etot: float) -> list[str]:
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
-    so a verdict of none does not rest on it."""
-    if result.floor.total <= baseline_etot:
-        return []
-    return [
-        f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
-        f"({baseline_etot:.3g}): its refit ended above the fit it should bound, so the verdict "
-        f"{result.verdict} is not supported by a floor"
-    ]
+    so a verdict of none does not rest on it; a step in which other candidates met every rule
+    too did not single out the effect it added."""
+    found = []
+    if result.floor.total > baseline_etot:
+        found.append(
+            f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
+            f"({baseline_etot:.3g}): its refit ended above the fit it should bound, so the "
+            f"verdict {result.verdict} is not supported by a floor"
+        )
+    for number, step in enumerate(result.steps, start=1):
+        if not step.rivals or step.added is None:
+            continue
+        added = next(c for c in step.candidates if c.effect == step.added)
+        others = ", ".join(
+            f"{c.effect} (Etot {c.objective:.3g}, verification E {sum(c.verification):.3g})"
+            for c in step.rivals
+        )
+        found.append(
+            f"step {number}: {others} met every rule too, beside {added.effect} (Etot "
+            f"{added.objective:.3g}, verification E {sum(added.verification):.3g}): the data do "
+            f"not single out the effect added"
+        )
+    return found
 
 
 def plot_loops(result: DiscoveryResult, path: Path) -> None:
