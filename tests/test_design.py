@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
-from lpm.analysis.design import CRUSH_TOLERANCE_M, PEAK_TOLERANCE_G, design
+from lpm.analysis.design import (
+    CRUSH_TOLERANCE_M,
+    DESIGN_SMOOTHING_M,
+    DURATION_MARGIN,
+    PEAK_TOLERANCE_G,
+    design,
+)
 from lpm.cli import main
+from lpm.model.dynamics import simulator
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
 from lpm.signal.metrics import pulse_metrics
@@ -148,10 +157,10 @@ def test_a_peak_cap_that_is_not_positive_is_refused(tmp_path, capsys):
     assert not (tmp_path / "d").exists()
 
 
-def test_a_limit_no_design_can_meet_is_refused_and_nothing_is_written(capsys, tmp_path):
+def test_a_limit_no_design_can_meet_is_refused_with_the_closest_crush(capsys, tmp_path):
     """Varying k1_s alone cannot hold the paper's car to 0.1 m at 40 km/h: even at its largest
     allowed value (k2_s, by the non-decreasing spring) it crushes more. No variant is
-    written; one line says why."""
+    written; one line says why and how close the feasibility search came: that least crush."""
     model = paper_model()
     names = model.parameter_names
     stiffest = model.values.copy()
@@ -161,21 +170,53 @@ def test_a_limit_no_design_can_meet_is_refused_and_nothing_is_written(capsys, tm
     out = tmp_path / "design"
     code, _, err = run(
         capsys,
-        "design",
-        "paper",
-        "--v0",
-        "40",
-        "--minimize",
-        "peak",
-        "--max-crush",
-        "0.1",
-        "--vary",
-        "k1_s",
-        "--out",
-        out,
-    )
-    assert_refused(code, err, "--vary", "no values of k1_s", "Infeasible_Problem_Detected")
+        "design", "paper", "--v0", "40", "--minimize", "peak", "--max-crush", "0.1",
+        "--vary", "k1_s", "--out", out,
+    )  # fmt: skip
+    assert_refused(code, err, "--vary", "no values of k1_s", "feasibility search")
+    closest = re.search(r"the largest crush ([0-9.]+) m", err)
+    assert closest and float(closest[1]) == pytest.approx(least_crush_m, abs=1e-4), err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("objective", ["peak", "olc"])
+def test_a_design_whose_start_breaks_the_limit_is_found(tmp_path, capsys, objective):
+    """The paper's car crushes 0.4457 m at 56 km/h; a larger spring height h3_k crushes less
+    (0.39 m at twice it) and raises the peak and the OLC, so the design with --max-crush 0.42
+    is the h3_k at which the exact crush is 0.42 m (found here by bisection on lpm simulate's
+    model). The start breaks the limit, and the smooth model's velocity at the end of the
+    design's horizon is positive (it swings on after x returns to 0): Ipopt once called this
+    infeasible."""
+    model = paper_model()
+    i = model.parameter_names.index("h3_k")
+    limit_m = 0.42
+
+    def crush_at(h3_k: float) -> float:
+        values = model.values.copy()
+        values[i] = h3_k
+        return pulse_metrics(simulate(model.with_values(values), 56.0)).max_crush_m
+
+    assert crush_at(model.values[i]) > limit_m + 0.02 and crush_at(model.upper[i]) < limit_m
+    truth = brentq(lambda h: crush_at(h) - limit_m, model.values[i], model.upper[i], xtol=1e-9)
+    horizon = int(DURATION_MARGIN * simulate(model, 56.0).time_s.size) + 2
+    sim = simulator(horizon, model.effects, "smooth", model.integrator)
+    _, v, _ = sim(model.theta, model.effect_vector, *model.crash_inputs(56.0), DESIGN_SMOOTHING_M)
+    assert float(v[-1]) > 0.3  # the condition the old stop row (v at the end <= 0) broke
+    out = tmp_path / "d"
+    args = ["design", "paper", "--v0", "56", "--minimize", objective, "--max-crush", "0.42"]
+    assert main([*args, "--vary", "h3_k", "--out", str(out)]) == 0
+    document = json.loads((out / "design.json").read_text())
+    assert document["converged"] and document["ipopt_status"] == "Solve_Succeeded"
+    [changed] = document["after"]["parameters_changed"]
+    assert changed["after"] == pytest.approx(truth, rel=1e-4)
+    assert any("feasibility phase" in note for note in document["notes"])
+    target = tmp_path / "s" / "a.csv"
+    assert main(["simulate", str(out / "model.json"), "--v0", "56", "--out", str(target)]) == 0
+    simulated = json.loads(target.with_suffix(".json").read_text())
+    [after] = document["after"]["metrics"]
+    assert simulated.pop("warnings") == after.pop("warnings") == []
+    assert simulated == pytest.approx(after, rel=1e-9)
+    assert simulated["max_crush_m"] == pytest.approx(limit_m, abs=CRUSH_TOLERANCE_M)
 
 
 def test_a_generous_crush_limit_still_stops_the_car():
@@ -201,3 +242,30 @@ def test_a_designed_peak_at_the_impact_instant_is_noted():
     at_impact = design(stiff, [40.0], ["k1_s", "k2_s"], LIMIT_M)
     assert int(np.argmin(at_impact.pulses_after[0].acceleration_g)) == 0
     assert any("impact instant at 40 km/h" in note for note in at_impact.notes)
+
+
+def test_a_failed_optimisation_from_a_feasible_start_returns_that_start(monkeypatch):
+    """If Ipopt's optimisation ended at a point of local infeasibility after the feasibility
+    phase found a point within the limit, the design is that point (within the limit on the
+    exact model, not converged, noted), never a refusal."""
+    import lpm.analysis.design as module
+
+    real_solve, calls = module._solve, []
+
+    def failing_optimisation(*args, **kwargs):
+        found, stats = real_solve(*args, **kwargs)
+        calls.append(found)
+        if len(calls) == 2:  # the optimisation after the feasibility phase
+            found = found + 0.3  # Ipopt's last iterate, elsewhere
+            stats = {**stats, "return_status": "Restoration_Failed", "success": False}
+        return found, stats
+
+    monkeypatch.setattr(module, "_solve", failing_optimisation)
+    result = design(paper_model(), [56.0], ["h3_k"], 0.42, objective="olc")
+    assert len(calls) == 2 and not result.converged
+    model = paper_model()
+    i = model.parameter_names.index("h3_k")
+    start = model.lower[i] + (model.upper[i] - model.lower[i]) * calls[0][0]
+    assert result.variant.values[i] == pytest.approx(start, rel=1e-12)
+    assert result.after[0].max_crush_m <= 0.42
+    assert any("the design is that start" in note for note in result.notes)

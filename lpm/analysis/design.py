@@ -5,12 +5,15 @@ Ipopt (through CasADi) on the smooth model with exact derivatives. The decision 
 the parameters in ``vary``, scaled to [0, 1] by their bounds, and the epigraph variable s [g]:
 minimise s subject to the deceleration at every step of every given speed being at most s (the
 exact epigraph of the peak, one constraint per step), the displacement at every step being at
-most the crush limit (again one constraint per step), and the physics constraints among the
-varied parameters (p1 <= p2, p3 <= p4, a non-decreasing spring). For the OLC, s is the
+most the crush limit (again one constraint per step), the car stopping within the horizon (its
+velocity at most 0 at a stop time, a variable), and the physics constraints among the varied
+parameters (p1 <= p2, p3 <= p4, a non-decreasing spring). For the OLC, s is the
 occupant's deceleration [g] and every step's occupant position is constrained instead, the
 free-flight time t1 of each speed being a variable too. A peak cap G adds the deceleration at
-every step of every speed at most G (for the OLC; for the peak it bounds s). The design is
-then simulated exactly, as ``lpm simulate`` runs it, and the report says when the exact model
+every step of every speed at most G. When the base model breaks a limit, a feasibility phase
+first minimises the largest relative excess over the limits, and the optimisation starts from
+the point it finds; only when it finds none is the design refused. The design is then
+simulated exactly, as ``lpm simulate`` runs it, and the report says when the exact model
 breaks a limit (crush or peak) the smooth one met.
 """
 
@@ -45,6 +48,8 @@ DURATION_MARGIN = 1.5  # the smooth crash is simulated this many times the base 
 CRUSH_TOLERANCE_M = 1e-4  # the exact design may exceed the limit by this before it is reported
 PEAK_TOLERANCE_G = 0.05  # likewise for the peak cap [g]
 OBJECTIVES = ("peak", "olc")
+# The feasibility phase stops this far inside the limits (relative): the optimisation's start.
+FEASIBILITY_MARGIN = 0.01
 
 
 @dataclass
@@ -147,9 +152,11 @@ def design(
     ------
     LpmInputError
         For an unknown or fixed parameter in ``vary``, an objective other than ``peak`` or
-        ``olc``, or a peak cap that is not positive; and when Ipopt finds no values of
-        ``vary`` that meet the limits (``Infeasible_Problem_Detected``, ``Restoration_Failed``):
-        there is no design to report.
+        ``olc``, or a peak cap that is not positive; and when the feasibility phase finds no
+        values of ``vary`` that meet the limits: there is no design to report (the message
+        says how close it came). When Ipopt's optimisation, from a start within the limits,
+        ends at a point of local infeasibility, the design is that start (noted; not
+        converged).
     """
     if objective not in OBJECTIVES:
         raise LpmInputError("--minimize", f"{objective!r} is not offered (peak or olc)")
@@ -176,94 +183,119 @@ def design(
     theta, p = values[:N_PARAMETERS], values[N_PARAMETERS:]
     before_pulses = [simulate(model, v) for v in speeds_kmh]
     before = [pulse_metrics(pulse, free_flight_m, restraint_m) for pulse in before_pulses]
-    t1 = ca.MX.sym("t1", len(speeds_kmh) if objective == "olc" else 0)
-    inequalities, equalities = [], []
-    start_t1 = []
+    n_speeds = len(speeds_kmh)
+    t1 = ca.MX.sym("t1", n_speeds if objective == "olc" else 0)
+    t_stop = ca.MX.sym("t_stop", n_speeds)
+    # Rows that must be <= 0: the limits (relative to the limit, for the feasibility phase),
+    # the stop conditions, the objective's epigraph rows; and the OLC's equalities.
+    excess, stops, epigraph, equalities = [], [], [], []
+    horizons_s = []
     for k, (speed, pulse) in enumerate(zip(speeds_kmh, before_pulses, strict=True)):
         n_steps = int(DURATION_MARGIN * pulse.time_s.size) + 2
         sim = simulator(n_steps, model.effects, "smooth", model.integrator)
         x, v, a = sim(theta, p, *model.crash_inputs(speed), DESIGN_SMOOTHING_M)
-        x, a = x.T, a.T
-        inequalities.append(x - max_crush_m)
-        # The crush limit holds over the horizon only if the car has stopped within it: at the
-        # last step it no longer moves into the barrier (a softer design would crush on).
-        inequalities.append(v[-1])
-        if max_peak_g is not None and objective == "olc":
-            inequalities.append(-a / STANDARD_GRAVITY - max_peak_g)
+        x, v, a = x.T, v.T, a.T
+        time_s = np.arange(n_steps) * model.dt_s
+        horizons_s.append(float(time_s[-1]))
+        excess.append((x - max_crush_m) / max_crush_m)
+        if max_peak_g is not None:
+            excess.append((-a / STANDARD_GRAVITY - max_peak_g) / max_peak_g)
+        # The crush limit holds over the horizon only if the car has stopped within it (a
+        # softer design would crush on): its velocity is at most 0 at some time t_stop of the
+        # horizon. (Not at the horizon's end: after x returns to 0 the smooth model swings on,
+        # unlike the exact crash, which ends there, and its last velocity may be either sign.)
+        stops.append(ca.dot(_hats(t_stop[k], time_s, model.dt_s), v))
         if objective == "peak":
-            inequalities.append(-a / STANDARD_GRAVITY - s)
+            epigraph.append(-a / STANDARD_GRAVITY - s)
             continue
         # OLC: the occupant flies freely until it is free_flight_m ahead of the vehicle (t1,
         # on the linear interpolation of the samples), then decelerates at s [g]; s is the OLC
         # when it is the least deceleration that keeps the occupant within a further
         # restraint_m of the vehicle at every step.
-        time_s = np.arange(n_steps) * model.dt_s
         v0 = speed / 3.6
         ahead = v0 * time_s - x
-        hats = ca.fmax(0, 1 - ca.fabs(t1[k] - time_s) / model.dt_s)
-        equalities.append(ca.dot(hats, ahead) - free_flight_m)
+        equalities.append(ca.dot(_hats(t1[k], time_s, model.dt_s), ahead) - free_flight_m)
         late = ca.fmax(time_s - t1[k], 0)
         occupant = v0 * time_s - 0.5 * s * STANDARD_GRAVITY * late**2
-        inequalities.append(occupant - x - (free_flight_m + restraint_m))
-        start_t1.append(free_flight_time(pulse, free_flight_m))
+        epigraph.append(occupant - x - (free_flight_m + restraint_m))
     physics = [
         values[names.index(low)] - values[names.index(high)]
         for low, high in PAPER_CONSTRAINTS + MONOTONE_SPRING
         if low in vary or high in vary
     ]
-    inequality = ca.vertcat(*inequalities, *physics)
-    g = ca.vertcat(inequality, *equalities)
-    nlp = {"x": ca.vertcat(z, s, t1), "f": s, "g": g}
-    solver = ca.nlpsol(
-        "design",
-        "ipopt",
-        nlp,
-        {
-            "print_time": False,
-            "ipopt": {
-                "print_level": 0,
-                "sb": "yes",
-                "max_iter": max_iterations,
-                "hessian_approximation": "limited-memory",
-                "tol": 1e-8,
-            },
-        },
-    )
+    excess_rows = ca.vertcat(*excess)
+    fixed_rows = ca.vertcat(*stops, *physics)
+    largest_excess = ca.Function("largest_excess", [z], [ca.mmax(excess_rows)])
+    box_z = (np.zeros(len(index)), np.ones(len(index)))
+    box_stop = (np.zeros(n_speeds), np.array(horizons_s))
     start_z = np.clip((model.values[index] - lower) / span, 0.0, 1.0)
-    start_s = max(
-        getattr(m, f"{objective}_g" if objective == "olc" else "peak_deceleration_g")
-        for m in before
+    start_pulses = before_pulses
+    feasibility_note = None
+    if float(largest_excess(start_z)) > 0:
+        # Feasibility phase: the start breaks a limit. Minimise the largest relative excess r
+        # over the limits (down to FEASIBILITY_MARGIN inside them), then optimise from there.
+        r = ca.MX.sym("r")
+        rows = ca.vertcat(excess_rows - r, fixed_rows)
+        found, stats = _solve(
+            {"x": ca.vertcat(z, t_stop, r), "f": r, "g": rows},
+            np.concatenate(
+                [
+                    start_z,
+                    _stop_starts(before, horizons_s, model.dt_s),
+                    [float(largest_excess(start_z))],  # the start meets every row
+                ]
+            ),
+            (
+                np.concatenate([box_z[0], box_stop[0], [-FEASIBILITY_MARGIN]]),
+                np.concatenate([box_z[1], box_stop[1], [np.inf]]),
+            ),
+            rows.numel(),
+            0,
+            max_iterations,
+        )
+        status = str(stats["return_status"])
+        closest_z = np.clip(found[: len(index)], 0.0, 1.0)
+        if not float(largest_excess(closest_z)) <= 0:
+            reason = _unreachable(
+                model, index, vary, closest_z, speeds_kmh, max_crush_m, max_peak_g, status,
+                free_flight_m, restraint_m,
+            )  # fmt: skip
+            raise LpmInputError("--vary", reason)
+        start_z = closest_z
+        start_model = model.with_values(_values_at(model, index, start_z))
+        start_pulses = [simulate(start_model, v) for v in speeds_kmh]
+        feasibility_note = (
+            f"the base model breaks a limit: a feasibility phase (Ipopt: {status}) found "
+            f"{_named(vary, lower + span * start_z)} within the limits, where the optimisation "
+            "started"
+        )
+    start_metrics = [pulse_metrics(q, free_flight_m, restraint_m) for q in start_pulses]
+    start_s = max(m.olc_g if objective == "olc" else m.peak_deceleration_g for m in start_metrics)
+    start_t1 = (
+        [free_flight_time(q, free_flight_m) for q in start_pulses] if objective == "olc" else []
     )
-    longest = max(pulse.time_s[-1] for pulse in before_pulses) * DURATION_MARGIN
-    n_in, n_eq = inequality.numel(), len(equalities)
-    solution = solver(
-        x0=np.concatenate([start_z, [start_s], start_t1]),
-        lbx=np.concatenate([np.zeros(len(index)), [0.0], np.full(len(start_t1), model.dt_s)]),
-        ubx=np.concatenate(
-            [
-                np.ones(len(index)),
-                [np.inf if max_peak_g is None or objective == "olc" else max_peak_g],
-                np.full(len(start_t1), longest),
-            ]
+    longest = max(horizons_s)
+    inequality = ca.vertcat(excess_rows, fixed_rows, *epigraph)
+    found, stats = _solve(
+        {"x": ca.vertcat(z, s, t1, t_stop), "f": s, "g": ca.vertcat(inequality, *equalities)},
+        np.concatenate(
+            [start_z, [start_s], start_t1, _stop_starts(start_metrics, horizons_s, model.dt_s)]
         ),
-        lbg=np.concatenate([np.full(n_in, -np.inf), np.zeros(n_eq)]),
-        ubg=np.zeros(n_in + n_eq),
+        (
+            np.concatenate([box_z[0], [0.0], np.full(len(start_t1), model.dt_s), box_stop[0]]),
+            np.concatenate([box_z[1], [np.inf], np.full(len(start_t1), longest), box_stop[1]]),
+        ),
+        inequality.numel(),
+        len(equalities),
+        max_iterations,
     )
-    stats = solver.stats()
-    if stats["return_status"] in INFEASIBLE_STATUSES:
-        limits = f"--max-crush {max_crush_m:g} m" + (
-            f" and --max-peak {max_peak_g:g} g" if max_peak_g is not None else ""
-        )
-        raise LpmInputError(
-            "--vary",
-            f"Ipopt found no values of {', '.join(vary)} within their bounds that meet {limits} at "
-            f"{', '.join(f'{v:g}' for v in speeds_kmh)} km/h (Ipopt: {stats['return_status']}); "
-            "vary more parameters or relax a limit",
-        )
-    found = np.asarray(solution["x"]).ravel()
-    chosen = model.values.copy()
+    status = str(stats["return_status"])
+    if status in INFEASIBLE_STATUSES:
+        # From a start within the limits: that start is the design Ipopt could vouch for.
+        found[: len(index)] = start_z
+        found[len(index)] = start_s
     # Ipopt may end a hair outside a bound (its bound relaxation): back onto the box.
-    chosen[index] = lower + span * np.clip(found[: len(index)], 0.0, 1.0)
+    chosen = _values_at(model, index, np.clip(found[: len(index)], 0.0, 1.0))
     smooth_objective_g = float(found[len(index)])
     variant = model_with_values(model, chosen, "lpm design", f"{model.name} design")
     changes = [
@@ -283,7 +315,7 @@ def design(
         pulses_before=before_pulses,
         pulses_after=after_pulses,
         smooth_objective_g=smooth_objective_g,
-        status=str(stats["return_status"]),
+        status=status,
         converged=bool(stats["success"]),
         iterations=int(stats["iter_count"]),
         seconds=time.perf_counter() - started,
@@ -293,6 +325,13 @@ def design(
     if base_crush > max_crush_m:
         result.notes.append(
             f"the base model already crushes {base_crush:.4g} m, beyond the limit {max_crush_m:g} m"
+        )
+    if feasibility_note is not None:
+        result.notes.append(feasibility_note)
+    if status in INFEASIBLE_STATUSES:
+        result.notes.append(
+            f"Ipopt ended at a point of local infeasibility ({status}) from a start within the "
+            "limits: the design is that start"
         )
     if result.crush_violated:
         result.notes.append(
@@ -319,3 +358,96 @@ def design(
     if not result.converged:
         result.notes.append(f"Ipopt did not converge ({result.status})")
     return result
+
+
+def _hats(t: ca.MX, time_s: np.ndarray, dt_s: float) -> ca.MX:
+    """Weights that interpolate a sampled series linearly at the time ``t`` [s]."""
+    return ca.fmax(0, 1 - ca.fabs(t - time_s) / dt_s)
+
+
+def _stop_starts(
+    metrics: Sequence[PulseMetrics], horizons_s: Sequence[float], dt_s: float
+) -> np.ndarray:
+    """Starts of the stop times [s]: a step after each crash's maximum crush (in its horizon)."""
+    return np.array(
+        [
+            min(m.time_of_max_crush_s + dt_s, h) if np.isfinite(m.time_of_max_crush_s) else h
+            for m, h in zip(metrics, horizons_s, strict=True)
+        ]
+    )
+
+
+def _values_at(model: VehicleModel, index: Sequence[int], z: np.ndarray) -> np.ndarray:
+    """The model's parameter vector with the varied ones at their scaled values ``z``."""
+    values = model.values.copy()
+    values[index] = model.lower[index] + (model.upper[index] - model.lower[index]) * z
+    return values
+
+
+def _named(names: Sequence[str], values: Sequence[float]) -> str:
+    """``name = value`` pairs, comma separated."""
+    return ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, values, strict=True))
+
+
+def _solve(
+    nlp: dict,
+    start: np.ndarray,
+    box: tuple[np.ndarray, np.ndarray],
+    n_inequalities: int,
+    n_equalities: int,
+    max_iterations: int,
+) -> tuple[np.ndarray, dict]:
+    """Solve ``nlp`` (its first ``n_inequalities`` rows <= 0, the rest = 0) with Ipopt from
+    ``start`` within ``box``: the solution and Ipopt's statistics."""
+    solver = ca.nlpsol(
+        "design",
+        "ipopt",
+        nlp,
+        {
+            "print_time": False,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": max_iterations,
+                "hessian_approximation": "limited-memory",
+                "tol": 1e-8,
+            },
+        },
+    )
+    solution = solver(
+        x0=start,
+        lbx=box[0],
+        ubx=box[1],
+        lbg=np.concatenate([np.full(n_inequalities, -np.inf), np.zeros(n_equalities)]),
+        ubg=np.zeros(n_inequalities + n_equalities),
+    )
+    return np.asarray(solution["x"]).ravel(), solver.stats()
+
+
+def _unreachable(
+    model: VehicleModel,
+    index: Sequence[int],
+    vary: Sequence[str],
+    closest_z: np.ndarray,
+    speeds_kmh: Sequence[float],
+    max_crush_m: float,
+    max_peak_g: float | None,
+    status: str,
+    free_flight_m: float,
+    restraint_m: float,
+) -> str:
+    """The one line refusing a design whose feasibility phase found no point within the
+    limits: the limits, and how close it came (the exact crash at its closest point)."""
+    closest = model.with_values(_values_at(model, index, closest_z))
+    metrics = [pulse_metrics(simulate(closest, v), free_flight_m, restraint_m) for v in speeds_kmh]
+    limits = f"--max-crush {max_crush_m:g} m"
+    reached = f"the largest crush {max(m.max_crush_m for m in metrics):.4g} m"
+    if max_peak_g is not None:
+        limits += f" and --max-peak {max_peak_g:g} g"
+        reached += f" and peak {max(m.peak_deceleration_g for m in metrics):.4g} g"
+    return (
+        f"no values of {', '.join(vary)} within their bounds meet {limits} at "
+        f"{', '.join(f'{v:g}' for v in speeds_kmh)} km/h: the feasibility search (Ipopt: "
+        f"{status}) came closest at {_named(vary, closest.values[list(index)])}, {reached}; "
+        "vary more parameters or relax a limit"
+    )
