@@ -8,7 +8,7 @@ series (``bench_integrator.family_case``, global-stage seed 0), the whole identi
 one run: Etot, verification E, the Ipopt stage's converged share, iterations and wall time, and
 the change of Etot when ``stage="local"`` restarts from the answer (a fixed point gains at most
 0.1 %). The last lines give the quantities of the rule in ``benchmarks/PREREGISTERED_13.md``
-(section "the orderings as bounds") over the series run.
+(section "flat directions held and the structured secant Hessian") over the series run.
 """
 
 from __future__ import annotations
@@ -26,25 +26,19 @@ from lpm.fit.local_stage import default_options
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 
 DEFAULT = default_options("averaged")
-# Today's stage (the orderings as rows of the NLP) and the candidates: the orderings as bounds of
-# increments (LocalOptions.orderings) in every solve, or in the last solve from the best answer
-# only; everything else as today. The first is the reference.
+# The stage before issue 13's change (damped Gauss-Newton) and the change: the flat directions
+# held and the structured secant Hessian, the damping as it was.
 VARIANTS = {
-    "today": replace(DEFAULT, orderings="rows"),
-    "bounds": replace(DEFAULT, orderings="bounds"),
-    "bounds restart": replace(DEFAULT, orderings="rows", restart_orderings="bounds"),
-    "bounds mu": replace(DEFAULT, orderings="bounds", ipopt={**DEFAULT.ipopt, "mu_init": 1e-3}),
+    "today": replace(DEFAULT, hold_flat=False, hessian="gauss-newton", damping=1e-4),
+    "held flat": replace(DEFAULT, hold_flat=True, hessian="structured-secant", damping=1e-4),
 }
 
 
-def compare(
-    label: str, tests: list[str], verify: list[str], seed: int, variants: list[str]
-) -> dict[str, tuple]:
-    """The variants on one series; prints one row each and returns (Etot, verification E,
+def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[str, tuple]:
+    """Both variants on one series; prints one row each and returns (Etot, verification E,
     converged, solves, seconds, restart change %) per variant."""
     rows = {}
-    for name in variants:
-        options = VARIANTS[name]
+    for name, options in VARIANTS.items():
         result = identify(tests, verify, seed=seed, local_options=options)
         etot = float(result.per_test_errors().sum())
         local = result.local_result
@@ -65,9 +59,8 @@ def compare(
 
 
 def main() -> None:
-    """Print the table and the rule's quantities (each candidate against today)."""
+    """Print the table and the rule's quantities (held flat against today)."""
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--seeds", type=int, nargs="*", default=[0])
     parser.add_argument("--family", type=int, nargs="*", default=[11, 12, 13, 14])
     args = parser.parse_args()
@@ -79,28 +72,24 @@ def main() -> None:
         "Ipopt stage [s] | restart dEtot [%] |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    variants = ["today", *(name for name in args.variants if name != "today")]
-    rows = [compare(f"embedded, seed {seed}", tests, verify, seed, variants) for seed in args.seeds]
+    rows = [compare(f"embedded, seed {seed}", tests, verify, seed) for seed in args.seeds]
     with tempfile.TemporaryDirectory() as root:
         for seed in args.family:
-            case = family_case(seed, Path(root))
-            rows.append(compare(f"in-family {seed}", *case, 0, variants))
-    old = variants[0]
+            rows.append(compare(f"in-family {seed}", *family_case(seed, Path(root)), 0))
+    new, old = "held flat", "today"
+    etot = np.array([r[new][0] / r[old][0] for r in rows])
+    verification = np.array([r[new][1] / r[old][1] for r in rows])
+    seconds = np.array([r[new][4] / r[old][4] for r in rows])
+    converged = {k: (sum(r[k][2] for r in rows), sum(r[k][3] for r in rows)) for k in VARIANTS}
+    fixed = {k: sum(abs(r[k][5]) <= 0.1 for r in rows) for k in VARIANTS}
     print()
-    for new in variants[1:]:
-        etot = np.array([r[new][0] / r[old][0] for r in rows])
-        verification = np.array([r[new][1] / r[old][1] for r in rows])
-        seconds = np.array([r[new][4] / r[old][4] for r in rows])
-        print(
-            f"{new} / {old} over {len(rows)} series: Etot ratio max {etot.max():.4f} (median "
-            f"{np.median(etot):.4f}); verification ratio median {np.median(verification):.3f}, "
-            f"max {verification.max():.3f}; Ipopt-stage time ratio median "
-            f"{np.median(seconds):.2f}; Ipopt stage [s] median {old} "
-            f"{np.median([r[old][4] for r in rows]):.2f}, {new} "
-            f"{np.median([r[new][4] for r in rows]):.2f}"
-        )
-    converged = {k: (sum(r[k][2] for r in rows), sum(r[k][3] for r in rows)) for k in variants}
-    fixed = {k: sum(abs(r[k][5]) <= 0.1 for r in rows) for k in variants}
+    print(
+        f"held flat / today over {len(rows)} series: Etot ratio max {etot.max():.4f} (median "
+        f"{np.median(etot):.4f}); verification ratio median {np.median(verification):.3f}, max "
+        f"{verification.max():.3f}; Ipopt-stage time ratio median {np.median(seconds):.2f}; "
+        f"Ipopt stage [s] median today {np.median([r[old][4] for r in rows]):.2f}, held flat "
+        f"{np.median([r[new][4] for r in rows]):.2f}"
+    )
     print(
         "converged solves: "
         + ", ".join(f"{k} {c}/{n} ({100 * c / n:.0f} %)" for k, (c, n) in converged.items())

@@ -2,9 +2,7 @@
 
 Decision variables are the free parameters of the model (the paper's and its effects') mapped
 to [0, 1] by their bounds (order one). The constraints ``A values <= 0`` (p2 >= p1, p4 >= p3
-and a non-decreasing spring) are inequality constraints of the NLP, not a penalty; with
-``orderings="bounds"`` a linear change of variables (increments along each chain of orderings)
-makes them bounds, leaving the chains' upper bounds as rows (:class:`DecisionVariables`). The
+and a non-decreasing spring) are inequality constraints of the NLP, not a penalty. The
 smoothing width is shrunk in steps, each solve starting from the previous answer; the answer is
 then judged on the exact model.
 """
@@ -17,7 +15,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -33,7 +31,6 @@ SMOOTHING_STEPS_M = (3e-2, 3e-3, 3e-4)
 # tolerance is rarely met and further iterations only dither.
 STAGNATION = {"acceptable_tol": 1e-3, "acceptable_obj_change_tol": 1e-5, "acceptable_iter": 5}
 HESSIANS = ("gauss-newton", "structured-secant", "exact", "limited-memory")
-ORDERINGS = ("rows", "bounds")
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # The model's exact flat directions: multiplying a curve's four heights by a and its three speed
 # scalings by 1/a changes no force at any speed. Each is (the heights, the scalings, the scaling
@@ -88,8 +85,7 @@ class LocalOptions:
         default True); False leaves Ipopt's strict tolerance as the only test.
     damping : float
         Levenberg-Marquardt term added to the Gauss-Newton Hessian, 2 (J^T J + damping I), in
-        the unit-scaled parameters (default 1e-4; whatever the decision variables, the same
-        term: :attr:`DecisionVariables.damping`). The model has exactly flat directions (the
+        the unit-scaled variables (default 1e-4). The model has exactly flat directions (the
         spring heights and their speed scaling appear only as products), along which a pure
         Gauss-Newton step is unbounded; the damping keeps the steps in proportion.
     ipopt : dict
@@ -98,8 +94,6 @@ class LocalOptions:
         After every start, solve once more from the best answer (:func:`run_local`): Ipopt's
         barrier, started afresh, moves parameters that converged against a bound back inside,
         so a converged answer on the boundary can still fall (default False).
-    restart_orderings : {"rows", "bounds"} or None
-        The ``orderings`` of that last solve (default None: the same as the starts').
     hold_flat : bool
         Remove the exact flat directions of :data:`FLAT_DIRECTIONS` (default False): before a
         solve the point is moved along each to the geometric centre of the range the bounds
@@ -108,11 +102,6 @@ class LocalOptions:
         the flat direction could leave, it is re-centred and solved again (at most
         :data:`FLAT_ROUNDS` solves). The answer is a first-order point of the full problem:
         along a flat direction the gradient is exactly zero.
-    orderings : {"rows", "bounds"}
-        How the constraints ``a <= b`` enter the NLP (:class:`DecisionVariables`): as linear
-        inequality rows in the unit-scaled parameters (default), or as bounds of increments
-        along each chain of orderings (k1_s <= k2_s <= k3_s <= k4_s, p1_s <= p2_s,
-        p3_s <= p4_s), the chain's last upper bound a row.
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
@@ -125,120 +114,12 @@ class LocalOptions:
     stagnation: bool = True
     restart_best: bool = False
     hold_flat: bool = False
-    orderings: str = "rows"
-    restart_orderings: str | None = None
 
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
             raise ValueError("smoothing_steps_m must be positive widths")
         if self.hessian not in HESSIANS:
             raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
-        if self.orderings not in ORDERINGS or self.restart_orderings not in (*ORDERINGS, None):
-            raise ValueError(f"orderings must be one of {', '.join(ORDERINGS)}")
-
-
-@dataclass(frozen=True)
-class DecisionVariables:
-    """The NLP's variables y: free parameter values ``offset + matrix @ y``, bounds
-    ``lower <= y <= upper`` and linear rows ``rows @ y + constants <= 0``.
-
-    With the orderings as rows, y_i is parameter i scaled to [0, 1] by its bounds and every
-    constraint ``a <= b`` is a row. With the orderings as bounds, each chain of constraints
-    x_1 <= x_2 <= ... <= x_n between free parameters is written in increments: x_1 =
-    L_1 + S_1 y_1 and x_j = x_(j-1) + S_j y_j with y_j >= 0 (S the parameter's span, L its
-    lower bound), so the ordering is a bound; a parameter's own bounds that the chain does not
-    imply (its upper bound where no later one is lower, the last one's always; a lower bound
-    above the earlier ones') stay rows, divided by its span. A constraint that would give a
-    parameter two successors or two predecessors, close a cycle or involve a fixed parameter
-    stays a row (scaled to unit norm in y).
-    """
-
-    offset: np.ndarray
-    matrix: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    rows: np.ndarray
-    constants: np.ndarray
-
-    @classmethod
-    def of(cls, problem: IdentificationProblem, orderings: str = "rows") -> DecisionVariables:
-        """The variables of ``problem`` with its constraints as ``orderings``."""
-        free = problem.free
-        low, high = problem.lower[free], problem.upper[free]
-        span = high - low
-        size = span.size
-        every = constraint_matrix(problem.physics, problem.names)
-        fixed = every[:, ~free] @ problem.template.values[~free]
-        if orderings == "rows":
-            rows = every[:, free] * span
-            return cls(
-                low,
-                np.diag(span),
-                np.zeros(size),
-                np.ones(size),
-                rows,
-                every[:, free] @ low + fixed,
-            )
-        names = problem.free_names
-        successor: dict[int, int] = {}
-        predecessor: dict[int, int] = {}
-        kept = []
-        for index, (a, b) in enumerate(problem.physics):
-            if a not in names or b not in names:
-                kept.append(index)
-                continue
-            i, j = names.index(a), names.index(b)
-            head = i
-            while head in predecessor:
-                head = predecessor[head]
-            if i in successor or j in predecessor or head == j:
-                kept.append(index)
-                continue
-            successor[i], predecessor[j] = j, i
-        offset, matrix = low.copy(), np.diag(span)
-        lower, upper = np.zeros(size), np.ones(size)
-        bound_rows, bound_constants = [], []
-        for first in (i for i in range(size) if i not in predecessor and i in successor):
-            chain = [first]
-            while chain[-1] in successor:
-                chain.append(successor[chain[-1]])
-            floor = low[first]  # the highest lower bound so far, implied for what follows
-            for position, (previous, j) in enumerate(zip(chain, chain[1:], strict=False)):
-                offset[j], matrix[j] = offset[previous], matrix[previous]
-                matrix[j, j] = span[j]
-                upper[j] = (high[j] - floor) / span[j]
-                if low[j] > floor:
-                    bound_rows.append(-matrix[j] / span[j])
-                    bound_constants.append((low[j] - offset[j]) / span[j])
-                floor = max(floor, low[j])
-                later = min((high[k] for k in chain[position + 2 :]), default=np.inf)
-                if high[j] < later or j == chain[-1]:
-                    bound_rows.append(matrix[j] / span[j])
-                    bound_constants.append((offset[j] - high[j]) / span[j])
-        rest = every[kept][:, free] @ matrix
-        norms = np.maximum(np.linalg.norm(rest, axis=1), 1e-300)
-        rest_constants = every[kept][:, free] @ offset + fixed[kept]
-        rows = np.vstack([np.reshape(bound_rows, (-1, size)), rest / norms[:, None]])
-        constants = np.concatenate([bound_constants, rest_constants / norms])
-        return cls(offset, matrix, lower, upper, rows, constants)
-
-    @property
-    def damping(self) -> np.ndarray:
-        """N^T N with N the map from y to the unit-scaled parameters (the values minus their
-        lower bounds over their spans): the identity in those parameters, written in y (the
-        identity itself with the orderings as rows)."""
-        span = self.matrix.diagonal()
-        unit = self.matrix / span[:, None]
-        return unit.T @ unit
-
-    def values(self, y: np.ndarray) -> np.ndarray:
-        """The free parameters' values at ``y``."""
-        return self.offset + self.matrix @ y
-
-    def of_values(self, free_values: np.ndarray) -> np.ndarray:
-        """``y`` of the free parameters' values, clipped into the bounds of y."""
-        y = np.linalg.solve(self.matrix, np.asarray(free_values, dtype=float) - self.offset)
-        return np.clip(y, self.lower, self.upper)
 
 
 def default_options(integrator: str = "euler") -> LocalOptions:
@@ -340,14 +221,14 @@ def _ctrl_c_sets(evaluator: _Evaluator) -> Iterator[None]:
 
 
 class _Evaluator:
-    """Residuals and Jacobian in the decision variables (:class:`DecisionVariables`),
+    """Residuals and Jacobian in the unit-scaled decision variables (the free parameters),
     remembered per point. Once interrupted (Ctrl-C), every evaluation raises
     :class:`_Interrupted`, which the callbacks turn into NaN so that Ipopt stops; the solver
     then raises KeyboardInterrupt."""
 
-    def __init__(self, problem: IdentificationProblem, variables: DecisionVariables):
+    def __init__(self, problem: IdentificationProblem, offset: np.ndarray, span: np.ndarray):
         self.problem = problem
-        self.variables = variables
+        self.offset, self.span = offset, span
         self.columns = np.nonzero(problem.free)[0]
         self.residuals = Residuals(problem.template, problem.measurements, "smooth")
         self.interrupted = False
@@ -360,7 +241,7 @@ class _Evaluator:
 
     def full(self, z: np.ndarray) -> np.ndarray:
         """Every parameter's value at decision variables ``z``."""
-        return self.problem.full(self.variables.values(z))[0]
+        return self.problem.full(self.offset + self.span * z)[0]
 
     def value(self, z: np.ndarray, eps: float) -> np.ndarray:
         """Residuals alone (line-search trial points need no Jacobian), remembered for the
@@ -379,16 +260,15 @@ class _Evaluator:
         key = (z.tobytes(), float(eps))
         if key != self._key:
             r, jac = self._guarded(lambda: self.residuals(self.full(z), eps))
-            self._key, self._value = key, (r, jac[:, self.columns] @ self.variables.matrix)
+            self._key, self._value = key, (r, jac[:, self.columns] * self.span)
         return self._value
 
     def hessian(self, z: np.ndarray, eps: float) -> np.ndarray:
-        """The exact Hessian of Etot in z."""
+        """The exact Hessian of Etot in z (free parameters, unit-scaled)."""
         key = (z.tobytes(), float(eps))
         if key != self._hessian_key:
             _, _, hessian = self._guarded(lambda: self.residuals.second_order(self.full(z), eps))
-            matrix = self.variables.matrix
-            scaled = matrix.T @ hessian[np.ix_(self.columns, self.columns)] @ matrix
+            scaled = hessian[np.ix_(self.columns, self.columns)] * np.outer(self.span, self.span)
             self._hessian_key, self._hessian = key, scaled
         return self._hessian
 
@@ -499,16 +379,14 @@ class _Gradient(_Callback):
 
 class _Hessian(_Callback):
     """Upper triangle of the Hessian of the Lagrangian Ipopt is given (the constraints are
-    linear, so lam_f times the objective's): the Gauss-Newton matrix 2 (J^T J + damping D),
-    D the identity in the unit-scaled parameters (:attr:`DecisionVariables.damping`),
+    linear, so lam_f times the objective's): the Gauss-Newton matrix 2 (J^T J + damping I),
     or with ``exact`` the exact Hessian of Etot, second-order terms of the residuals included
     (the large-residual case of a model that misses an effect)."""
 
     def __init__(
         self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float, kind: str
     ) -> None:
-        self.damping = damping * evaluator.variables.damping
-        self.exact = kind == "exact"
+        self.damping, self.exact = damping, kind == "exact"
         self.secant = _StructuredSecant(size) if kind == "structured-secant" else None
         dense = ca.Sparsity.dense
         super().__init__(
@@ -529,7 +407,7 @@ class _Hessian(_Callback):
             return [ca.triu(ca.DM(weight * self.evaluator.hessian(*self.point(args))))]
         z, eps = self.point(args)
         r, jac = self.evaluator(z, eps)
-        hessian = jac.T @ jac + self.damping
+        hessian = jac.T @ jac + self.damping * np.eye(jac.shape[1])
         if self.secant is not None:
             hessian = hessian + self.secant.update(z, r, jac)
         return [ca.triu(ca.DM(2.0 * weight * hessian))]
@@ -595,15 +473,19 @@ class LocalSolver:
         self.problem = problem
         self.options = options or default_options(problem.template.integrator)
         free = problem.free
-        self.variables = variables = DecisionVariables.of(problem, self.options.orderings)
-        size = variables.offset.size
+        self.offset = problem.lower[free]
+        self.span = problem.upper[free] - self.offset
+        size = self.offset.size
         self.judge = judge or (lambda values: float(problem.total_error(values)[0]))
-        self.evaluator = _Evaluator(problem, variables)
+        self.evaluator = _Evaluator(problem, self.offset, self.span)
         self.objective = _Objective(self.evaluator, size)
         z = ca.MX.sym("z", size)
         eps = ca.MX.sym("p", 2)
-        self.rows = constraint_matrix(problem.physics, problem.names)
-        g = ca.mtimes(ca.DM(variables.rows), z) + ca.DM(variables.constants)
+        rows = constraint_matrix(problem.physics, problem.names)
+        self.rows = rows
+        # A values <= 0 with values_free = offset + span z, the fixed entries constant.
+        fixed_part = rows[:, ~free] @ problem.template.values[~free] + rows[:, free] @ self.offset
+        g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
         nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
         ipopt = {
             "print_level": 0,
@@ -623,7 +505,7 @@ class LocalSolver:
             self.hessian = _Hessian(
                 self.evaluator,
                 size,
-                variables.rows.shape[0],
+                rows.shape[0],
                 self.options.damping,
                 self.options.hessian,
             )
@@ -642,15 +524,16 @@ class LocalSolver:
         ]
 
     def to_unit(self, values: np.ndarray) -> np.ndarray:
-        """Decision variables of a full parameter vector (clipped into their bounds)."""
-        return self.variables.of_values(np.asarray(values, dtype=float)[self.problem.free])
+        """Decision variables of a full parameter vector (clipped into the bounds)."""
+        free_values = np.asarray(values, dtype=float)[self.problem.free]
+        return np.clip((free_values - self.offset) / self.span, 0.0, 1.0)
 
     def centred(self, z: np.ndarray) -> np.ndarray:
         """``z`` moved along each flat direction to the geometric centre of the factors a the
         bounds allow (heights times a, scalings divided by a); unchanged where that range is
         empty or unbounded."""
-        values = self.variables.values(z)
-        lower, upper = self.problem.lower[self.problem.free], self.problem.upper[self.problem.free]
+        values = self.offset + self.span * z
+        lower, upper = self.offset, self.offset + self.span
         for heights, scalings, _ in self.flat:
             low, high = 0.0, np.inf
             for i in heights:
@@ -664,17 +547,15 @@ class LocalSolver:
                 factor = np.sqrt(low * high)
                 values[heights] *= factor
                 values[scalings] /= factor
-        return self.variables.of_values(values)
+        return np.clip((values - self.offset) / self.span, 0.0, 1.0)
 
     def _held_back(self, z: np.ndarray) -> bool:
         """A height or scaling sits on a bound that its flat direction could leave."""
-        lower, upper = self.problem.lower[self.problem.free], self.problem.upper[self.problem.free]
-        unit = (self.variables.values(z) - lower) / (upper - lower)
-        moved = (self.variables.values(self.centred(z)) - lower) / (upper - lower)
+        moved = self.centred(z)
         for heights, scalings, _ in self.flat:
             group = heights + scalings
-            at_bound = (unit[group] >= 1 - 1e-6) | ((unit[group] <= 1e-6) & (lower[group] > 0))
-            if np.any(at_bound) and np.max(np.abs(moved[group] - unit[group])) > 1e-6:
+            at_bound = (z[group] >= 1 - 1e-6) | ((z[group] <= 1e-6) & (self.offset[group] > 0))
+            if np.any(at_bound) and np.max(np.abs(moved[group] - z[group])) > 1e-6:
                 return True
         return False
 
@@ -727,14 +608,14 @@ class LocalSolver:
 
     def _solve_once(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, dict]:
         """One Ipopt solve at smoothing width ``eps`` from ``z`` (the held scalings fixed at
-        their values in ``z``): its answer, clipped into the bounds, and Ipopt's statistics."""
+        their values in ``z``): its answer, clipped into the box, and Ipopt's statistics."""
         scale = 1.0
         if self.options.scale_objective:
             r = self.evaluator.value(z, eps)
             scale = float(r @ r) if np.isfinite(r @ r) and r @ r > 0 else 1.0
         if self.secant is not None:
             self.secant.reset()
-        lower, upper = self.variables.lower.copy(), self.variables.upper.copy()
+        lower, upper = np.zeros_like(z), np.ones_like(z)
         held = [index for _, _, index in self.flat]
         lower[held] = upper[held] = z[held]
         try:
@@ -748,10 +629,7 @@ class LocalSolver:
             raise
         if self.evaluator.interrupted:
             raise KeyboardInterrupt
-        answer = np.clip(
-            np.asarray(solution["x"]).ravel(), self.variables.lower, self.variables.upper
-        )
-        return answer, self.solver.stats()
+        return np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0), self.solver.stats()
 
 
 @lru_cache(maxsize=1)
@@ -797,8 +675,5 @@ def run_local(
     solver = LocalSolver(problem, options)
     runs = [solver.solve(start) for start in starts]
     if solver.options.restart_best and (best := LocalResult(runs).best) is not None:
-        orderings = solver.options.restart_orderings or solver.options.orderings
-        if orderings != solver.options.orderings:
-            solver = LocalSolver(problem, replace(solver.options, orderings=orderings))
         runs.append(solver.solve(best.values))
     return LocalResult(runs, time.perf_counter() - started)
