@@ -116,21 +116,24 @@ def test_cli_writes_predictions_with_bands(tmp_path, capsys, integrator):
     document = json.loads((out / "predictions.json").read_text())
     for entry in document["predictions"]:
         assert set(entry["cest_error"]) == set(entry["misfit"]) == set(METRIC_NAMES)
+        assert set(entry["extrapolation_error"]) == set(METRIC_NAMES)
     # at 40 km/h, between the tests' speeds, Cest is uncertain; the misfit is the tests'
     assert entry["misfit"]["max_crush_m"] > 0
     assert document["predictions"][1]["cest_error"]["max_crush_m"] != [0.0, 0.0]
+    # the scaling's extrapolation: none at 20 and 40 km/h (between the tests), some at 60
+    crush = [entry["extrapolation_error"]["max_crush_m"] for entry in document["predictions"]]
+    assert crush[0] == crush[1] == [0.0, 0.0] and crush[2] != [0.0, 0.0]
 
 
 def test_band_is_the_delta_method_the_step_and_cest_errors_and_the_misfit(embedded_tests):
     measured, metrics = embedded_tests
-    result = predict(paper_model(), [30.0], measured, measured_metrics=metrics)
-    p = result.predictions[0]
+    result = predict(paper_model(), [30.0, 60.0], measured, measured_metrics=metrics)
     covariance = np.nan_to_num(result.sensitivity.statistics.covariance)
-    for name in CHECKED:
+    for p, name in ((p, name) for p in result.predictions for name in CHECKED):
         g = p.gradients[name]
         half = p.quantile * np.sqrt(g @ covariance @ g)
         value, error = getattr(p.metrics, name), p.step_error[name]
-        below, above = p.cest_error[name]
+        below, above = np.add(p.cest_error[name], p.extrapolation_error[name])
         floor = p.misfit[name]
         assert p.high(name) - value == pytest.approx(max(half + max(error, 0.0) + above, floor))
         assert value - p.low(name) == pytest.approx(max(half - min(error, 0.0) - below, floor))
@@ -185,6 +188,81 @@ def test_cest_error_is_zero_where_cest_is_known_or_does_not_matter():
                 assert above == pytest.approx(0.0, abs=1e-12 * abs(getattr(at_step, name)))
         if not zero:
             assert errors["max_crush_m"][1] - errors["max_crush_m"][0] > 1e-3
+
+
+def test_scaling_continuations_recover_known_scalings():
+    """Knots on S = a v0^p: the power law continues the curve itself, below and above the
+    knots; on S = a + b v0 both do. At and between the knots there is no continuation."""
+    from lpm.analysis.predict import scaling_continuations
+
+    speeds = np.array([25.0, 40.0, 56.0])
+    for v in (12.0, 70.0):
+        power = scaling_continuations(speeds, 2.0 * (speeds / 30.0) ** 1.2, v)
+        assert power["power"] == pytest.approx(2.0 * (v / 30.0) ** 1.2, rel=1e-12)
+        line = scaling_continuations(speeds, 0.5 + 0.1 * speeds, v)
+        assert line["linear"] == pytest.approx(0.5 + 0.1 * v, rel=1e-12)
+        assert line["power"] != pytest.approx(0.5 + 0.1 * v, rel=1e-3)  # not a power law
+    for v in (25.0, 33.0, 56.0):
+        assert scaling_continuations(speeds, 0.5 + 0.1 * speeds, v) == {}
+    assert "power" not in scaling_continuations(speeds, np.array([0.0, 1.0, 2.0]), 15.0)
+
+
+def test_extrapolation_error_is_the_change_to_a_car_that_scales_on():
+    """The known truth: the paper's vehicle whose scaling functions continue beyond 48.3 km/h
+    along their end segment (its last knot moved out to 70 km/h on that line). At 64 km/h the
+    term reaches exactly that car's metrics from the model's (flat beyond 48.3 km/h); at and
+    between the tests' speeds it is 0 without a simulation."""
+    from lpm.analysis.predict import extrapolation_errors
+
+    model = paper_model()
+    speeds = model.scaling_speeds_kmh
+    theta = model.theta.copy()
+    for group in (slice(12, 15), slice(15, 18)):
+        s = theta[group]
+        theta[group.stop - 1] = s[2] + (s[2] - s[1]) / (speeds[2] - speeds[1]) * (70 - speeds[2])
+    truth = replace(model, theta=theta, scaling_speeds_kmh=(speeds[0], speeds[1], 70.0))
+    at_step = pulse_metrics(simulate(model, 64.0))
+    errors = extrapolation_errors(model, 64.0, at_step, speeds)
+    true = pulse_metrics(simulate(truth, 64.0))
+    for name in CHECKED:
+        change = getattr(true, name) - getattr(at_step, name)
+        assert abs(change) > 1e-3 * abs(getattr(at_step, name)), name
+        assert change == pytest.approx(errors[name][0 if change < 0 else 1], rel=1e-9), name
+    for speed in (15.5, 20.0, 32.4, 48.3):
+        at = pulse_metrics(simulate(model, speed))
+        assert extrapolation_errors(model, speed, at, speeds) == dict.fromkeys(
+            METRIC_NAMES, (0.0, 0.0)
+        )
+    # one test speed: no term
+    assert extrapolation_errors(model, 64.0, at_step, [48.3]) == dict.fromkeys(
+        METRIC_NAMES, (0.0, 0.0)
+    )
+
+
+def test_misfit_floor_grows_with_the_prediction_beyond_the_tests():
+    """Tests measured 10 % above the model's crush at 20 km/h and 5 % above at 40 km/h: the
+    floor is the largest gap at and between the tests' speeds, 5 % of the prediction above
+    them and 10 % below."""
+    from lpm.analysis.predict import misfit_floor, misfits
+
+    model = paper_model()
+    measured, observed = [], []
+    for speed, share in ((20.0, 0.10), (40.0, 0.05)):
+        metrics = pulse_metrics(simulate(model, speed))
+        measured.append(("t", speed, np.zeros(1)))
+        observed.append(replace(metrics, max_crush_m=(1 + share) * metrics.max_crush_m))
+    tested = misfits(model, measured, observed)
+    gaps = [t.gap["max_crush_m"] for t in tested]
+    for speed, expected in ((20.0, None), (30.0, None), (40.0, None), (60.0, 0.05), (12.0, 0.10)):
+        predicted = pulse_metrics(simulate(model, speed))
+        floor = misfit_floor(tested, speed, predicted)["max_crush_m"]
+        if expected is None:
+            assert floor == pytest.approx(max(gaps), rel=1e-12)
+        else:
+            wanted = max(max(gaps), expected * predicted.max_crush_m)
+            assert floor == pytest.approx(wanted, rel=1e-9)
+            assert floor > max(gaps) or speed < 20
+        assert misfit_floor(tested, speed, predicted)["olc_g"] == 0.0
 
 
 def test_band_at_an_identification_speed_holds_its_test(embedded_tests):

@@ -33,11 +33,23 @@ extended by their end segments. The crash is simulated again with Cest(v0) moved
 side (``cest_error``). Every interpolant passes through the nodes, so at an identification
 speed the term is 0; with one identification speed there is none (the notes say so).
 
+Beyond the tests' speeds the band holds the scaling functions' extrapolation error
+(``extrapolation_error``). The model holds Sd and Sk flat beyond their end knots; the tests say
+nothing of how the car scales there. The continuations the knots support are those Cest's term
+uses for the crushes: flat (the model's), the end segment (between the end knot and its
+neighbour) continued straight in v0, and continued straight in (log v0, log S). The crash is
+simulated again with both scaling functions continued by each rule (a rule that makes a
+scaling negative is left out), and the band extends by the largest change of each metric on
+either side. At and between the tests' speeds the term is 0 (no simulation), and with fewer
+than two test speeds there is none. Cest's own continuation beyond the tests is Cest's term.
+
 Last, a floor from the fit's own misfit: with the tests' measured metrics given, the band of
 each metric reaches on each side at least the largest |measured - model| of that metric over
-those tests (``misfit``), the model simulated at each test's speed. The parameter covariance
-and Cest hold what the model could be; the misfit holds what it is not (a pulse shape outside
-the model's family).
+those tests (``misfit``), the model simulated at each test's speed. Beyond the tests' speeds
+the floor is the larger of that and the relative misfit at the nearest test speed,
+|measured - model| / |model| there, times the prediction: a pulse shape the model lacks
+scales with the crash. The parameter covariance and Cest hold what the model could be; the
+misfit holds what it is not (a pulse shape outside the model's family).
 """
 
 from __future__ import annotations
@@ -54,6 +66,7 @@ from lpm.analysis.sensitivity import (
     band_quantile,
 )
 from lpm.model.dynamics import SCHEME_ORDER
+from lpm.model.parameters import DAMPER_SCALING, SPRING_SCALING
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.metrics import (
@@ -99,9 +112,15 @@ class Prediction:
         Each metric's change (below <= 0, above >= 0) with Cest(v0) moved to the defensible
         interpolants of the identification crushes (:func:`cest_errors`); the band extends by
         it on each side.
+    extrapolation_error : dict of str to tuple of float
+        Each metric's change (below <= 0, above >= 0) with the scaling functions continued
+        beyond their end knots by the other defensible rules (:func:`extrapolation_errors`;
+        0 at and between the tests' speeds); the band extends by it on each side.
     misfit : dict of str to float
-        Each metric's largest |measured - model| over the tests the band is estimated from (0
-        without their metrics); the band reaches at least this far on each side.
+        The band's floor at this speed (:func:`misfit_floor`): each metric's largest
+        |measured - model| over the tests the band is estimated from, beyond their speeds at
+        least the nearest test's relative misfit times the prediction (0 without their
+        metrics); the band reaches at least this far on each side.
     """
 
     impact_speed_kmh: float
@@ -113,11 +132,16 @@ class Prediction:
     quantile: float
     step_error: dict[str, float]
     cest_error: dict[str, tuple[float, float]]
+    extrapolation_error: dict[str, tuple[float, float]]
     misfit: dict[str, float]
 
     def low(self, name: str) -> float:
         """Lower end of the 95 % band of a metric."""
-        reach = -min(self.step_error[name], 0.0) - self.cest_error[name][0]
+        reach = (
+            -min(self.step_error[name], 0.0)
+            - self.cest_error[name][0]
+            - self.extrapolation_error[name][0]
+        )
         return getattr(self.metrics, name) - self._floored(name, reach, self.std[name])
 
     def high(self, name: str) -> float:
@@ -127,12 +151,16 @@ class Prediction:
     def reach_above(self, name: str, std: float) -> float:
         """How far the band of a metric reaches above the prediction for a delta-method
         standard deviation ``std``."""
-        reach = max(self.step_error[name], 0.0) + self.cest_error[name][1]
+        reach = (
+            max(self.step_error[name], 0.0)
+            + self.cest_error[name][1]
+            + self.extrapolation_error[name][1]
+        )
         return self._floored(name, reach, std)
 
     def _floored(self, name: str, reach: float, std: float) -> float:
-        """The band's reach on one side: the step's and Cest's errors on that side
-        (``reach``) plus the delta method's, at least the misfit."""
+        """The band's reach on one side: the step's, Cest's and the extrapolation's errors on
+        that side (``reach``) plus the delta method's, at least the misfit."""
         return max(reach + self.quantile * std, self.misfit[name])
 
     def row(self) -> dict[str, float]:
@@ -257,22 +285,106 @@ def cest_errors(
     node speeds, and at a node speed (within ``NODE_TOLERANCE_KMH``). An interpolant that is
     not a positive crush there (extended far below the nodes) is left out."""
     nodes = np.unique(np.asarray(node_speeds_kmh, dtype=float))
-    changes: dict[str, list[float]] = {name: [0.0] for name in METRIC_NAMES}
     if np.any(np.abs(nodes - impact_speed_kmh) <= NODE_TOLERANCE_KMH):
         # at a node every interpolant is Cest: the term is 0 (not a rounding error's change)
         return {name: (0.0, 0.0) for name in METRIC_NAMES}
     cest = model.cest
     here = float(cest(impact_speed_kmh))
-    for crush in cest_interpolants(nodes, cest(nodes), impact_speed_kmh).values():
-        if not crush > 0:  # an interpolant extended to no crush is no crash's (nor NaN)
-            continue
-        moved = replace(model, cest=replace(cest, c=cest.c + crush - here))
-        metrics = pulse_metrics(simulate(moved, impact_speed_kmh), free_flight_m, restraint_m)
+    moved = [
+        replace(model, cest=replace(cest, c=cest.c + crush - here))
+        for crush in cest_interpolants(nodes, cest(nodes), impact_speed_kmh).values()
+        if crush > 0  # an interpolant extended to no crush is no crash's (nor NaN)
+    ]
+    return metric_changes(moved, impact_speed_kmh, at_step, free_flight_m, restraint_m)
+
+
+def metric_changes(
+    models: Sequence[VehicleModel],
+    impact_speed_kmh: float,
+    at_step: PulseMetrics,
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+) -> dict[str, tuple[float, float]]:
+    """Each metric's smallest (<= 0) and largest (>= 0) change from ``at_step`` over the
+    crashes of ``models`` at ``impact_speed_kmh`` (a metric undefined in a crash is left out
+    of it)."""
+    changes: dict[str, list[float]] = {name: [0.0] for name in METRIC_NAMES}
+    for model in models:
+        metrics = pulse_metrics(simulate(model, impact_speed_kmh), free_flight_m, restraint_m)
         for name in METRIC_NAMES:
             change = getattr(metrics, name) - getattr(at_step, name)
             if np.isfinite(change):
                 changes[name].append(float(change))
     return {name: (min(values), max(values)) for name, values in changes.items()}
+
+
+def scaling_continuations(
+    knot_speeds_kmh: Sequence[float], heights: Sequence[float], impact_speed_kmh: float
+) -> dict[str, float]:
+    """A scaling function's value at ``impact_speed_kmh`` beyond its knots (increasing speeds
+    [km/h], heights) by each defensible continuation other than the model's flat one: the end
+    segment (between the end knot on that side and its neighbour) continued straight in v0
+    (``linear``) and straight in (log v0, log S) (``power``, for positive heights). Empty at
+    and between the knots (within ``NODE_TOLERANCE_KMH``) and for fewer than two knots."""
+    v = np.asarray(knot_speeds_kmh, dtype=float)
+    s = np.asarray(heights, dtype=float)
+    if v.size < 2 or v[0] - NODE_TOLERANCE_KMH <= impact_speed_kmh <= v[-1] + NODE_TOLERANCE_KMH:
+        return {}
+    end, neighbour = (0, 1) if impact_speed_kmh < v[0] else (v.size - 1, v.size - 2)
+    slope = (s[neighbour] - s[end]) / (v[neighbour] - v[end])
+    values = {"linear": float(s[end] + slope * (impact_speed_kmh - v[end]))}
+    if s[end] > 0 and s[neighbour] > 0:
+        power = np.log(s[neighbour] / s[end]) / np.log(v[neighbour] / v[end])
+        values["power"] = float(s[end] * (impact_speed_kmh / v[end]) ** power)
+    return values
+
+
+def extrapolation_errors(
+    model: VehicleModel,
+    impact_speed_kmh: float,
+    at_step: PulseMetrics,
+    node_speeds_kmh: Sequence[float],
+    free_flight_m: float = FREE_FLIGHT_M,
+    restraint_m: float = RESTRAINT_M,
+) -> dict[str, tuple[float, float]]:
+    """Each metric's change (below <= 0, above >= 0) when the scaling functions Sd and Sk are
+    continued beyond the tests' speeds by each rule of :func:`scaling_continuations` instead
+    of flat: the crash simulated again with both at the rule's value (their knots taken
+    between the lowest and the highest node speed, the speeds of the tests; a rule that makes
+    either negative, or defines only one, is left out). (0, 0) at and between the node speeds
+    (within ``NODE_TOLERANCE_KMH``) and with fewer than two of them."""
+    nodes = np.unique(np.asarray(node_speeds_kmh, dtype=float))
+    zero = {name: (0.0, 0.0) for name in METRIC_NAMES}
+    if nodes.size < 2 or (
+        nodes[0] - NODE_TOLERANCE_KMH <= impact_speed_kmh <= nodes[-1] + NODE_TOLERANCE_KMH
+    ):
+        return zero
+    knots = np.asarray(model.scaling_speeds_kmh)
+    kept = (knots >= nodes[0] - NODE_TOLERANCE_KMH) & (knots <= nodes[-1] + NODE_TOLERANCE_KMH)
+    groups = (DAMPER_SCALING, SPRING_SCALING)
+    rules = [
+        scaling_continuations(knots[kept], model.theta[group][kept], impact_speed_kmh)
+        for group in groups
+    ]
+    moved = []
+    for rule in sorted(set(rules[0]) & set(rules[1])):
+        if min(values[rule] for values in rules) < 0:
+            continue
+        theta = model.theta.copy()
+        for group, values in zip(groups, rules, strict=True):
+            theta[group] = values[rule]  # the same scaling at every speed: this one at v0
+        moved.append(model.with_theta(theta))
+    return metric_changes(moved, impact_speed_kmh, at_step, free_flight_m, restraint_m)
+
+
+@dataclass(frozen=True)
+class TestMisfit:
+    """The model against one test: its speed [km/h], and per metric |measured - model| and the
+    model's value (NaN where a metric is undefined in either)."""
+
+    impact_speed_kmh: float
+    gap: dict[str, float]
+    model: dict[str, float]
 
 
 def misfits(
@@ -281,17 +393,46 @@ def misfits(
     measured_metrics: Sequence[PulseMetrics],
     free_flight_m: float = FREE_FLIGHT_M,
     restraint_m: float = RESTRAINT_M,
-) -> dict[str, float]:
-    """Each metric's largest |measured - model| over the tests (the model simulated at each
-    test's speed); 0 for a metric undefined in every pair, and without measured metrics."""
-    worst = {name: 0.0 for name in METRIC_NAMES}
+) -> list[TestMisfit]:
+    """Each test's |measured - model| of every metric, the model simulated at its speed."""
+    found = []
     for (_, speed, _), observed in zip(measured, measured_metrics, strict=True):
         model_metrics = pulse_metrics(simulate(model, speed), free_flight_m, restraint_m)
+        gap, value = {}, {}
         for name in METRIC_NAMES:
-            gap = abs(getattr(observed, name) - getattr(model_metrics, name))
-            if np.isfinite(gap):
-                worst[name] = max(worst[name], float(gap))
-    return worst
+            value[name] = float(getattr(model_metrics, name))
+            gap[name] = float(abs(getattr(observed, name) - value[name]))
+        found.append(TestMisfit(float(speed), gap, value))
+    return found
+
+
+def misfit_floor(
+    tests: Sequence[TestMisfit], impact_speed_kmh: float, predicted: PulseMetrics
+) -> dict[str, float]:
+    """The band's floor of each metric at a speed: the largest |measured - model| over the
+    tests; beyond the tests' speeds (more than ``NODE_TOLERANCE_KMH``) at least the relative
+    misfit |measured - model| / |model| at the nearest test speed (the largest of the tests
+    there) times |prediction|. 0 for a metric undefined in every test, and without tests."""
+    floor = {}
+    speeds = np.array([test.impact_speed_kmh for test in tests])
+    outside = speeds.size > 0 and not (
+        speeds.min() - NODE_TOLERANCE_KMH <= impact_speed_kmh <= speeds.max() + NODE_TOLERANCE_KMH
+    )
+    end = speeds[np.argmin(np.abs(speeds - impact_speed_kmh))] if outside else None
+    nearest = [t for t in tests if t.impact_speed_kmh == end]
+    for name in METRIC_NAMES:
+        gaps = [t.gap[name] for t in tests if np.isfinite(t.gap[name])]
+        reach = max(gaps, default=0.0)
+        relative = [
+            t.gap[name] / abs(t.model[name])
+            for t in nearest
+            if np.isfinite(t.gap[name]) and abs(t.model[name]) > 0
+        ]
+        value = abs(getattr(predicted, name))
+        if relative and np.isfinite(value):
+            reach = max(reach, max(relative) * value)
+        floor[name] = float(reach)
+    return floor
 
 
 def predict(
@@ -369,11 +510,14 @@ def predict(
     quantile = band_quantile(level_dof)
     node_speeds = sorted({float(speed) for _, speed, _ in measured})
     if len(node_speeds) < 2:
-        notes.append("fewer than two test speeds: the bands do not hold Cest's interpolation error")
+        notes.append(
+            "fewer than two test speeds: the bands hold neither Cest's interpolation error nor "
+            "the scaling's extrapolation error"
+        )
+    tested = []
     if measured_metrics:
-        misfit = misfits(model, measured, measured_metrics, free_flight_m, restraint_m)
+        tested = misfits(model, measured, measured_metrics, free_flight_m, restraint_m)
     else:
-        misfit = {name: 0.0 for name in METRIC_NAMES}
         notes.append("no measured metrics: the bands have no floor from the model's misfit")
     predictions = []
     for given, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
@@ -396,7 +540,10 @@ def predict(
                 quantile,
                 step_errors(model, speed, metrics, free_flight_m, restraint_m),
                 cest_errors(model, speed, metrics, node_speeds, free_flight_m, restraint_m),
-                misfit,
+                extrapolation_errors(
+                    model, speed, metrics, node_speeds, free_flight_m, restraint_m
+                ),
+                misfit_floor(tested, speed, metrics),
             )
         )
     notes.extend(

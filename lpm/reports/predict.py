@@ -81,6 +81,9 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
                 "std": p.std,
                 "step_error": p.step_error,
                 "cest_error": {name: list(pair) for name, pair in p.cest_error.items()},
+                "extrapolation_error": {
+                    name: list(pair) for name, pair in p.extrapolation_error.items()
+                },
                 "misfit": p.misfit,
                 "warning": p.warning,
             }
