@@ -1,7 +1,9 @@
 """How often the 95 % band of ``lpm predict`` covers a crash it was not identified from.
 
     python benchmarks/bench_coverage.py [--family development|held-out|held-out-2|held-out-3|
-                                                  held-out-4]
+                                                  held-out-4|extrapolation-dev|
+                                                  extrapolation-dev-sublinear|held-out-5|
+                                                  held-out-5-sublinear]
                                         [--series 24] [--noise integrated|ar1|white]
                                         [--figure docs/img/x.png] [--cases]
 
@@ -21,7 +23,15 @@ and ``held-out-3`` (seed 27182818, s = 0.25, the paper's speeds, held out 24 km/
 ``benchmarks/PREREGISTERED.md`` before it was run once. The band's Cest term and misfit floor
 were chosen on ``development`` and ``held-out-2`` (both looked at), and ``held-out-4`` (seed
 16180339, s = 0.3, 20/36/52 km/h with the true vehicles' scaling passing through them, held
-out 44 km/h) defined in ``benchmarks/PREREGISTERED.md`` before it was run once.
+out 44 km/h) defined in ``benchmarks/PREREGISTERED.md`` before it was run once. The
+extrapolation families (issue 16) predict each series at two held-out speeds, below the lowest
+and above the highest identification speed: ``extrapolation-dev`` (seed 7, in-family, 25/40/56
+km/h with the true scaling through them, held out 12 and 70 km/h) and
+``extrapolation-dev-sublinear`` (seed 8: the true scaling a power of v0 at every speed, a car
+whose crush grows less than linearly) are development data; ``held-out-5`` and
+``held-out-5-sublinear`` are defined in ``benchmarks/PREREGISTERED.md``. With several held-out
+speeds the table is printed for all, for each speed, and for each speed with the band of the
+rule before the extrapolation terms.
 Counted per metric: whether the band holds the held-out crash's measured metric
 (preprocessed as ``lpm preprocess`` does) and the true vehicle's noise-free metric, and the
 band's half length relative to the prediction. Prints a Markdown table; with ``--figure``
@@ -35,13 +45,13 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from lpm.analysis.predict import predict
+from lpm.analysis.predict import Prediction, misfits, predict
 from lpm.fit.identify import IdentificationResult, identify
 from lpm.io.reader import ReadOptions, read_test
 from lpm.model.parameters import (
@@ -60,13 +70,27 @@ from lpm.units import STANDARD_GRAVITY
 
 @dataclass(frozen=True)
 class Family:
-    """Which vehicles and crashes a study draws."""
+    """Which vehicles and crashes a study draws.
+
+    ``held_out_kmh`` is one speed, or several (each series' held-out crash at each).
+    ``scaling_powers``: None for the true vehicles' piecewise-linear speed scaling through
+    ``truth_scaling_kmh``; else the ranges (damper, spring) of exponents p drawn per vehicle
+    for a scaling S(v0) = S(v_mid) (v0 / v_mid)^p at every speed (v_mid the middle
+    identification speed): a car stiffening with speed, whose crush grows less than linearly.
+    """
 
     seed: int
     spread: float
     speeds_kmh: tuple[float, float, float]
-    held_out_kmh: float
+    held_out_kmh: float | tuple[float, ...]
     truth_scaling_kmh: tuple[float, float, float] = PAPER_SCALING_SPEEDS_KMH
+    scaling_powers: tuple[tuple[float, float], tuple[float, float]] | None = None
+
+    @property
+    def held_out_speeds_kmh(self) -> tuple[float, ...]:
+        """The held-out speeds as a tuple."""
+        held = self.held_out_kmh
+        return tuple(held) if isinstance(held, tuple) else (held,)
 
 
 FAMILIES = {
@@ -75,19 +99,39 @@ FAMILIES = {
     "held-out-2": Family(31415, 0.25, (15.5, 32.4, 48.3), 40.0),
     "held-out-3": Family(27182818, 0.25, (15.5, 32.4, 48.3), 24.0),
     "held-out-4": Family(16180339, 0.3, (20.0, 36.0, 52.0), 44.0, (20.0, 36.0, 52.0)),
+    # extrapolation in speed (issue 16): development, then the held-out pair (PREREGISTERED.md)
+    "extrapolation-dev": Family(7, 0.25, (25.0, 40.0, 56.0), (12.0, 70.0), (25.0, 40.0, 56.0)),
+    "extrapolation-dev-sublinear": Family(
+        8, 0.25, (25.0, 40.0, 56.0), (12.0, 70.0), scaling_powers=((0.2, 1.0), (0.6, 1.4))
+    ),
+    "held-out-5": Family(57721566, 0.25, (30.0, 42.0, 54.0), (15.0, 70.0), (30.0, 42.0, 54.0)),
+    "held-out-5-sublinear": Family(
+        66260701, 0.25, (30.0, 42.0, 54.0), (15.0, 70.0), scaling_powers=((0.2, 1.0), (0.6, 1.4))
+    ),
 }
 STUDIED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 
 
 @dataclass
 class Coverage:
-    """Per metric and series: prediction, its band's ends, held-out and true values."""
+    """Per metric and held-out crash (series times held-out speeds): prediction, its band's
+    ends, held-out and true values; and each crash's speed."""
 
     predicted: dict[str, np.ndarray]
     low: dict[str, np.ndarray]
     high: dict[str, np.ndarray]
     measured: dict[str, np.ndarray]
     true: dict[str, np.ndarray]
+    impact_speed_kmh: np.ndarray
+
+    def at_speed(self, speed_kmh: float) -> Coverage:
+        """The crashes at one held-out speed."""
+        keep = self.impact_speed_kmh == speed_kmh
+        tables = ("predicted", "low", "high", "measured", "true")
+        return Coverage(
+            *({name: v[keep] for name, v in getattr(self, key).items()} for key in tables),
+            self.impact_speed_kmh[keep],
+        )
 
     def rate(self, name: str, against: str = "measured") -> float:
         """Share of series whose band holds the held-out (or true) value."""
@@ -131,16 +175,30 @@ def in_family_vehicle(
     return VehicleModel(theta=theta, scaling_speeds_kmh=scaling_speeds_kmh, name="truth")
 
 
+def truth_at(truth: VehicleModel, family: Family, powers: np.ndarray, speed_kmh: float):
+    """The true vehicle of a family as it crashes at ``speed_kmh``: itself, or with a
+    ``scaling_powers`` family its scaling (damper, spring) at the middle identification speed
+    times (v0 / v_mid)^p at every knot (so at ``speed_kmh``)."""
+    if family.scaling_powers is None:
+        return truth
+    middle = family.speeds_kmh[1]
+    theta = truth.theta.copy()
+    for group, power in zip((slice(12, 15), slice(15, 18)), powers, strict=True):
+        theta[group] = truth.theta[group][1] * (speed_kmh / middle) ** power
+    return truth.with_theta(theta)
+
+
 @dataclass
 class SeriesFit:
     """One series of a study: the identified model, its identification tests (as ``predict``
-    takes them: the displacements and the measured metrics) and the held-out crash."""
+    takes them: the displacements and the measured metrics) and the held-out crashes, one per
+    held-out speed (measured, and the true vehicle's noise-free metrics)."""
 
     model: VehicleModel
     measured: list[tuple[str, float, np.ndarray]]
     measured_metrics: list[PulseMetrics]
-    held_out: PulseMetrics
-    true: PulseMetrics
+    held_out: list[PulseMetrics]
+    true: list[PulseMetrics]
 
 
 def series_fits(
@@ -153,25 +211,37 @@ def series_fits(
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(n_series):
             truth = in_family_vehicle(rng, family.spread, family.truth_scaling_kmh)
+            powers = (
+                np.array([rng.uniform(*bounds) for bounds in family.scaling_powers])
+                if family.scaling_powers is not None
+                else np.zeros(2)
+            )
             series_seed = int(rng.integers(2**31))
+            held = family.held_out_speeds_kmh
             paths = [
                 str(
                     write_virtual_test(
-                        VirtualTestSpec(truth, speed),
+                        VirtualTestSpec(truth_at(truth, family, powers, speed), speed),
                         Path(tmp) / f"s{k}_{speed}",
                         seed=series_seed + i,
                     )
                 )
-                for i, speed in enumerate((*family.speeds_kmh, family.held_out_kmh))
+                for i, speed in enumerate((*family.speeds_kmh, *held))
             ]
             result = identify(paths[:3], seed=series_seed, epochs=epochs, starts=1)
-            true = pulse_metrics(simulate(truth, family.held_out_kmh))
-            fits.append(fit_of(result, paths[3], true))
+            true = [
+                pulse_metrics(simulate(truth_at(truth, family, powers, speed), speed))
+                for speed in held
+            ]
+            fits.append(fit_of(result, paths[3:], true))
     return fits
 
 
-def fit_of(result: IdentificationResult, held_out_path: str, true: PulseMetrics) -> SeriesFit:
-    """A series from its identification and the path of its held-out crash."""
+def fit_of(
+    result: IdentificationResult, held_out_paths: list[str], true: list[PulseMetrics]
+) -> SeriesFit:
+    """A series from its identification and the paths of its held-out crashes (in the order
+    of ``true``)."""
     return SeriesFit(
         result.model,
         [
@@ -179,38 +249,67 @@ def fit_of(result: IdentificationResult, held_out_path: str, true: PulseMetrics)
             for d in result.identification
         ],
         [pulse_metrics(d.done.native) for d in result.identification],
-        pulse_metrics(preprocess(read_test(held_out_path, ReadOptions())).native),
+        [
+            pulse_metrics(preprocess(read_test(path, ReadOptions())).native)
+            for path in held_out_paths
+        ],
         true,
     )
 
 
-def coverage_of(fits: list[SeriesFit], held_out_kmh: float, noise: str = "integrated") -> Coverage:
-    """Predict each series' metrics at the held-out speed with their bands (estimated from its
-    identification tests; ``noise`` is the covariance estimate of
-    :func:`lpm.analysis.predict.predict`) and collect them."""
+def without_extrapolation(prediction: Prediction, fit: SeriesFit) -> Prediction:
+    """The prediction with the band of the rule before issue 16's extrapolation terms: no
+    ``extrapolation_error``, and the misfit floor the largest |measured - model| at every
+    speed."""
+    tested = misfits(fit.model, fit.measured, fit.measured_metrics)
+    return replace(
+        prediction,
+        extrapolation_error=dict.fromkeys(METRIC_NAMES, (0.0, 0.0)),
+        misfit={
+            name: max((g for t in tested if np.isfinite(g := t.gap[name])), default=0.0)
+            for name in METRIC_NAMES
+        },
+    )
+
+
+def coverage_of(
+    fits: list[SeriesFit],
+    held_out_kmh: tuple[float, ...],
+    noise: str = "integrated",
+    extrapolation: bool = True,
+) -> Coverage:
+    """Predict each series' metrics at the held-out speeds with their bands (estimated from
+    its identification tests; ``noise`` is the covariance estimate of
+    :func:`lpm.analysis.predict.predict`; without ``extrapolation``, the band of the rule
+    before the extrapolation terms, :func:`without_extrapolation`) and collect them."""
     rows: dict[str, dict[str, list[float]]] = {
         key: {name: [] for name in STUDIED}
         for key in ("predicted", "low", "high", "measured", "true")
     }
+    at = []
     for fit in fits:
-        prediction = predict(
+        predictions = predict(
             fit.model,
-            [held_out_kmh],
+            list(held_out_kmh),
             fit.measured,
             noise=noise,
             measured_metrics=fit.measured_metrics,
-        ).predictions[0]
-        for name in STUDIED:
-            rows["predicted"][name].append(getattr(prediction.metrics, name))
-            rows["low"][name].append(prediction.low(name))
-            rows["high"][name].append(prediction.high(name))
-            rows["measured"][name].append(getattr(fit.held_out, name))
-            rows["true"][name].append(getattr(fit.true, name))
+        ).predictions
+        for prediction, measured, truth in zip(predictions, fit.held_out, fit.true, strict=True):
+            if not extrapolation:
+                prediction = without_extrapolation(prediction, fit)
+            at.append(prediction.impact_speed_kmh)
+            for name in STUDIED:
+                rows["predicted"][name].append(getattr(prediction.metrics, name))
+                rows["low"][name].append(prediction.low(name))
+                rows["high"][name].append(prediction.high(name))
+                rows["measured"][name].append(getattr(measured, name))
+                rows["true"][name].append(getattr(truth, name))
     arrays = {
         key: {name: np.array(values) for name, values in table.items()}
         for key, table in rows.items()
     }
-    return Coverage(**arrays)
+    return Coverage(**arrays, impact_speed_kmh=np.array(at))
 
 
 def coverage_study(
@@ -221,7 +320,7 @@ def coverage_study(
 ) -> Coverage:
     """Run the study on ``n_series`` random vehicles of a family (:func:`series_fits`, then
     :func:`coverage_of`)."""
-    return coverage_of(series_fits(n_series, family, epochs), family.held_out_kmh, noise)
+    return coverage_of(series_fits(n_series, family, epochs), family.held_out_speeds_kmh, noise)
 
 
 def outside_cases(epochs: int = 60) -> dict[str, tuple[SeriesFit, float]]:
@@ -242,7 +341,7 @@ def outside_cases(epochs: int = 60) -> dict[str, tuple[SeriesFit, float]]:
             str(write_virtual_test(VirtualTestSpec(heavy, v), Path(tmp) / f"heavy_{v:g}", seed=i))
             for i, v in enumerate(speeds, start=1)
         ]
-        cases["heavy stiff vehicle"] = paths, pulse_metrics(simulate(heavy, speeds[3]))
+        cases["heavy stiff vehicle"] = paths, [pulse_metrics(simulate(heavy, speeds[3]))]
         paths = []
         period_s, rate_hz = 0.08, 10_000.0
         t = np.arange(-0.02, 0.2, 1 / rate_hz)
@@ -257,11 +356,11 @@ def outside_cases(epochs: int = 60) -> dict[str, tuple[SeriesFit, float]]:
             )
             paths.append(str(path))
         half_sine = pulse_metrics(preprocess(read_test(paths[3], ReadOptions())).native)
-        cases["half-sine CSV"] = paths, half_sine
+        cases["half-sine CSV"] = paths, [half_sine]
         fits = {}
         for name, (paths, true) in cases.items():
             result = identify(paths[:3], seed=1, epochs=epochs, starts=1, read_options=options)
-            fits[name] = (fit_of(result, paths[3], true), speeds[3])
+            fits[name] = (fit_of(result, paths[3:], true), speeds[3])
     return fits
 
 
@@ -290,7 +389,8 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
         f"{coverage.predicted[STUDIED[0]].size} virtual in-family series, held-out crash at "
-        f"{family.held_out_kmh:g} km/h (coverage above each metric)",
+        f"{'/'.join(f'{v:g}' for v in family.held_out_speeds_kmh)} km/h (coverage above each "
+        "metric)",
         pad=30,
         fontsize=11,
     )
@@ -308,7 +408,7 @@ def print_cases(cases: dict[str, tuple[SeriesFit, float]]) -> None:
             fit.model, [speed], fit.measured, measured_metrics=fit.measured_metrics
         ).predictions[0]
         for name in STUDIED:
-            value, low, high = getattr(fit.held_out, name), p.low(name), p.high(name)
+            value, low, high = getattr(fit.held_out[0], name), p.low(name), p.high(name)
             below, above = p.cest_error[name]
             print(
                 f"| {case} | {name} | {value:.4g} | {getattr(p.metrics, name):.4g} "
@@ -330,7 +430,23 @@ def main() -> None:
         print_cases(outside_cases())
         return
     family = FAMILIES[args.family]
-    coverage = coverage_study(args.series, family, noise=args.noise)
+    speeds = family.held_out_speeds_kmh
+    fits = series_fits(args.series, family)
+    coverage = coverage_of(fits, speeds, args.noise)
+    print_table(coverage, "the band")
+    if len(speeds) > 1:
+        for speed in speeds:
+            print_table(coverage.at_speed(speed), f"the band at {speed:g} km/h")
+        before = coverage_of(fits, speeds, args.noise, extrapolation=False)
+        for speed in speeds:
+            print_table(before.at_speed(speed), f"without the extrapolation terms, {speed:g} km/h")
+    if args.figure:
+        plot_coverage(coverage, family, args.figure)
+
+
+def print_table(coverage: Coverage, title: str) -> None:
+    """Coverage, error and width per metric, and pooled, as a Markdown table."""
+    print(f"\n{title} ({coverage.impact_speed_kmh.size} held-out crashes)\n")
     print(
         "| metric | coverage of the held-out crash | median abs. error / half width (0.34) "
         "| coverage of the true value | median half width / prediction |"
@@ -344,8 +460,6 @@ def main() -> None:
             f"{100 * coverage.relative_width(name):.1f} % |"
         )
     print(f"pooled: {100 * coverage.pooled_rate(STUDIED):.0f} %")
-    if args.figure:
-        plot_coverage(coverage, family, args.figure)
 
 
 if __name__ == "__main__":

@@ -239,6 +239,26 @@ def test_extrapolation_error_is_the_change_to_a_car_that_scales_on():
     )
 
 
+def test_scaling_kept_to_cest_recovers_the_closed_form_stiffness():
+    """A linear spring without damper crushes v0 sqrt(m / k) at most: the factor that keeps
+    the crash to Cest(v0) is m v0^2 / (k Cest^2) (RK4 at 0.1 ms)."""
+    from lpm.analysis.predict import scaled_to_cest
+
+    theta = PAPER_VALUES.copy()
+    theta[0:4], theta[4:8], theta[12:18] = 1.0e5, 0.0, 1.0
+    model = replace(paper_model(), theta=theta, integrator="rk4", dt_s=1e-4)
+    for speed in (12.0, 70.0):
+        scaled = scaled_to_cest(model, speed)
+        factor = scaled.theta[15] / model.theta[15]
+        v0 = speed / 3.6
+        expected = model.mass_kg * v0**2 / (1.0e5 * model.cest(speed) ** 2)
+        assert abs(np.log(expected)) > 0.1  # the model's crash is not at Cest
+        assert factor == pytest.approx(expected, rel=5e-3)
+        assert scaled.theta[12] / model.theta[12] == pytest.approx(factor)
+        crush = pulse_metrics(simulate(scaled, speed)).max_crush_m
+        assert crush == pytest.approx(model.cest(speed), rel=1e-5)
+
+
 def test_misfit_floor_grows_with_the_prediction_beyond_the_tests():
     """Tests measured 10 % above the model's crush at 20 km/h and 5 % above at 40 km/h: the
     floor is the largest gap at and between the tests' speeds, 5 % of the prediction above

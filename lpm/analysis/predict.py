@@ -58,6 +58,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.optimize import brentq
 
 from lpm.analysis.sensitivity import (
     SensitivityResult,
@@ -81,6 +82,8 @@ from lpm.signal.pulse import Pulse
 WIDE_PEAK_SHARE = 0.25  # a peak band whose half width exceeds this share of the peak gets a note
 RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, speed, deceleration
 NODE_TOLERANCE_KMH = 1e-9  # a prediction this close to a test's speed is at that speed
+SCALINGS = (DAMPER_SCALING, SPRING_SCALING)
+CEST_FACTOR_RANGE = 100.0  # the scaling factor that keeps a crash to Cest is sought within 1/x..x
 
 
 @dataclass(frozen=True)
@@ -361,7 +364,7 @@ def extrapolation_errors(
         return zero
     knots = np.asarray(model.scaling_speeds_kmh)
     kept = (knots >= nodes[0] - NODE_TOLERANCE_KMH) & (knots <= nodes[-1] + NODE_TOLERANCE_KMH)
-    groups = (DAMPER_SCALING, SPRING_SCALING)
+    groups = SCALINGS
     rules = [
         scaling_continuations(knots[kept], model.theta[group][kept], impact_speed_kmh)
         for group in groups
@@ -374,7 +377,36 @@ def extrapolation_errors(
         for group, values in zip(groups, rules, strict=True):
             theta[group] = values[rule]  # the same scaling at every speed: this one at v0
         moved.append(model.with_theta(theta))
+    matching = scaled_to_cest(model, impact_speed_kmh)
+    if matching is not None:
+        moved.append(matching)
     return metric_changes(moved, impact_speed_kmh, at_step, free_flight_m, restraint_m)
+
+
+def scaled_to_cest(model: VehicleModel, impact_speed_kmh: float) -> VehicleModel | None:
+    """The model with both scaling functions at ``impact_speed_kmh`` times one factor, the one
+    whose crash's maximum crush is Cest(v0) (the model's own law of the crush in speed, which
+    the identification matches at the tests): the scaling continued so that the crash keeps
+    to Cest. Found by Brent's method on the log of the factor within [1/100, 100] (to 1e-6);
+    None when no factor there reaches Cest."""
+    target = float(model.cest(impact_speed_kmh))
+    knots = np.asarray(model.scaling_speeds_kmh)
+    here = [np.interp(impact_speed_kmh, knots, model.theta[g]) for g in SCALINGS]
+
+    def scaled(log_factor: float) -> VehicleModel:
+        theta = model.theta.copy()
+        for group, value in zip(SCALINGS, here, strict=True):
+            theta[group] = value * np.exp(log_factor)
+        return model.with_theta(theta)
+
+    def excess(log_factor: float) -> float:
+        crush = pulse_metrics(simulate(scaled(log_factor), impact_speed_kmh)).max_crush_m
+        return float(crush - target)
+
+    bound = np.log(CEST_FACTOR_RANGE)
+    if not excess(-bound) * excess(bound) < 0:
+        return None
+    return scaled(brentq(excess, -bound, bound, xtol=1e-6))
 
 
 @dataclass(frozen=True)
