@@ -210,8 +210,8 @@ def test_scaling_continuations_recover_known_scalings():
 def test_extrapolation_error_is_the_change_to_a_car_that_scales_on():
     """The known truth: the paper's vehicle whose scaling functions continue beyond 48.3 km/h
     along their end segment (its last knot moved out to 70 km/h on that line). At 64 km/h the
-    term reaches exactly that car's metrics from the model's (flat beyond 48.3 km/h); at and
-    between the tests' speeds it is 0 without a simulation."""
+    term holds that car's change of every metric from the model's (flat beyond 48.3 km/h);
+    at and between the tests' speeds it is 0 without a simulation."""
     from lpm.analysis.predict import extrapolation_errors
 
     model = paper_model()
@@ -227,7 +227,8 @@ def test_extrapolation_error_is_the_change_to_a_car_that_scales_on():
     for name in CHECKED:
         change = getattr(true, name) - getattr(at_step, name)
         assert abs(change) > 1e-3 * abs(getattr(at_step, name)), name
-        assert change == pytest.approx(errors[name][0 if change < 0 else 1], rel=1e-9), name
+        below, above = errors[name]
+        assert below * (1 + 1e-9) <= change <= above * (1 + 1e-9), name
     for speed in (15.5, 20.0, 32.4, 48.3):
         at = pulse_metrics(simulate(model, speed))
         assert extrapolation_errors(model, speed, at, speeds) == dict.fromkeys(

@@ -37,7 +37,9 @@ Beyond the tests' speeds the band holds the scaling functions' extrapolation err
 (``extrapolation_error``). The model holds Sd and Sk flat beyond their end knots; the tests say
 nothing of how the car scales there. The continuations the knots support are those Cest's term
 uses for the crushes: flat (the model's), the end segment (between the end knot and its
-neighbour) continued straight in v0, and continued straight in (log v0, log S). The crash is
+neighbour) continued straight in v0, and continued straight in (log v0, log S); and both
+scalings times the one factor that keeps the crash to Cest(v0), the model's own crush law,
+which the identification matches at the tests (:func:`scaled_to_cest`). The crash is
 simulated again with both scaling functions continued by each rule (a rule that makes a
 scaling negative is left out), and the band extends by the largest change of each metric on
 either side. At and between the tests' speeds the term is 0 (no simulation), and with fewer
@@ -351,11 +353,12 @@ def extrapolation_errors(
     restraint_m: float = RESTRAINT_M,
 ) -> dict[str, tuple[float, float]]:
     """Each metric's change (below <= 0, above >= 0) when the scaling functions Sd and Sk are
-    continued beyond the tests' speeds by each rule of :func:`scaling_continuations` instead
-    of flat: the crash simulated again with both at the rule's value (their knots taken
-    between the lowest and the highest node speed, the speeds of the tests; a rule that makes
-    either negative, or defines only one, is left out). (0, 0) at and between the node speeds
-    (within ``NODE_TOLERANCE_KMH``) and with fewer than two of them."""
+    continued beyond the tests' speeds by each rule of :func:`scaling_continuations`, and as
+    :func:`scaled_to_cest`, instead of flat: the crash simulated again with both at the
+    rule's value (their knots taken between the lowest and the highest node speed, the speeds
+    of the tests; a rule that makes either negative, or defines only one, is left out).
+    (0, 0) at and between the node speeds (within ``NODE_TOLERANCE_KMH``) and with fewer than
+    two of them."""
     nodes = np.unique(np.asarray(node_speeds_kmh, dtype=float))
     zero = {name: (0.0, 0.0) for name in METRIC_NAMES}
     if nodes.size < 2 or (
