@@ -388,7 +388,9 @@ def plot_coverage(coverage: Coverage, family: Family, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
-        f"{coverage.predicted[STUDIED[0]].size} virtual in-family series, held-out crash at "
+        f"{coverage.predicted[STUDIED[0]].size} virtual "
+        f"{'in-family' if family.scaling_powers is None else 'power-law scaling'} crashes, "
+        "held out at "
         f"{'/'.join(f'{v:g}' for v in family.held_out_speeds_kmh)} km/h (coverage above each "
         "metric)",
         pad=30,
