@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,17 @@ def test_objective_is_eq_8_9_for_both_forms():
     r = Residuals(model, measured, "smooth").residuals(PAPER_VALUES, 1e-5)
     assert r @ r == pytest.approx(0.5, rel=1e-2)
     assert displacement_error(np.ones(4), np.zeros(4)) == pytest.approx(1000.0)
+
+
+def test_an_undamped_spring_is_cropped_at_its_first_return():
+    """A constant spring and no damper (forward Euler, 0.1 ms): the crash is the first half
+    swing, max crush v0 / omega and return at pi / omega (to the scheme's error), not a later,
+    larger swing of forward Euler's growing oscillation."""
+    model = paper_model()
+    theta = model.theta.copy()
+    theta[0:4], theta[4:8], theta[12:18] = 2e6, 0.0, 1.0
+    undamped = replace(model, theta=theta, integrator="euler", dt_s=1e-4)
+    omega, v0 = np.sqrt(2e6 / model.mass_kg), 12.0 / 3.6
+    pulse = simulate(undamped, 12.0)
+    assert pulse.summary().max_crush_m == pytest.approx(v0 / omega, rel=5e-3)
+    assert pulse.time_s[-1] == pytest.approx(np.pi / omega, rel=5e-3)

@@ -143,7 +143,11 @@ def crop_at_return(displacement_m: np.ndarray) -> tuple[int, bool]:
     returned : bool
         False when the record ends before x returns to 0 (then all samples are kept).
     """
-    i_max = int(np.argmax(displacement_m))
+    # The first maximum, not the largest: an undamped model under forward Euler swings on with
+    # a growing amplitude, and its largest maximum, near the end, never returned (a spring
+    # alone at 12 km/h reported the crush of a later swing, +13 %).
+    falling = np.nonzero(np.diff(displacement_m) < 0.0)[0]
+    i_max = int(falling[0]) if falling.size else int(np.argmax(displacement_m))
     after = np.nonzero(displacement_m[i_max:] <= 0.0)[0]
     if after.size == 0:
         return displacement_m.size, False
