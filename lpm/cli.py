@@ -49,6 +49,9 @@ from lpm.signal.pulse import Pulse
 
 MAX_DURATION_S = 2.0  # lpm simulate without --duration: until x returns to 0, at most this
 MAX_SPEED_KMH = 300.0
+# A simulated car faster than this times its impact speed has diverged (a passive crash only
+# slows it; forward Euler's energy gain is a few per cent).
+DIVERGED_SPEED_FACTOR = 10.0
 # Test masses within this share of the model's are the same vehicle (ballast, instruments).
 MASS_TOLERANCE = 0.01
 
@@ -340,16 +343,21 @@ def _check_simulation(
     _warn_if_extrapolating(model, impact_speed_kmh)
 
 
-def _require_finite(pulse: Pulse, cause: str) -> None:
-    """Refuse a simulation that diverged (a state overflowed): the scheme was unstable at the
-    step, which the stability limit, a linearisation, did not foresee."""
+def _require_bounded(pulse: Pulse, impact_speed_kmh: float, cause: str) -> None:
+    """Refuse a simulation that diverged: a state that is not finite, or a speed above
+    :data:`DIVERGED_SPEED_FACTOR` times the impact speed, which springs and dampers cannot
+    give (they only take energy; a scheme's own small gain is warned of elsewhere). The
+    scheme was unstable at the step where the stability limit, a linearisation, did not
+    foresee it."""
     states = np.column_stack([pulse.displacement_m, pulse.velocity_mps, pulse.acceleration_mps2])
-    bad = ~np.isfinite(states).all(axis=1)
+    limit = DIVERGED_SPEED_FACTOR * impact_speed_kmh / 3.6
+    bad = ~np.isfinite(states).all(axis=1) | ~(np.abs(pulse.velocity_mps) <= limit)
     if bad.any():
         raise LpmInputError(
             cause,
-            f"the simulation diverged (no finite state from t = {pulse.time_s[bad][0]:.4g} s): "
-            "the scheme is unstable at this step; give a smaller --dt",
+            f"the simulation diverged (from t = {pulse.time_s[bad][0]:.4g} s the car moves "
+            f"faster than {DIVERGED_SPEED_FACTOR:g} times its impact speed): the scheme is "
+            "unstable at this step; give a smaller --dt",
         )
 
 
@@ -472,7 +480,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             )
         _check_simulation(model, args.v0, duration, cause)
         pulse = simulate(model, args.v0, duration_s=args.duration, max_duration_s=MAX_DURATION_S)
-        _require_finite(pulse, cause or args.model)
+        _require_bounded(pulse, args.v0, cause or args.model)
         metrics = replace(pulse_metrics(pulse), impact_speed_kmh=args.v0)  # the speed as given
         if pulse.peak_index == 0:
             metrics = replace(metrics, warnings=[*metrics.warnings, _PEAK_AT_IMPACT])

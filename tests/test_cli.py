@@ -324,7 +324,7 @@ def test_a_stiffened_variant_below_the_node_limit_is_refused_or_never_diverges(
 ):
     """k4_s x 4000 on the paper's car: its node heights allow the step, its force's tangent
     does not (it diverged to 1e149 with exit 0 before); with the limit switched off, the
-    divergence itself is refused, nothing written."""
+    divergence itself (over a fixed second) is refused, nothing written."""
     out = tmp_path / "s.csv"
     code, _, stderr = run(
         capsys, "simulate", "paper", "--v0", "40", "--scale", "k4_s=4000", "--out", str(out)
@@ -332,7 +332,17 @@ def test_a_stiffened_variant_below_the_node_limit_is_refused_or_never_diverges(
     assert code == 2 and "--scale k4_s=4000: makes the model too stiff" in stderr
     monkeypatch.setattr(VehicleModel, "step_limit_s", lambda self, v: float("inf"))
     code, _, stderr = run(
-        capsys, "simulate", "paper", "--v0", "40", "--scale", "k4_s=4000", "--out", str(out)
+        capsys,
+        "simulate",
+        "paper",
+        "--v0",
+        "40",
+        "--scale",
+        "k4_s=4000",
+        "--duration",
+        "1",
+        "--out",
+        str(out),
     )
     assert code == 2 and "the simulation diverged" in stderr, stderr
     assert list(tmp_path.iterdir()) == []
