@@ -683,6 +683,25 @@ def run_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _require_stable_design(
+    variant: VehicleModel, speeds_kmh: Sequence[float], vary: Sequence[str]
+) -> None:
+    """Refuse a design whose variant is too stiff for the model's step at a design speed:
+    ``lpm simulate`` would refuse its model.json, and its metrics would be the unstable
+    scheme's (an outside tester's design set p1_s = p2_s: limit 5.1e-5 s against the
+    step's 1.25 ms, its peak 35.1 g where a step of 5e-5 s gives 43.5 g)."""
+    for speed in speeds_kmh:
+        limit = variant.step_limit_s(speed)
+        if limit < variant.dt_s:
+            raise LpmInputError(
+                "--vary " + " ".join(vary),
+                f"the design reached a variant too stiff for the model's step: its "
+                f"{variant.integrator} stability limit at {speed:g} km/h is {limit:.3g} s, "
+                f"below the step of {variant.dt_s:g} s (so its metrics are the scheme's, not "
+                "the crash's); vary other parameters or fewer",
+            )
+
+
 def run_design(args: argparse.Namespace) -> int:
     """``lpm design``: the variant that minimises the peak or the OLC under a crush limit."""
     from lpm.analysis.design import design
@@ -693,6 +712,7 @@ def run_design(args: argparse.Namespace) -> int:
         result = design(
             model, args.v0, args.vary, args.max_crush, args.minimize, max_peak_g=args.max_peak
         )
+        _require_stable_design(result.variant, args.v0, args.vary)
         write_outputs(result, out)
     print(f"Ipopt: {result.status} ({result.iterations} iterations, {result.seconds:.1f} s)")
     for change in result.changes:

@@ -17,9 +17,11 @@ from lpm.analysis.design import (
     PEAK_TOLERANCE_G,
     design,
 )
-from lpm.cli import main
+from lpm.cli import _require_stable_design, main
+from lpm.errors import LpmInputError
 from lpm.model.dynamics import simulator
 from lpm.model.simulate import simulate
+from lpm.model.variant import apply_changes
 from lpm.model.vehicle import load_model, paper_model
 from lpm.signal.metrics import pulse_metrics
 from tests.test_cli_input import assert_refused, run
@@ -269,3 +271,14 @@ def test_a_failed_optimisation_from_a_feasible_start_returns_that_start(monkeypa
     assert result.variant.values[i] == pytest.approx(start, rel=1e-12)
     assert result.after[0].max_crush_m <= 0.42
     assert any("the design is that start" in note for note in result.notes)
+
+
+def test_a_design_too_stiff_for_its_step_is_refused():
+    """A variant whose stability limit lies below the model's step (an outside tester's
+    design put p1_s = p2_s: limit 5.1e-5 s) is refused in one line naming --vary; the base
+    model passes."""
+    _require_stable_design(paper_model(), [40.0, 56.0], ["k4_s"])
+    stiff, _ = apply_changes(paper_model(), [], [("k4_s", 4000.0)])
+    with pytest.raises(LpmInputError, match="too stiff for the model's step") as raised:
+        _require_stable_design(stiff, [40.0, 56.0], ["k4_s"])
+    assert str(raised.value).count("\n") == 0 and "--vary k4_s" in str(raised.value)
