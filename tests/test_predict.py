@@ -6,12 +6,13 @@ from __future__ import annotations
 import json
 import warnings
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from lpm.analysis.predict import predict
+from lpm.analysis.predict import below_zero_notes, predict
 from lpm.cli import main
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions, read_test
@@ -457,3 +458,25 @@ def test_a_car_that_never_stops_is_warned_about_on_screen(tmp_path, capsys):
     assert code == 0
     err = capsys.readouterr().err
     assert "45 km/h: the car is still at" in err
+
+
+def test_a_band_below_zero_names_what_took_it_there():
+    """The note blames the misfit floor when it alone exceeds the prediction (an outside
+    tester's peak band [-19.3, 114.7] about 47.7 g, floor 67 g, was blamed on the linear
+    propagation), else the propagation."""
+
+    def prediction(peak_g, misfit_g, low_g):
+        metrics = SimpleNamespace(**{name: 1.0 for name in METRIC_NAMES})
+        metrics.peak_deceleration_g = peak_g
+        return SimpleNamespace(
+            impact_speed_kmh=25.0,
+            metrics=metrics,
+            std={"peak_deceleration_g": 1.0},
+            misfit={"peak_deceleration_g": misfit_g},
+            low=lambda name: low_g if name == "peak_deceleration_g" else 1.0,
+        )
+
+    (by_floor,) = below_zero_notes([prediction(47.7, 67.0, -19.3)])
+    assert "misfit of it at the tests (the band's floor) exceeds it" in by_floor
+    (by_spread,) = below_zero_notes([prediction(47.7, 5.0, -19.3)])
+    assert "the linear propagation does not hold there" in by_spread

@@ -593,18 +593,27 @@ def predict(
 
 
 def below_zero_notes(predictions: Sequence[Prediction]) -> list[str]:
-    """A note for every band that reaches below zero: every metric is non-negative, so there
-    the linear propagation of the covariance does not hold and the band says only that the
-    metric is not determined."""
+    """A note for every band that reaches below zero: every metric is non-negative, so the
+    band says only that the metric is not determined there; the note says whether the model's
+    misfit at the tests (the band's floor) or the linear propagation of the covariance took it
+    there."""
     notes = []
     for name in METRIC_NAMES:
         speeds = [p for p in predictions if name in p.std and p.low(name) < 0]
-        if speeds:
-            notes.append(
-                f"the 95 % band of {name} reaches below zero at "
-                + ", ".join(f"{p.impact_speed_kmh:g} km/h (low {p.low(name):.3g})" for p in speeds)
-                + ": the linear propagation does not hold there; the metric is not determined"
-            )
+        if not speeds:
+            continue
+        by_misfit = [getattr(p.metrics, name) - p.misfit.get(name, 0.0) < 0 for p in speeds]
+        if all(by_misfit):
+            cause = "the model's misfit of it at the tests (the band's floor) exceeds it"
+        elif any(by_misfit):
+            cause = "the model's misfit at the tests or the linear propagation takes it there"
+        else:
+            cause = "the linear propagation does not hold there"
+        notes.append(
+            f"the 95 % band of {name} reaches below zero at "
+            + ", ".join(f"{p.impact_speed_kmh:g} km/h (low {p.low(name):.3g})" for p in speeds)
+            + f": {cause}; the metric is not determined"
+        )
     return notes
 
 
