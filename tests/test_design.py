@@ -144,6 +144,11 @@ def test_a_broken_peak_cap_is_reported():
     """Below the exact design's peak, the cap is named as broken at every speed above it."""
     result = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M, max_peak_g=35.0)
     assert result.peak_violated == []
+    # The base breaks the cap: the notes say so with its peak (an outside tester saw only the
+    # crush named).
+    base_peak = max(m.peak_deceleration_g for m in result.before)
+    assert base_peak > 35.0
+    assert any(f"already {base_peak:.4g} g, beyond the cap 35 g" in n for n in result.notes)
     result.max_peak_g = min(m.peak_deceleration_g for m in result.after) - 1.0
     assert result.peak_violated == [40.0, 56.0]
     assert result.to_dict()["exact_peak_violated_at_kmh"] == [40.0, 56.0]

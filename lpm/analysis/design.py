@@ -326,6 +326,12 @@ def design(
         result.notes.append(
             f"the base model already crushes {base_crush:.4g} m, beyond the limit {max_crush_m:g} m"
         )
+    base_peak = max(m.peak_deceleration_g for m in result.before)
+    if max_peak_g is not None and base_peak > max_peak_g:
+        result.notes.append(
+            f"the base model's peak deceleration is already {base_peak:.4g} g, beyond the cap "
+            f"{max_peak_g:g} g"
+        )
     if feasibility_note is not None:
         result.notes.append(feasibility_note)
     if status in INFEASIBLE_STATUSES:
