@@ -190,6 +190,18 @@ def _add_reading_arguments(
         action="store_true",
         help=f"let {speed} and {mass} replace an export's own impact speed and mass",
     )
+    _add_preprocessing_arguments(parser)
+    if barrier:
+        parser.add_argument(
+            "--assume-barrier",
+            action="store_true",
+            help="use tests of blank or unknown configuration, and CSV pulses, as rigid-barrier",
+        )
+    parser.set_defaults(speed_option=speed, mass_option=mass)
+
+
+def _add_preprocessing_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of how each test's record is prepared: its zero offset and impact instant."""
     parser.add_argument(
         "--keep-offset",
         action="store_true",
@@ -200,13 +212,6 @@ def _add_reading_arguments(
         action="store_true",
         help="detect the impact in the record instead of taking it at t = 0",
     )
-    if barrier:
-        parser.add_argument(
-            "--assume-barrier",
-            action="store_true",
-            help="use tests of blank or unknown configuration, and CSV pulses, as rigid-barrier",
-        )
-    parser.set_defaults(speed_option=speed, mass_option=mass)
 
 
 def _read_options(args: argparse.Namespace) -> ReadOptions:
@@ -792,7 +797,17 @@ def run_fleet(args: argparse.Namespace) -> int:
     """``lpm fleet``: every vehicle of a manifest on Dask; exit 1 when some vehicle failed."""
     from lpm.fleet_run import fleet
 
-    names = ("workers", "scheduler", "seed", "discover", "starts", "assume_barrier", "integrator")
+    names = (
+        "workers",
+        "scheduler",
+        "seed",
+        "discover",
+        "starts",
+        "assume_barrier",
+        "integrator",
+        "keep_offset",
+        "onset",
+    )
     options = {k: getattr(args, k) for k in names}
     try:
         table = fleet(args.manifest, args.out, epochs=args.epochs, progress=True, **options)
@@ -1017,6 +1032,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=SCHEMES,
         help="the models' scheme, as for lpm identify (averaged); not with --discover",
     )
+    _add_preprocessing_arguments(fle)
     fle.set_defaults(run=run_fleet)
 
     return parser

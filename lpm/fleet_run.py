@@ -120,6 +120,8 @@ class FleetSettings:
     discover: bool = False
     assume_barrier: bool = False
     integrator: str | None = None
+    keep_offset: bool = False
+    onset: bool = False
 
     def check(self) -> None:
         """Refuse settings no identification can run with.
@@ -283,10 +285,12 @@ def task_digest(task: VehicleTask, settings: FleetSettings) -> str:
 
 
 def read_options(task: VehicleTask, settings: FleetSettings) -> ReadOptions:
-    """How a vehicle's tests are read: the manifest's speed and mass for its CSV pulses, and
-    ``--assume-barrier``."""
+    """How a vehicle's tests are read: the manifest's speed and mass for its CSV pulses,
+    ``--assume-barrier``, ``--keep-offset`` and ``--onset``."""
     return ReadOptions(
         assume_barrier=settings.assume_barrier,
+        keep_offset=settings.keep_offset,
+        detect_onset=settings.onset,
         per_test=tuple(
             (t.path, t.impact_speed_kmh, t.mass_kg)
             for t in task.tests
@@ -642,6 +646,8 @@ def fleet(
     progress: bool = False,
     assume_barrier: bool = False,
     integrator: str | None = None,
+    keep_offset: bool = False,
+    onset: bool = False,
 ) -> pd.DataFrame:
     """Identify every vehicle of a manifest on Dask; one row per vehicle.
 
@@ -674,6 +680,9 @@ def fleet(
     integrator : {"averaged", "euler"}, optional
         The identified models' scheme (as ``lpm identify --integrator``; default averaged);
         not with ``discover``, whose baseline is Euler.
+    keep_offset, onset : bool
+        Keep each test's pre-impact zero level, and detect the impact in each record (as
+        ``lpm identify --keep-offset`` and ``--onset``).
 
     Returns
     -------
@@ -705,6 +714,8 @@ def fleet(
         discover=discover,
         assume_barrier=assume_barrier,
         integrator=integrator,
+        keep_offset=keep_offset,
+        onset=onset,
     )
     settings.check()
     if workers is not None and workers < 1:

@@ -350,20 +350,25 @@ def test_ctrl_c_during_identify_stops_with_130_and_no_files(tmp_path):
 
 
 def test_ctrl_c_while_the_command_imports_its_libraries_is_one_line(tmp_path):
-    """The installed ``lpm`` script, interrupted 0.3 s after it started (it imports NumPy,
-    SciPy and CasADi for a second or more): exit 130 and one line, no traceback."""
+    """The installed ``lpm`` script, interrupted while the command line imports its libraries
+    (once NumPy is in, ``-X importtime`` says when; SciPy and CasADi follow): exit 130 and one
+    line, no traceback."""
     script = Path(sys.executable).with_name("lpm")
     process = subprocess.Popen(
-        [str(script), "identify", "--out", str(tmp_path / "o")],
+        [sys.executable, "-X", "importtime", str(script), "identify", "--out", str(tmp_path / "o")],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    time.sleep(0.3)
+    for line in process.stderr:
+        if line.startswith("import time:") and line.split("|")[-1].strip() == "numpy":
+            break  # imported by the command line, inside lpm.main's guard
     process.send_signal(signal.SIGINT)
     stderr = process.communicate(timeout=60)[1]
-    assert_stopped(process.returncode, stderr, ())
+    said = [line for line in stderr.splitlines() if not line.startswith("import time:")]
+    assert process.returncode == 130, stderr[-2000:]
+    assert said == ["lpm: interrupted"]
     assert list(tmp_path.iterdir()) == []
 
 

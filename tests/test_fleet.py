@@ -20,7 +20,7 @@ import pytest
 import lpm
 from lpm.cli import main
 from lpm.fit.identify import identify
-from lpm.fleet_run import FleetSettings, read_manifest, task_digest
+from lpm.fleet_run import FleetSettings, read_manifest, read_options, task_digest
 from lpm.model.parameters import PARAMETER_NAMES
 from lpm.model.vehicle import paper_model
 from lpm.synth import SensorNoise, VirtualTestSpec, write_virtual_test
@@ -181,6 +181,14 @@ def test_digest_follows_content_and_settings(fleet_dir, tmp_path):
     assert task_digest(task, FleetSettings(seed=1, epochs=3, starts=0)) != before
     other_scheme = FleetSettings(epochs=3, starts=0, integrator="euler")
     assert task_digest(task, other_scheme) != before
+    for reading in ({"onset": True}, {"keep_offset": True}):
+        other = FleetSettings(epochs=3, starts=0, **reading)
+        assert task_digest(task, other) != before
+        options = read_options(task, other)
+        assert (options.detect_onset, options.keep_offset) == (
+            reading.get("onset", False),
+            reading.get("keep_offset", False),
+        )
     channel = tmp_path / "beta_45" / "beta_45.001"
     channel.write_text(channel.read_text().replace("\t0.", "\t1.", 1))
     assert task_digest(task, settings) != before
