@@ -262,8 +262,8 @@ def run_preprocess(args: argparse.Namespace) -> int:
     paths = args.tests or [
         str(p) for p in default_tests(DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION)
     ]
-    options = replace(PreprocessOptions.reading(args.dt, _read_options(args)), cfc=args.cfc)
     read_options = _read_options(args)
+    options = replace(PreprocessOptions.reading(args.dt, read_options), cfc=args.cfc)
     target = Path(args.out)
     with staged_outputs(target, inputs=_inputs(paths)) as out:
         results = []

@@ -20,7 +20,7 @@ import numpy as np
 
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME
-from lpm.fit.cest import fit_cest
+from lpm.fit.cest import EXACT_M, fit_cest
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
 from lpm.fit.objective import Measurement, displacement_error
@@ -89,7 +89,13 @@ class TestData:
         lines += [f"{self.name}: {offset.describe()}"] if reported else []
         if self.done.onset_s:
             lines.append(f"{self.name}: impact detected at t = {1e3 * self.done.onset_s:.2f} ms")
-        return lines + ([f"{self.name}: {offset.warning}"] if offset.warning else [])
+        return lines
+
+    @property
+    def warnings(self) -> list[str]:
+        """What a user must know of it: a sensor that looks mis-zeroed."""
+        warning = self.done.offset.warning
+        return [f"{self.name}: {warning}"] if warning else []
 
     @property
     def measurement(self) -> Measurement:
@@ -311,12 +317,12 @@ def build_problem(
                 )
     for t in tests:
         notes += t.notes
-        if t.done.offset.warning:
-            warnings.append(f"{t.name}: {t.done.offset.warning}")
+        warnings += t.warnings
         if t.done.pulse.note:
             notes.append(f"{t.name}: {t.done.pulse.note}")
     cest, cest_note = fit_cest(speeds, crushes)
-    if len(tests) == len(set(speeds)) == 3 and "largest miss" in cest_note:
+    cest_miss_m = float(np.max(np.abs(cest(np.asarray(speeds)) - np.asarray(crushes))))
+    if len(tests) == len(set(speeds)) == 3 and cest_miss_m >= EXACT_M:
         warnings.append(
             f"Cest: {cest_note}: the three crushes are not monotonic in speed (or bent beyond "
             "the exponential's range), so the breakpoints do not scale with the measured crushes"
@@ -566,6 +572,7 @@ def identify(
                 f"optimality error {best_run.optimality:.3g})"
             )
     notes = list(problem.notes) + [note for t in verification for note in t.notes]
+    warnings += [warning for t in verification for warning in t.warnings]
     scored = [
         (name, values, float(problem.total_error(values)[0]), feasible(problem, values))
         for name, values in candidates

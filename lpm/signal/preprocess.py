@@ -268,20 +268,18 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     # onset detection before the onset found on the record as it is (an outside tester's
     # record with its clock 30 ms off and a +0.5 g offset: no sample before t = 0, so the
     # offset went unchecked and the crush came out 4.8 % deep).
-    origin_s = 0.0
-    if options.detect_onset:
-        raw = cfc_filter(test.acceleration_mps2, dt, options.cfc) / STANDARD_GRAVITY
-        origin_s = detect_onset(test.time_s, raw, options.onset_threshold_g)
-    offset = zero_offset(test.time_s - origin_s, test.acceleration_mps2)
-    acceleration = test.acceleration_mps2
-    if options.remove_offset and offset.significant:
-        acceleration = acceleration - offset.offset_g * STANDARD_GRAVITY
-        offset = replace(offset, removed=True)
-    filtered = cfc_filter(acceleration, dt, options.cfc)
     time_s = test.time_s
+    filtered = cfc_filter(test.acceleration_mps2, dt, options.cfc)
     t0 = 0.0
     if options.detect_onset:
         t0 = detect_onset(time_s, filtered / STANDARD_GRAVITY, options.onset_threshold_g)
+    offset = zero_offset(time_s - t0, test.acceleration_mps2)
+    if options.remove_offset and offset.significant:
+        acceleration = test.acceleration_mps2 - offset.offset_g * STANDARD_GRAVITY
+        offset = replace(offset, removed=True)
+        filtered = cfc_filter(acceleration, dt, options.cfc)
+        if options.detect_onset:  # found again on the corrected record
+            t0 = detect_onset(time_s, filtered / STANDARD_GRAVITY, options.onset_threshold_g)
     start = int(np.argmin(np.abs(time_s - t0)))
     if abs(time_s[start] - t0) > 0.5 * dt or start >= time_s.size - 2:
         raise LpmInputError(test.source, "the record holds no impact at t = 0")
