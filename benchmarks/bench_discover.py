@@ -30,6 +30,15 @@ contact log-U(1.5e6, 8e6) N/m); a rate-sensitive crush (gain U(0.3, 0.8), q U(3,
 Maxwell element (stiffness log-U(2.5e5, 1.2e6) N/m, relaxation U(0.015, 0.07) s); unloading
 and a Maxwell element together (both to be found, in either order); and none.
 
+``heldout3``: defined and committed (``benchmarks/PREREGISTERED_14.md``, session 7) before it
+was first run: the paper's values times U(0.75, 1.25) with the mass U(1000, 2600) kg, crashes at
+18, 36 and 58 km/h with verification at 30 km/h, sampled at 10 kHz with 0.2 g noise and a 2 g
+ringing at 450 Hz; hidden: unloading factor U(3, 15); an engine (fraction U(0.12, 0.28), mount
+U(1e5, 6e5) N/m, mount damping U(800, 3000) N s/m, gap U(0.08, 0.22) m, contact
+log-U(2e6, 8e6) N/m); a Maxwell element (stiffness log-U(2.5e5, 1e6) N/m, relaxation
+U(0.015, 0.06) s); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); an engine and
+unloading together (both to be found, in either order); and none.
+
 Prints the verdict and the effects found, the gap and the verification E before and after as a
 Markdown table, then the share of correct answers (the hidden effects added and no other, in
 any order, or nothing for a clean case), and the share with the verdict as well (``explained``
@@ -63,6 +72,7 @@ FAMILIES = {
     "wide": {"speeds": (20.0, 35.0, 56.0), "verify": 40.0, "spread": 0.3},
     "heldout": {"speeds": (25.0, 40.0, 64.0), "verify": 50.0, "spread": 0.25},
     "heldout2": {"speeds": (22.0, 38.0, 56.0), "verify": 45.0, "spread": 0.2},
+    "heldout3": {"speeds": (18.0, 36.0, 58.0), "verify": 30.0, "spread": 0.25},
 }
 HIDDEN = {
     "paper": ("unloading_hysteresis", "second_mass", "none"),
@@ -80,6 +90,14 @@ HIDDEN = {
         "rate_sensitive_crush",
         "maxwell_element",
         "unloading_hysteresis+maxwell_element",
+        "none",
+    ),
+    "heldout3": (
+        "unloading_hysteresis",
+        "second_mass",
+        "maxwell_element",
+        "rate_sensitive_crush",
+        "second_mass+unloading_hysteresis",
         "none",
     ),
 }
@@ -136,6 +154,27 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
         recording = {
             "sample_rate_hz": 20000.0,
             "noise": SensorNoise(noise_g=0.3, ringing_g=4.0, ringing_hz=700.0),
+        }
+    elif family == "heldout3":
+        mass_kg = float(rng.uniform(1000, 2600))
+        unloading = Unloading(float(rng.uniform(3, 15)))
+        engine = SecondMass(
+            mass_fraction=float(rng.uniform(0.12, 0.28)),
+            mount_stiffness_npm=float(rng.uniform(1e5, 6e5)),
+            mount_damping_nspm=float(rng.uniform(800, 3000)),
+            gap_m=float(rng.uniform(0.08, 0.22)),
+            contact_stiffness_npm=_log_uniform(rng, 2e6, 8e6),
+        )
+        rate = RateSensitivity(float(rng.uniform(0.3, 0.8)), float(rng.uniform(3, 6)))
+        maxwell = Maxwell(_log_uniform(rng, 2.5e5, 1e6), float(rng.uniform(0.015, 0.06)))
+        extra = {
+            "rate_sensitive_crush": {"rate_sensitivity": rate},
+            "maxwell_element": {"maxwell": maxwell},
+            "second_mass+unloading_hysteresis": {"unloading": unloading, "second_mass": engine},
+        }
+        recording = {
+            "sample_rate_hz": 10000.0,
+            "noise": SensorNoise(noise_g=0.2, ringing_g=2.0, ringing_hz=450.0),
         }
     else:
         mass_kg = float(rng.uniform(1100, 2000))
