@@ -232,16 +232,11 @@ def test_bad_effect_files_are_one_line_errors(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="since Cest is fitted exactly through the crushes (an exponent of either sign; it "
-    "was a least-squares near-line, R^2 0.9996), the engine alone, in a wrong basin (fraction "
-    "0.42, gap 0.206 m), leaves 6.5 times the floor, inside the margin of 8: explained "
-    "without the unloading",
-)
 def test_two_hidden_effects_are_found_in_turn(tmp_path):
-    """Step 1 adds the engine in a wrong basin (measured: fraction 0.42, gap 0.215 m); step 2
-    spreads its parameters afresh with the unloading's and finds both near the truth."""
+    """Step 1 adds the engine in a wrong basin (measured: fraction 0.42, gap 0.206 m, 6.5 times
+    the floor left, inside the margin); the search goes on while the fit is above its floor,
+    and step 2 spreads the engine's parameters afresh with the unloading's and finds both near
+    the truth (measured: 0.05 times the floor left)."""
     result = _run(_series(tmp_path, unloading=Unloading(5.0), second_mass=ENGINE))
     assert result.verdict == "explained"
     assert sorted(result.effects) == ["second_mass", "unloading_hysteresis"]

@@ -18,9 +18,10 @@ effects one after another, add them, refit, and say what is left.
    only after the maximum crush, is no engine stopped after a gap); of the accepted ones
    within :data:`EQUAL_CANDIDATES_RATIO` of the
    lowest Etot, the best prediction of the verification tests is added.
-4. Rounds go on until the fit is within the floor's margin (``explained``) or no candidate is
-   accepted while a gap above the floor remains (``unexplained``: where it is, how large, and
-   what the residual looks like).
+4. Rounds go on until the fit is at its floor or no candidate is accepted (:func:`_search_on`:
+   the first round only when the baseline is beyond the margin). The verdict is ``explained``
+   when what is left is within the floor's margin, else ``unexplained`` (where it is, how
+   large, and what the residual looks like).
 
 The rules rest on the floor and on a crash the fit has not seen, not on a likelihood of
 independent residuals: the displacement residuals are twice-integrated and strongly correlated
@@ -747,6 +748,15 @@ def _judge(
     return Candidate(name, fit, verification, score, "rejected", reasons)
 
 
+def _search_on(gap: float, floor: Floor, steps: list[Step]) -> bool:
+    """Whether another round is run: before any effect is added, while the gap is at least
+    :data:`FLOOR_MARGIN` times the floor (within it nothing is left to explain); once the data
+    have shown a missing effect, while the fit is above the floor itself (a first effect added
+    in a wrong basin, or a second effect still missing, can leave less than the margin)."""
+    added = any(step.added for step in steps)
+    return gap >= (1.0 if added else FLOOR_MARGIN) * floor.total
+
+
 def _choose(accepted: list[Candidate]) -> Candidate | None:
     """The candidate added among the accepted ones: of those within
     :data:`EQUAL_CANDIDATES_RATIO` of the lowest Etot, the best prediction of the verification
@@ -868,7 +878,7 @@ def discover(
             model, gap = control.model, control.objective
             baseline = replace(baseline, model=model)
             hint = residual_hint(baseline, model)
-    while gap >= FLOOR_MARGIN * floor.total and remaining and len(steps) < limit:
+    while _search_on(gap, floor, steps) and remaining and len(steps) < limit:
         number = len(steps) + 1
         ranked = sorted(remaining, key=lambda name: -hint_share(hint, remaining[name]))
         jobs = [

@@ -202,8 +202,10 @@ def report_markdown(document: dict) -> str:
         f"physics) and predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} "
         "times the current model (when there are any); of the accepted within "
         f"{(EQUAL_CANDIDATES_RATIO - 1) * 100:.0f} % of the lowest Etot, the best prediction of "
-        "the verification tests is added (the lowest Etot without verification tests). Rounds "
-        f"stop within {floor['margin']:g} times the floor.",
+        "the verification tests is added (the lowest Etot without verification tests). A first "
+        f"round is run when the baseline is beyond {floor['margin']:g} times the floor, further "
+        "rounds while the fit is above the floor and a candidate was added; what is left within "
+        f"{floor['margin']:g} times the floor is explained.",
         "",
         "## Where the gap was (baseline)",
         "",
