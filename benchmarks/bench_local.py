@@ -7,8 +7,8 @@ series (``bench_integrator.family_case``, global-stage seed 0), the whole identi
 (``lpm.fit.identify.identify``, averaged scheme) with each Ipopt stage of :data:`VARIANTS` in
 one run: Etot, verification E, the Ipopt stage's converged share, iterations and wall time, and
 the change of Etot when ``stage="local"`` restarts from the answer (a fixed point gains at most
-0.1 %). The last lines give the quantities of the rule in ``benchmarks/PREREGISTERED_13.md``
-(section "flat directions held and the structured secant Hessian") over the series run.
+0.1 %). The last lines give the quantities of the rules in ``benchmarks/PREREGISTERED_13.md``
+(each variant against the first, today's stage) over the series run.
 """
 
 from __future__ import annotations
@@ -26,18 +26,37 @@ from lpm.fit.local_stage import default_options
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 
 DEFAULT = default_options("averaged")
-# The stage before issue 13's change (damped Gauss-Newton) and the change: the flat directions
-# held and the structured secant Hessian, the damping as it was.
+# Today's stage (damped Gauss-Newton, 500 iterations) first; then the secant term alone, and
+# a cap of 150 iterations after which a capped solve is finished with the exact Hessian (at
+# most 100 iterations), from Gauss-Newton or from the secant, also with the starts stopped once
+# two agree; then the flat directions held (Gauss-Newton), also with the starts stopped once
+# two agree.
+FINISH = {"max_iter": 150, "finish_hessian": "exact", "finish_max_iter": 100}
 VARIANTS = {
-    "today": replace(DEFAULT, hold_flat=False, hessian="gauss-newton", damping=1e-4),
-    "held flat": replace(DEFAULT, hold_flat=True, hessian="structured-secant", damping=1e-4),
+    "today": replace(DEFAULT, hessian="gauss-newton"),
+    "secant": replace(DEFAULT, hessian="structured-secant"),
+    "GN 150 + exact": replace(DEFAULT, **FINISH),
+    "secant 150 + exact": replace(DEFAULT, hessian="structured-secant", **FINISH),
+    "secant 150 + exact, agree": replace(
+        DEFAULT, hessian="structured-secant", agree_rtol=1e-6, **FINISH
+    ),
+    "held flat": replace(DEFAULT, hold_flat=True),
+    "held flat, agree": replace(DEFAULT, hold_flat=True, agree_rtol=1e-6),
 }
 
 
+def _warm_up():
+    """Options of a warm-up identification that compiles (and caches) a series' code, the
+    exact Hessian's too when a variant uses it, so that no variant's time includes it."""
+    finish = next((v.finish_hessian for v in VARIANTS.values() if v.finish_hessian), None)
+    return replace(DEFAULT, max_iter=1, finish_hessian=finish, finish_max_iter=1)
+
+
 def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[str, tuple]:
-    """Both variants on one series; prints one row each and returns (Etot, verification E,
+    """Every variant on one series; prints one row each and returns (Etot, verification E,
     converged, solves, seconds, restart change %) per variant."""
     rows = {}
+    identify(tests, verify, seed=seed, epochs=2, starts=0, local_options=_warm_up())
     for name, options in VARIANTS.items():
         result = identify(tests, verify, seed=seed, local_options=options)
         etot = float(result.per_test_errors().sum())
@@ -59,14 +78,19 @@ def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[
 
 
 def main() -> None:
-    """Print the table and the rule's quantities (held flat against today)."""
+    """Print the table and the rule's quantities (each variant against today)."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, nargs="*", default=[0])
     parser.add_argument("--family", type=int, nargs="*", default=[11, 12, 13, 14])
+    parser.add_argument(
+        "--variants", nargs="*", default=list(VARIANTS), help="variants after today's"
+    )
     args = parser.parse_args()
+    for name in [n for n in VARIANTS if n not in ["today", *args.variants]]:
+        del VARIANTS[name]
     tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
     verify = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]
-    identify(tests, verify, seed=0, epochs=2, starts=0)  # warm-up: compile and cache
+    identify(tests, verify, seed=0, epochs=2, starts=0, local_options=_warm_up())
     print(
         "| series | Ipopt stage | Etot | verification E | converged | iterations | "
         "Ipopt stage [s] | restart dEtot [%] |"
@@ -76,20 +100,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as root:
         for seed in args.family:
             rows.append(compare(f"in-family {seed}", *family_case(seed, Path(root)), 0))
-    new, old = "held flat", "today"
-    etot = np.array([r[new][0] / r[old][0] for r in rows])
-    verification = np.array([r[new][1] / r[old][1] for r in rows])
-    seconds = np.array([r[new][4] / r[old][4] for r in rows])
+    old = next(iter(VARIANTS))
+    print()
+    for new in list(VARIANTS)[1:]:
+        etot = np.array([r[new][0] / r[old][0] for r in rows])
+        verification = np.array([r[new][1] / r[old][1] for r in rows])
+        seconds = np.array([r[new][4] / r[old][4] for r in rows])
+        print(
+            f"{new} / {old} over {len(rows)} series: Etot ratio max {etot.max():.4f} (median "
+            f"{np.median(etot):.4f}); verification ratio median {np.median(verification):.3f}, "
+            f"max {verification.max():.3f}; Ipopt-stage time ratio median "
+            f"{np.median(seconds):.2f}; Ipopt stage [s] median {old} "
+            f"{np.median([r[old][4] for r in rows]):.2f}, {new} "
+            f"{np.median([r[new][4] for r in rows]):.2f}"
+        )
     converged = {k: (sum(r[k][2] for r in rows), sum(r[k][3] for r in rows)) for k in VARIANTS}
     fixed = {k: sum(abs(r[k][5]) <= 0.1 for r in rows) for k in VARIANTS}
-    print()
-    print(
-        f"held flat / today over {len(rows)} series: Etot ratio max {etot.max():.4f} (median "
-        f"{np.median(etot):.4f}); verification ratio median {np.median(verification):.3f}, max "
-        f"{verification.max():.3f}; Ipopt-stage time ratio median {np.median(seconds):.2f}; "
-        f"Ipopt stage [s] median today {np.median([r[old][4] for r in rows]):.2f}, held flat "
-        f"{np.median([r[new][4] for r in rows]):.2f}"
-    )
     print(
         "converged solves: "
         + ", ".join(f"{k} {c}/{n} ({100 * c / n:.0f} %)" for k, (c, n) in converged.items())
