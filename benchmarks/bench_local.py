@@ -1,6 +1,6 @@
 """The Ipopt stage before issue 13's change and with it, side by side.
 
-    python benchmarks/bench_local.py [--seeds 0] [--family 11 12 13 14]
+    python benchmarks/bench_local.py [--seeds 0] [--family 11 12 13 14] [--variants NAME ...]
 
 For the embedded virtual Taurus series (global-stage seeds ``--seeds``) and virtual in-family
 series (``bench_integrator.family_case``, global-stage seed 0), the whole identification
@@ -26,37 +26,29 @@ from lpm.fit.local_stage import default_options
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 
 DEFAULT = default_options("averaged")
-# Today's stage (damped Gauss-Newton, 500 iterations) first; then the secant term alone, and
-# a cap of 150 iterations after which a capped solve is finished with the exact Hessian (at
-# most 100 iterations), from Gauss-Newton or from the secant, also with the starts stopped once
-# two agree; then the flat directions held (Gauss-Newton), also with the starts stopped once
-# two agree.
-FINISH = {"max_iter": 150, "finish_hessian": "exact", "finish_max_iter": 100}
+# Today's stage (damped Gauss-Newton, 500 iterations) first; then the structured secant term
+# alone, today's with the starts stopped once two agree, and the flat directions held
+# (Gauss-Newton), also with the starts stopped once two agree (the last measured by the rule
+# of benchmarks/PREREGISTERED_13.md written at 14:35; a cap of 150 iterations finished by the
+# exact Hessian was measured at commit 34ef14d).
 VARIANTS = {
     "today": replace(DEFAULT, hessian="gauss-newton"),
     "secant": replace(DEFAULT, hessian="structured-secant"),
-    "GN 150 + exact": replace(DEFAULT, **FINISH),
-    "secant 150 + exact": replace(DEFAULT, hessian="structured-secant", **FINISH),
-    "secant 150 + exact, agree": replace(
-        DEFAULT, hessian="structured-secant", agree_rtol=1e-6, **FINISH
-    ),
+    "agree": replace(DEFAULT, agree_rtol=1e-6),
     "held flat": replace(DEFAULT, hold_flat=True),
     "held flat, agree": replace(DEFAULT, hold_flat=True, agree_rtol=1e-6),
 }
 
-
-def _warm_up():
-    """Options of a warm-up identification that compiles (and caches) a series' code, the
-    exact Hessian's too when a variant uses it, so that no variant's time includes it."""
-    finish = next((v.finish_hessian for v in VARIANTS.values() if v.finish_hessian), None)
-    return replace(DEFAULT, max_iter=1, finish_hessian=finish, finish_max_iter=1)
+# A warm-up identification compiles (and caches) a series' code, so that no variant's time
+# includes it.
+WARM_UP = replace(DEFAULT, max_iter=1)
 
 
 def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[str, tuple]:
     """Every variant on one series; prints one row each and returns (Etot, verification E,
     converged, solves, seconds, restart change %) per variant."""
     rows = {}
-    identify(tests, verify, seed=seed, epochs=2, starts=0, local_options=_warm_up())
+    identify(tests, verify, seed=seed, epochs=2, starts=0, local_options=WARM_UP)
     for name, options in VARIANTS.items():
         result = identify(tests, verify, seed=seed, local_options=options)
         etot = float(result.per_test_errors().sum())
@@ -90,7 +82,7 @@ def main() -> None:
         del VARIANTS[name]
     tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
     verify = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]
-    identify(tests, verify, seed=0, epochs=2, starts=0, local_options=_warm_up())
+    identify(tests, verify, seed=0, epochs=2, starts=0, local_options=WARM_UP)
     print(
         "| series | Ipopt stage | Etot | verification E | converged | iterations | "
         "Ipopt stage [s] | restart dEtot [%] |"

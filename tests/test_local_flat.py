@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from lpm.fit.identify import IdentificationProblem, identify
-from lpm.fit.local_stage import FLAT_DIRECTIONS, LocalSolver, _StructuredSecant, default_options
+from lpm.fit.local_stage import (
+    FLAT_DIRECTIONS,
+    LocalSolver,
+    _StructuredSecant,
+    default_options,
+    run_local,
+)
 from lpm.fit.objective import Measurement
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.model.parameters import PAPER_VALUES
@@ -129,3 +135,26 @@ def test_the_structured_secant_meets_the_secant_condition():
         point = np.array([z])
         s = secant.update(point, 1 - point**2 / 2, -point.reshape(1, 1))
     np.testing.assert_array_equal(s, np.zeros((1, 1)))
+
+
+def test_the_starts_stop_once_two_agree():
+    """Noisy virtual crashes (so the minimum is not 0): two starts in the truth's basin end at
+    the same minimum, so with ``agree_rtol`` the third start is not run (two runs and the
+    restart from the best), and the answer is the one every start gives without it."""
+    truth = VehicleModel(PAPER_VALUES * 0.9, integrator="averaged")
+    rng = np.random.default_rng(5)
+    measurements = []
+    for speed in (15.5, 32.4, 48.3):
+        x = simulate(truth, speed, duration_s=0.2).displacement_m
+        measurements.append(Measurement(f"n{speed}", speed, x + rng.normal(0, 2e-3, x.size)))
+    problem = IdentificationProblem(VehicleModel(PAPER_VALUES, integrator="averaged"), measurements)
+    starts = [truth.values * rng.uniform(0.97, 1.03, 18) for _ in range(3)]
+    for start in starts:
+        start[0:4] = np.sort(start[0:4])
+    options = default_options("averaged")
+    every = run_local(problem, starts, options)
+    agreed = run_local(problem, starts, replace(options, agree_rtol=1e-6))
+    objectives = [run.objective for run in every.runs]
+    assert max(objectives) - min(objectives) <= 1e-6 * min(objectives)
+    assert len(every.runs) == 4 and len(agreed.runs) == 3
+    assert agreed.best.objective == pytest.approx(every.best.objective, rel=1e-6)

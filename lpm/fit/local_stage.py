@@ -94,13 +94,6 @@ class LocalOptions:
         After every start, solve once more from the best answer (:func:`run_local`): Ipopt's
         barrier, started afresh, moves parameters that converged against a bound back inside,
         so a converged answer on the boundary can still fall (default False).
-    finish_hessian : {"gauss-newton", "structured-secant", "exact", "limited-memory"} or None
-        Hessian of one more solve from the iterate of a solve that stopped at ``max_iter``
-        (``Maximum_Iterations_Exceeded``), at most ``finish_max_iter`` iterations (default
-        None: no such solve). Its status is the run's last, so the run is converged only if
-        it converges; the iterations of both solves are counted.
-    finish_max_iter : int
-        Iteration cap of the finishing solve (default 100).
     agree_rtol : float or None
         Stop the starts of :func:`run_local` once two runs have ended at objectives within
         this relative difference (default None: every start is run).
@@ -123,17 +116,14 @@ class LocalOptions:
     scale_objective: bool = False
     stagnation: bool = True
     restart_best: bool = False
-    finish_hessian: str | None = None
-    finish_max_iter: int = 100
     agree_rtol: float | None = None
     hold_flat: bool = False
 
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
             raise ValueError("smoothing_steps_m must be positive widths")
-        for hessian in (self.hessian, self.finish_hessian or self.hessian):
-            if hessian not in HESSIANS:
-                raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
+        if self.hessian not in HESSIANS:
+            raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
 
 
 def default_options(integrator: str = "euler") -> LocalOptions:
@@ -500,12 +490,32 @@ class LocalSolver:
         # A values <= 0 with values_free = offset + span z, the fixed entries constant.
         fixed_part = rows[:, ~free] @ problem.template.values[~free] + rows[:, free] @ self.offset
         g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
-        self.nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
-        self.solver, self.hessian = self._nlpsol(self.options.hessian, self.options.max_iter)
-        self.finisher: tuple[ca.Function, _Hessian | None] | None = None
-        if self.options.finish_hessian is not None:
-            finish = (self.options.finish_hessian, self.options.finish_max_iter)
-            self.finisher = self._nlpsol(*finish)
+        nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
+        ipopt = {
+            "print_level": 0,
+            "max_iter": self.options.max_iter,
+            "tol": self.options.tol,
+            "sb": "yes",
+            **(STAGNATION if self.options.stagnation else {}),
+            **self.options.ipopt,
+        }
+        # No CasADi warning per failed evaluation: after a Ctrl-C every evaluation answers NaN
+        # on purpose, and otherwise the statuses say what failed.
+        solver_options: dict = {"print_time": False, "show_eval_warnings": False, "ipopt": ipopt}
+        self.secant = None
+        if self.options.hessian == "limited-memory":
+            ipopt["hessian_approximation"] = "limited-memory"
+        else:
+            self.hessian = _Hessian(
+                self.evaluator,
+                size,
+                rows.shape[0],
+                self.options.damping,
+                self.options.hessian,
+            )
+            solver_options["hess_lag"] = self.hessian
+            self.secant = self.hessian.secant
+        self.solver = ca.nlpsol("local", "ipopt", nlp, solver_options)
         names = [name for name, free_ in zip(problem.names, free, strict=True) if free_]
         self.flat = [
             (
@@ -516,29 +526,6 @@ class LocalSolver:
             for heights, scalings, held in FLAT_DIRECTIONS
             if self.options.hold_flat and all(n in names for n in heights + scalings)
         ]
-
-    def _nlpsol(self, hessian: str, max_iter: int) -> tuple[ca.Function, _Hessian | None]:
-        """Ipopt on the NLP with the Hessian ``hessian`` and at most ``max_iter`` iterations,
-        and the Hessian's callback (None for Ipopt's own limited-memory estimate)."""
-        ipopt = {
-            "print_level": 0,
-            "max_iter": max_iter,
-            "tol": self.options.tol,
-            "sb": "yes",
-            **(STAGNATION if self.options.stagnation else {}),
-            **self.options.ipopt,
-        }
-        # No CasADi warning per failed evaluation: after a Ctrl-C every evaluation answers NaN
-        # on purpose, and otherwise the statuses say what failed.
-        solver_options: dict = {"print_time": False, "show_eval_warnings": False, "ipopt": ipopt}
-        callback = None
-        if hessian == "limited-memory":
-            ipopt["hessian_approximation"] = "limited-memory"
-        else:
-            size, n_rows = self.offset.size, self.rows.shape[0]
-            callback = _Hessian(self.evaluator, size, n_rows, self.options.damping, hessian)
-            solver_options["hess_lag"] = callback
-        return ca.nlpsol("local", "ipopt", self.nlp, solver_options), callback
 
     def to_unit(self, values: np.ndarray) -> np.ndarray:
         """Decision variables of a full parameter vector (clipped into the bounds)."""
@@ -593,16 +580,12 @@ class LocalSolver:
         for eps in smoothing_steps_m or self.options.smoothing_steps_m:
             for _ in range(FLAT_ROUNDS if self.flat else 1):
                 z = self.centred(z) if self.flat else z
-                # The finishing solve continues only from a solve stopped at its cap.
-                for solver, hessian in filter(None, [(self.solver, self.hessian), self.finisher]):
-                    candidate, stats = self._solve_once(z, eps, solver, hessian)
-                    statuses.append(str(stats.get("return_status", "unknown")))
-                    iterations += int(stats.get("iter_count", 0))
-                    optimality = _final_optimality(stats)
-                    if np.all(np.isfinite(candidate)):
-                        z = candidate
-                    if statuses[-1] != "Maximum_Iterations_Exceeded":
-                        break
+                candidate, stats = self._solve_once(z, eps)
+                statuses.append(str(stats.get("return_status", "unknown")))
+                iterations += int(stats.get("iter_count", 0))
+                optimality = _final_optimality(stats)
+                if np.all(np.isfinite(candidate)):
+                    z = candidate
                 if not self.flat or not self._held_back(z):
                     break
         values = self.evaluator.full(z)
@@ -627,30 +610,30 @@ class LocalSolver:
             kept_start,
         )
 
-    def _solve_once(
-        self, z: np.ndarray, eps: float, solver: ca.Function, hessian: _Hessian | None
-    ) -> tuple[np.ndarray, dict]:
+    def _solve_once(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, dict]:
         """One Ipopt solve at smoothing width ``eps`` from ``z`` (the held scalings fixed at
         their values in ``z``): its answer, clipped into the box, and Ipopt's statistics."""
         scale = 1.0
         if self.options.scale_objective:
             r = self.evaluator.value(z, eps)
             scale = float(r @ r) if np.isfinite(r @ r) and r @ r > 0 else 1.0
-        if hessian is not None and hessian.secant is not None:
-            hessian.secant.reset()
+        if self.secant is not None:
+            self.secant.reset()
         lower, upper = np.zeros_like(z), np.ones_like(z)
         held = [index for _, _, index in self.flat]
         lower[held] = upper[held] = z[held]
         try:
             with _ctrl_c_sets(self.evaluator):
-                solution = solver(x0=z, p=[eps, scale], lbx=lower, ubx=upper, lbg=-np.inf, ubg=0.0)
+                solution = self.solver(
+                    x0=z, p=[eps, scale], lbx=lower, ubx=upper, lbg=-np.inf, ubg=0.0
+                )
         except RuntimeError:
             if self.evaluator.interrupted:  # CasADi's report of the refused evaluations
                 raise KeyboardInterrupt from None
             raise
         if self.evaluator.interrupted:
             raise KeyboardInterrupt
-        return np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0), solver.stats()
+        return np.clip(np.asarray(solution["x"]).ravel(), 0.0, 1.0), self.solver.stats()
 
 
 @lru_cache(maxsize=1)
