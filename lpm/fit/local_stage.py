@@ -94,6 +94,9 @@ class LocalOptions:
         After every start, solve once more from the best answer (:func:`run_local`): Ipopt's
         barrier, started afresh, moves parameters that converged against a bound back inside,
         so a converged answer on the boundary can still fall (default False).
+    agree_rtol : float or None
+        Stop the starts of :func:`run_local` once two runs have ended at objectives within
+        this relative difference (default None: every start is run).
     hold_flat : bool
         Remove the exact flat directions of :data:`FLAT_DIRECTIONS` (default False): before a
         solve the point is moved along each to the geometric centre of the range the bounds
@@ -113,6 +116,7 @@ class LocalOptions:
     scale_objective: bool = False
     stagnation: bool = True
     restart_best: bool = False
+    agree_rtol: float | None = None
     hold_flat: bool = False
 
     def __post_init__(self) -> None:
@@ -669,11 +673,24 @@ def distinct_starts(
 def run_local(
     problem: IdentificationProblem, starts: list[np.ndarray], options: LocalOptions | None = None
 ) -> LocalResult:
-    """Refine from each start, then (``restart_best``) once more from the best answer; every
-    Ipopt status is recorded."""
+    """Refine from each start (until two agree, with ``agree_rtol``), then (``restart_best``)
+    once more from the best answer; every Ipopt status is recorded."""
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
-    runs = [solver.solve(start) for start in starts]
+    runs: list[LocalRun] = []
+    for start in starts:
+        runs.append(solver.solve(start))
+        if _two_agree(runs, solver.options.agree_rtol):
+            break
     if solver.options.restart_best and (best := LocalResult(runs).best) is not None:
         runs.append(solver.solve(best.values))
     return LocalResult(runs, time.perf_counter() - started)
+
+
+def _two_agree(runs: list[LocalRun], rtol: float | None) -> bool:
+    """Two usable runs ended at objectives within ``rtol`` of each other (never without
+    ``rtol``)."""
+    found = sorted(run.objective for run in runs if run.usable)
+    return rtol is not None and any(
+        b - a <= rtol * abs(b) for a, b in zip(found[:-1], found[1:], strict=True)
+    )
