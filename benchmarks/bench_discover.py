@@ -39,6 +39,15 @@ log-U(2e6, 8e6) N/m); a Maxwell element (stiffness log-U(2.5e5, 1e6) N/m, relaxa
 U(0.015, 0.06) s); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); an engine and
 unloading together (both to be found, in either order); and none.
 
+``heldout4``: defined and committed (session 7, after ``heldout3`` had been run and looked at)
+before it was first run: the paper's values times U(0.8, 1.2) with the mass U(1200, 2200) kg,
+crashes at 16, 30 and 50 km/h with verification at 40 km/h, sampled at 16 kHz with 0.25 g
+noise; hidden: unloading factor U(4, 12); an engine (fraction U(0.12, 0.25), mount
+U(1.5e5, 5e5) N/m, mount damping U(1000, 4000) N s/m, gap U(0.08, 0.2) m, contact
+log-U(2e6, 6e6) N/m); a Maxwell element (stiffness log-U(3e5, 1e6) N/m, relaxation
+U(0.02, 0.06) s); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); an engine with
+unloading; unloading with a Maxwell element; and none.
+
 Prints the verdict and the effects found, the gap and the verification E before and after as a
 Markdown table, then the share of correct answers (the hidden effects added and no other, in
 any order, or nothing for a clean case), and the share with the verdict as well (``explained``
@@ -73,6 +82,7 @@ FAMILIES = {
     "heldout": {"speeds": (25.0, 40.0, 64.0), "verify": 50.0, "spread": 0.25},
     "heldout2": {"speeds": (22.0, 38.0, 56.0), "verify": 45.0, "spread": 0.2},
     "heldout3": {"speeds": (18.0, 36.0, 58.0), "verify": 30.0, "spread": 0.25},
+    "heldout4": {"speeds": (16.0, 30.0, 50.0), "verify": 40.0, "spread": 0.2},
 }
 HIDDEN = {
     "paper": ("unloading_hysteresis", "second_mass", "none"),
@@ -98,6 +108,15 @@ HIDDEN = {
         "maxwell_element",
         "rate_sensitive_crush",
         "second_mass+unloading_hysteresis",
+        "none",
+    ),
+    "heldout4": (
+        "unloading_hysteresis",
+        "second_mass",
+        "maxwell_element",
+        "rate_sensitive_crush",
+        "second_mass+unloading_hysteresis",
+        "unloading_hysteresis+maxwell_element",
         "none",
     ),
 }
@@ -176,6 +195,25 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
             "sample_rate_hz": 10000.0,
             "noise": SensorNoise(noise_g=0.2, ringing_g=2.0, ringing_hz=450.0),
         }
+    elif family == "heldout4":
+        mass_kg = float(rng.uniform(1200, 2200))
+        unloading = Unloading(float(rng.uniform(4, 12)))
+        engine = SecondMass(
+            mass_fraction=float(rng.uniform(0.12, 0.25)),
+            mount_stiffness_npm=float(rng.uniform(1.5e5, 5e5)),
+            mount_damping_nspm=float(rng.uniform(1000, 4000)),
+            gap_m=float(rng.uniform(0.08, 0.2)),
+            contact_stiffness_npm=_log_uniform(rng, 2e6, 6e6),
+        )
+        rate = RateSensitivity(float(rng.uniform(0.3, 0.8)), float(rng.uniform(3, 6)))
+        maxwell = Maxwell(_log_uniform(rng, 3e5, 1e6), float(rng.uniform(0.02, 0.06)))
+        extra = {
+            "rate_sensitive_crush": {"rate_sensitivity": rate},
+            "maxwell_element": {"maxwell": maxwell},
+            "second_mass+unloading_hysteresis": {"unloading": unloading, "second_mass": engine},
+            "unloading_hysteresis+maxwell_element": {"unloading": unloading, "maxwell": maxwell},
+        }
+        recording = {"sample_rate_hz": 16000.0, "noise": SensorNoise(noise_g=0.25)}
     else:
         mass_kg = float(rng.uniform(1100, 2000))
         unloading = Unloading(float(rng.uniform(2.5, 12)))
