@@ -229,8 +229,8 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
 
 
 def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
-    """TEST ..., --verify, --out, --seed and the reading options, shared by identify and
-    discover."""
+    """TEST ..., --verify, --out, --seed, --bounds and the reading options, shared by identify
+    and discover."""
     parser.add_argument(
         "tests",
         nargs="*",
@@ -245,6 +245,13 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--seed", type=_at_least(0), default=0, help="random seed, at least 0 (0)")
+    parser.add_argument(
+        "--bounds",
+        choices=("auto", "data", "paper"),
+        default="auto",
+        help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
+        "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
+    )
     _add_reading_arguments(parser)
 
 
@@ -753,6 +760,7 @@ def run_discover(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=True,
             read_options=_read_options(args),
+            bounds=args.bounds,
         )
         document = write_outputs(result, out)
     print(f"verdict: {document['verdict']}")
@@ -900,13 +908,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--start",
         metavar="MODEL",
         help="with --stage local: refine this model.json (or 'paper') instead of the box centre",
-    )
-    ide.add_argument(
-        "--bounds",
-        choices=("auto", "data", "paper"),
-        default="auto",
-        help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
-        "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
     )
     ide.add_argument(
         "--integrator",

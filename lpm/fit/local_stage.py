@@ -353,7 +353,9 @@ class _Objective(_Callback):
 
     def evaluate(self, args):
         r = self.evaluator.value(*self.point(args))
-        return [float(r @ r) / self.scale(args)]
+        # A trial point of a diverging crash overflows: Ipopt is told inf and steps back.
+        with np.errstate(over="ignore", invalid="ignore"):
+            return [float(r @ r) / self.scale(args)]
 
     def has_jacobian(self) -> bool:
         return True

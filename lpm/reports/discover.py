@@ -69,6 +69,7 @@ def discovery_document(result: DiscoveryResult) -> dict:
             }
             for step in result.steps
         ],
+        "removed": result.removed,
         "unexplained": result.unexplained,
         "hint": result.hint,
         "where": result.where,
@@ -180,6 +181,13 @@ def report_markdown(document: dict) -> str:
             f"\nStep {number}: {step['added'] or 'nothing'} added, Etot "
             f"{step['gap_before']:.4g} -> {step['gap_after']:.4g}; "
             f"hint: {_hint_text(step['hint'])}."
+        )
+    for entry in document["removed"]:
+        lines.append(
+            f"\n{entry['effect']} removed at the end: the rest refitted without it leaves Etot "
+            f"{entry['gap_after']:.4g} (with it {entry['gap_before']:.4g}); "
+            + "; ".join(entry["reasons"])
+            + "."
         )
     if document["unexplained"]:
         u = document["unexplained"]
