@@ -37,6 +37,12 @@ VARIANTS = {
     "agree": replace(DEFAULT, agree_rtol=1e-6),
     "held flat": replace(DEFAULT, hold_flat=True),
     "held flat, agree": replace(DEFAULT, hold_flat=True, agree_rtol=1e-6),
+    # The flat directions held and the end prior of lpm.fit.prior at three weights (a last
+    # height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm).
+    **{
+        f"held flat, prior {mm:g} mm": replace(DEFAULT, hold_flat=True, end_prior_mm=mm)
+        for mm in (0.1, 0.3, 1.0, 3.0)
+    },
 }
 
 # A warm-up identification compiles (and caches) a series' code, so that no variant's time

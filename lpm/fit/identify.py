@@ -22,7 +22,14 @@ from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME
 from lpm.fit.cest import EXACT_M, fit_cest
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
-from lpm.fit.local_stage import LocalOptions, LocalResult, distinct_starts, run_local
+from lpm.fit.local_stage import (
+    LocalOptions,
+    LocalResult,
+    default_options,
+    distinct_starts,
+    end_prior,
+    run_local,
+)
 from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
@@ -573,10 +580,15 @@ def identify(
             )
     notes = list(problem.notes) + [note for t in verification for note in t.notes]
     warnings += [warning for t in verification for warning in t.warnings]
-    scored = [
-        (name, values, float(problem.total_error(values)[0]), feasible(problem, values))
-        for name, values in candidates
-    ]
+    # The candidates are ranked by what the local stage minimises: Etot, plus its prior if
+    # it has one (every objective reported stays Etot).
+    prior = end_prior(problem, local_options or default_options(problem.template.integrator))
+    # (stage, values, Etot, feasible, Etot plus the prior)
+    scored = []
+    for name, values in candidates:
+        etot = float(problem.total_error(values)[0])
+        penalty = 0.0 if prior is None else prior.value(values)
+        scored.append((name, values, etot, feasible(problem, values), etot + penalty))
     usable = [item for item in scored if item[3]]
     if not usable:
         usable = scored
@@ -585,13 +597,14 @@ def identify(
             "candidate is reported as it is"
         )
         warnings.append("the answer breaks a constraint of the local stage")
-    chosen_stage, values, chosen_error, _ = min(usable, key=lambda item: item[2])
+    chosen_stage, values, _, _, chosen_score = min(usable, key=lambda item: item[4])
+    lowest = "Etot" if prior is None else "Etot plus the local stage's end prior"
     stage_choice: dict[str, dict] = {}
     for name in dict.fromkeys(item[0] for item in scored):
-        _, _, error, ok = min((item for item in scored if item[0] == name), key=lambda i: i[2])
+        _, _, error, ok, _ = min((i for i in scored if i[0] == name), key=lambda i: i[4])
         choice = {"objective": error, "feasible": ok, "used": name == chosen_stage}
         if name == chosen_stage:
-            choice["why"] = "the feasible candidate with the lowest Etot"
+            choice["why"] = f"the feasible candidate with the lowest {lowest}"
         elif not ok:
             choice["why"] = "its best breaks a constraint of the local stage or a bound"
             warnings.append(
@@ -599,7 +612,7 @@ def identify(
                 "it breaks a constraint of the local stage or a bound"
             )
         else:
-            choice["why"] = f"Etot above the {chosen_stage} stage's {chosen_error:.6g}"
+            choice["why"] = f"{lowest} above the {chosen_stage} stage's {chosen_score:.6g}"
         stage_choice[name] = choice
     if stage == "both" and chosen_stage == "global":
         notes.append("no refinement beat the global stage's answer, which is kept")

@@ -22,6 +22,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
 from lpm.fit.problem import IdentificationProblem, constraint_matrix
 from lpm.fit.residuals import Residuals
 
@@ -105,6 +106,12 @@ class LocalOptions:
         the flat direction could leave, it is re-centred and solved again (at most
         :data:`FLAT_ROUNDS` solves). The answer is a first-order point of the full problem:
         along a flat direction the gradient is exactly zero.
+    end_prior_mm : float or None
+        Append the weak prior of :mod:`lpm.fit.prior` (each curve's change within the last
+        0.3 % of Cest) to the residuals, weighted so that a last height doubling at Cest costs
+        the Etot of this rms displacement miss [mm] over the identification tests (default
+        None: no prior). The runs are ranked, and a start kept, by Etot plus the prior; every
+        Etot reported stays Eq. 8 alone. Not with the ``exact`` Hessian (which is Etot's).
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
@@ -118,12 +125,24 @@ class LocalOptions:
     restart_best: bool = False
     agree_rtol: float | None = None
     hold_flat: bool = False
+    end_prior_mm: float | None = None
 
     def __post_init__(self) -> None:
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
             raise ValueError("smoothing_steps_m must be positive widths")
         if self.hessian not in HESSIANS:
             raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
+        if self.end_prior_mm is not None and not self.end_prior_mm > 0:
+            raise ValueError("end_prior_mm must be a positive rms displacement [mm]")
+        if self.end_prior_mm is not None and self.hessian == "exact":
+            raise ValueError("the end prior needs a Hessian of its residuals, not 'exact'")
+
+
+def end_prior(problem: IdentificationProblem, options: LocalOptions) -> EndPrior | None:
+    """The prior the options append to a problem's residuals (None without one)."""
+    if options.end_prior_mm is None:
+        return None
+    return EndPrior(problem.names, prior_weight(options.end_prior_mm, len(problem.measurements)))
 
 
 def default_options(integrator: str = "euler") -> LocalOptions:
@@ -164,6 +183,12 @@ class LocalRun:
     seconds: float
     optimality: float = float("nan")
     kept_start: bool = False
+    prior: float = 0.0
+
+    @property
+    def score(self) -> float:
+        """What the run minimised, judged on the exact model: Etot plus the prior."""
+        return self.objective + self.prior
 
     @property
     def converged(self) -> bool:
@@ -188,16 +213,18 @@ class LocalRun:
 
 @dataclass
 class LocalResult:
-    """Outcome of stage 2: every start's run, the best successful one first."""
+    """Outcome of stage 2: every start's run, and the end prior's settings (None without
+    one: ``end_prior_mm``, the weight w in Etot units, the share of Cest)."""
 
     runs: list[LocalRun] = field(default_factory=list)
     seconds: float = 0.0
+    prior: dict | None = None
 
     @property
     def best(self) -> LocalRun | None:
-        """The usable run with the lowest exact objective, if any."""
+        """The usable run with the lowest exact objective (plus the prior, if any)."""
         good = [run for run in self.runs if run.usable]
-        return min(good, key=lambda run: run.objective) if good else None
+        return min(good, key=lambda run: run.score) if good else None
 
 
 class _Interrupted(KeyboardInterrupt):
@@ -230,8 +257,15 @@ class _Evaluator:
     :class:`_Interrupted`, which the callbacks turn into NaN so that Ipopt stops; the solver
     then raises KeyboardInterrupt."""
 
-    def __init__(self, problem: IdentificationProblem, offset: np.ndarray, span: np.ndarray):
+    def __init__(
+        self,
+        problem: IdentificationProblem,
+        offset: np.ndarray,
+        span: np.ndarray,
+        prior: EndPrior | None = None,
+    ):
         self.problem = problem
+        self.prior = prior
         self.offset, self.span = offset, span
         self.columns = np.nonzero(problem.free)[0]
         self.residuals = Residuals(problem.template, problem.measurements, "smooth")
@@ -255,15 +289,22 @@ class _Evaluator:
         if key == self._key:
             return self._value[0]
         if key != self._residual_key:
-            r = self._guarded(lambda: self.residuals.residuals(self.full(z), eps))
+            values = self.full(z)
+            r = self._guarded(lambda: self.residuals.residuals(values, eps))
+            if self.prior is not None:
+                r = np.concatenate([r, self.prior(values)[0]])
             self._residual_key, self._residual = key, r
         return self._residual
 
     def __call__(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals and their Jacobian in z."""
+        """Residuals and their Jacobian in z (the prior's appended, if any)."""
         key = (z.tobytes(), float(eps))
         if key != self._key:
-            r, jac = self._guarded(lambda: self.residuals(self.full(z), eps))
+            values = self.full(z)
+            r, jac = self._guarded(lambda: self.residuals(values, eps))
+            if self.prior is not None:
+                r_prior, jac_prior = self.prior(values)
+                r, jac = np.concatenate([r, r_prior]), np.vstack([jac, jac_prior])
             self._key, self._value = key, (r, jac[:, self.columns] * self.span)
         return self._value
 
@@ -481,7 +522,8 @@ class LocalSolver:
         self.span = problem.upper[free] - self.offset
         size = self.offset.size
         self.judge = judge or (lambda values: float(problem.total_error(values)[0]))
-        self.evaluator = _Evaluator(problem, self.offset, self.span)
+        self.prior = end_prior(problem, self.options)
+        self.evaluator = _Evaluator(problem, self.offset, self.span, self.prior)
         self.objective = _Objective(self.evaluator, size)
         z = ca.MX.sym("z", size)
         eps = ca.MX.sym("p", 2)
@@ -591,14 +633,17 @@ class LocalSolver:
         values = self.evaluator.full(z)
         start_values = self.evaluator.full(self.to_unit(start))
         start_objective, objective = self.judge(start_values), self.judge(values)
-        # A refinement never ends worse than a feasible start (judged on the exact model): the
-        # start, clipped into the bounds, is kept when it is better.
+        start_prior, prior = self.prior_value(start_values), self.prior_value(values)
+        # A refinement never ends worse than a feasible start (judged on the exact model, the
+        # prior added): the start, clipped into the bounds, is kept when it is better.
         start_feasible = np.all(self.rows @ start_values <= 1e-9 * np.abs(start_values).max())
         kept_start = bool(
-            start_feasible and np.isfinite(start_objective) and not objective <= start_objective
+            start_feasible
+            and np.isfinite(start_objective)
+            and not objective + prior <= start_objective + start_prior
         )
         if kept_start:
-            values, objective = start_values, start_objective
+            values, objective, prior = start_values, start_objective, start_prior
         return LocalRun(
             start_objective,
             values,
@@ -608,7 +653,12 @@ class LocalSolver:
             time.perf_counter() - started,
             optimality,
             kept_start,
+            prior,
         )
+
+    def prior_value(self, values: np.ndarray) -> float:
+        """The prior at every parameter's value (0 without one)."""
+        return 0.0 if self.prior is None else self.prior.value(values)
 
     def _solve_once(self, z: np.ndarray, eps: float) -> tuple[np.ndarray, dict]:
         """One Ipopt solve at smoothing width ``eps`` from ``z`` (the held scalings fixed at
@@ -684,13 +734,20 @@ def run_local(
             break
     if solver.options.restart_best and (best := LocalResult(runs).best) is not None:
         runs.append(solver.solve(best.values))
-    return LocalResult(runs, time.perf_counter() - started)
+    prior = None
+    if solver.prior is not None:
+        prior = {
+            "end_prior_mm": solver.options.end_prior_mm,
+            "weight": solver.prior.weight,
+            "share_of_cest": END_SHARE,
+        }
+    return LocalResult(runs, time.perf_counter() - started, prior)
 
 
 def _two_agree(runs: list[LocalRun], rtol: float | None) -> bool:
-    """Two usable runs ended at objectives within ``rtol`` of each other (never without
-    ``rtol``)."""
-    found = sorted(run.objective for run in runs if run.usable)
+    """Two usable runs ended at objectives (plus the prior) within ``rtol`` of each other
+    (never without ``rtol``)."""
+    found = sorted(run.score for run in runs if run.usable)
     return rtol is not None and any(
         b - a <= rtol * abs(b) for a, b in zip(found[:-1], found[1:], strict=True)
     )

@@ -90,11 +90,11 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "optimality": _finite(run.optimality),
                 "kept_start": run.kept_start,
                 "seconds": run.seconds,
+                **({"prior": run.prior} if local.prior is not None else {}),
             }
             for run in local.runs
         ]
-        usable = [run.objective for run in local.runs if run.usable]
-        objective = min(usable) if usable else float("nan")
+        objective = best.objective if best is not None else float("nan")
         status = _local_status(local)
         stages.append(
             {
@@ -110,6 +110,7 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 if local.runs
                 else 0.0,
                 **_choice(result, "local"),
+                **({"end_prior": {**local.prior, **PRIOR_DEFINITION}} if local.prior else {}),
                 "runs": runs,
             }
         )
@@ -129,6 +130,15 @@ def metrics_comparison(result: IdentificationResult) -> dict[str, dict[str, Any]
         }
     return compared
 
+
+PRIOR_DEFINITION = {
+    "definition": (
+        "per curve sqrt(weight) (h4 - h3) / (h4 + h3) share / (1 - p + share) appended to the "
+        "residuals (spring p2_s, k3_s, k4_s; damper p4_s, c3_s, c4_s); a last height doubling "
+        "at Cest costs the Etot of an rms miss of end_prior_mm over the identification tests; "
+        "the runs are ranked by Etot plus the prior, every objective reported is Etot (Eq. 8)"
+    )
+}
 
 OPTIMALITY_DEFINITION = (
     "Ipopt's first-order optimality error at the last iterate of the answer's last smoothing "
