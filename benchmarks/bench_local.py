@@ -8,7 +8,7 @@ series (``bench_integrator.family_case``, global-stage seed 0), the whole identi
 one run: Etot, verification E, the Ipopt stage's converged share, iterations and wall time, and
 the change of Etot when ``stage="local"`` restarts from the answer (a fixed point gains at most
 0.1 %). The last lines give the quantities of the rules in ``benchmarks/PREREGISTERED_13.md``
-(each variant against the first, today's stage) over the series run.
+(each variant against the first, the stage before the end prior) over the series run.
 """
 
 from __future__ import annotations
@@ -26,21 +26,23 @@ from lpm.fit.local_stage import default_options
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 
 DEFAULT = default_options("averaged")
-# Today's stage (damped Gauss-Newton, 500 iterations) first; then the structured secant term
-# alone, today's with the starts stopped once two agree, and the flat directions held
-# (Gauss-Newton), also with the starts stopped once two agree (the last measured by the rule
-# of benchmarks/PREREGISTERED_13.md written at 14:35; a cap of 150 iterations finished by the
-# exact Hessian was measured at commit 34ef14d).
+# The stage before the end prior was adopted (damped Gauss-Newton, 500 iterations, every
+# parameter free) first, "before"; then, from it, the structured secant term alone, the starts
+# stopped once two agree, and the flat directions held (Gauss-Newton), also with the starts
+# stopped once two agree (measured by the rule of benchmarks/PREREGISTERED_13.md written at
+# 14:35; a cap of 150 iterations finished by the exact Hessian was measured at commit 34ef14d);
+# then the flat directions held with the end prior of lpm.fit.prior at four weights (a last
+# height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm): at 1 mm the
+# default since its rule written at 15:08.
+BEFORE = replace(DEFAULT, hold_flat=False, end_prior_mm=None)
 VARIANTS = {
-    "today": replace(DEFAULT, hessian="gauss-newton"),
-    "secant": replace(DEFAULT, hessian="structured-secant"),
-    "agree": replace(DEFAULT, agree_rtol=1e-6),
-    "held flat": replace(DEFAULT, hold_flat=True),
-    "held flat, agree": replace(DEFAULT, hold_flat=True, agree_rtol=1e-6),
-    # The flat directions held and the end prior of lpm.fit.prior at three weights (a last
-    # height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm).
+    "before": BEFORE,
+    "secant": replace(BEFORE, hessian="structured-secant"),
+    "agree": replace(BEFORE, agree_rtol=1e-6),
+    "held flat": replace(BEFORE, hold_flat=True),
+    "held flat, agree": replace(BEFORE, hold_flat=True, agree_rtol=1e-6),
     **{
-        f"held flat, prior {mm:g} mm": replace(DEFAULT, hold_flat=True, end_prior_mm=mm)
+        f"held flat, prior {mm:g} mm": replace(BEFORE, hold_flat=True, end_prior_mm=mm)
         for mm in (0.1, 0.3, 1.0, 3.0)
     },
 }
@@ -76,15 +78,15 @@ def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[
 
 
 def main() -> None:
-    """Print the table and the rule's quantities (each variant against today)."""
+    """Print the table and the rule's quantities (each variant against the first)."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, nargs="*", default=[0])
     parser.add_argument("--family", type=int, nargs="*", default=[11, 12, 13, 14])
     parser.add_argument(
-        "--variants", nargs="*", default=list(VARIANTS), help="variants after today's"
+        "--variants", nargs="*", default=list(VARIANTS), help="variants after the first"
     )
     args = parser.parse_args()
-    for name in [n for n in VARIANTS if n not in ["today", *args.variants]]:
+    for name in [n for n in VARIANTS if n not in ["before", *args.variants]]:
         del VARIANTS[name]
     tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
     verify = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]

@@ -5,6 +5,7 @@ an identification that recovers a known truth."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -13,7 +14,7 @@ from scipy.integrate import quad
 
 from lpm.cli import main
 from lpm.fit.identify import IdentificationProblem
-from lpm.fit.local_stage import LocalSolver
+from lpm.fit.local_stage import LocalSolver, default_options
 from lpm.fit.objective import Measurement
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.model.dynamics import step_function, step_limit_s
@@ -134,8 +135,11 @@ def test_ipopt_converges_to_a_known_truth_from_a_distant_start():
     problem = IdentificationProblem(template, measurements)
     start = PAPER_VALUES * np.random.default_rng(1).uniform(0.95, 1.05, 18)
     start[0:4] = np.sort(start[0:4])
-    run = LocalSolver(problem).solve(start)
-    assert run.statuses == ["Solve_Succeeded"]
+    # The default stage without its end prior, which is not zero at this truth (the damper's
+    # last height rises 74 % from 0.93 Cest) and so moves the minimum off it by design.
+    options = replace(default_options("averaged"), end_prior_mm=None)
+    run = LocalSolver(problem, options).solve(start)
+    assert run.statuses[-1] == "Solve_Succeeded"
     assert run.start_objective > 1e-3
     assert run.objective < 1e-10
 

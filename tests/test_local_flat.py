@@ -23,8 +23,14 @@ from lpm.model.parameters import PAPER_VALUES
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 
+# The flat directions held on their own (the default's end prior off: it is not zero at these
+# truths, so it would move the minimum off them).
 HOLD = replace(
-    default_options("averaged"), hold_flat=True, hessian="structured-secant", damping=1e-4
+    default_options("averaged"),
+    hold_flat=True,
+    hessian="structured-secant",
+    damping=1e-4,
+    end_prior_mm=None,
 )
 
 
@@ -151,7 +157,9 @@ def test_the_starts_stop_once_two_agree():
     starts = [truth.values * rng.uniform(0.97, 1.03, 18) for _ in range(3)]
     for start in starts:
         start[0:4] = np.sort(start[0:4])
-    options = default_options("averaged")
+    # Every parameter free, no prior: with the flat directions held these starts end in two
+    # basins (Etot 0.010696 and 0.010669, p2_s 0.57 and 0.49), so they would not all agree.
+    options = replace(default_options("averaged"), hold_flat=False, end_prior_mm=None)
     every = run_local(problem, starts, options)
     agreed = run_local(problem, starts, replace(options, agree_rtol=1e-6))
     objectives = [run.objective for run in every.runs]

@@ -4,8 +4,6 @@ model's flat directions, and a noise-free truth with flat ends recovered with it
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -91,11 +89,12 @@ def flat_end_truth():
 
 
 def test_a_flat_end_truth_is_recovered_with_the_prior(flat_end_truth):
-    """With the prior (0.3 mm) and the flat directions held: from 5 % off, the last solve ends
-    ``Solve_Succeeded`` at Etot < 1e-9, and the answer predicts a crash at a speed it was not
-    identified at (29.9 km/h) as the truth does."""
+    """The averaged stage's default (the prior at 1 mm, the flat directions held): from 5 % off,
+    the last solve ends ``Solve_Succeeded`` at Etot < 1e-9, and the answer predicts a crash at
+    a speed it was not identified at (29.9 km/h) as the truth does."""
     problem, truth, start = flat_end_truth
-    options = replace(default_options("averaged"), hold_flat=True, end_prior_mm=0.3)
+    options = default_options("averaged")
+    assert options.end_prior_mm == 1.0 and options.hold_flat
     run = LocalSolver(problem, options).solve(start)
     assert run.start_objective > 1e-3
     assert run.converged

@@ -158,7 +158,12 @@ def default_options(integrator: str = "euler") -> LocalOptions:
     embedded series they ended two of three solves in a failed line search; then one more
     solve from the best answer (``restart_best``: on in-family 12 a converged answer with
     parameters against their bounds fell 4.1 % and predicted its verification crash 5.6 times
-    better).
+    better). The flat directions are held (``hold_flat``) and the end prior of
+    :mod:`lpm.fit.prior` is appended at 1 mm (``end_prior_mm``), adopted by the rule of
+    benchmarks/PREREGISTERED_13.md written before its held-out run (embedded seeds 11, 12,
+    in-family 81-86, against the stage without them): 30 of 32 solves converged (28 of 32),
+    every answer a fixed point, verification E ratio median 0.85 and at most 1.00, Etot ratio
+    at most 1.051, stage time ratio median 0.69.
     """
     if integrator != "averaged":
         return LocalOptions()
@@ -168,6 +173,8 @@ def default_options(integrator: str = "euler") -> LocalOptions:
         stagnation=False,
         ipopt={"acceptable_iter": 0, "max_soc": 0},
         restart_best=True,
+        hold_flat=True,
+        end_prior_mm=1.0,
     )
 
 
