@@ -142,7 +142,8 @@ PRIOR_DEFINITION = {
 
 OPTIMALITY_DEFINITION = (
     "Ipopt's first-order optimality error at the last iterate of the answer's last smoothing "
-    "step (the larger of its dual and primal infeasibility), on the NLP as Ipopt solved it"
+    "step (the larger of its dual and primal infeasibility), on the NLP as Ipopt solved it "
+    "(its objective Etot plus the end prior, when there is one)"
 )
 
 
