@@ -22,6 +22,7 @@ from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_te
 from lpm.model.parameters import PAPER_VALUES
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
+from tests.virtual import noise_free_problem
 
 # The flat directions held on their own (the default's end prior off: it is not zero at these
 # truths, so it would move the minimum off them).
@@ -47,14 +48,7 @@ def _products(names: list[str], values: np.ndarray) -> np.ndarray:
 def known_truth():
     """Three virtual crashes of a known averaged-scheme truth (no noise) and a start 5 % off."""
     truth_theta = PAPER_VALUES * np.array([0.8, 0.8, 0.8, 0.8] + [1.0] * 11 + [0.8, 1.0, 1.0])
-    truth = VehicleModel(truth_theta, integrator="averaged")
-    measurements = [
-        Measurement(f"t{s}", s, simulate(truth, s, duration_s=0.2).displacement_m)
-        for s in (15.5, 32.4, 48.3)
-    ]
-    problem = IdentificationProblem(VehicleModel(PAPER_VALUES, integrator="averaged"), measurements)
-    start = PAPER_VALUES * np.random.default_rng(1).uniform(0.95, 1.05, 18)
-    start[0:4] = np.sort(start[0:4])
+    problem, _, start = noise_free_problem(truth_theta, PAPER_VALUES, seed=1)
     return problem, truth_theta, start
 
 

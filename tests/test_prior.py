@@ -7,13 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpm.fit.identify import IdentificationProblem
 from lpm.fit.local_stage import FLAT_DIRECTIONS, LocalSolver, default_options
-from lpm.fit.objective import Measurement
 from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
+from tests.virtual import noise_free_problem
 
 NAMES = list(PARAMETER_NAMES)
 
@@ -77,15 +76,7 @@ def flat_end_truth():
     truth_theta = _at(k3_s=PAPER_VALUES[3], c3_s=PAPER_VALUES[7]) * np.array(
         [0.8] * 4 + [1.0] * 11 + [0.8, 1.0, 1.0]
     )
-    truth = VehicleModel(truth_theta, integrator="averaged")
-    measurements = [
-        Measurement(f"t{s}", s, simulate(truth, s, duration_s=0.2).displacement_m)
-        for s in (15.5, 32.4, 48.3)
-    ]
-    problem = IdentificationProblem(VehicleModel(PAPER_VALUES, integrator="averaged"), measurements)
-    start = truth_theta * np.random.default_rng(2).uniform(0.95, 1.05, 18)
-    start[0:4] = np.sort(start[0:4])
-    return problem, truth, start
+    return noise_free_problem(truth_theta, truth_theta, seed=2)
 
 
 def test_a_flat_end_truth_is_recovered_with_the_prior(flat_end_truth):
