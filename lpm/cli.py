@@ -788,7 +788,7 @@ def run_discover(args: argparse.Namespace) -> int:
             f"unexplained: {u['times_floor']:.3g} times the floor, largest in {u['test']}, "
             f"{u['phase']}, {u['time_window_s'][0] * 1e3:.0f}-{u['time_window_s'][1] * 1e3:.0f} ms"
         )
-    for note in result.notes:
+    for note in document["notes"]:  # as discovery.json and report.md hold them
         print(f"  {note}")
     print(f"written {args.out}/discovery.json, model.json, report.md and figures")
     return 0

@@ -367,12 +367,18 @@ def test_twice_integrated_noise_covariance_matches_monte_carlo():
 def test_a_floor_above_the_baseline_is_a_warning_on_the_verdict(clean):
     """On the clean series the floor lies below the baseline: no warning. Were the floor's
     refit to end above the baseline (an outside tester's clean car did, 3.6 times), a verdict
-    none would rest on nothing: discovery.json's ``warnings`` says so."""
+    none would rest on nothing: discovery.json's ``warnings`` says so, after the
+    identification's own warnings (an outside tester's mis-zeroed sensors were warned of by
+    identify and not by discover)."""
+    own = clean.baseline.warnings
     assert clean.floor.total < clean.gap_before
-    assert discovery_document(clean)["warnings"] == []
+    assert discovery_document(clean)["warnings"] == own
     unsupported = replace(clean, floor=replace(clean.floor, scheme=3.6 * clean.gap_before))
-    (warning,) = discovery_document(unsupported)["warnings"]
+    *first, warning = discovery_document(unsupported)["warnings"]
+    assert first == own
     assert "exceeds the baseline's Etot" in warning and "verdict none" in warning
+    mis_zeroed = replace(clean, baseline=replace(clean.baseline, warnings=["t1: mis-zeroed"]))
+    assert discovery_document(mis_zeroed)["warnings"][0] == "t1: mis-zeroed"
 
 
 def test_a_rival_that_met_every_rule_too_is_a_warning(clean):

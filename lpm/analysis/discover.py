@@ -731,6 +731,22 @@ def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[st
     return results
 
 
+def _crashes(model: VehicleModel, baseline: IdentificationResult) -> list[Pulse]:
+    """The model's crashes at the identification tests."""
+    return [simulate_like(model, data) for data in baseline.identification]
+
+
+def _inactive(model: VehicleModel, crashes: list[Pulse]) -> list[str]:
+    """Why an effect of ``model`` does not act as it describes in its identification crashes
+    (:meth:`lpm.model.effects.Effect.inactive`), one reason per such effect: the candidate's and
+    those it refitted afresh with it."""
+    motion = [(crash.displacement_m, crash.velocity_mps) for crash in crashes]
+    found = (
+        effect.inactive(model.effect_parameters, model.dt_s, motion) for effect in model.effects
+    )
+    return [reason for reason in found if reason]
+
+
 def _judge(
     name: str,
     fit: EffectFitResult,
@@ -743,15 +759,7 @@ def _judge(
     """A candidate with every rule it fails, in words with the numbers (``crashes``: the
     refitted model's identification crashes, in which its effect must act as it describes,
     :meth:`lpm.model.effects.Effect.inactive`)."""
-    reasons = []
-    effect = next(e for e in fit.model.effects if e.name == name)
-    inactive = effect.inactive(
-        fit.model.effect_parameters,
-        fit.model.dt_s,
-        [(crash.displacement_m, crash.velocity_mps) for crash in crashes],
-    )
-    if inactive:
-        reasons.append(inactive)
+    reasons = _inactive(fit.model, crashes)
     above = gap - floor.total
     closed = (gap - fit.objective) / above if above > 0 else 0.0
     if closed < MIN_SHRINK:
@@ -859,7 +867,7 @@ def _prune(
             fits = _refit_all(jobs, workers, bar)
         finally:
             bar.close()
-        crashes = [simulate_like(model, data) for data in baseline.identification]
+        crashes = _crashes(model, baseline)
         failing = []
         for effect, job in zip(model.effects, jobs, strict=True):
             without = fits[job.name]
@@ -873,7 +881,7 @@ def _prune(
                 verification_errors(baseline, without.model),
                 crashes,
             )
-            if judged.reasons:
+            if judged.reasons and not _inactive(without.model, _crashes(without.model, baseline)):
                 failing.append((without, effect.name, judged.reasons))
         if not failing:
             break
@@ -1010,7 +1018,11 @@ def discover(
         finally:
             bar.close()
         control = fits.pop(CONTROL, None)
-        if control is not None and control.objective < gap:
+        if (
+            control is not None
+            and control.objective < gap
+            and not _inactive(control.model, _crashes(control.model, baseline))
+        ):
             notes.append(
                 f"step {number}: the current model's effects refitted alike improved it "
                 f"({gap:.4g} -> {control.objective:.4g}); candidates must beat it"
@@ -1025,7 +1037,7 @@ def discover(
                 floor,
                 verification_errors(baseline, fit.model),
                 base_verification,
-                [simulate_like(fit.model, data) for data in baseline.identification],
+                _crashes(fit.model, baseline),
             )
             for name, fit in ((name, fits[name]) for name in ranked)
         ]

@@ -86,8 +86,9 @@ def discovery_document(result: DiscoveryResult) -> dict:
 def discovery_warnings(result: DiscoveryResult, baseline_etot: float) -> list[str]:
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
     so a verdict of none does not rest on it; a step in which other candidates met every rule
-    too did not single out the effect it added."""
-    found = []
+    too did not single out the effect it added; and first the identification's own warnings
+    (a mis-zeroed sensor, a peak the fit misses...)."""
+    found = list(result.baseline.warnings)
     if result.floor.total > baseline_etot:
         found.append(
             f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
