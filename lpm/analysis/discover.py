@@ -24,7 +24,8 @@ effects one after another, add them, refit, and say what is left.
    fits better it becomes the current model, so that a candidate is credited only with what
    its own effect adds), and once the current model is within the margin a candidate must
    leave at most 1/:data:`FLOOR_MARGIN` of its Etot (the current model is then beyond the
-   margin of the fit with the effect, as the baseline had to be beyond the floor's). The
+   margin of the fit with the effect, as the baseline had to be beyond the floor's). With two
+   or more effects added, a backward elimination ends the search (:func:`_prune`). The
    verdict is ``explained`` when what is left is within the floor's margin, else
    ``unexplained`` (where it is, how large, and what the residual looks like).
 
