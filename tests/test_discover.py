@@ -102,6 +102,7 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
     assert doc["verification_after"][0]["E"] < doc["verification_before"][0]["E"]
     (step,) = doc["steps"]
     assert step["added"] == "unloading_hysteresis"
+    assert step["control_objective"] is None and not step["control_adopted"]  # a first step
     assert step["gap_before"] >= step["gap_after"] == doc["gap_after"]
     names = {c["effect"] for c in step["candidates"]}
     assert names == {
@@ -244,6 +245,9 @@ def test_two_hidden_effects_are_found_in_turn(tmp_path):
     assert sorted(result.effects) == ["second_mass", "unloading_hysteresis"]
     assert len(result.steps) == 2
     assert result.steps[1].gap_before == result.steps[0].gap_after
+    # Step 2's control refits the engine alone from step 1's model: never worse than it.
+    assert result.steps[0].control_objective is None
+    assert result.steps[1].control_objective <= result.steps[0].gap_after * (1 + ROUND_OFF)
     assert result.gap_after < FLOOR_MARGIN * result.floor.total
     found = result.model.effect_parameters
     assert found["gap_m"] == pytest.approx(ENGINE.gap_m, rel=0.15)

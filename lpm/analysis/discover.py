@@ -202,6 +202,11 @@ class Step:
     # Candidates that met every rule but were not added (a better or equal fit was): the data
     # do not single out the one added.
     rivals: list[Candidate] = field(default_factory=list)
+    # Etot of the step's control (a later step's refit of the current model's effects alone;
+    # None in the first step) and whether it became the current model the candidates were
+    # judged against (their ``base_objective`` stays the model they extend).
+    control_objective: float | None = None
+    control_adopted: bool = False
 
 
 @dataclass
@@ -1019,11 +1024,12 @@ def discover(
         finally:
             bar.close()
         control = fits.pop(CONTROL, None)
-        if (
+        adopted = (
             control is not None
             and control.objective < gap
             and not _inactive(control.model, _crashes(control.model, baseline))
-        ):
+        )
+        if adopted:
             notes.append(
                 f"step {number}: the current model's effects refitted alike improved it "
                 f"({gap:.4g} -> {control.objective:.4g}); candidates must beat it"
@@ -1050,7 +1056,10 @@ def discover(
             model, gap = chosen.fit.model, chosen.objective
             del remaining[chosen.effect]
         added = chosen.effect if chosen else None
-        steps.append(Step(added, gap_before, gap, candidates, hint, rivals))
+        control_objective = None if control is None else control.objective
+        steps.append(
+            Step(added, gap_before, gap, candidates, hint, rivals, control_objective, adopted)
+        )
         hint = residual_hint(baseline, model)
         if chosen is None:
             break

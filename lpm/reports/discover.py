@@ -50,6 +50,8 @@ def discovery_document(result: DiscoveryResult) -> dict:
                 "added": step.added,
                 "gap_before": step.gap_before,
                 "gap_after": step.gap_after,
+                "control_objective": step.control_objective,
+                "control_adopted": step.control_adopted,
                 "hint": step.hint,
                 "candidates": [
                     {
@@ -178,9 +180,17 @@ def report_markdown(document: dict) -> str:
                 f"{'; '.join(c['reasons']) or '-'} |"
             )
     for number, step in enumerate(document["steps"], 1):
+        control = ""
+        if step["control_objective"] is not None:
+            taken = "adopted" if step["control_adopted"] else "not adopted"
+            control = (
+                f" (the current model's effects refitted alone: Etot "
+                f"{step['control_objective']:.4g}, {taken}; the candidates were judged "
+                f"against the current model after it)"
+            )
         lines.append(
             f"\nStep {number}: {step['added'] or 'nothing'} added, Etot "
-            f"{step['gap_before']:.4g} -> {step['gap_after']:.4g}; "
+            f"{step['gap_before']:.4g} -> {step['gap_after']:.4g}{control}; "
             f"hint: {_hint_text(step['hint'])}."
         )
     for entry in document["removed"]:
