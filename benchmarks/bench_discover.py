@@ -122,8 +122,96 @@ HIDDEN = {
 }
 
 
+# The later held-out families draw the same quantities in the same order from their ranges
+# (log-uniform where marked): the mass, the unloading factor, the engine's fraction, mount
+# stiffness and damping, gap and contact stiffness (log), the rate sensitivity's gain and q,
+# the Maxwell element's stiffness (log) and relaxation time.
+DRAWN = {
+    "heldout2": {
+        "ranges": (
+            (950, 2400),
+            (3, 20),
+            (0.12, 0.28),
+            (1.5e5, 8e5),
+            (1000, 4000),
+            (0.08, 0.28),
+            (1.5e6, 8e6),
+            (0.3, 0.8),
+            (3, 6),
+            (2.5e5, 1.2e6),
+            (0.015, 0.07),
+        ),
+        "recording": {
+            "sample_rate_hz": 20000.0,
+            "noise": SensorNoise(noise_g=0.3, ringing_g=4.0, ringing_hz=700.0),
+        },
+    },
+    "heldout3": {
+        "ranges": (
+            (1000, 2600),
+            (3, 15),
+            (0.12, 0.28),
+            (1e5, 6e5),
+            (800, 3000),
+            (0.08, 0.22),
+            (2e6, 8e6),
+            (0.3, 0.8),
+            (3, 6),
+            (2.5e5, 1e6),
+            (0.015, 0.06),
+        ),
+        "recording": {
+            "sample_rate_hz": 10000.0,
+            "noise": SensorNoise(noise_g=0.2, ringing_g=2.0, ringing_hz=450.0),
+        },
+    },
+    "heldout4": {
+        "ranges": (
+            (1200, 2200),
+            (4, 12),
+            (0.12, 0.25),
+            (1.5e5, 5e5),
+            (1000, 4000),
+            (0.08, 0.2),
+            (2e6, 6e6),
+            (0.3, 0.8),
+            (3, 6),
+            (3e5, 1e6),
+            (0.02, 0.06),
+        ),
+        "recording": {"sample_rate_hz": 16000.0, "noise": SensorNoise(noise_g=0.25)},
+    },
+}
+
+
 def _log_uniform(rng: np.random.Generator, low: float, high: float) -> float:
     return float(np.exp(rng.uniform(np.log(low), np.log(high))))
+
+
+def _drawn(rng: np.random.Generator, family: dict) -> tuple[float, Unloading, SecondMass, dict]:
+    """The mass, unloading, engine and the other hidden effects' settings of a family of
+    :data:`DRAWN`, drawn in its order."""
+    mass, factor, fraction, mount, damping, gap, contact, gain, q, k, tau = family["ranges"]
+    mass_kg = float(rng.uniform(*mass))
+    unloading = Unloading(float(rng.uniform(*factor)))
+    engine = SecondMass(
+        mass_fraction=float(rng.uniform(*fraction)),
+        mount_stiffness_npm=float(rng.uniform(*mount)),
+        mount_damping_nspm=float(rng.uniform(*damping)),
+        gap_m=float(rng.uniform(*gap)),
+        contact_stiffness_npm=_log_uniform(rng, *contact),
+    )
+    rate = RateSensitivity(float(rng.uniform(*gain)), float(rng.uniform(*q)))
+    maxwell = Maxwell(_log_uniform(rng, *k), float(rng.uniform(*tau)))
+    return (
+        mass_kg,
+        unloading,
+        engine,
+        {
+            "rate_sensitive_crush": {"rate_sensitivity": rate},
+            "maxwell_element": {"maxwell": maxwell},
+        },
+    )
 
 
 def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleModel, dict]:
@@ -153,67 +241,9 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
             contact_stiffness_npm=_log_uniform(rng, 1e6, 1e7),
         )
         recording = {"sample_rate_hz": 10000.0, "noise": SensorNoise(noise_g=0.25)}
-    elif family == "heldout2":
-        mass_kg = float(rng.uniform(950, 2400))
-        unloading = Unloading(float(rng.uniform(3, 20)))
-        engine = SecondMass(
-            mass_fraction=float(rng.uniform(0.12, 0.28)),
-            mount_stiffness_npm=float(rng.uniform(1.5e5, 8e5)),
-            mount_damping_nspm=float(rng.uniform(1000, 4000)),
-            gap_m=float(rng.uniform(0.08, 0.28)),
-            contact_stiffness_npm=_log_uniform(rng, 1.5e6, 8e6),
-        )
-        rate = RateSensitivity(float(rng.uniform(0.3, 0.8)), float(rng.uniform(3, 6)))
-        maxwell = Maxwell(_log_uniform(rng, 2.5e5, 1.2e6), float(rng.uniform(0.015, 0.07)))
-        extra = {
-            "rate_sensitive_crush": {"rate_sensitivity": rate},
-            "maxwell_element": {"maxwell": maxwell},
-            "unloading_hysteresis+maxwell_element": {"unloading": unloading, "maxwell": maxwell},
-        }
-        recording = {
-            "sample_rate_hz": 20000.0,
-            "noise": SensorNoise(noise_g=0.3, ringing_g=4.0, ringing_hz=700.0),
-        }
-    elif family == "heldout3":
-        mass_kg = float(rng.uniform(1000, 2600))
-        unloading = Unloading(float(rng.uniform(3, 15)))
-        engine = SecondMass(
-            mass_fraction=float(rng.uniform(0.12, 0.28)),
-            mount_stiffness_npm=float(rng.uniform(1e5, 6e5)),
-            mount_damping_nspm=float(rng.uniform(800, 3000)),
-            gap_m=float(rng.uniform(0.08, 0.22)),
-            contact_stiffness_npm=_log_uniform(rng, 2e6, 8e6),
-        )
-        rate = RateSensitivity(float(rng.uniform(0.3, 0.8)), float(rng.uniform(3, 6)))
-        maxwell = Maxwell(_log_uniform(rng, 2.5e5, 1e6), float(rng.uniform(0.015, 0.06)))
-        extra = {
-            "rate_sensitive_crush": {"rate_sensitivity": rate},
-            "maxwell_element": {"maxwell": maxwell},
-            "second_mass+unloading_hysteresis": {"unloading": unloading, "second_mass": engine},
-        }
-        recording = {
-            "sample_rate_hz": 10000.0,
-            "noise": SensorNoise(noise_g=0.2, ringing_g=2.0, ringing_hz=450.0),
-        }
-    elif family == "heldout4":
-        mass_kg = float(rng.uniform(1200, 2200))
-        unloading = Unloading(float(rng.uniform(4, 12)))
-        engine = SecondMass(
-            mass_fraction=float(rng.uniform(0.12, 0.25)),
-            mount_stiffness_npm=float(rng.uniform(1.5e5, 5e5)),
-            mount_damping_nspm=float(rng.uniform(1000, 4000)),
-            gap_m=float(rng.uniform(0.08, 0.2)),
-            contact_stiffness_npm=_log_uniform(rng, 2e6, 6e6),
-        )
-        rate = RateSensitivity(float(rng.uniform(0.3, 0.8)), float(rng.uniform(3, 6)))
-        maxwell = Maxwell(_log_uniform(rng, 3e5, 1e6), float(rng.uniform(0.02, 0.06)))
-        extra = {
-            "rate_sensitive_crush": {"rate_sensitivity": rate},
-            "maxwell_element": {"maxwell": maxwell},
-            "second_mass+unloading_hysteresis": {"unloading": unloading, "second_mass": engine},
-            "unloading_hysteresis+maxwell_element": {"unloading": unloading, "maxwell": maxwell},
-        }
-        recording = {"sample_rate_hz": 16000.0, "noise": SensorNoise(noise_g=0.25)}
+    elif family in DRAWN:
+        mass_kg, unloading, engine, extra = _drawn(rng, DRAWN[family])
+        recording = DRAWN[family]["recording"]
     else:
         mass_kg = float(rng.uniform(1100, 2000))
         unloading = Unloading(float(rng.uniform(2.5, 12)))
@@ -239,6 +269,9 @@ def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleM
         "none": {},
         **extra,
     }
+    # Two hidden effects together: both singles' settings.
+    for pair in (h for h in HIDDEN[family] if "+" in h):
+        effects[pair] = {k: v for single in pair.split("+") for k, v in effects[single].items()}
     # The scaling functions' knots are the identification speeds, as identification assumes.
     truth = VehicleModel(theta, mass_kg=mass_kg, scaling_speeds_kmh=FAMILIES[family]["speeds"])
     return truth, {**effects[hidden], **recording}
