@@ -21,6 +21,7 @@ from lpm.analysis.discover import (
     fit_floor,
     integrated_noise_covariance,
     residual_hint,
+    verification_errors,
 )
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF
@@ -29,7 +30,11 @@ from lpm.model.effects import EFFECTS
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
-from lpm.reports.discover import discovery_document, discovery_warnings
+from lpm.reports.discover import (
+    VERIFICATION_MISS_RMS_M,
+    discovery_document,
+    discovery_warnings,
+)
 from lpm.synth import (
     Maxwell,
     RateSensitivity,
@@ -423,3 +428,18 @@ def test_an_effect_that_adds_nothing_is_removed_at_the_end(clean):
     assert entry["effect"] not in pruned.effect_names
     assert entry["gap_before"] == gap and left == entry["gap_after"] <= gap * (1 + ROUND_OFF)
     assert any("of the gap above the floor" in reason for reason in entry["reasons"])
+
+
+def test_a_verification_crash_missed_by_centimetres_is_a_warning(clean):
+    """The clean series' model predicts its verification crash to millimetres: no warning. The
+    same model with its springs at half their heights misses it by centimetres (its E computed
+    by simulation, not set): the warning names the test, E and the rms miss."""
+    assert not [w for w in discovery_document(clean)["warnings"] if "rms" in w]
+    theta = clean.model.theta.copy()
+    theta[0:4] *= 0.5
+    soft = replace(clean, model=clean.model.with_theta(theta))
+    (error,) = verification_errors(clean.baseline, soft.model)
+    assert error > 1000 * VERIFICATION_MISS_RMS_M**2
+    (warning,) = [w for w in discovery_document(soft)["warnings"] if "rms" in w]
+    name = clean.baseline.verification[0].name
+    assert warning.startswith(f"the final model predicts {name} with E {error:.3g}")

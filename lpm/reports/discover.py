@@ -85,12 +85,31 @@ def discovery_document(result: DiscoveryResult) -> dict:
     }
 
 
+# A verification crash missed by more than this rms displacement is a miss by centimetres,
+# the scale at which GUIDE section 7's naive fit fails its fourth crash: the verdict, which
+# rests on the identification tests, does not say the model predicts (measured: a misreported
+# speed explained by an engine predicted its verification crash with E 4.39, 66 mm rms; the
+# right answers of the held-out runs of heldout3 and heldout4 E 0.0005-0.016, 0.7-4.0 mm; one
+# right answer of heldout2, an engine, E 0.12, 11 mm, would be warned of).
+VERIFICATION_MISS_RMS_M = 0.01
+
+
 def discovery_warnings(result: DiscoveryResult, baseline_etot: float) -> list[str]:
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
     so a verdict of none does not rest on it; a step in which other candidates met every rule
-    too did not single out the effect it added; and first the identification's own warnings
-    (a mis-zeroed sensor, a peak the fit misses...)."""
+    too did not single out the effect it added; a verification crash the final model misses
+    by more than :data:`VERIFICATION_MISS_RMS_M` rms; and first the identification's own
+    warnings (a mis-zeroed sensor, a peak the fit misses...)."""
     found = list(result.baseline.warnings)
+    errors = verification_errors(result.baseline, result.model)
+    for data, error in zip(result.baseline.verification, errors, strict=True):
+        rms_m = (error / 1000.0) ** 0.5
+        if rms_m > VERIFICATION_MISS_RMS_M:
+            found.append(
+                f"the final model predicts {data.name} with E {error:.3g} ({1e3 * rms_m:.0f} mm "
+                f"rms): the verdict {result.verdict} rests on the identification tests alone and "
+                "does not say that the model predicts"
+            )
     if result.floor.total > baseline_etot:
         found.append(
             f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
