@@ -1,6 +1,7 @@
 """The Ipopt stage before issue 13's change and with it, side by side.
 
     python benchmarks/bench_local.py [--seeds 0] [--family 11 12 13 14] [--variants NAME ...]
+                                     [--against NAME]
 
 For the embedded virtual Taurus series (global-stage seeds ``--seeds``) and virtual in-family
 series (``bench_integrator.family_case``, global-stage seed 0), the whole identification
@@ -8,7 +9,8 @@ series (``bench_integrator.family_case``, global-stage seed 0), the whole identi
 one run: Etot, verification E, the Ipopt stage's converged share, iterations and wall time, and
 the change of Etot when ``stage="local"`` restarts from the answer (a fixed point gains at most
 0.1 %). The last lines give the quantities of the rules in ``benchmarks/PREREGISTERED_13.md``
-(each variant against the first, the stage before the end prior) over the series run.
+(each variant against ``--against``, default "before": the stage before the end prior) over
+the series run.
 """
 
 from __future__ import annotations
@@ -33,8 +35,10 @@ DEFAULT = default_options("averaged")
 # 14:35; a cap of 150 iterations finished by the exact Hessian was measured at commit 34ef14d);
 # then the flat directions held with the end prior of lpm.fit.prior at four weights (a last
 # height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm): at 1 mm the
-# default since its rule written at 15:08.
-BEFORE = replace(DEFAULT, hold_flat=False, end_prior_mm=None)
+# default since its rule written at 15:08; last, that stage (the end prior at 1 mm, the flat
+# directions held) as "default" and with the starts stopped once two agree (rule written at 16:09).
+BEFORE = replace(DEFAULT, hold_flat=False, end_prior_mm=None, agree_rtol=None)
+PRIOR = replace(BEFORE, hold_flat=True, end_prior_mm=1.0)
 VARIANTS = {
     "before": BEFORE,
     "secant": replace(BEFORE, hessian="structured-secant"),
@@ -45,6 +49,8 @@ VARIANTS = {
         f"held flat, prior {mm:g} mm": replace(BEFORE, hold_flat=True, end_prior_mm=mm)
         for mm in (0.1, 0.3, 1.0, 3.0)
     },
+    "default": PRIOR,
+    "default + agree 1e-6": replace(PRIOR, agree_rtol=1e-6),
 }
 
 # A warm-up identification compiles (and caches) a series' code, so that no variant's time
@@ -78,15 +84,18 @@ def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[
 
 
 def main() -> None:
-    """Print the table and the rule's quantities (each variant against the first)."""
+    """Print the table and the rule's quantities (each variant against the reference)."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, nargs="*", default=[0])
     parser.add_argument("--family", type=int, nargs="*", default=[11, 12, 13, 14])
     parser.add_argument(
-        "--variants", nargs="*", default=list(VARIANTS), help="variants after the first"
+        "--variants", nargs="*", default=list(VARIANTS), help="variants after the reference"
+    )
+    parser.add_argument(
+        "--against", default="before", choices=list(VARIANTS), help="the reference variant"
     )
     args = parser.parse_args()
-    for name in [n for n in VARIANTS if n not in ["before", *args.variants]]:
+    for name in [n for n in VARIANTS if n not in [args.against, *args.variants]]:
         del VARIANTS[name]
     tests = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
     verify = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]
@@ -100,9 +109,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as root:
         for seed in args.family:
             rows.append(compare(f"in-family {seed}", *family_case(seed, Path(root)), 0))
-    old = next(iter(VARIANTS))
+    old = args.against
     print()
-    for new in list(VARIANTS)[1:]:
+    for new in [name for name in VARIANTS if name != old]:
         etot = np.array([r[new][0] / r[old][0] for r in rows])
         verification = np.array([r[new][1] / r[old][1] for r in rows])
         seconds = np.array([r[new][4] / r[old][4] for r in rows])
