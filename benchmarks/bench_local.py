@@ -36,7 +36,8 @@ DEFAULT = default_options("averaged")
 # then the flat directions held with the end prior of lpm.fit.prior at four weights (a last
 # height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm): at 1 mm the
 # default since its rule written at 15:08; last, that stage (the end prior at 1 mm, the flat
-# directions held) as "default" and with the starts stopped once two agree (rule written at 16:09).
+# directions held) as "default" and with the starts stopped once two agree (rule written at 16:08,
+# failed: not adopted).
 BEFORE = replace(DEFAULT, hold_flat=False, end_prior_mm=None, agree_rtol=None)
 PRIOR = replace(BEFORE, hold_flat=True, end_prior_mm=1.0)
 VARIANTS = {
