@@ -403,7 +403,8 @@ def test_a_rival_that_met_every_rule_too_is_a_warning(clean):
 
     def single_out(rivals):
         step = Step("second_mass", 1e-3, 9.31e-6, [added, rival], {}, rivals)
-        found = discovery_warnings(replace(clean, steps=[step]), clean.gap_before)
+        final_errors = verification_errors(clean.baseline, clean.model)
+        found = discovery_warnings(replace(clean, steps=[step]), clean.gap_before, final_errors)
         return [w for w in found if "single out" in w]
 
     assert single_out([]) == []

@@ -874,16 +874,17 @@ def _prune(
         finally:
             bar.close()
         crashes = _crashes(model, baseline)
+        per_test, verification = problem.errors_of(model), verification_errors(baseline, model)
         failing = []
         for effect, job in zip(model.effects, jobs, strict=True):
             without = fits[job.name]
-            fit = EffectFitResult(model, gap, problem.errors_of(model), [], 0.0, without.objective)
+            fit = EffectFitResult(model, gap, per_test, [], 0.0, without.objective)
             judged = _judge(
                 effect.name,
                 fit,
                 without.objective,
                 floor,
-                verification_errors(baseline, model),
+                verification,
                 verification_errors(baseline, without.model),
                 crashes,
             )

@@ -30,6 +30,7 @@ def discovery_document(result: DiscoveryResult) -> dict:
     """The content of discovery.json."""
     baseline = result.baseline
     before, after = result.gap_before, result.gap_after
+    final_errors = verification_errors(baseline, result.model)
     return {
         "verdict": result.verdict,
         "effects": result.effects,
@@ -38,7 +39,7 @@ def discovery_document(result: DiscoveryResult) -> dict:
         "gap_after": after,
         "gap_shrink": 1.0 - after / before if before > 0 else 0.0,
         "verification_before": _verification(result, verification_errors(baseline, baseline.model)),
-        "verification_after": _verification(result, verification_errors(baseline, result.model)),
+        "verification_after": _verification(result, final_errors),
         "floor": {
             "total": result.floor.total,
             "scheme": result.floor.scheme,
@@ -81,7 +82,7 @@ def discovery_document(result: DiscoveryResult) -> dict:
         "final_parameters": result.model.parameters,
         "final_effect_parameters": dict(result.model.effect_parameters),
         "notes": result.notes + baseline.notes,
-        "warnings": discovery_warnings(result, before),
+        "warnings": discovery_warnings(result, before, final_errors),
     }
 
 
@@ -94,15 +95,17 @@ def discovery_document(result: DiscoveryResult) -> dict:
 VERIFICATION_MISS_RMS_M = 0.01
 
 
-def discovery_warnings(result: DiscoveryResult, baseline_etot: float) -> list[str]:
+def discovery_warnings(
+    result: DiscoveryResult, baseline_etot: float, verification_after: list[float]
+) -> list[str]:
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
     so a verdict of none does not rest on it; a step in which other candidates met every rule
     too did not single out the effect it added; a verification crash the final model misses
     by more than :data:`VERIFICATION_MISS_RMS_M` rms; and first the identification's own
-    warnings (a mis-zeroed sensor, a peak the fit misses...)."""
+    warnings (a mis-zeroed sensor, a peak the fit misses...). ``verification_after``: the
+    final model's E of each verification test."""
     found = list(result.baseline.warnings)
-    errors = verification_errors(result.baseline, result.model)
-    for data, error in zip(result.baseline.verification, errors, strict=True):
+    for data, error in zip(result.baseline.verification, verification_after, strict=True):
         rms_m = (error / 1000.0) ** 0.5
         if rms_m > VERIFICATION_MISS_RMS_M:
             found.append(
@@ -211,13 +214,6 @@ def report_markdown(document: dict) -> str:
             f"\nStep {number}: {step['added'] or 'nothing'} added, Etot "
             f"{step['gap_before']:.4g} -> {step['gap_after']:.4g}{control}; "
             f"hint: {_hint_text(step['hint'])}."
-        )
-    for entry in document["removed"]:
-        lines.append(
-            f"\n{entry['effect']} removed at the end: the rest refitted without it leaves Etot "
-            f"{entry['gap_after']:.4g} (with it {entry['gap_before']:.4g}); "
-            + "; ".join(entry["reasons"])
-            + "."
         )
     if document["unexplained"]:
         u = document["unexplained"]
