@@ -367,23 +367,36 @@ class _Callback(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return self.outputs[i][1]
 
-    def eval(self, args):
-        try:
-            return self.evaluate(args)
-        except _Interrupted:
-            return [ca.DM(sparsity, float("nan")) for _, sparsity in self.outputs]
+    def has_eval_buffer(self) -> bool:
+        return True
 
-    def evaluate(self, args) -> list:
-        """The outputs at ``args`` (subclasses)."""
+    def eval_buffer(self, arg, res) -> int:
+        """Evaluate on CasADi's own buffers, without converting to and from ``DM``: each
+        input read as an array of its nonzeros (copied: CasADi reuses the memory), each
+        nonempty output written in place (NaN once interrupted)."""
+        inputs = [np.empty(0) if a is None else np.frombuffer(a, dtype=float).copy() for a in arg]
+        try:
+            values = self.evaluate(inputs)
+        except _Interrupted:
+            values = [np.nan] * len(res)
+        for buffer, value in zip(res, values, strict=True):
+            if buffer is not None:
+                np.frombuffer(buffer, dtype=float)[:] = value
+        return 0
+
+    def evaluate(self, args: list[np.ndarray]) -> list:
+        """Each output's nonzeros (column-major) at ``args`` (subclasses)."""
         raise NotImplementedError
 
-    def point(self, args) -> tuple[np.ndarray, float]:
-        return np.asarray(args[0]).ravel(), float(np.asarray(args[1]).ravel()[0])
+    @staticmethod
+    def point(args: list[np.ndarray]) -> tuple[np.ndarray, float]:
+        """The decision variables and the smoothing width, the first two inputs."""
+        return args[0], float(args[1][0])
 
     @staticmethod
-    def scale(args) -> float:
+    def scale(args: list[np.ndarray]) -> float:
         """The objective's divisor, the second NLP parameter."""
-        return float(np.asarray(args[1]).ravel()[1])
+        return float(args[1][1])
 
 
 class _Objective(_Callback):
@@ -403,7 +416,7 @@ class _Objective(_Callback):
         r = self.evaluator.value(*self.point(args))
         # A trial point of a diverging crash overflows: Ipopt is told inf and steps back.
         with np.errstate(over="ignore", invalid="ignore"):
-            return [float(r @ r) / self.scale(args)]
+            return [r @ r / self.scale(args)]
 
     def has_jacobian(self) -> bool:
         return True
@@ -428,7 +441,7 @@ class _Gradient(_Callback):
 
     def evaluate(self, args):
         r, jac = self.evaluator(*self.point(args))
-        return [ca.DM(2.0 * (r @ jac) / self.scale(args)).T, ca.DM(1, 2)]
+        return [2.0 * (r @ jac) / self.scale(args), None]
 
 
 class _Hessian(_Callback):
@@ -456,15 +469,19 @@ class _Hessian(_Callback):
         )
 
     def evaluate(self, args):
-        weight = float(args[2]) / self.scale(args)
-        if self.exact:
-            return [ca.triu(ca.DM(weight * self.evaluator.hessian(*self.point(args))))]
+        weight = float(args[2][0]) / self.scale(args)
         z, eps = self.point(args)
-        r, jac = self.evaluator(z, eps)
-        hessian = jac.T @ jac + self.damping * np.eye(jac.shape[1])
-        if self.secant is not None:
-            hessian = hessian + self.secant.update(z, r, jac)
-        return [ca.triu(ca.DM(2.0 * weight * hessian))]
+        if self.exact:
+            hessian = self.evaluator.hessian(z, eps)
+        else:
+            r, jac = self.evaluator(z, eps)
+            gauss_newton = jac.T @ jac + self.damping * np.eye(jac.shape[1])
+            if self.secant is not None:
+                gauss_newton = gauss_newton + self.secant.update(z, r, jac)
+            hessian = 2.0 * gauss_newton
+        # The upper triangle's nonzeros column by column: for a symmetric matrix, the lower
+        # triangle's row by row.
+        return [weight * hessian[np.tril_indices(hessian.shape[0])]]
 
 
 class _StructuredSecant:
