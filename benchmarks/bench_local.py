@@ -37,7 +37,8 @@ DEFAULT = default_options("averaged")
 # height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm): at 1 mm the
 # default since its rule written at 15:08; last, that stage (the end prior at 1 mm, the flat
 # directions held) as "default" and with the starts stopped once two agree (rule written at 16:08,
-# failed: not adopted).
+# failed: not adopted); then that default with the structured secant Hessian (rule written at 13:05 on
+# 2026-12-20).
 BEFORE = replace(DEFAULT, hold_flat=False, end_prior_mm=None, agree_rtol=None)
 PRIOR = replace(BEFORE, hold_flat=True, end_prior_mm=1.0)
 VARIANTS = {
@@ -52,6 +53,7 @@ VARIANTS = {
     },
     "default": PRIOR,
     "default + agree 1e-6": replace(PRIOR, agree_rtol=1e-6),
+    "default, secant": replace(PRIOR, hessian="structured-secant"),
 }
 
 # A warm-up identification compiles (and caches) a series' code, so that no variant's time
@@ -122,7 +124,8 @@ def main() -> None:
             f"max {verification.max():.3f}; Ipopt-stage time ratio median "
             f"{np.median(seconds):.2f}; Ipopt stage [s] median {old} "
             f"{np.median([r[old][4] for r in rows]):.2f}, {new} "
-            f"{np.median([r[new][4] for r in rows]):.2f}"
+            f"{np.median([r[new][4] for r in rows]):.2f}; in all {old} "
+            f"{sum(r[old][4] for r in rows):.2f}, {new} {sum(r[new][4] for r in rows):.2f}"
         )
     converged = {k: (sum(r[k][2] for r in rows), sum(r[k][3] for r in rows)) for k in VARIANTS}
     fixed = {k: sum(abs(r[k][5]) <= 0.1 for r in rows) for k in VARIANTS}
