@@ -35,12 +35,13 @@ DEFAULT = default_options("averaged")
 # 14:35; a cap of 150 iterations finished by the exact Hessian was measured at commit 34ef14d);
 # then the flat directions held with the end prior of lpm.fit.prior at four weights (a last
 # height doubling at Cest costs the Etot of an rms miss of 0.1, 0.3, 1 or 3 mm): at 1 mm the
-# default since its rule written at 15:08; last, that stage (the end prior at 1 mm, the flat
-# directions held) as "default" and with the starts stopped once two agree (rule written at 16:08,
-# failed: not adopted); then that default with the structured secant Hessian (rule written at 13:05 on
-# 2026-12-20).
-BEFORE = replace(DEFAULT, hold_flat=False, end_prior_mm=None, agree_rtol=None)
-PRIOR = replace(BEFORE, hold_flat=True, end_prior_mm=1.0)
+# default since its rule written at 15:08 ("gauss-newton": until 2026-12-20 named "default"),
+# also with the starts stopped once two agree (rule written at 16:08, failed: not adopted); last,
+# today's default, that stage with the structured secant Hessian (its rule written at 13:05 on
+# 2026-12-20 ran at commit 753ad72, where "gauss-newton" was "default" and "default" was
+# "default, secant").
+GAUSS_NEWTON = replace(DEFAULT, hessian="gauss-newton")
+BEFORE = replace(GAUSS_NEWTON, hold_flat=False, end_prior_mm=None, agree_rtol=None)
 VARIANTS = {
     "before": BEFORE,
     "secant": replace(BEFORE, hessian="structured-secant"),
@@ -51,9 +52,9 @@ VARIANTS = {
         f"held flat, prior {mm:g} mm": replace(BEFORE, hold_flat=True, end_prior_mm=mm)
         for mm in (0.1, 0.3, 1.0, 3.0)
     },
-    "default": PRIOR,
-    "default + agree 1e-6": replace(PRIOR, agree_rtol=1e-6),
-    "default, secant": replace(PRIOR, hessian="structured-secant"),
+    "gauss-newton": GAUSS_NEWTON,
+    "gauss-newton + agree 1e-6": replace(GAUSS_NEWTON, agree_rtol=1e-6),
+    "default": DEFAULT,
 }
 
 # A warm-up identification compiles (and caches) a series' code, so that no variant's time

@@ -75,8 +75,9 @@ class LocalOptions:
         Hessian of the Lagrangian. Default Gauss-Newton: 2 J^T J of the residuals, exact
         derivatives of a least-squares objective without its second-order term, which is small
         near a good fit and never indefinite. ``structured-secant`` adds that term as estimated
-        from the iterates (:class:`_StructuredSecant`, no extra evaluation); ``exact``
-        computes it (CasADi, about 20 times a Jacobian's time).
+        from the iterates (:class:`_StructuredSecant`, no extra evaluation; the averaged
+        scheme's default, :func:`default_options`); ``exact`` computes it (CasADi, about 20
+        times a Jacobian's time).
     scale_objective : bool
         Divide the objective of each smoothing step by its value at that step's start, so that
         Ipopt's tolerances are relative to Etot (default False: measured on the embedded
@@ -163,13 +164,21 @@ def default_options(integrator: str = "euler") -> LocalOptions:
     benchmarks/PREREGISTERED_13.md written before its held-out run (embedded seeds 11, 12,
     in-family 81-86, against the stage without them): 30 of 32 solves converged (28 of 32),
     every answer a fixed point, verification E ratio median 0.85 and at most 1.00, Etot ratio
-    at most 1.051, stage time ratio median 0.69.
+    at most 1.051, stage time ratio median 0.69. The Hessian is the structured secant
+    (``structured-secant``: the embedded series is a large-residual problem, where Gauss-Newton
+    takes 130-210 iterations a solve and the secant 53-64), adopted by the rule written before
+    its held-out run (embedded seeds 15, 16, in-family 101-106, against the Gauss-Newton
+    stage): the same Etot and verification E on all 8 (ratios at most 1.0000), 32 of 32
+    solves converged (31 of 32), every answer a fixed point, the stage's seconds summed over
+    the 8 series 7.70 against 9.86 (embedded 0.83 and 1.26 s against 2.71 and 2.66 s; the
+    in-family series, small residuals, 1.15 times slower at the median).
     """
     if integrator != "averaged":
         return LocalOptions()
     return LocalOptions(
         smoothing_steps_m=SMOOTHING_STEPS_M[-1:],
         max_iter=500,
+        hessian="structured-secant",
         stagnation=False,
         ipopt={"acceptable_iter": 0, "max_soc": 0},
         restart_best=True,
