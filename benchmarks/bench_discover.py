@@ -48,10 +48,21 @@ log-U(2e6, 6e6) N/m); a Maxwell element (stiffness log-U(3e5, 1e6) N/m, relaxati
 U(0.02, 0.06) s); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); an engine with
 unloading; unloading with a Maxwell element; and none.
 
+``heldout5``: defined and committed (session 8) before the verification rule of that session
+was written and before it was first run: the paper's values times U(0.8, 1.2) with the mass
+U(1100, 2500) kg, crashes at 20, 34 and 52 km/h with verification at 28 km/h, sampled at 12 kHz
+with 0.2 g noise; hidden: unloading factor U(3, 12); an engine (fraction U(0.12, 0.26), mount
+U(1.5e5, 6e5) N/m, mount damping U(1000, 4000) N s/m, gap U(0.08, 0.2) m, contact
+log-U(2e6, 7e6) N/m); a Maxwell element (stiffness log-U(3e5, 1e6) N/m, relaxation
+U(0.02, 0.06) s); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); an engine with
+unloading; the middle identification test's impact speed misreported in its header (times
+U(1.05, 1.10)), outside the library, right only when ``unexplained``; and none.
+
 Prints the verdict and the effects found, the gap and the verification E before and after as a
 Markdown table, then the share of correct answers (the hidden effects added and no other, in
-any order, or nothing for a clean case), and the share with the verdict as well (``explained``
-with exactly the hidden effects, ``none`` for a clean case), and the seconds per case.
+any order, or nothing for a clean case; ``unexplained`` for a misreported speed), and the share
+with the verdict as well (``explained`` with exactly the hidden effects, ``none`` for a clean
+case), and the seconds per case.
 """
 
 from __future__ import annotations
@@ -83,7 +94,10 @@ FAMILIES = {
     "heldout2": {"speeds": (22.0, 38.0, 56.0), "verify": 45.0, "spread": 0.2},
     "heldout3": {"speeds": (18.0, 36.0, 58.0), "verify": 30.0, "spread": 0.25},
     "heldout4": {"speeds": (16.0, 30.0, 50.0), "verify": 40.0, "spread": 0.2},
+    "heldout5": {"speeds": (20.0, 34.0, 52.0), "verify": 28.0, "spread": 0.2},
 }
+# A disagreement outside the library: the expected verdict is unexplained, whatever is added.
+MISREPORTED = "misreported_speed"
 HIDDEN = {
     "paper": ("unloading_hysteresis", "second_mass", "none"),
     "wide": ("unloading_hysteresis", "second_mass", "none"),
@@ -117,6 +131,15 @@ HIDDEN = {
         "rate_sensitive_crush",
         "second_mass+unloading_hysteresis",
         "unloading_hysteresis+maxwell_element",
+        "none",
+    ),
+    "heldout5": (
+        "unloading_hysteresis",
+        "second_mass",
+        "maxwell_element",
+        "rate_sensitive_crush",
+        "second_mass+unloading_hysteresis",
+        MISREPORTED,
         "none",
     ),
 }
@@ -181,6 +204,23 @@ DRAWN = {
         ),
         "recording": {"sample_rate_hz": 16000.0, "noise": SensorNoise(noise_g=0.25)},
     },
+    "heldout5": {
+        "ranges": (
+            (1100, 2500),
+            (3, 12),
+            (0.12, 0.26),
+            (1.5e5, 6e5),
+            (1000, 4000),
+            (0.08, 0.2),
+            (2e6, 7e6),
+            (0.3, 0.8),
+            (3, 6),
+            (3e5, 1e6),
+            (0.02, 0.06),
+        ),
+        "misreport": (1.05, 1.10),
+        "recording": {"sample_rate_hz": 12000.0, "noise": SensorNoise(noise_g=0.2)},
+    },
 }
 
 
@@ -203,15 +243,13 @@ def _drawn(rng: np.random.Generator, family: dict) -> tuple[float, Unloading, Se
     )
     rate = RateSensitivity(float(rng.uniform(*gain)), float(rng.uniform(*q)))
     maxwell = Maxwell(_log_uniform(rng, *k), float(rng.uniform(*tau)))
-    return (
-        mass_kg,
-        unloading,
-        engine,
-        {
-            "rate_sensitive_crush": {"rate_sensitivity": rate},
-            "maxwell_element": {"maxwell": maxwell},
-        },
-    )
+    extra = {
+        "rate_sensitive_crush": {"rate_sensitivity": rate},
+        "maxwell_element": {"maxwell": maxwell},
+    }
+    if "misreport" in family:  # drawn last: the earlier families' draws are unchanged
+        extra[MISREPORTED] = {"misreported_middle_factor": float(rng.uniform(*family["misreport"]))}
+    return mass_kg, unloading, engine, extra
 
 
 def random_case(seed: int, hidden: str, family: str = "paper") -> tuple[VehicleModel, dict]:
@@ -293,11 +331,13 @@ def main() -> None:
     cases = [(h, s) for h in HIDDEN[args.family] for s in args.seeds]
     for hidden, seed in cases:
         truth, settings = random_case(seed, hidden, args.family)
+        factor = settings.pop("misreported_middle_factor", None)
+        reported = {speeds[1]: {"reported_speed_kmh": speeds[1] * factor}} if factor else {}
         with tempfile.TemporaryDirectory() as root:
             paths = {
                 v: str(
                     write_virtual_test(
-                        VirtualTestSpec(truth, v, **settings),
+                        VirtualTestSpec(truth, v, **settings, **reported.get(v, {})),
                         Path(root) / f"t{v}",
                         seed=seed + int(v * 10),
                     )
@@ -309,10 +349,15 @@ def main() -> None:
             seconds = time.perf_counter() - started
         v_before = verification_errors(result.baseline, result.baseline.model)[0]
         v_after = verification_errors(result.baseline, result.model)[0]
-        expected = [] if hidden == "none" else sorted(hidden.split("+"))
-        found = sorted(result.effects) == expected
-        correct += found
-        with_verdict += found and result.verdict == ("explained" if expected else "none")
+        if hidden == MISREPORTED:
+            found = result.verdict == "unexplained"
+            correct += found
+            with_verdict += found
+        else:
+            expected = [] if hidden == "none" else sorted(hidden.split("+"))
+            found = sorted(result.effects) == expected
+            correct += found
+            with_verdict += found and result.verdict == ("explained" if expected else "none")
         print(
             f"| {hidden} | {seed} | {result.verdict} | {', '.join(result.effects) or '-'} | "
             f"{result.gap_before:.4g} | {result.gap_after:.4g} | {result.floor.total:.3g} | "
