@@ -263,25 +263,32 @@ def test_two_hidden_effects_are_found_in_turn(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="an engine is added in step 1 (Etot 0.0608 -> 0.00161, 9.95 times the floor) and "
-    "step 2's control, the engine spread afresh, brings it to 7.75 times the floor, inside the "
-    "margin of 8: explained, though the model predicts the verification crash with E 4.39 "
-    "(the verdict rests on the identification tests' Etot alone)",
-)
 def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
-    """Measured before the later steps' control (Cest fitted exactly through the crushes): an
-    engine is added in step 1 (Etot 0.0608 -> 0.00161) and 9.95 times the floor remains,
-    largest in the misreported test after separation: unexplained."""
+    """The 32.4 km/h test's header says 35 km/h. Measured (session 8): an engine is added and
+    the identification tests are fitted to 6.8 times the floor, inside the margin, but the
+    verification crash's measured maximum crush (228 mm) lies outside the final model's 95 %
+    band (235-270 mm): unexplained, located in the verification crash."""
     result = _run(_series(tmp_path, per_speed={32.4: {"reported_speed_kmh": 35.0}}))
     assert result.verdict == "unexplained"
     block = result.unexplained
-    assert block["times_floor"] > FLOOR_MARGIN
     assert block["gap"] == result.gap_after
-    # Where: the worst test and phase of the final model (the misreported test distorts the
-    # whole fit, so it need not be the worst one), a window inside that test's record.
-    data = next(d for d in result.baseline.identification if d.name == block["test"])
+    (outside,) = block["verification_outside_band"]
+    verification = result.baseline.verification[0]
+    assert outside["test"] == verification.name
+    low, high = outside["band_m"]
+    assert not low <= outside["measured_max_crush_m"] <= high
+    # The measured crush is the verification record's own maximum displacement.
+    assert outside["measured_max_crush_m"] == pytest.approx(
+        float(np.max(verification.done.native.displacement_m)), rel=1e-3
+    )
+    # Where: the worst phase of a crash the model gets wrong, a window inside its record.
+    if block["times_floor"] < FLOOR_MARGIN:
+        assert block["test"] == verification.name
+    data = next(
+        d
+        for d in result.baseline.identification + result.baseline.verification
+        if d.name == block["test"]
+    )
     assert 0 <= block["time_window_s"][0] <= block["time_window_s"][1]
     assert block["time_window_s"][1] <= data.done.pulse.time_s[-1]
     assert block["hint_terms"] and 0 <= block["hint_r2"] <= 1

@@ -26,8 +26,14 @@ effects one after another, add them, refit, and say what is left.
    leave at most 1/:data:`FLOOR_MARGIN` of its Etot (the current model is then beyond the
    margin of the fit with the effect, as the baseline had to be beyond the floor's). With two
    or more effects added, a backward elimination ends the search (:func:`_prune`). The
-   verdict is ``explained`` when what is left is within the floor's margin, else
-   ``unexplained`` (where it is, how large, and what the residual looks like).
+   verdict is ``explained`` when what is left is within the floor's margin and every
+   verification crash's measured maximum crush lies within the final model's 95 % band at its
+   speed (:func:`verification_outside_band`; ``none`` alike when nothing was added), else
+   ``unexplained`` (where it is, how large, and what the residual looks like): a model that fits
+   the identification crashes and mispredicts one it has not seen does not explain the data
+   (measured on a development series whose 32.4 km/h header says 35 km/h: an engine fits it to
+   6.8 times the floor, and the verification crash's crush, 228 mm, lies outside the band,
+   235-270 mm).
 
 The rules rest on the floor and on a crash the fit has not seen, not on a likelihood of
 independent residuals: the displacement residuals are twice-integrated and strongly correlated
@@ -52,6 +58,7 @@ import numpy as np
 from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
+from lpm.analysis.predict import predict
 from lpm.errors import LpmInputError
 from lpm.fit.effect_fit import (
     SPREAD_STARTS_PER_PARAMETER,
@@ -76,6 +83,7 @@ from lpm.model.registry import known_effects, load_effects, user_effect_files
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.filters import cfc_filter
+from lpm.signal.metrics import pulse_metrics
 from lpm.signal.preprocess import DEFAULT_CFC, integrate_trapezoid
 from lpm.signal.pulse import Pulse
 
@@ -215,8 +223,8 @@ class DiscoveryResult:
 
     ``verdict`` is ``none`` (the baseline was at its floor), ``explained`` (effects were added
     and what is left is within the floor's margin) or ``unexplained`` (a gap above the floor
-    remains that no candidate explains; ``unexplained`` then says where and what it looks
-    like).
+    remains that no candidate explains, or a verification crash's maximum crush lies outside
+    the final model's band; ``unexplained`` then says where and what it looks like).
     """
 
     baseline: IdentificationResult
@@ -276,12 +284,13 @@ def phases(pulse: Pulse) -> dict[str, slice]:
     }
 
 
-def locate(result: IdentificationResult, model=None) -> dict:
+def locate(result: IdentificationResult, model=None, tests=None) -> dict:
     """Where the squared displacement error lives: share per test and phase, with the RMS of the
-    displacement, velocity and acceleration residuals in each."""
+    displacement, velocity and acceleration residuals in each (over ``tests``, default the
+    identification tests)."""
     model = model or result.model
     rows, total = [], 0.0
-    for data in result.identification:
+    for data in result.identification if tests is None else tests:
         measured = data.done.pulse
         simulated = simulate_like(model, data)
         for phase, part in phases(measured).items():
@@ -586,15 +595,26 @@ def hint_share(hint: dict, effect: Effect) -> float:
 
 
 def unexplained_block(
-    result: IdentificationResult, model: VehicleModel, gap: float, floor: Floor, hint: dict
+    result: IdentificationResult,
+    model: VehicleModel,
+    gap: float,
+    floor: Floor,
+    hint: dict,
+    outside: Sequence[dict] = (),
+    in_verification: bool = False,
 ) -> dict:
     """Where the gap left lives (the test and phase with the largest share, and the time window
     where the displacement residual exceeds half its largest value there), how large it is
     against the floor, and what the residual looks like (the hint's terms, its dominant
-    frequency and how much of it a straight line in time carries)."""
-    where = locate(result, model)
+    frequency and how much of it a straight line in time carries). ``verification_outside_band``
+    lists the verification crashes outside the model's band (``outside``,
+    :func:`verification_outside_band`); with ``in_verification`` (the identification tests
+    are fitted within the margin) where is sought in those crashes."""
+    names = {entry["test"] for entry in outside} if in_verification else set()
+    tests = [d for d in result.verification if d.name in names] or result.identification
+    where = locate(result, model, tests)
     worst = max(where["rows"], key=lambda row: row["E"])
-    data = next(d for d in result.identification if d.name == worst["test"])
+    data = next(d for d in tests if d.name == worst["test"])
     measured = data.done.pulse
     simulated = simulate_like(model, data)
     residual = simulated.displacement_m - measured.displacement_m
@@ -624,7 +644,42 @@ def unexplained_block(
         "hint_r2": hint["r2"],
         "dominant_acceleration_residual_hz": float(freqs[k]),
         "linear_trend_share": trend,
+        "verification_outside_band": list(outside),
     }
+
+
+def verification_outside_band(result: IdentificationResult, model: VehicleModel) -> list[dict]:
+    """The verification crashes whose measured maximum crush lies outside the model's 95 % band
+    at their speed (:func:`lpm.analysis.predict.predict`, estimated from the identification
+    tests as ``lpm predict`` estimates it; on held-out virtual families the band held the
+    measured crush of 72 of 72 unseen crashes, README "Is the band honest?"): each with its
+    ``test``, ``impact_speed_kmh``, the ``measured_max_crush_m``, ``predicted_max_crush_m``
+    and ``band_m``. A crash whose band or measured crush is not finite (a record that ends
+    before the car stops) is not judged."""
+    if not result.verification:
+        return []
+    measured = [
+        (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+        for d in result.identification
+    ]
+    metrics = [pulse_metrics(d.done.native) for d in result.identification]
+    speeds = [d.done.test.impact_speed_kmh for d in result.verification]
+    predictions = predict(model, speeds, measured, measured_metrics=metrics).predictions
+    outside = []
+    for data, speed, prediction in zip(result.verification, speeds, predictions, strict=True):
+        crush = pulse_metrics(data.done.native).max_crush_m
+        low, high = prediction.low("max_crush_m"), prediction.high("max_crush_m")
+        if np.all(np.isfinite([crush, low, high])) and not low <= crush <= high:
+            outside.append(
+                {
+                    "test": data.name,
+                    "impact_speed_kmh": float(speed),
+                    "measured_max_crush_m": float(crush),
+                    "predicted_max_crush_m": float(prediction.metrics.max_crush_m),
+                    "band_m": [float(low), float(high)],
+                }
+            )
+    return outside
 
 
 def verification_errors(result: IdentificationResult, model) -> list[float]:
@@ -1073,17 +1128,31 @@ def discover(
             f"{entry['gap_after']:.3g} (with it {entry['gap_before']:.3g}); "
             + "; ".join(entry["reasons"])
         )
-    if gap < FLOOR_MARGIN * floor.total:
+    outside = verification_outside_band(baseline, model)
+    fitted = gap < FLOOR_MARGIN * floor.total
+    if fitted and not outside:
         verdict = "explained" if any(step.added for step in steps) else "none"
     else:
         verdict = "unexplained"
-    unexplained = (
-        unexplained_block(baseline, model, gap, floor, hint) if verdict == "unexplained" else None
-    )
+    for entry in outside:
+        low, high = entry["band_m"]
+        notes.append(
+            f"{entry['test']} ({entry['impact_speed_kmh']:g} km/h): its measured maximum crush, "
+            f"{1e3 * entry['measured_max_crush_m']:.1f} mm, lies outside the final model's 95 % "
+            f"band, {1e3 * low:.1f}-{1e3 * high:.1f} mm (predicted "
+            f"{1e3 * entry['predicted_max_crush_m']:.1f} mm): the model does not explain a crash "
+            "it has not seen"
+        )
+    unexplained = None
     if verdict == "unexplained":
+        unexplained = unexplained_block(baseline, model, gap, floor, hint, outside, fitted)
         notes.append(
             f"a gap {unexplained['times_floor']:.3g} times the floor remains that no candidate "
             f"explains, largest in {unexplained['test']}, {unexplained['phase']}"
+            if not fitted
+            else f"unexplained: the identification tests are fitted to "
+            f"{unexplained['times_floor']:.3g} times the floor, but the final model mispredicts "
+            f"a verification crash, largest in {unexplained['test']}, {unexplained['phase']}"
         )
     return DiscoveryResult(
         baseline,

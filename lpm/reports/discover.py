@@ -87,11 +87,12 @@ def discovery_document(result: DiscoveryResult) -> dict:
 
 
 # A verification crash missed by more than this rms displacement is a miss by centimetres,
-# the scale at which GUIDE section 7's naive fit fails its fourth crash: the verdict, which
-# rests on the identification tests, does not say the model predicts (measured: a misreported
-# speed explained by an engine predicted its verification crash with E 4.39, 66 mm rms; the
-# right answers of the held-out runs of heldout3 and heldout4 E 0.0005-0.016, 0.7-4.0 mm; one
-# right answer of heldout2, an engine, E 0.12, 11 mm, would be warned of).
+# the scale at which GUIDE section 7's naive fit fails its fourth crash: the verdict judges a
+# verification crash by its maximum crush against the model's band, not by the whole record,
+# so a user is told (measured before the band rule: a misreported speed explained by an engine
+# predicted its verification crash with E 4.39, 66 mm rms; the right answers of the held-out
+# runs of heldout3 and heldout4 E 0.0005-0.016, 0.7-4.0 mm; one right answer of heldout2, an
+# engine, E 0.12, 11 mm, would be warned of).
 VERIFICATION_MISS_RMS_M = 0.01
 
 
@@ -110,8 +111,8 @@ def discovery_warnings(
         if rms_m > VERIFICATION_MISS_RMS_M:
             found.append(
                 f"the final model predicts {data.name} with E {error:.3g} ({1e3 * rms_m:.0f} mm "
-                f"rms): the verdict {result.verdict} rests on the identification tests alone and "
-                "does not say that the model predicts"
+                f"rms): the verdict {result.verdict} judges its maximum crush against the "
+                "model's band, not the whole record"
             )
     if result.floor.total > baseline_etot:
         found.append(
@@ -217,11 +218,28 @@ def report_markdown(document: dict) -> str:
         )
     if document["unexplained"]:
         u = document["unexplained"]
+        outside = u["verification_outside_band"]
+        if u["times_floor"] < floor["margin"]:
+            crashes = "; ".join(
+                f"{o['test']} ({o['impact_speed_kmh']:g} km/h), measured maximum crush "
+                f"{1e3 * o['measured_max_crush_m']:.1f} mm against the band "
+                f"{1e3 * o['band_m'][0]:.1f}-{1e3 * o['band_m'][1]:.1f} mm"
+                for o in outside
+            )
+            opening = (
+                f"The identification tests are fitted to Etot {u['gap']:.3g}, "
+                f"{u['times_floor']:.3g} times the floor, within the margin, but the final model "
+                f"mispredicts a crash it has not seen: {crashes}. The disagreement"
+            )
+        else:
+            opening = (
+                f"A gap of Etot {u['gap']:.3g}, {u['times_floor']:.3g} times the floor, remains. It"
+            )
         lines += [
             "",
             "## Unexplained",
             "",
-            f"A gap of Etot {u['gap']:.3g}, {u['times_floor']:.3g} times the floor, remains. It "
+            f"{opening} "
             f"is largest in {u['test']}, {u['phase']} ({100 * u['share']:.0f} % of it), between "
             f"{u['time_window_s'][0] * 1e3:.0f} and {u['time_window_s'][1] * 1e3:.0f} ms; the "
             f"displacement residual reaches {u['largest_displacement_residual_mm']:.1f} mm, a "
@@ -239,7 +257,9 @@ def report_markdown(document: dict) -> str:
         "the verification tests is added (the lowest Etot without verification tests). A first "
         f"round is run when the baseline is beyond {floor['margin']:g} times the floor, further "
         "rounds while the fit is above the floor and a candidate was added; what is left within "
-        f"{floor['margin']:g} times the floor is explained.",
+        f"{floor['margin']:g} times the floor is explained, when every verification test's "
+        "measured maximum crush lies within the final model's 95 % band at its speed (as `lpm "
+        "predict` gives it); a crush outside it makes the verdict unexplained.",
         "",
         "## Where the gap was (baseline)",
         "",
