@@ -608,3 +608,18 @@ def test_a_peak_the_model_misses_by_more_than_a_quarter_is_warned(series, truth)
     stiff_start[4] = 3.0 * stiff_start[4:8].max()  # c1_s
     warned = peak_warnings(replace(truth, theta=stiff_start), tests)
     assert len(warned) == len(SPEEDS) and all("does not determine the peak" in w for w in warned)
+
+
+def test_a_kept_start_is_converged_only_at_ipopts_optimum():
+    """A run that kept its start is certified by Ipopt's converged answer only when the start
+    is that optimum (better by at most KEPT_START_GAIN); a start better by more is another
+    point, which Ipopt's certificate does not cover, and so is an answer Ipopt did not
+    converge to."""
+    from lpm.fit.local_stage import KEPT_START_GAIN, LocalRun
+
+    def run(gain: float, status: str = "Solve_Succeeded") -> LocalRun:
+        return LocalRun(1.0, np.zeros(3), 1.0, 10, [status], 0.1, 1e-9, True, 0.0, gain)
+
+    assert run(0.5 * KEPT_START_GAIN).converged
+    assert not run(1e-3).converged
+    assert not run(0.0, "Maximum_Iterations_Exceeded").converged

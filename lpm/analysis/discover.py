@@ -67,6 +67,7 @@ from lpm.fit.effect_fit import (
     fit_effect,
 )
 from lpm.fit.identify import (
+    NOT_CONVERGED,
     Bounds,
     IdentificationResult,
     identify,
@@ -609,10 +610,15 @@ def unexplained_block(
     frequency and how much of it a straight line in time carries). ``verification_outside_band``
     lists the verification crashes outside the model's band (``outside``,
     :func:`verification_outside_band`); with ``in_verification`` (the identification tests
-    are fitted within the margin) where is sought in those crashes."""
+    are fitted within the margin) where is sought in those crashes, and
+    ``largest_in_identification`` names the identification test and phase where the final
+    model's own gap is largest."""
     names = {entry["test"] for entry in outside} if in_verification else set()
     tests = [d for d in result.verification if d.name in names] or result.identification
     where = locate(result, model, tests)
+    # Where the identification tests' own (smaller) gap is largest: a test whose header
+    # distorts the fit may show there, not in the crash that is mispredicted.
+    largest_in_identification = locate(result, model)["largest"]
     worst = max(where["rows"], key=lambda row: row["E"])
     data = next(d for d in tests if d.name == worst["test"])
     measured = data.done.pulse
@@ -645,6 +651,7 @@ def unexplained_block(
         "dominant_acceleration_residual_hz": float(freqs[k]),
         "linear_trend_share": trend,
         "verification_outside_band": list(outside),
+        "largest_in_identification": largest_in_identification,
     }
 
 
@@ -803,9 +810,11 @@ def _inactive(model: VehicleModel, crashes: list[Pulse]) -> list[str]:
     those it refitted afresh with it."""
     motion = [(crash.displacement_m, crash.velocity_mps) for crash in crashes]
     found = (
-        effect.inactive(model.effect_parameters, model.dt_s, motion) for effect in model.effects
+        (effect.name, effect.inactive(model.effect_parameters, model.dt_s, motion))
+        for effect in model.effects
     )
-    return [reason for reason in found if reason]
+    # Each reason names its effect: in a later step's refit it may be one added before.
+    return [f"{name}: {reason}" for name, reason in found if reason]
 
 
 def _judge(
@@ -1019,6 +1028,19 @@ def discover(
         bounds=bounds,
     )
     notes: list[str] = []
+    # The forward-Euler baseline's objective is kinked: its smoothing steps stop once they
+    # stagnate and never meet Ipopt's strict tolerance, so that warning would come every run;
+    # every fit here is judged on the exact model. It is said once, as a note.
+    unconverged = [w for w in baseline.warnings if w.startswith(NOT_CONVERGED)]
+    if unconverged:
+        baseline = replace(
+            baseline, warnings=[w for w in baseline.warnings if w not in unconverged]
+        )
+        notes.append(
+            f"baseline: {unconverged[0]}; as expected of forward Euler's kinked objective "
+            "(its smoothing steps stop once they stagnate): every fit here is judged on the "
+            "exact model"
+        )
     problem = baseline.problem
     floor = fit_floor(baseline)
     model = baseline.model
@@ -1152,7 +1174,15 @@ def discover(
             if not fitted
             else f"unexplained: the identification tests are fitted to "
             f"{unexplained['times_floor']:.3g} times the floor, but the final model mispredicts "
-            f"a verification crash, largest in {unexplained['test']}, {unexplained['phase']}"
+            f"a verification crash, largest in {unexplained['test']}, {unexplained['phase']} "
+            f"(among the identification tests largest in "
+            f"{unexplained['largest_in_identification']})"
+        )
+    if not baseline.verification:
+        notes.append(
+            "no verification test: the verdict rests on the identification tests alone (a "
+            "crash the fit has not seen, --verify, would also be judged against the model's "
+            "band)"
         )
     return DiscoveryResult(
         baseline,

@@ -78,6 +78,11 @@ EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
 
 
+# The start of the warning a local stage whose best run did not meet Ipopt's strict tolerance
+# gives (recognised by discover, whose forward-Euler baseline never meets it by design).
+NOT_CONVERGED = "the Ipopt stage did not converge"
+
+
 @dataclass
 class TestData:
     """A preprocessed test with its name, as identification uses it."""
@@ -572,9 +577,15 @@ def identify(
                 f"every Ipopt solve failed ({'; '.join(final) or 'not run'}): the answer is "
                 "not refined"
             )
+        elif best_run.kept_start and not best_run.converged and best_run.succeeded:
+            warnings.append(
+                "the Ipopt stage's best run kept its start (Ipopt's answer from it, "
+                f"{best_run.statuses[-1]}, was worse on the exact model): the answer is not "
+                "certified by a converged solve"
+            )
         elif not best_run.converged:
             warnings.append(
-                f"the Ipopt stage did not converge ({converged} of {len(local_result.runs)} "
+                f"{NOT_CONVERGED} ({converged} of {len(local_result.runs)} "
                 f"solves met its tolerance; the best run's last status: {best_run.statuses[-1]}, "
                 f"optimality error {best_run.optimality:.3g})"
             )

@@ -43,6 +43,11 @@ FLAT_DIRECTIONS = (
 # Solves of one smoothing step with the flat directions held (a new round re-centres the answer
 # when a bound it could leave along a flat direction holds it).
 FLAT_ROUNDS = 3
+# A start kept because Ipopt's converged answer from it was no better on the exact model keeps
+# that certificate when it beats the answer by at most this share: the same optimum (measured
+# on the embedded series: the last iterations of a converged solve move Etot by 4.9e-7 of
+# itself, and a solve from the answer ends 4.9e-7 above it).
+KEPT_START_GAIN = 1e-6
 # Ipopt stopped by a limit or without a step: the iterate it returns is a valid point, judged on
 # its merits (never counted as converged).
 STOPPED_STATUSES = (
@@ -200,6 +205,9 @@ class LocalRun:
     optimality: float = float("nan")
     kept_start: bool = False
     prior: float = 0.0
+    # How much better than Ipopt's answer the values returned are, relative to it, judged as
+    # the runs are (0 unless the start was kept).
+    start_gain: float = 0.0
 
     @property
     def score(self) -> float:
@@ -208,9 +216,12 @@ class LocalRun:
 
     @property
     def converged(self) -> bool:
-        """The last smoothing step met Ipopt's strict tolerance (``Solve_Succeeded``): the
-        answer is a certified first-order point of the final smooth objective."""
-        return bool(self.statuses) and self.statuses[-1] == "Solve_Succeeded"
+        """The last smoothing step met Ipopt's strict tolerance (``Solve_Succeeded``) and its
+        answer is the one returned, or a kept start no better than it beyond
+        :data:`KEPT_START_GAIN` (the same optimum): a certified first-order point of the final
+        smooth objective."""
+        final = bool(self.statuses) and self.statuses[-1] == "Solve_Succeeded"
+        return final and self.start_gain <= KEPT_START_GAIN
 
     @property
     def succeeded(self) -> bool:
@@ -677,8 +688,13 @@ class LocalSolver:
             and np.isfinite(start_objective)
             and not objective + prior <= start_objective + start_prior
         )
+        start_gain = 0.0
         if kept_start:
+            answer = objective + prior
+            start_gain = (answer - start_objective - start_prior) / answer
             values, objective, prior = start_values, start_objective, start_prior
+            if start_gain > KEPT_START_GAIN:  # the certificate was for the iterate set aside
+                optimality = float("nan")
         return LocalRun(
             start_objective,
             values,
@@ -689,6 +705,7 @@ class LocalSolver:
             optimality,
             kept_start,
             prior,
+            start_gain,
         )
 
     def prior_value(self, values: np.ndarray) -> float:

@@ -180,6 +180,8 @@ def report_markdown(document: dict) -> str:
         f"(margin {floor['margin']:g} times).",
         "",
     ]
+    if document["warnings"]:
+        lines += ["## Warnings", ""] + [f"- {w}" for w in document["warnings"]] + [""]
     for before, after in zip(
         document["verification_before"], document["verification_after"], strict=True
     ):
@@ -229,7 +231,9 @@ def report_markdown(document: dict) -> str:
             opening = (
                 f"The identification tests are fitted to Etot {u['gap']:.3g}, "
                 f"{u['times_floor']:.3g} times the floor, within the margin, but the final model "
-                f"mispredicts a crash it has not seen: {crashes}. The disagreement"
+                f"mispredicts a crash it has not seen: {crashes} (among the identification "
+                f"tests the gap is largest in {u['largest_in_identification']}). The "
+                "disagreement"
             )
         else:
             opening = (

@@ -89,6 +89,7 @@ def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
                 "converged": run.converged,
                 "optimality": _finite(run.optimality),
                 "kept_start": run.kept_start,
+                "start_gain": run.start_gain,
                 "seconds": run.seconds,
                 **({"prior": run.prior} if local.prior is not None else {}),
             }
