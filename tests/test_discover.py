@@ -283,7 +283,7 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
     )
     # Where: the worst phase of a crash the model gets wrong, a window inside its record.
     if block["times_floor"] < FLOOR_MARGIN:
-        assert block["test"] == verification.name
+        assert block["test"] == verification.name and block["located_in"] == "verification"
     data = next(
         d
         for d in result.baseline.identification + result.baseline.verification

@@ -652,6 +652,9 @@ def unexplained_block(
         "linear_trend_share": trend,
         "verification_outside_band": list(outside),
         "largest_in_identification": largest_in_identification,
+        # Which crashes test, phase, share and the window describe; gap and times_floor are
+        # always the identification tests'.
+        "located_in": "verification" if names else "identification",
     }
 
 
@@ -846,8 +849,9 @@ def _judge(
     if gap < FLOOR_MARGIN * floor.total and FLOOR_MARGIN * fit.objective > gap:
         reasons.append(
             f"the current model is already within {FLOOR_MARGIN:g} times the floor (Etot "
-            f"{gap:.3g}, floor {floor.total:.3g}) and this leaves more than 1/{FLOOR_MARGIN:g} "
-            f"of it ({fit.objective:.3g}): not beyond the margin of a fit with the effect"
+            f"{gap:.3g}, floor {floor.total:.3g}) and this candidate's Etot {fit.objective:.3g} "
+            f"is more than 1/{FLOOR_MARGIN:g} of it ({gap / FLOOR_MARGIN:.3g}): not beyond the "
+            "margin of a fit with the effect"
         )
     if not fit.no_worse:
         reasons.append(

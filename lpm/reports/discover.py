@@ -171,13 +171,14 @@ def report_markdown(document: dict) -> str:
     """report.md of the workflow."""
     effects = ", ".join(document["effects"]) or "none"
     floor = document["floor"]
+    times = document["gap_after"] / floor["total"] if floor["total"] > 0 else float("inf")
     lines = [
         "# Discovery report",
         "",
         f"**Verdict: {document['verdict']}.** Effects added: {effects}. Identification Etot "
         f"{document['gap_before']:.5g} -> {document['gap_after']:.5g} "
-        f"({100 * document['gap_shrink']:.1f} % smaller); floor of the fit {floor['total']:.3g} "
-        f"(margin {floor['margin']:g} times).",
+        f"({100 * document['gap_shrink']:.1f} % smaller); floor of the fit {floor['total']:.3g}, "
+        f"the final Etot {times:.3g} times it (the margin allows {floor['margin']:g} times).",
         "",
     ]
     if document["warnings"]:
