@@ -776,7 +776,8 @@ def run_local(
     problem: IdentificationProblem, starts: list[np.ndarray], options: LocalOptions | None = None
 ) -> LocalResult:
     """Refine from each start (until two agree, with ``agree_rtol``), then (``restart_best``)
-    once more from the best answer; every Ipopt status is recorded."""
+    once more from the best answer unless that answer is a kept start; every Ipopt status is
+    recorded."""
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
     runs: list[LocalRun] = []
@@ -784,7 +785,10 @@ def run_local(
         runs.append(solver.solve(start))
         if _two_agree(runs, solver.options.agree_rtol):
             break
-    if solver.options.restart_best and (best := LocalResult(runs).best) is not None:
+    best = LocalResult(runs).best
+    # A best run that kept its start returns a point it was itself solved from: a solve from
+    # it would repeat that run (after --stage local --start from an answer, every time).
+    if solver.options.restart_best and best is not None and not best.kept_start:
         runs.append(solver.solve(best.values))
     prior = None
     if solver.prior is not None:
