@@ -244,10 +244,7 @@ def fit_of(
     of ``true``)."""
     return SeriesFit(
         result.model,
-        [
-            (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
-            for d in result.identification
-        ],
+        result.measured(),
         [pulse_metrics(d.done.native) for d in result.identification],
         [
             pulse_metrics(preprocess(read_test(path, ReadOptions())).native)

@@ -618,7 +618,7 @@ def unexplained_block(
     where = locate(result, model, tests)
     # Where the identification tests' own (smaller) gap is largest: a test whose header
     # distorts the fit may show there, not in the crash that is mispredicted.
-    largest_in_identification = locate(result, model)["largest"]
+    largest_in_identification = (locate(result, model) if names else where)["largest"]
     worst = max(where["rows"], key=lambda row: row["E"])
     data = next(d for d in tests if d.name == worst["test"])
     measured = data.done.pulse
@@ -668,13 +668,9 @@ def verification_outside_band(result: IdentificationResult, model: VehicleModel)
     before the car stops) is not judged."""
     if not result.verification:
         return []
-    measured = [
-        (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
-        for d in result.identification
-    ]
     metrics = [pulse_metrics(d.done.native) for d in result.identification]
     speeds = [d.done.test.impact_speed_kmh for d in result.verification]
-    predictions = predict(model, speeds, measured, measured_metrics=metrics).predictions
+    predictions = predict(model, speeds, result.measured(), measured_metrics=metrics).predictions
     outside = []
     for data, speed, prediction in zip(result.verification, speeds, predictions, strict=True):
         crush = pulse_metrics(data.done.native).max_crush_m

@@ -142,6 +142,14 @@ class IdentificationResult:
         """E of each verification test for the answer (exact model)."""
         return [verification_error(self.model, data) for data in self.verification]
 
+    def measured(self) -> list[tuple[str, float, np.ndarray]]:
+        """The identification tests as the sensitivity analysis and the predictions take them:
+        (name, impact speed [km/h], displacement on the model grid)."""
+        return [
+            (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
+            for d in self.identification
+        ]
+
 
 def simulate_like(model: VehicleModel, data: TestData) -> Pulse:
     """A model's crash (with or without an effect) over the time span of a measured test."""

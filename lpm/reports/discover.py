@@ -222,7 +222,7 @@ def report_markdown(document: dict) -> str:
     if document["unexplained"]:
         u = document["unexplained"]
         outside = u["verification_outside_band"]
-        if u["times_floor"] < floor["margin"]:
+        if u["located_in"] == "verification":
             crashes = "; ".join(
                 f"{o['test']} ({o['impact_speed_kmh']:g} km/h), measured maximum crush "
                 f"{1e3 * o['measured_max_crush_m']:.1f} mm against the band "

@@ -437,12 +437,8 @@ def verification_bands(result: IdentificationResult) -> dict[str, tuple]:
     per verification test, as (time [s], lower [m], upper [m])."""
     if not result.verification:
         return {}
-    measured = [
-        (d.name, d.done.test.impact_speed_kmh, d.done.pulse.displacement_m)
-        for d in result.identification
-    ]
     speeds = [d.done.test.impact_speed_kmh for d in result.verification]
-    analysis = analyse(result.model, measured, speeds)
+    analysis = analyse(result.model, result.measured(), speeds)
     z = analysis.band_quantile
     return {
         data.name: (
