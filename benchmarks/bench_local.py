@@ -17,15 +17,19 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from bench_integrator import family_case
 
+from lpm.fit import residuals
 from lpm.fit.identify import identify
 from lpm.fit.local_stage import default_options
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
+from lpm.model.compiled import compiled_function
 
 DEFAULT = default_options("averaged")
 # The stage before the end prior was adopted (damped Gauss-Newton, 500 iterations, every
@@ -39,7 +43,10 @@ DEFAULT = default_options("averaged")
 # also with the starts stopped once two agree (rule written at 16:08, failed: not adopted); last,
 # today's default, that stage with the structured secant Hessian (its rule written at 13:05 on
 # 2026-12-20 ran at commit 753ad72, where "gauss-newton" was "default" and "default" was
-# "default, secant").
+# "default, secant"); then the same stage with its starts solved over the cores (``threads``)
+# and its compiled residuals found by their recipe (``compiled_function_of``) against the stage
+# of commit a4fbaba, one thread and the residuals' graph built and its C generated again in
+# every stage ("a4fbaba", :data:`REBUILT`), and one thread with the recipe ("one thread").
 GAUSS_NEWTON = replace(DEFAULT, hessian="gauss-newton")
 BEFORE = replace(GAUSS_NEWTON, hold_flat=False, end_prior_mm=None, agree_rtol=None)
 VARIANTS = {
@@ -54,12 +61,30 @@ VARIANTS = {
     },
     "gauss-newton": GAUSS_NEWTON,
     "gauss-newton + agree 1e-6": replace(GAUSS_NEWTON, agree_rtol=1e-6),
+    "a4fbaba": replace(DEFAULT, threads=1),
+    "one thread": replace(DEFAULT, threads=1),
     "default": DEFAULT,
 }
+# Variants whose residuals are built again in every stage, as before compiled_function_of.
+REBUILT = {"a4fbaba"}
 
 # A warm-up identification compiles (and caches) a series' code, so that no variant's time
 # includes it.
 WARM_UP = replace(DEFAULT, max_iter=1)
+
+
+@contextmanager
+def rebuilt() -> Iterator[None]:
+    """The residuals built, and their C generated, in every stage (the compiled library is still
+    found by its source, as before ``compiled_function_of``)."""
+    found = residuals.compiled_function_of
+    residuals.compiled_function_of = lambda recipe, build, flags=("-O2",): compiled_function(
+        build(), flags
+    )
+    try:
+        yield
+    finally:
+        residuals.compiled_function_of = found
 
 
 def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[str, tuple]:
@@ -68,7 +93,8 @@ def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[
     rows = {}
     identify(tests, verify, seed=seed, epochs=2, starts=0, local_options=WARM_UP)
     for name, options in VARIANTS.items():
-        result = identify(tests, verify, seed=seed, local_options=options)
+        with rebuilt() if name in REBUILT else nullcontext():
+            result = identify(tests, verify, seed=seed, local_options=options)
         etot = float(result.per_test_errors().sum())
         local = result.local_result
         converged = sum(run.converged for run in local.runs)

@@ -21,19 +21,19 @@ import csv
 import hashlib
 import json
 import math
-import os
 import re
 import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from lpm.cores import available_cores
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.fit.global_stage import PAPER_EPOCHS
@@ -336,6 +336,7 @@ def _identify_vehicle(
     """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows."""
     from lpm.analysis.discover import discover
     from lpm.fit.identify import identify
+    from lpm.fit.local_stage import default_options
     from lpm.reports import discover as discover_report
     from lpm.reports import identify as identify_report
 
@@ -358,6 +359,10 @@ def _identify_vehicle(
             starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
             read_options=reading,
             integrator=settings.integrator or DEFAULT_SCHEME,
+            # One thread a vehicle: the workers already share out the cores.
+            local_options=replace(
+                default_options(settings.integrator or DEFAULT_SCHEME), threads=1
+            ),
         )
     if settings.discover:
         document = discover_report.write_outputs(found, folder)
@@ -450,13 +455,6 @@ def finished_record(task: VehicleTask, settings: FleetSettings, out: Path) -> di
         return None
     ok = record["row"]["status"] == "ok" and _outputs_exist(path.parent, settings)
     return record if ok or record.get("refused") else None
-
-
-def _default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _warm_compiled_code() -> None:
@@ -742,9 +740,7 @@ def fleet(
         shown = _Progress(len(todo), progress)
         try:
             records.update(
-                _compute(
-                    todo, settings, out, workers or _default_workers(), scheduler, shown.update
-                )
+                _compute(todo, settings, out, workers or available_cores(), scheduler, shown.update)
             )
         finally:
             shown.close()

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from lpm.model.compiled import CompiledFunction, compiled_function
+from lpm.model.compiled import CompiledFunction, compiled_function, compiled_function_of
 
 
 def _function() -> ca.Function:
@@ -54,3 +54,31 @@ def test_wrong_input_sizes_are_refused(compiled):
         compiled(np.zeros(2), np.zeros(2), 1.0)
     with pytest.raises(TypeError, match="takes 3 inputs"):
         compiled(np.zeros(3), np.zeros(2))
+
+
+def test_a_compiled_recipe_is_found_without_building_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPM_CACHE_DIR", str(tmp_path))
+    builds = []
+
+    def build():
+        builds.append(1)
+        return _function()
+
+    first = compiled_function_of("recipe one", build)
+    if not isinstance(first, CompiledFunction):
+        pytest.skip("no C compiler: nothing is cached")
+    again = compiled_function_of("recipe one", build)
+    assert len(builds) == 1  # found by its recipe: not built, not generated again
+    x, y = np.array([0.3, -1.2, 2.0]), np.array([4.0, -0.5])
+    for expected, found in zip(first(x, y, 1.5), again(x, y, 1.5), strict=True):
+        assert np.array_equal(expected, found)
+    compiled_function_of("recipe two", build)
+    assert len(builds) == 2  # another recipe is built
+
+
+def test_twins_evaluate_alike_with_buffers_of_their_own(compiled):
+    twin = compiled.twin()
+    x, y = np.array([0.3, -1.2, 2.0]), np.array([4.0, -0.5])
+    assert twin.buffer is not compiled.buffer
+    for expected, found in zip(compiled(x, y, 1.5), twin(x, y, 1.5), strict=True):
+        assert np.array_equal(expected, found)

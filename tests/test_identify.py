@@ -23,7 +23,7 @@ from lpm.fit.identify import (
     peak_warnings,
     verification_error,
 )
-from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
+from lpm.fit.local_stage import LocalOptions, LocalSolver, default_options, distinct_starts
 from lpm.fit.objective import displacement_error
 from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
 from lpm.io.reader import ReadOptions
@@ -234,9 +234,32 @@ def test_noise_floor_on_random_in_family_vehicles(tmp_path, seed):
     assert float(np.sum(result.per_test_errors())) <= 1.5 * truth_total
 
 
-def test_ctrl_c_inside_an_ipopt_solve_stops_the_identification(series, monkeypatch):
+def test_starts_solved_in_threads_are_the_runs_of_one_thread(series):
+    """Each thread has a solver of its own: the runs, and so the answer, do not depend on how
+    many threads solved them, nor on the order in which they finished."""
+    paths = [series[s] for s in SPEEDS]
+    found = {
+        threads: identify(
+            paths,
+            seed=2,
+            epochs=5,
+            starts=2,
+            local_options=replace(default_options("averaged"), threads=threads),
+        ).local_result.runs
+        for threads in (1, 2)
+    }
+    assert len(found[1]) == len(found[2]) == 4  # three starts and the restart
+    for alone, threaded in zip(found[1], found[2], strict=True):
+        assert np.array_equal(alone.values, threaded.values)
+        assert alone.objective == threaded.objective
+        assert (alone.statuses, alone.iterations) == (threaded.statuses, threaded.iterations)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_ctrl_c_inside_an_ipopt_solve_stops_the_identification(series, monkeypatch, threads):
     """Ipopt turns an exception in a callback into a failed step and carries on; the local
-    stage must re-raise a Ctrl-C instead of counting it as a failed run."""
+    stage must re-raise a Ctrl-C instead of counting it as a failed run, and stop the solve of
+    every thread."""
     original = local_stage.Residuals.__call__
     calls = []
 
@@ -247,9 +270,12 @@ def test_ctrl_c_inside_an_ipopt_solve_stops_the_identification(series, monkeypat
         return original(self, values, eps)
 
     monkeypatch.setattr(local_stage.Residuals, "__call__", interrupted)
+    options = replace(default_options("averaged"), threads=threads)
     with pytest.raises(KeyboardInterrupt):
-        identify([series[s] for s in SPEEDS], seed=1, epochs=5, starts=1)
-    assert len(calls) == 3  # stopped at once: no further evaluation, no further start
+        identify([series[s] for s in SPEEDS], seed=1, epochs=5, starts=1, local_options=options)
+    # Stopped at once: no further evaluation, no further start (another thread may have had
+    # one evaluation under way).
+    assert 3 <= len(calls) <= 3 + threads - 1
 
 
 def test_global_stage_penalises_every_local_constraint(fitted):

@@ -89,6 +89,29 @@ def test_objective_is_eq_8_9_for_both_forms():
     assert displacement_error(np.ones(4), np.zeros(4)) == pytest.approx(1000.0)
 
 
+@pytest.mark.parametrize(
+    "changed",
+    [
+        {"mass_kg": 1800.0},
+        {"dt_s": 1e-3},
+        {"scaling_speeds_kmh": (15.5, 30.0, 48.3)},
+        {"integrator": "euler"},
+    ],
+)
+def test_compiled_residuals_of_another_model_are_its_own(tmp_path, monkeypatch, changed):
+    """The compiled residuals are found by their recipe: a model differing in one constant
+    gets residuals of its own, equal to its simulation's, not the library of the first."""
+    monkeypatch.setenv("LPM_CACHE_DIR", str(tmp_path))
+    first = paper_model()
+    other = replace(first, **changed)
+    for model in (first, other):
+        measured = [Measurement("t", 32.4, np.zeros(100))]
+        r = Residuals(model, measured, "exact").residuals(PAPER_VALUES, 0.0)
+        direct = simulate(model, 32.4, duration_s=0.2).displacement_m[:100]
+        # r = x sqrt(1000 / L) against zero data (the crash runs past 100 steps).
+        assert r == pytest.approx(direct * np.sqrt(1000 / 100), rel=1e-12, abs=1e-15)
+
+
 def test_an_undamped_spring_is_cropped_at_its_first_return():
     """A constant spring and no damper (forward Euler, 0.1 ms): the crash is the first half
     swing, max crush v0 / omega and return at pi / omega (to the scheme's error), not a later,

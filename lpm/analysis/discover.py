@@ -48,7 +48,6 @@ signatures decide nothing: the hint orders the refits, the signatures are descri
 from __future__ import annotations
 
 import multiprocessing
-import os
 import sys
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -59,6 +58,7 @@ from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
 from lpm.analysis.predict import predict
+from lpm.cores import available_cores
 from lpm.errors import LpmInputError
 from lpm.fit.effect_fit import (
     SPREAD_STARTS_PER_PARAMETER,
@@ -1016,7 +1016,7 @@ def discover(
         # A daemonic process (a Dask or multiprocessing worker, as in lpm fleet) may not start
         # children: the refits then run in it.
         daemonic = multiprocessing.current_process().daemon
-        workers = 1 if daemonic else os.cpu_count() or 1
+        workers = 1 if daemonic else available_cores()
     baseline = identify(
         identification_paths,
         verification_paths,

@@ -9,11 +9,13 @@ then judged on the exact model.
 
 from __future__ import annotations
 
+import queue
 import re
 import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -22,6 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from lpm.cores import available_cores
 from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
 from lpm.fit.problem import IdentificationProblem, constraint_matrix
 from lpm.fit.residuals import Residuals
@@ -118,6 +121,11 @@ class LocalOptions:
         the Etot of this rms displacement miss [mm] over the identification tests (default
         None: no prior). The runs are ranked, and a start kept, by Etot plus the prior; every
         Etot reported stays Eq. 8 alone. Not with the ``exact`` Hessian (which is Etot's).
+    threads : int or None
+        Threads over which :func:`run_local` solves its starts, each with a solver and compiled
+        buffers of its own, so every run is the one a single thread would make (default None:
+        the cores this process may use; 1 solves them in turn, as does ``agree_rtol``, whose
+        stop depends on the order). The restart from the best answer follows them.
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
@@ -132,8 +140,11 @@ class LocalOptions:
     agree_rtol: float | None = None
     hold_flat: bool = False
     end_prior_mm: float | None = None
+    threads: int | None = None
 
     def __post_init__(self) -> None:
+        if self.threads is not None and self.threads < 1:
+            raise ValueError("threads must be at least 1")
         if not self.smoothing_steps_m or min(self.smoothing_steps_m) <= 0:
             raise ValueError("smoothing_steps_m must be positive widths")
         if self.hessian not in HESSIANS:
@@ -261,7 +272,8 @@ class _Interrupted(KeyboardInterrupt):
 @contextmanager
 def _ctrl_c_sets(evaluator: _Evaluator) -> Iterator[None]:
     """During a solve, SIGINT only sets ``evaluator.interrupted`` (main thread; elsewhere, and
-    where SIGINT is ignored, nothing changes): a KeyboardInterrupt raised inside CasADi's
+    where SIGINT is ignored, nothing changes: the solves of other threads are guarded by the
+    main thread's, as twins share the flag): a KeyboardInterrupt raised inside CasADi's
     conversions would surface as a SystemError in a callback and be reported as a failed step,
     and the run would go on."""
     if threading.current_thread() is not threading.main_thread():
@@ -282,7 +294,8 @@ class _Evaluator:
     """Residuals and Jacobian in the unit-scaled decision variables (the free parameters),
     remembered per point. Once interrupted (Ctrl-C), every evaluation raises
     :class:`_Interrupted`, which the callbacks turn into NaN so that Ipopt stops; the solver
-    then raises KeyboardInterrupt."""
+    then raises KeyboardInterrupt. Twins (``residuals`` and ``stop`` of another evaluator, for
+    another thread) share the interruption."""
 
     def __init__(
         self,
@@ -290,19 +303,40 @@ class _Evaluator:
         offset: np.ndarray,
         span: np.ndarray,
         prior: EndPrior | None = None,
+        residuals: Residuals | None = None,
+        stop: threading.Event | None = None,
     ):
         self.problem = problem
         self.prior = prior
         self.offset, self.span = offset, span
         self.columns = np.nonzero(problem.free)[0]
-        self.residuals = Residuals(problem.template, problem.measurements, "smooth")
-        self.interrupted = False
+        self.residuals = residuals or Residuals(problem.template, problem.measurements, "smooth")
+        self.stop = stop or threading.Event()
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
         self._residual_key: tuple | None = None
         self._residual = np.empty(0)
         self._hessian_key: tuple | None = None
         self._hessian = np.empty((0, 0))
+
+    @property
+    def interrupted(self) -> bool:
+        """Ctrl-C came (in this evaluator or a twin)."""
+        return self.stop.is_set()
+
+    @interrupted.setter
+    def interrupted(self, value: bool) -> None:
+        if value:
+            self.stop.set()
+        else:
+            self.stop.clear()
+
+    def twin(self) -> _Evaluator:
+        """An evaluator of the same problem for another thread: compiled buffers of its own,
+        the interruption shared."""
+        return _Evaluator(
+            self.problem, self.offset, self.span, self.prior, self.residuals.twin(), self.stop
+        )
 
     def full(self, z: np.ndarray) -> np.ndarray:
         """Every parameter's value at decision variables ``z``."""
@@ -553,6 +587,8 @@ class LocalSolver:
         Settings (default :func:`default_options` for the model's integrator).
     judge : callable, optional
         ``judge(values) -> Etot`` on the exact model; default the problem's own.
+    evaluator : _Evaluator, optional
+        Private: the residuals' evaluator of a :meth:`twin` (default: built for the problem).
     """
 
     def __init__(
@@ -560,8 +596,10 @@ class LocalSolver:
         problem: IdentificationProblem,
         options: LocalOptions | None = None,
         judge: Callable[[np.ndarray], float] | None = None,
+        evaluator: _Evaluator | None = None,
     ):
         self.problem = problem
+        self._judge = judge
         self.options = options or default_options(problem.template.integrator)
         free = problem.free
         self.offset = problem.lower[free]
@@ -569,7 +607,7 @@ class LocalSolver:
         size = self.offset.size
         self.judge = judge or (lambda values: float(problem.total_error(values)[0]))
         self.prior = end_prior(problem, self.options)
-        self.evaluator = _Evaluator(problem, self.offset, self.span, self.prior)
+        self.evaluator = evaluator or _Evaluator(problem, self.offset, self.span, self.prior)
         self.objective = _Objective(self.evaluator, size)
         z = ca.MX.sym("z", size)
         eps = ca.MX.sym("p", 2)
@@ -614,6 +652,11 @@ class LocalSolver:
             for heights, scalings, held in FLAT_DIRECTIONS
             if self.options.hold_flat and all(n in names for n in heights + scalings)
         ]
+
+    def twin(self) -> LocalSolver:
+        """The same NLP with its own Ipopt instance and compiled buffers (the code is not built
+        again), so that two threads can solve at once; a Ctrl-C stops both."""
+        return LocalSolver(self.problem, self.options, self._judge, self.evaluator.twin())
 
     def to_unit(self, values: np.ndarray) -> np.ndarray:
         """Decision variables of a full parameter vector (clipped into the bounds)."""
@@ -775,16 +818,20 @@ def distinct_starts(
 def run_local(
     problem: IdentificationProblem, starts: list[np.ndarray], options: LocalOptions | None = None
 ) -> LocalResult:
-    """Refine from each start (until two agree, with ``agree_rtol``), then (``restart_best``)
-    once more from the best answer unless that answer is a kept start; every Ipopt status is
-    recorded."""
+    """Refine from each start (until two agree, with ``agree_rtol``; over ``threads`` threads
+    without it), then (``restart_best``) once more from the best answer unless that answer is
+    a kept start; every Ipopt status is recorded, the runs in the order of their starts."""
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
+    threads = min(solver.options.threads or available_cores(), len(starts))
     runs: list[LocalRun] = []
-    for start in starts:
-        runs.append(solver.solve(start))
-        if _two_agree(runs, solver.options.agree_rtol):
-            break
+    if threads > 1 and solver.options.agree_rtol is None:
+        runs = _solve_in_threads([solver] + [solver.twin() for _ in range(threads - 1)], starts)
+    else:
+        for start in starts:
+            runs.append(solver.solve(start))
+            if _two_agree(runs, solver.options.agree_rtol):
+                break
     best = LocalResult(runs).best
     # A best run that kept its start returns a point it was itself solved from: a solve from
     # it would repeat that run (after --stage local --start from an answer, every time).
@@ -798,6 +845,27 @@ def run_local(
             "share_of_cest": END_SHARE,
         }
     return LocalResult(runs, time.perf_counter() - started, prior)
+
+
+def _solve_in_threads(solvers: list[LocalSolver], starts: list[np.ndarray]) -> list[LocalRun]:
+    """Every start solved by one of ``solvers``, each in a thread of its own taking the next
+    start when it is free; the runs in the order of the starts. Ctrl-C stops every solve."""
+    free: queue.SimpleQueue[LocalSolver] = queue.SimpleQueue()
+    for solver in solvers:
+        free.put(solver)
+
+    def solve(start: np.ndarray) -> LocalRun:
+        solver = free.get()
+        try:
+            return solver.solve(start)
+        finally:
+            free.put(solver)
+
+    with (
+        _ctrl_c_sets(solvers[0].evaluator),
+        ThreadPoolExecutor(len(solvers), thread_name_prefix="lpm-local") as pool,
+    ):
+        return list(pool.map(solve, starts))
 
 
 def _two_agree(runs: list[LocalRun], rtol: float | None) -> bool:

@@ -11,13 +11,15 @@ cache serves any data of the same lengths).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from lpm.fit.objective import Measurement, residual_weight
-from lpm.model.compiled import compiled_function
+from lpm.model.compiled import CompiledFunction, compiled_function, compiled_function_of
 from lpm.model.dynamics import (
     initial_state,
     n_states,
@@ -90,6 +92,35 @@ def residual_jacobian_function(
     return ca.Function(f"{kind}_{label}", [values, eps, *data], outputs)
 
 
+def recipe(
+    model: VehicleModel,
+    impact_speeds_kmh: Sequence[float],
+    lengths: Sequence[int],
+    form: Form,
+    with_jacobian: bool = True,
+) -> str:
+    """Everything :func:`residual_jacobian_function` makes its function of: this module's
+    source, the serialised step and constants functions, and every constant of every crash
+    (the key of :func:`lpm.model.compiled.compiled_function_of`)."""
+    effects, integrator = model.effects, model.integrator
+    if with_jacobian:
+        step = sensitivity_step_function(effects, form, integrator)
+    else:
+        step = step_function(effects, form, integrator)
+    parts = [
+        Path(__file__).read_text(),
+        step.serialize(),
+        constants_function(form).serialize(),
+        repr((form, integrator, with_jacobian, model.effect_names, len(model.parameter_names))),
+    ]
+    for speed, length in zip(impact_speeds_kmh, lengths, strict=True):
+        inputs = [np.asarray(value, dtype=float).tolist() for value in model.crash_inputs(speed)]
+        start = initial_state(effects, model.crash_inputs(speed)[0] / 3.6)
+        parts.append(repr((inputs, [float(value) for value in start], length)))
+        parts.append(repr(residual_weight(length)))
+    return "\n".join(parts)
+
+
 class Residuals:
     """Compiled residuals and Jacobian of a model against a set of measurements.
 
@@ -110,12 +141,28 @@ class Residuals:
         speeds = [m.impact_speed_kmh for m in self.measurements]
         lengths = [m.displacement_m.size for m in self.measurements]
         self.with_jacobian, self.without_jacobian = (
-            compiled_function(residual_jacobian_function(model, speeds, lengths, form, jacobian))
+            compiled_function_of(
+                recipe(model, speeds, lengths, form, jacobian),
+                lambda jacobian=jacobian: residual_jacobian_function(
+                    model, speeds, lengths, form, jacobian
+                ),
+            )
             for jacobian in (True, False)
         )
         self._data = [m.displacement_m for m in self.measurements]
         self._model, self._speeds, self._lengths, self._form = model, speeds, lengths, form
         self._second_order: ca.Function | None = None
+
+    def twin(self) -> Residuals:
+        """The same compiled functions with buffers of their own, for another thread (CasADi's
+        own functions are shared: a call of one checks out its own memory)."""
+        twin = copy.copy(self)
+        twin.with_jacobian, twin.without_jacobian = (
+            function.twin() if isinstance(function, CompiledFunction) else function
+            for function in (self.with_jacobian, self.without_jacobian)
+        )
+        twin._second_order = None
+        return twin
 
     def residuals(self, values: np.ndarray, eps: float) -> np.ndarray:
         """Residuals r (N,) alone, at every parameter's value."""

@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -95,6 +96,11 @@ class CompiledFunction:
     def __reduce__(self):
         return (CompiledFunction, (self.name, self.library))
 
+    def twin(self) -> CompiledFunction:
+        """The same library with buffers of its own: one buffer serves one call at a time, so
+        each thread evaluating the function needs its own twin."""
+        return CompiledFunction(self.name, self.library)
+
     def __call__(self, *args):
         if len(args) != len(self.input_sizes):
             raise TypeError(f"{self.name} takes {len(self.input_sizes)} inputs, got {len(args)}")
@@ -112,6 +118,37 @@ class CompiledFunction:
         self.evaluate()
         shaped = [output.T for output in outputs]
         return shaped[0] if len(shaped) == 1 else tuple(shaped)
+
+
+def compiled_function_of(
+    recipe: str, build: Callable[[], ca.Function], flags: tuple[str, ...] = ("-O2",)
+) -> CompiledFunction | ca.Function:
+    """:func:`compiled_function` of ``build()``, found without building it when a function of
+    the same ``recipe`` was compiled before.
+
+    ``recipe`` must describe everything the function is made of (the serialised CasADi
+    functions it calls, every constant, the source of the code that composes them): the cache
+    maps it (with the compiler, the flags and CasADi's version) to the library and the
+    function's name. Building a CasADi graph and generating its C can take longer than the
+    evaluations that use it (the residuals of the embedded series: 0.12 s, against 0.1 s for
+    one Ipopt solve).
+    """
+    cc = compiler()
+    key = hashlib.sha256("\n".join([recipe, cc or "", *flags, ca.__version__]).encode())
+    index = cache_dir() / f"recipe-{key.hexdigest()[:24]}.txt"
+    try:
+        name, library = index.read_text().splitlines()
+        if Path(library).is_file():
+            return CompiledFunction(name, library)
+    except (OSError, ValueError):  # not compiled yet, or an index of another format
+        pass
+    compiled = compiled_function(build(), flags)
+    if isinstance(compiled, CompiledFunction):
+        index.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", dir=index.parent, delete=False) as handle:
+            handle.write(f"{compiled.name}\n{compiled.library}\n")
+        os.replace(handle.name, index)
+    return compiled
 
 
 def compiled_function(
