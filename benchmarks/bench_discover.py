@@ -58,6 +58,17 @@ U(0.02, 0.06) s); a rate-sensitive crush (gain U(0.3, 0.8), q U(3, 6)); an engin
 unloading; the middle identification test's impact speed misreported in its header (times
 U(1.05, 1.10)), outside the library, right only when ``unexplained``; and none.
 
+``heldout6``: defined and committed (session 9) before the restrained occupant joined the
+library's candidates in a run of it, and before it was first run: the paper's values times
+U(0.8, 1.2) with the mass U(1000, 2300) kg, crashes at 24, 38 and 58 km/h with verification at
+47 km/h, sampled at 10 kHz with 0.15 g noise and a 2 g ringing at 600 Hz; hidden: unloading
+factor U(3, 12); an engine (fraction U(0.12, 0.25), mount U(1.5e5, 6e5) N/m, mount damping
+U(1000, 4000) N s/m, gap U(0.08, 0.2) m, contact log-U(2e6, 7e6) N/m); a Maxwell element
+(stiffness log-U(3e5, 1e6) N/m, relaxation U(0.02, 0.06) s); belted occupants (their mass
+fraction U(0.05, 0.12), a belt of natural frequency U(4, 9) Hz and damping ratio U(0.1, 0.4)
+for their mass, slack U(0.02, 0.07) m); occupants with unloading; the middle identification
+test's impact speed misreported (times U(1.05, 1.10)); and none.
+
 Prints the verdict and the effects found, the gap and the verification E before and after as a
 Markdown table, then the share of correct answers (the hidden effects added and no other, in
 any order, or nothing for a clean case; ``unexplained`` for a misreported speed), and the share
@@ -79,6 +90,7 @@ from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from lpm.model.vehicle import VehicleModel
 from lpm.synth import (
     Maxwell,
+    Occupant,
     RateSensitivity,
     SecondMass,
     SensorNoise,
@@ -95,6 +107,7 @@ FAMILIES = {
     "heldout3": {"speeds": (18.0, 36.0, 58.0), "verify": 30.0, "spread": 0.25},
     "heldout4": {"speeds": (16.0, 30.0, 50.0), "verify": 40.0, "spread": 0.2},
     "heldout5": {"speeds": (20.0, 34.0, 52.0), "verify": 28.0, "spread": 0.2},
+    "heldout6": {"speeds": (24.0, 38.0, 58.0), "verify": 47.0, "spread": 0.2},
 }
 # A disagreement outside the library: the expected verdict is unexplained, whatever is added.
 MISREPORTED = "misreported_speed"
@@ -139,6 +152,15 @@ HIDDEN = {
         "maxwell_element",
         "rate_sensitive_crush",
         "second_mass+unloading_hysteresis",
+        MISREPORTED,
+        "none",
+    ),
+    "heldout6": (
+        "unloading_hysteresis",
+        "second_mass",
+        "maxwell_element",
+        "restrained_occupant",
+        "restrained_occupant+unloading_hysteresis",
         MISREPORTED,
         "none",
     ),
@@ -221,6 +243,29 @@ DRAWN = {
         "misreport": (1.05, 1.10),
         "recording": {"sample_rate_hz": 12000.0, "noise": SensorNoise(noise_g=0.2)},
     },
+    "heldout6": {
+        "ranges": (
+            (1000, 2300),
+            (3, 12),
+            (0.12, 0.25),
+            (1.5e5, 6e5),
+            (1000, 4000),
+            (0.08, 0.2),
+            (2e6, 7e6),
+            (0.3, 0.8),
+            (3, 6),
+            (3e5, 1e6),
+            (0.02, 0.06),
+        ),
+        "misreport": (1.05, 1.10),
+        # The occupants' mass fraction, their belt's natural frequency [Hz] and damping ratio
+        # (for their mass), and the slack [m].
+        "occupant": ((0.05, 0.12), (4.0, 9.0), (0.1, 0.4), (0.02, 0.07)),
+        "recording": {
+            "sample_rate_hz": 10000.0,
+            "noise": SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=600.0),
+        },
+    },
 }
 
 
@@ -249,6 +294,19 @@ def _drawn(rng: np.random.Generator, family: dict) -> tuple[float, Unloading, Se
     }
     if "misreport" in family:  # drawn last: the earlier families' draws are unchanged
         extra[MISREPORTED] = {"misreported_middle_factor": float(rng.uniform(*family["misreport"]))}
+    if "occupant" in family:  # after the misreport: heldout5's draws are unchanged
+        fraction_range, frequency, zeta, slack = family["occupant"]
+        occupant_fraction = float(rng.uniform(*fraction_range))
+        occupant_kg = occupant_fraction * mass_kg
+        omega = 2 * np.pi * float(rng.uniform(*frequency))
+        extra["restrained_occupant"] = {
+            "occupant": Occupant(
+                mass_fraction=occupant_fraction,
+                stiffness_npm=occupant_kg * omega**2,
+                damping_nspm=2 * float(rng.uniform(*zeta)) * occupant_kg * omega,
+                slack_m=float(rng.uniform(*slack)),
+            )
+        }
     return mass_kg, unloading, engine, extra
 
 

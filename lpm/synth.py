@@ -12,6 +12,8 @@ effects the single-mass model lacks can be switched on:
   barrier once the front end has crushed by a gap; the accelerometer is on the body.
 - :class:`RateSensitivity`: the crush force grows with the crush velocity (Cowper-Symonds).
 - :class:`Maxwell`: a spring and damper in series beside the structure (viscoelastic).
+- :class:`Occupant`: belted occupants, free until the belt's slack is taken up, then held by
+  the belt (spring and damper, no compression), whose load pulls the car forward.
 
 A recording can also be wrong in ways no model effect describes: a misreported impact speed in
 the header (``reported_speed_kmh``) or a mis-zeroed accelerometer (``offset_g``).
@@ -131,6 +133,36 @@ class Maxwell:
 
 
 @dataclass(frozen=True)
+class Occupant:
+    """Belted occupants: a mass that flies free relative to the car until the belt's slack is
+    taken up, then is held by the belt (a spring and damper, no compression), whose load pulls
+    the car forward.
+
+    Attributes
+    ----------
+    mass_fraction : float
+        The occupants' mass over the test mass (0 < f < 1); the body is the rest.
+    stiffness_npm : float
+        The restraint's spring [N/m] (> 0).
+    damping_nspm : float
+        The restraint's damper [N s/m] (>= 0).
+    slack_m : float
+        The occupants' travel relative to the car before the belt holds them [m] (>= 0).
+    """
+
+    mass_fraction: float = 0.08
+    stiffness_npm: float = 2.0e5
+    damping_nspm: float = 2.0e3
+    slack_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0 < self.mass_fraction < 1:
+            raise ValueError("mass_fraction must be in (0, 1)")
+        if not self.stiffness_npm > 0 or self.damping_nspm < 0 or self.slack_m < 0:
+            raise ValueError("stiffness_npm must be positive, damping and slack non-negative")
+
+
+@dataclass(frozen=True)
 class SensorNoise:
     """Measurement imperfections.
 
@@ -168,6 +200,7 @@ class VirtualTestSpec:
     second_mass: SecondMass | None = None
     rate_sensitivity: RateSensitivity | None = None
     maxwell: Maxwell | None = None
+    occupant: Occupant | None = None
     noise: SensorNoise = field(default_factory=SensorNoise)
     sample_rate_hz: float = 8000.0
     substeps: int = 5
@@ -200,9 +233,12 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
     """
     spring, damper = _curves(spec.model, spec.impact_speed_kmh)
     mass = spec.model.mass_kg
-    engine = spec.second_mass
-    m_body = mass * (1 - engine.mass_fraction) if engine else mass
+    engine, occupant = spec.second_mass, spec.occupant
     m_engine = mass * engine.mass_fraction if engine else 0.0
+    m_occupant = mass * occupant.mass_fraction if occupant else 0.0
+    m_body = mass - m_engine - m_occupant
+    if m_body <= 0:
+        raise ValueError("the engine and the occupants outweigh the car")
     dt = 1.0 / (spec.sample_rate_hz * spec.substeps)
     n = int(round(spec.record_s / dt)) + 1
     v0 = spec.impact_speed_kmh / 3.6
@@ -227,33 +263,42 @@ def simulate_truth(spec: VirtualTestSpec) -> dict[str, np.ndarray]:
             return 0.0
         return max(0.0, stiffness * (x - permanent) + c * v)
 
+    def belt_force(x1: float, v1: float, x3: float, v3: float) -> float:
+        """The belt's pull on the car [N]: none while the occupants' slack lasts."""
+        stretch = x3 - x1 - occupant.slack_m
+        if stretch <= 0:
+            return 0.0
+        return max(0.0, occupant.stiffness_npm * stretch + occupant.damping_nspm * (v3 - v1))
+
     def rates(state):
-        x1, v1, x2, v2, f_maxwell = state
+        x1, v1, x2, v2, f_maxwell, x3, v3 = state
         f_structure = structure_force(x1, v1) + f_maxwell
         df_maxwell = (
             maxwell.stiffness_npm * v1 - f_maxwell / maxwell.relaxation_s if maxwell else 0.0
         )
+        f_belt = belt_force(x1, v1, x3, v3) if occupant else 0.0
+        a3 = -f_belt / m_occupant if occupant else 0.0
         if engine is None:
-            return (v1, -f_structure / m_body, 0.0, 0.0, df_maxwell), f_structure
+            a1 = (-f_structure + f_belt) / m_body
+            return (v1, a1, 0.0, 0.0, df_maxwell, v3, a3), f_structure
         f_mount = engine.mount_stiffness_npm * (x2 - x1) + engine.mount_damping_nspm * (v2 - v1)
         f_contact = (
             max(0.0, engine.contact_stiffness_npm * (x2 - engine.gap_m))
             if x2 > engine.gap_m
             else 0.0
         )
-        a1 = (-f_structure + f_mount) / m_body
+        a1 = (-f_structure + f_mount + f_belt) / m_body
         a2 = (-f_mount - f_contact) / m_engine
-        return (v1, a1, v2, a2, df_maxwell), f_structure + f_contact
+        return (v1, a1, v2, a2, df_maxwell, v3, a3), f_structure + f_contact
 
-    state = (0.0, v0, 0.0, v0, 0.0)
+    state = (0.0, v0, 0.0, v0, 0.0, 0.0, v0)
     out = np.empty((n, 4))
     for i in range(n):
-        (dx1, a1, dx2, a2, df), force = rates(state)
-        out[i] = (state[0], state[1], a1, force)
+        k1, force = rates(state)
+        out[i] = (state[0], state[1], k1[1], force)
         if spec.unloading is not None and state[0] >= peak["x"]:
             k = float(np.interp(abs(state[0]), *spring))
             peak["x"], peak["force"] = state[0], k * state[0]
-        k1 = (dx1, a1, dx2, a2, df)
         s2 = tuple(s + 0.5 * dt * r for s, r in zip(state, k1, strict=True))
         k2, _ = rates(s2)
         s3 = tuple(s + 0.5 * dt * r for s, r in zip(state, k2, strict=True))
@@ -401,6 +446,7 @@ def write_virtual_test(
         "second_mass": asdict(spec.second_mass) if spec.second_mass else None,
         "rate_sensitivity": asdict(spec.rate_sensitivity) if spec.rate_sensitivity else None,
         "maxwell": asdict(spec.maxwell) if spec.maxwell else None,
+        "occupant": asdict(spec.occupant) if spec.occupant else None,
         "noise": asdict(spec.noise),
         "sample_rate_hz": spec.sample_rate_hz,
         "internal_step_s": 1.0 / (spec.sample_rate_hz * spec.substeps),
