@@ -33,9 +33,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lpm.cores import available_cores
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME, SCHEMES
+from lpm.fit import DEFAULT_SCHEME, SCHEMES, available_cores
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.reader import ReadOptions

@@ -58,8 +58,8 @@ from scipy.linalg import block_diag
 from scipy.signal import find_peaks
 
 from lpm.analysis.predict import predict
-from lpm.cores import available_cores
 from lpm.errors import LpmInputError
+from lpm.fit import available_cores
 from lpm.fit.effect_fit import (
     SPREAD_STARTS_PER_PARAMETER,
     EffectFitResult,

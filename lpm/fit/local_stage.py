@@ -24,7 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from lpm.cores import available_cores
+from lpm.fit import available_cores
 from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
 from lpm.fit.problem import IdentificationProblem, constraint_matrix
 from lpm.fit.residuals import Residuals
