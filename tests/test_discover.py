@@ -37,6 +37,7 @@ from lpm.reports.discover import (
 )
 from lpm.synth import (
     Maxwell,
+    Occupant,
     RateSensitivity,
     SecondMass,
     Unloading,
@@ -48,6 +49,7 @@ SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9
 # Not the library's start values (the refits start at the neutral limit and spread from there).
 ENGINE = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
+OCCUPANTS = Occupant(mass_fraction=0.1, stiffness_npm=2.5e5, damping_nspm=2.5e3, slack_m=0.04)
 
 USER_EFFECT = '''
 from lpm import Effect, EffectParameter, Motion
@@ -110,12 +112,7 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
     assert step["control_objective"] is None and not step["control_adopted"]  # a first step
     assert step["gap_before"] >= step["gap_after"] == doc["gap_after"]
     names = {c["effect"] for c in step["candidates"]}
-    assert names == {
-        "unloading_hysteresis",
-        "second_mass",
-        "rate_sensitive_crush",
-        "maxwell_element",
-    }
+    assert names == set(EFFECTS)  # every library effect was tried
     for c in step["candidates"]:
         assert c["verdict"] == ("chosen" if c["effect"] == "unloading_hysteresis" else "rejected")
         # Every rejection says why, with its numbers; the chosen one failed nothing.
@@ -141,10 +138,10 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
     assert doc["unexplained"] is None
 
 
-def test_rate_and_maxwell_are_not_found_on_hidden_unloading(embedded):
+def test_rate_maxwell_and_occupants_are_not_found_on_hidden_unloading(embedded):
     _, doc = embedded
     for c in doc["steps"][0]["candidates"]:
-        if c["effect"] in ("rate_sensitive_crush", "maxwell_element"):
+        if c["effect"] in ("rate_sensitive_crush", "maxwell_element", "restrained_occupant"):
             assert c["verdict"] == "rejected"
             assert any("of the gap above the floor" in reason for reason in c["reasons"])
 
@@ -301,9 +298,12 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
         (
             {"maxwell": Maxwell(stiffness_npm=4e5, relaxation_s=0.03)},
             "maxwell_element",
-            {"maxwell_stiffness_npm": 4e5},
+            {"maxwell_stiffness_npm": (4e5, 0.15)},
         ),
-        ({"second_mass": ENGINE}, "second_mass", {"gap_m": ENGINE.gap_m}),
+        ({"second_mass": ENGINE}, "second_mass", {"gap_m": (ENGINE.gap_m, 0.15)}),
+        # The synthesiser's belt is a spring and damper, the model's restraint a Hunt-Crossley
+        # contact: only the occupants' mass is compared (measured: 0.115).
+        ({"occupant": OCCUPANTS}, "restrained_occupant", {"occupant_fraction": (0.1, 0.25)}),
     ],
 )
 def test_a_hidden_effect_is_explained(tmp_path, hidden, name, truth):
@@ -313,8 +313,8 @@ def test_a_hidden_effect_is_explained(tmp_path, hidden, name, truth):
     result = _run(_series(tmp_path, **hidden))
     assert result.verdict == "explained" and result.effects == [name]
     assert result.gap_after < FLOOR_MARGIN * result.floor.total
-    for parameter, value in truth.items():
-        assert result.model.effect_parameters[parameter] == pytest.approx(value, rel=0.15)
+    for parameter, (value, rel) in truth.items():
+        assert result.model.effect_parameters[parameter] == pytest.approx(value, rel=rel)
     if name == "maxwell_element":
         # An engine that fits better than the Maxwell element is refused for its mechanism.
         (engine,) = [c for c in result.steps[0].candidates if c.effect == "second_mass"]

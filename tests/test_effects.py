@@ -18,6 +18,7 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel, load_model, paper_model
 from lpm.synth import (
     Maxwell,
+    Occupant,
     RateSensitivity,
     SecondMass,
     Unloading,
@@ -34,6 +35,10 @@ ENGINE = SecondMass(
     contact_stiffness_npm=4e6,
 )
 ENGINE_KG = 0.2 * paper_model().mass_kg
+# Belted occupants with an undamped belt: the synthesiser's Kelvin belt and the model's
+# Hunt-Crossley restraint are then the same spring.
+OCCUPANT = Occupant(mass_fraction=0.1, stiffness_npm=2.5e5, damping_nspm=0.0, slack_m=0.04)
+OCCUPANT_KG = 0.1 * paper_model().mass_kg
 CASES = {
     "unloading_hysteresis": (
         {"unloading_share": 1.0, "unloading_factor": 5.0},
@@ -56,6 +61,15 @@ CASES = {
     "maxwell_element": (
         {"maxwell_stiffness_npm": 4e5, "maxwell_time_s": 0.03},
         {"maxwell": Maxwell(4e5, 0.03)},
+    ),
+    "restrained_occupant": (
+        {
+            "occupant_fraction": 0.1,
+            "belt_slack_m": 0.04,
+            "restraint_frequency_hz": np.sqrt(2.5e5 / OCCUPANT_KG) / (2 * np.pi),
+            "restraint_damping_spm": 0.0,
+        },
+        {"occupant": OCCUPANT},
     ),
 }
 
@@ -170,7 +184,7 @@ def test_compiled_effect_residuals_and_jacobian(name):
     assert jac.shape == (measured.size, point.size)
     for k in range(point.size):
         difference = central_difference(
-            lambda p: residuals.residuals(p, 1e-3), point, k, 1e-6 * abs(point[k])
+            lambda p: residuals.residuals(p, 1e-3), point, k, 1e-6 * max(abs(point[k]), 1e-3)
         )
         scale = max(np.max(np.abs(jac[:, k])), 1e-12)
         assert np.max(np.abs(difference - jac[:, k])) < 1e-4 * scale, k
@@ -251,3 +265,28 @@ def test_an_engine_acts_only_when_it_meets_the_barrier_after_a_gap():
         is None
     )
     assert EFFECTS["maxwell_element"].inactive({}, dt, crash) is None  # always acts
+
+
+def test_occupants_act_only_once_their_free_travel_takes_up_the_slack():
+    """Until the belt holds them the occupants keep the impact speed, so their travel relative
+    to the car is v0 t - x: none for a car at constant speed, v0 t for one stopped at once."""
+    effect = EFFECTS["restrained_occupant"]
+    values = dict(CASES["restrained_occupant"][0])
+    dt, v0, n = 1.25e-3, 10.0, 81
+    moving = [(v0 * dt * np.arange(n), np.full(n, v0))]
+    never = effect.inactive({**values, "belt_slack_m": 1e-3}, dt, moving)
+    assert (
+        "never take up the belt's slack" in never
+        and "free travel to the maximum crush 0 m" in never
+    )
+    # Stopped after one step, crushed 1 cm: the largest free travel is v0 t - x at the end.
+    stopped = np.minimum(v0 * dt * np.arange(n), 0.01)
+    stopped[-1] += 1e-9  # the maximum crush at the last sample
+    travel = v0 * dt * (n - 1) - stopped[-1]
+    crash = [(stopped, np.r_[v0, np.zeros(n - 1)])]  # the impact speed, then at rest
+    assert effect.inactive({**values, "belt_slack_m": 0.5 * travel}, dt, crash) is None
+    assert f"{travel:.3g} m" in effect.inactive({**values, "belt_slack_m": 1.1 * travel}, dt, crash)
+    # The virtual occupants, in the model's own crash at 48.3 km/h: the belt holds them.
+    pulse = simulate(_with("restrained_occupant"), 48.3, duration_s=0.15)
+    crash = [(pulse.displacement_m, pulse.velocity_mps)]
+    assert effect.inactive(values, pulse.time_s[1], crash) is None

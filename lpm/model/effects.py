@@ -501,9 +501,88 @@ class MaxwellElement(Effect):
         )
 
 
+class RestrainedOccupant(Effect):
+    """Belted occupants, free until the belt's slack is taken up, then held by the belt.
+
+    In a frontal crash the occupant flies free relative to the decelerating car until the
+    restraint's slack is taken up, then rides down on the restraint (the occupant-restraint
+    models of Huang, *Vehicle Crash Mechanics*, 2002); the restraint's load pulls the car forward,
+    so the body's deceleration falls while the occupants are held. The occupants, a share of the
+    test mass, move with their own states; the restraint acts per unit occupant mass as a
+    contact of Hunt and Crossley (1975, *J. Appl. Mech.* 42): ``w^2 p (1 + alpha p')`` for the
+    stretch ``p`` beyond the slack (no compression: nothing while the slack lasts, the damping
+    growing with the stretch, so the force starts at zero). ``occupant_fraction = 0`` is the
+    paper's model exactly (the massless occupants move but pull nothing).
+    """
+
+    name = "restrained_occupant"
+    description = "belted occupants, free until the belt's slack is taken up, then held by it"
+    parameters = (
+        EffectParameter(
+            "occupant_fraction", "-", 0.0, 0.3, 0.0, 0.0, "occupants' mass / test mass"
+        ),
+        EffectParameter(
+            "belt_slack_m", "m", 0.0, 0.5, 0.05, None, "occupant travel before the belt holds"
+        ),
+        EffectParameter(
+            "restraint_frequency_hz", "Hz", 1.0, 30.0, 6.0, None, "restraint natural frequency"
+        ),
+        EffectParameter(
+            "restraint_damping_spm", "s/m", 0.0, 2.0, 0.2, None, "Hunt-Crossley damping alpha"
+        ),
+    )
+    states = ("occupant_x", "occupant_v")
+    semi_implicit = (("occupant_x", "occupant_v"),)
+    basin_parameter = "belt_slack_m"
+
+    def initial_state(self, impact_speed_mps: float) -> dict[str, float]:
+        return {"occupant_x": 0.0, "occupant_v": impact_speed_mps}
+
+    def motion(self, point: MotionPoint) -> Motion:
+        p, s = point.parameters, point.states
+        fraction = p["occupant_fraction"]
+        w2 = (2 * np.pi * p["restraint_frequency_hz"]) ** 2
+        stretch = point.relu(s["occupant_x"] - point.x - p["belt_slack_m"])
+        # The belt's pull per unit occupant mass [m/s^2], never a push.
+        pull = point.relu(
+            w2 * stretch * (1 + p["restraint_damping_spm"] * (s["occupant_v"] - point.v)),
+            w2 * point.eps,
+        )
+        return Motion(
+            body_force_n=point.mass_kg * fraction * pull,
+            mass_share=fraction,
+            rates={"occupant_x": s["occupant_v"], "occupant_v": -pull},
+        )
+
+    def inactive(
+        self, parameters: dict[str, float], dt_s: float, crashes: Sequence[tuple[Any, Any]]
+    ) -> str | None:
+        """The belt must hold the occupants while the car crushes in some crash: until it
+        does they fly free at the impact speed, so their travel relative to the car up to the
+        maximum crush is ``v0 t - x`` (exactly, for free flight); a slack beyond it in every
+        crash is a mass that never loads the car, not this effect."""
+        slack, travel = parameters["belt_slack_m"], 0.0
+        for x, v in crashes:
+            loading = int(np.argmax(x)) + 1
+            free = float(v[0]) * dt_s * np.arange(loading) - np.asarray(x[:loading])
+            travel = max(travel, float(free.max()))
+        if travel > slack:
+            return None
+        return (
+            f"its occupants never take up the belt's slack while the car crushes (slack "
+            f"{slack:.3g} m, their largest free travel to the maximum crush {travel:.3g} m)"
+        )
+
+
 EFFECTS: dict[str, Effect] = {
     effect.name: effect
-    for effect in (UnloadingHysteresis(), SecondMass(), RateSensitiveCrush(), MaxwellElement())
+    for effect in (
+        UnloadingHysteresis(),
+        SecondMass(),
+        RateSensitiveCrush(),
+        MaxwellElement(),
+        RestrainedOccupant(),
+    )
 }
 
 
