@@ -69,6 +69,17 @@ fraction U(0.05, 0.12), a belt of natural frequency U(4, 9) Hz and damping ratio
 for their mass, slack U(0.02, 0.07) m); occupants with unloading; the middle identification
 test's impact speed misreported (times U(1.05, 1.10)); and none.
 
+``heldout7``: defined and committed (session 9, while ``heldout6`` ran and before its results
+were seen) before the verification-miss rule of that session was written and before it was
+first run: the paper's values times U(0.75, 1.25) with the mass U(1100, 2600) kg, crashes at
+18, 33 and 54 km/h verified at 41 km/h, sampled at 20 kHz with 0.25 g noise and a 3 g ringing
+at 800 Hz; hidden: unloading factor U(3, 14); an engine (fraction U(0.12, 0.26), mount
+U(1.5e5, 6e5) N/m, mount damping U(1000, 4000) N s/m, gap U(0.08, 0.2) m, contact
+log-U(2e6, 8e6) N/m); a Maxwell element (stiffness log-U(3e5, 1e6) N/m, relaxation
+U(0.02, 0.06) s); belted occupants (fraction U(0.05, 0.12), U(4, 9) Hz, damping ratio
+U(0.1, 0.4), slack U(0.02, 0.07) m); an engine with unloading; the middle identification
+test's impact speed misreported (times U(1.06, 1.14)); and none.
+
 Prints the verdict and the effects found, the gap and the verification E before and after as a
 Markdown table, then the share of correct answers (the hidden effects added and no other, in
 any order, or nothing for a clean case; ``unexplained`` for a misreported speed), and the share
@@ -108,6 +119,7 @@ FAMILIES = {
     "heldout4": {"speeds": (16.0, 30.0, 50.0), "verify": 40.0, "spread": 0.2},
     "heldout5": {"speeds": (20.0, 34.0, 52.0), "verify": 28.0, "spread": 0.2},
     "heldout6": {"speeds": (24.0, 38.0, 58.0), "verify": 47.0, "spread": 0.2},
+    "heldout7": {"speeds": (18.0, 33.0, 54.0), "verify": 41.0, "spread": 0.25},
 }
 # A disagreement outside the library: the expected verdict is unexplained, whatever is added.
 MISREPORTED = "misreported_speed"
@@ -161,6 +173,15 @@ HIDDEN = {
         "maxwell_element",
         "restrained_occupant",
         "restrained_occupant+unloading_hysteresis",
+        MISREPORTED,
+        "none",
+    ),
+    "heldout7": (
+        "unloading_hysteresis",
+        "second_mass",
+        "maxwell_element",
+        "restrained_occupant",
+        "second_mass+unloading_hysteresis",
         MISREPORTED,
         "none",
     ),
@@ -264,6 +285,27 @@ DRAWN = {
         "recording": {
             "sample_rate_hz": 10000.0,
             "noise": SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=600.0),
+        },
+    },
+    "heldout7": {
+        "ranges": (
+            (1100, 2600),
+            (3, 14),
+            (0.12, 0.26),
+            (1.5e5, 6e5),
+            (1000, 4000),
+            (0.08, 0.2),
+            (2e6, 8e6),
+            (0.3, 0.8),
+            (3, 6),
+            (3e5, 1e6),
+            (0.02, 0.06),
+        ),
+        "misreport": (1.06, 1.14),
+        "occupant": ((0.05, 0.12), (4.0, 9.0), (0.1, 0.4), (0.02, 0.07)),
+        "recording": {
+            "sample_rate_hz": 20000.0,
+            "noise": SensorNoise(noise_g=0.25, ringing_g=3.0, ringing_hz=800.0),
         },
     },
 }
