@@ -14,14 +14,17 @@ import pytest
 
 from lpm.analysis.discover import (
     FLOOR_MARGIN,
+    VERIFICATION_REFUSAL_RMS_M,
     Candidate,
     Step,
     _prune,
     discover,
     fit_floor,
     integrated_noise_covariance,
+    mispredicted_text,
     residual_hint,
     verification_errors,
+    verification_mispredicted,
 )
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF
@@ -30,8 +33,8 @@ from lpm.model.effects import EFFECTS
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
+from lpm.reports import discover as discover_report
 from lpm.reports.discover import (
-    VERIFICATION_MISS_RMS_M,
     discovery_document,
     discovery_warnings,
 )
@@ -269,9 +272,9 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
     assert result.verdict == "unexplained"
     block = result.unexplained
     assert block["gap"] == result.gap_after
-    (outside,) = block["verification_outside_band"]
+    (outside,) = block["verification_mispredicted"]
     verification = result.baseline.verification[0]
-    assert outside["test"] == verification.name
+    assert outside["test"] == verification.name and outside["outside_band"]
     low, high = outside["band_m"]
     assert not low <= outside["measured_max_crush_m"] <= high
     # The measured crush is the verification record's own maximum displacement.
@@ -289,6 +292,15 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
     assert 0 <= block["time_window_s"][0] <= block["time_window_s"][1]
     assert block["time_window_s"][1] <= data.done.pulse.time_s[-1]
     assert block["hint_terms"] and 0 <= block["hint_r2"] <= 1
+
+
+@pytest.mark.slow
+def test_a_speed_misreported_by_eleven_percent_is_unexplained(tmp_path):
+    """The 32.4 km/h test's header says 36 km/h (an outside tester's case, here with other
+    noise): whatever is added, the final model must not explain the data."""
+    result = _run(_series(tmp_path, per_speed={32.4: {"reported_speed_kmh": 36.0}}))
+    assert result.verdict == "unexplained"
+    assert result.unexplained["gap"] == result.gap_after
 
 
 @pytest.mark.slow
@@ -438,16 +450,24 @@ def test_an_effect_that_adds_nothing_is_removed_at_the_end(clean):
     assert any("of the gap above the floor" in reason for reason in entry["reasons"])
 
 
-def test_a_verification_crash_missed_by_centimetres_is_a_warning(clean):
-    """The clean series' model predicts its verification crash to millimetres: no warning. The
-    same model with its springs at half their heights misses it by centimetres (its E computed
-    by simulation, not set): the warning names the test, E and the rms miss."""
+def test_a_verification_crash_missed_by_centimetres_is_mispredicted(clean, monkeypatch):
+    """The clean series' model predicts its verification crash to millimetres: not
+    mispredicted, no warning. The same model with its springs at half their heights misses it
+    by centimetres (its E computed by simulation, not set): mispredicted by its record, with
+    the rms miss of E; a miss the verdict allows (the refusal raised past it) is a warning
+    naming the test, E and the rms miss."""
+    assert verification_mispredicted(clean.baseline, clean.model) == []
     assert not [w for w in discovery_document(clean)["warnings"] if "rms" in w]
     theta = clean.model.theta.copy()
     theta[0:4] *= 0.5
     soft = replace(clean, model=clean.model.with_theta(theta))
     (error,) = verification_errors(clean.baseline, soft.model)
-    assert error > 1000 * VERIFICATION_MISS_RMS_M**2
+    assert error > 1000 * VERIFICATION_REFUSAL_RMS_M**2
+    (entry,) = verification_mispredicted(clean.baseline, soft.model)
+    assert entry["rms_miss_m"] == pytest.approx(np.sqrt(error / 1000), rel=1e-12)
+    assert "mm rms, more than 20 mm" in mispredicted_text(entry)
+    assert not [w for w in discovery_document(soft)["warnings"] if "rms" in w]
+    monkeypatch.setattr(discover_report, "VERIFICATION_REFUSAL_RMS_M", 1.0)
     (warning,) = [w for w in discovery_document(soft)["warnings"] if "rms" in w]
     name = clean.baseline.verification[0].name
     assert warning.startswith(f"the final model predicts {name} with E {error:.3g}")

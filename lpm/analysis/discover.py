@@ -26,9 +26,10 @@ effects one after another, add them, refit, and say what is left.
    leave at most 1/:data:`FLOOR_MARGIN` of its Etot (the current model is then beyond the
    margin of the fit with the effect, as the baseline had to be beyond the floor's). With two
    or more effects added, a backward elimination ends the search (:func:`_prune`). The
-   verdict is ``explained`` when what is left is within the floor's margin and every
-   verification crash's measured maximum crush lies within the final model's 95 % band at its
-   speed (:func:`verification_outside_band`; ``none`` alike when nothing was added), else
+   verdict is ``explained`` when what is left is within the floor's margin and the final model
+   predicts every verification crash: its measured maximum crush within the model's 95 % band
+   at its speed, its record within :data:`VERIFICATION_REFUSAL_RMS_M` rms
+   (:func:`verification_mispredicted`; ``none`` alike when nothing was added), else
    ``unexplained`` (where it is, how large, and what the residual looks like): a model that fits
    the identification crashes and mispredicts one it has not seen does not explain the data
    (measured on a development series whose 32.4 km/h header says 35 km/h: an engine fits it to
@@ -131,6 +132,15 @@ FLOOR_RESUME_GAIN = 0.01
 # the baseline's 0.0012, and 0.028 against 0.016, a few millimetres either way. (Raised from
 # 1.5 after a development benchmark; fixed since, before the held-out family was run.)
 VERIFICATION_TOLERANCE = 2.0
+# The final model must predict a verification crash's record within this rms displacement for
+# the verdict to be explained (or none): a larger miss is one by centimetres, the scale at which
+# GUIDE section 7's naive fit fails its fourth crash, whatever the maximum crush. Measured before
+# the rule (session 9): the right answers of the held-out runs of heldout2-heldout5 predicted
+# their verification crashes within 0.7-11 mm rms (E 0.0005-0.12); the misreported speeds of
+# heldout5 were missed by 43 and 63 mm, and an outside tester's misreported speed (36 km/h for
+# 32.4) was explained by an engine whose verification crush lay inside a band widened by its
+# spiky baseline's floor, its record missed by 92 mm (E 8.54).
+VERIFICATION_REFUSAL_RMS_M = 0.02
 # Once the model holds effects, every refit spreads their parameters afresh with the new
 # effect's (an effect fitted without the one still missing may sit in a wrong basin; see
 # :func:`lpm.fit.effect_fit.fit_effect`), with this many times the starts per parameter:
@@ -224,8 +234,8 @@ class DiscoveryResult:
 
     ``verdict`` is ``none`` (the baseline was at its floor), ``explained`` (effects were added
     and what is left is within the floor's margin) or ``unexplained`` (a gap above the floor
-    remains that no candidate explains, or a verification crash's maximum crush lies outside
-    the final model's band; ``unexplained`` then says where and what it looks like).
+    remains that no candidate explains, or the final model mispredicts a verification crash;
+    ``unexplained`` then says where and what it looks like).
     """
 
     baseline: IdentificationResult
@@ -601,19 +611,19 @@ def unexplained_block(
     gap: float,
     floor: Floor,
     hint: dict,
-    outside: Sequence[dict] = (),
+    mispredicted: Sequence[dict] = (),
     in_verification: bool = False,
 ) -> dict:
     """Where the gap left lives (the test and phase with the largest share, and the time window
     where the displacement residual exceeds half its largest value there), how large it is
     against the floor, and what the residual looks like (the hint's terms, its dominant
-    frequency and how much of it a straight line in time carries). ``verification_outside_band``
-    lists the verification crashes outside the model's band (``outside``,
-    :func:`verification_outside_band`); with ``in_verification`` (the identification tests
+    frequency and how much of it a straight line in time carries). ``verification_mispredicted``
+    lists the verification crashes the model mispredicts (``mispredicted``,
+    :func:`verification_mispredicted`); with ``in_verification`` (the identification tests
     are fitted within the margin) where is sought in those crashes, and
     ``largest_in_identification`` names the identification test and phase where the final
     model's own gap is largest."""
-    names = {entry["test"] for entry in outside} if in_verification else set()
+    names = {entry["test"] for entry in mispredicted} if in_verification else set()
     tests = [d for d in result.verification if d.name in names] or result.identification
     where = locate(result, model, tests)
     # Where the identification tests' own (smaller) gap is largest: a test whose header
@@ -650,7 +660,7 @@ def unexplained_block(
         "hint_r2": hint["r2"],
         "dominant_acceleration_residual_hz": float(freqs[k]),
         "linear_trend_share": trend,
-        "verification_outside_band": list(outside),
+        "verification_mispredicted": list(mispredicted),
         "largest_in_identification": largest_in_identification,
         # Which crashes test, phase, share and the window describe; gap and times_floor are
         # always the identification tests'.
@@ -658,34 +668,62 @@ def unexplained_block(
     }
 
 
-def verification_outside_band(result: IdentificationResult, model: VehicleModel) -> list[dict]:
-    """The verification crashes whose measured maximum crush lies outside the model's 95 % band
-    at their speed (:func:`lpm.analysis.predict.predict`, estimated from the identification
-    tests as ``lpm predict`` estimates it; on held-out virtual families the band held the
-    measured crush of 72 of 72 unseen crashes, README "Is the band honest?"): each with its
-    ``test``, ``impact_speed_kmh``, the ``measured_max_crush_m``, ``predicted_max_crush_m``
-    and ``band_m``. A crash whose band or measured crush is not finite (a record that ends
-    before the car stops) is not judged."""
+def verification_mispredicted(result: IdentificationResult, model: VehicleModel) -> list[dict]:
+    """The verification crashes the model mispredicts: their measured maximum crush outside the
+    model's 95 % band at their speed (:func:`lpm.analysis.predict.predict`, estimated from the
+    identification tests as ``lpm predict`` estimates it; on held-out virtual families the band
+    held the measured crush of 72 of 72 unseen crashes, README "Is the band honest?"), or their
+    record missed by more than :data:`VERIFICATION_REFUSAL_RMS_M` rms. Each with its ``test``,
+    ``impact_speed_kmh``, the ``measured_max_crush_m``, ``predicted_max_crush_m``, ``band_m``,
+    ``outside_band`` and the ``rms_miss_m`` (from E, Eq. 9: sqrt(E / 1000)). A crash whose band
+    or measured crush is not finite (a record that ends before the car stops) is judged by its
+    record alone."""
     if not result.verification:
         return []
     metrics = [pulse_metrics(d.done.native) for d in result.identification]
     speeds = [d.done.test.impact_speed_kmh for d in result.verification]
     predictions = predict(model, speeds, result.measured(), measured_metrics=metrics).predictions
-    outside = []
-    for data, speed, prediction in zip(result.verification, speeds, predictions, strict=True):
+    errors = verification_errors(result, model)
+    mispredicted = []
+    for data, speed, prediction, error in zip(
+        result.verification, speeds, predictions, errors, strict=True
+    ):
         crush = pulse_metrics(data.done.native).max_crush_m
         low, high = prediction.low("max_crush_m"), prediction.high("max_crush_m")
-        if np.all(np.isfinite([crush, low, high])) and not low <= crush <= high:
-            outside.append(
+        outside_band = bool(np.all(np.isfinite([crush, low, high])) and not low <= crush <= high)
+        rms_miss_m = float(np.sqrt(error / 1000.0))
+        if outside_band or rms_miss_m > VERIFICATION_REFUSAL_RMS_M:
+            mispredicted.append(
                 {
                     "test": data.name,
                     "impact_speed_kmh": float(speed),
                     "measured_max_crush_m": float(crush),
                     "predicted_max_crush_m": float(prediction.metrics.max_crush_m),
                     "band_m": [float(low), float(high)],
+                    "outside_band": outside_band,
+                    "rms_miss_m": rms_miss_m,
                 }
             )
-    return outside
+    return mispredicted
+
+
+def mispredicted_text(entry: dict) -> str:
+    """Why a verification crash of :func:`verification_mispredicted` is mispredicted, in words
+    with its numbers."""
+    low, high = entry["band_m"]
+    crush = (
+        f"its measured maximum crush, {1e3 * entry['measured_max_crush_m']:.1f} mm, lies "
+        f"outside the final model's 95 % band, {1e3 * low:.1f}-{1e3 * high:.1f} mm (predicted "
+        f"{1e3 * entry['predicted_max_crush_m']:.1f} mm)"
+    )
+    record = (
+        f"the final model misses its record by {1e3 * entry['rms_miss_m']:.0f} mm rms, more "
+        f"than {1e3 * VERIFICATION_REFUSAL_RMS_M:.0f} mm"
+    )
+    reasons = [crush] if entry["outside_band"] else []
+    if entry["rms_miss_m"] > VERIFICATION_REFUSAL_RMS_M:
+        reasons.append(record)
+    return f"{entry['test']} ({entry['impact_speed_kmh']:g} km/h): " + "; ".join(reasons)
 
 
 def verification_errors(result: IdentificationResult, model) -> list[float]:
@@ -1150,24 +1188,19 @@ def discover(
             f"{entry['gap_after']:.3g} (with it {entry['gap_before']:.3g}); "
             + "; ".join(entry["reasons"])
         )
-    outside = verification_outside_band(baseline, model)
+    mispredicted = verification_mispredicted(baseline, model)
     fitted = gap < FLOOR_MARGIN * floor.total
-    if fitted and not outside:
+    if fitted and not mispredicted:
         verdict = "explained" if any(step.added for step in steps) else "none"
     else:
         verdict = "unexplained"
-    for entry in outside:
-        low, high = entry["band_m"]
+    for entry in mispredicted:
         notes.append(
-            f"{entry['test']} ({entry['impact_speed_kmh']:g} km/h): its measured maximum crush, "
-            f"{1e3 * entry['measured_max_crush_m']:.1f} mm, lies outside the final model's 95 % "
-            f"band, {1e3 * low:.1f}-{1e3 * high:.1f} mm (predicted "
-            f"{1e3 * entry['predicted_max_crush_m']:.1f} mm): the model does not explain a crash "
-            "it has not seen"
+            f"{mispredicted_text(entry)}: the model does not explain a crash it has not seen"
         )
     unexplained = None
     if verdict == "unexplained":
-        unexplained = unexplained_block(baseline, model, gap, floor, hint, outside, fitted)
+        unexplained = unexplained_block(baseline, model, gap, floor, hint, mispredicted, fitted)
         notes.append(
             f"a gap {unexplained['times_floor']:.3g} times the floor remains that no candidate "
             f"explains, largest in {unexplained['test']}, {unexplained['phase']}"

@@ -10,8 +10,10 @@ from lpm.analysis.discover import (
     EQUAL_CANDIDATES_RATIO,
     FLOOR_MARGIN,
     MIN_SHRINK,
+    VERIFICATION_REFUSAL_RMS_M,
     VERIFICATION_TOLERANCE,
     DiscoveryResult,
+    mispredicted_text,
     verification_errors,
 )
 from lpm.fit.identify import simulate_like
@@ -86,13 +88,10 @@ def discovery_document(result: DiscoveryResult) -> dict:
     }
 
 
-# A verification crash missed by more than this rms displacement is a miss by centimetres,
-# the scale at which GUIDE section 7's naive fit fails its fourth crash: the verdict judges a
-# verification crash by its maximum crush against the model's band, not by the whole record,
-# so a user is told (measured before the band rule: a misreported speed explained by an engine
-# predicted its verification crash with E 4.39, 66 mm rms; the right answers of the held-out
-# runs of heldout3 and heldout4 E 0.0005-0.016, 0.7-4.0 mm; one right answer of heldout2, an
-# engine, E 0.12, 11 mm, would be warned of).
+# A verification crash missed by more than this rms displacement, within the verdict's
+# VERIFICATION_REFUSAL_RMS_M, is one a user is told of: a miss by a centimetre (measured before
+# the band rule: the right answers of the held-out runs of heldout3 and heldout4 E 0.0005-0.016,
+# 0.7-4.0 mm; one right answer of heldout2, an engine, E 0.12, 11 mm, would be warned of).
 VERIFICATION_MISS_RMS_M = 0.01
 
 
@@ -102,17 +101,18 @@ def discovery_warnings(
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
     so a verdict of none does not rest on it; a step in which other candidates met every rule
     too did not single out the effect it added; a verification crash the final model misses
-    by more than :data:`VERIFICATION_MISS_RMS_M` rms; and first the identification's own
+    by more than :data:`VERIFICATION_MISS_RMS_M` rms that the verdict allowed (up to
+    :data:`lpm.analysis.discover.VERIFICATION_REFUSAL_RMS_M`); and first the identification's own
     warnings (a mis-zeroed sensor, a peak the fit misses...). ``verification_after``: the
     final model's E of each verification test."""
     found = list(result.baseline.warnings)
     for data, error in zip(result.baseline.verification, verification_after, strict=True):
         rms_m = (error / 1000.0) ** 0.5
-        if rms_m > VERIFICATION_MISS_RMS_M:
+        if VERIFICATION_MISS_RMS_M < rms_m <= VERIFICATION_REFUSAL_RMS_M:
             found.append(
                 f"the final model predicts {data.name} with E {error:.3g} ({1e3 * rms_m:.0f} mm "
-                f"rms): the verdict {result.verdict} judges its maximum crush against the "
-                "model's band, not the whole record"
+                f"rms): within the {1e3 * VERIFICATION_REFUSAL_RMS_M:.0f} mm the verdict "
+                f"{result.verdict} allows, but a miss by a centimetre"
             )
     if result.floor.total > baseline_etot:
         found.append(
@@ -221,14 +221,8 @@ def report_markdown(document: dict) -> str:
         )
     if document["unexplained"]:
         u = document["unexplained"]
-        outside = u["verification_outside_band"]
         if u["located_in"] == "verification":
-            crashes = "; ".join(
-                f"{o['test']} ({o['impact_speed_kmh']:g} km/h), measured maximum crush "
-                f"{1e3 * o['measured_max_crush_m']:.1f} mm against the band "
-                f"{1e3 * o['band_m'][0]:.1f}-{1e3 * o['band_m'][1]:.1f} mm"
-                for o in outside
-            )
+            crashes = "; ".join(mispredicted_text(o) for o in u["verification_mispredicted"])
             opening = (
                 f"The identification tests are fitted to Etot {u['gap']:.3g}, "
                 f"{u['times_floor']:.3g} times the floor, within the margin, but the final model "
