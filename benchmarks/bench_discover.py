@@ -1,6 +1,6 @@
 """How often ``lpm discover`` names the hidden effect on random virtual vehicles.
 
-    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide|heldout]
+    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide|heldout...] [--hidden KIND ...]
 
 ``paper`` (default): for each seed, a random in-family vehicle (the paper's values times
 U(0.8, 1.2), kept inside the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5,
@@ -97,6 +97,7 @@ from pathlib import Path
 import numpy as np
 
 from lpm.analysis.discover import discover, verification_errors
+from lpm.errors import LpmInputError
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from lpm.model.vehicle import VehicleModel
 from lpm.synth import (
@@ -420,6 +421,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--family", choices=list(FAMILIES), default="paper")
+    parser.add_argument(
+        "--hidden", nargs="+", help="only these hidden kinds of the family (default all)"
+    )
     args = parser.parse_args()
     speeds, verify = FAMILIES[args.family]["speeds"], FAMILIES[args.family]["verify"]
     print(
@@ -428,7 +432,8 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     correct = with_verdict = 0
-    cases = [(h, s) for h in HIDDEN[args.family] for s in args.seeds]
+    kinds = [h for h in HIDDEN[args.family] if not args.hidden or h in args.hidden]
+    cases = [(h, s) for h in kinds for s in args.seeds]
     for hidden, seed in cases:
         truth, settings = random_case(seed, hidden, args.family)
         factor = settings.pop("misreported_middle_factor", None)
@@ -445,7 +450,11 @@ def main() -> None:
                 for v in (*speeds, verify)
             }
             started = time.perf_counter()
-            result = discover([paths[v] for v in speeds], [paths[verify]], seed=seed)
+            try:
+                result = discover([paths[v] for v in speeds], [paths[verify]], seed=seed)
+            except LpmInputError as error:  # refused in one line: no verdict, not correct
+                print(f"| {hidden} | {seed} | refused: {error} | | | | | | | |", flush=True)
+                continue
             seconds = time.perf_counter() - started
         v_before = verification_errors(result.baseline, result.baseline.model)[0]
         v_after = verification_errors(result.baseline, result.model)[0]
