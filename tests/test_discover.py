@@ -17,7 +17,11 @@ from lpm.analysis.discover import (
     VERIFICATION_REFUSAL_RMS_M,
     Candidate,
     Step,
+    _Progress,
     _prune,
+    _Refit,
+    _refit_all,
+    _run_refit,
     discover,
     fit_floor,
     integrated_noise_covariance,
@@ -27,7 +31,7 @@ from lpm.analysis.discover import (
     verification_mispredicted,
 )
 from lpm.cli import main
-from lpm.fit.effect_fit import ROUND_OFF
+from lpm.fit.effect_fit import ROUND_OFF, candidate_seed
 from lpm.fit.identify import identify
 from lpm.model.effects import EFFECTS
 from lpm.model.registry import load_effects
@@ -430,6 +434,28 @@ def test_a_rival_that_met_every_rule_too_is_a_warning(clean):
     (warning,) = single_out([rival])
     assert warning.startswith("step 1: unloading (Etot 1.24e-05, verification E 0.001)")
     assert "beside second_mass (Etot 9.31e-06, verification E 0.002)" in warning
+
+
+def test_refits_in_threads_are_the_refits_alone(clean):
+    """In one process the refits run over threads, each with its own solvers and compiled
+    buffers: every result is the one the refit gets run by itself."""
+    baseline = clean.baseline
+    jobs = [
+        _Refit(
+            name,
+            baseline.problem,
+            baseline.model,
+            (EFFECTS[name],),
+            candidate_seed(0, 1, name),
+            1,
+        )
+        for name in ("maxwell_element", "unloading_hysteresis")
+    ]
+    threaded = _refit_all(jobs, 1, _Progress(False, len(jobs), "test"))
+    for job in jobs:
+        alone = _run_refit(job)
+        assert threaded[job.name].objective == alone.objective
+        assert np.array_equal(threaded[job.name].model.values, alone.model.values)
 
 
 def test_an_effect_that_adds_nothing_is_removed_at_the_end(clean):
