@@ -1,6 +1,7 @@
 """How often ``lpm discover`` names the hidden effect on random virtual vehicles.
 
-    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide|heldout...] [--hidden KIND ...]
+    python benchmarks/bench_discover.py [--seeds 1 2 3] [--family paper|wide|heldout...]
+                                        [--hidden KIND ...]
 
 ``paper`` (default): for each seed, a random in-family vehicle (the paper's values times
 U(0.8, 1.2), kept inside the Table 1 bounds, spring kept non-decreasing) is crashed at 15.5,
