@@ -557,3 +557,17 @@ def test_a_test_given_twice_is_refused_naming_the_repeated_one(virtual_export, t
     code, _, err = run(capsys, "identify", pulse, twin, "--assume-barrier", "--out", tmp_path / "o")
     assert_refused(code, err, str(twin), "a second test named a", str(pulse))
     assert not (tmp_path / "o").exists()
+
+
+def test_a_verification_test_that_is_also_identified_is_refused(capsys, tmp_path, virtual_export):
+    """The same folder given for identification and for verification: one line naming it, exit
+    2, before any fit and nothing written (a verification crash must be one the fit has not
+    seen); the discovery refuses it alike."""
+    for command in ("identify", "discover"):
+        out = tmp_path / command
+        code, _, err = run(
+            capsys, command, str(virtual_export), "--verify", str(virtual_export), "--out", out
+        )
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert str(virtual_export) in err and "for verification and for identification" in err
+        assert not out.exists()

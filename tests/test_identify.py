@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 from dataclasses import replace
 
 import numpy as np
@@ -276,6 +277,44 @@ def test_ctrl_c_inside_an_ipopt_solve_stops_the_identification(series, monkeypat
     # Stopped at once: no further evaluation, no further start (another thread may have had
     # one evaluation under way).
     assert 3 <= len(calls) <= 3 + threads - 1
+
+
+def test_ctrl_c_while_a_solver_is_built_is_not_lost(fitted, monkeypatch):
+    """SIGINT while CasADi builds the NLP (inside a callback's method it calls) is held until
+    the solver is built, then raised; the next solver is built and solves as if nothing had
+    happened."""
+    original = local_stage._Callback.get_n_in
+    sent = []
+
+    def signalled(self):  # CasADi asks while it builds the callbacks
+        if not sent:
+            sent.append(1)
+            signal.raise_signal(signal.SIGINT)
+        return original(self)
+
+    monkeypatch.setattr(local_stage._Callback, "get_n_in", signalled)
+    with pytest.raises(KeyboardInterrupt):
+        LocalSolver(fitted.problem)
+    monkeypatch.setattr(local_stage._Callback, "get_n_in", original)
+    run = LocalSolver(fitted.problem).solve(fitted.model.values)
+    assert run.usable and run.objective <= fitted.local_result.best.objective * (1 + 1e-6)
+
+
+def test_ctrl_c_after_the_last_evaluation_of_threaded_solves_is_not_lost(fitted, monkeypatch):
+    """SIGINT that lands once every thread's solves have evaluated for the last time (here:
+    as each solve returns) still stops the stage."""
+    original = local_stage.LocalSolver.solve
+
+    def signalled(self, start, smoothing_steps_m=None):
+        run = original(self, start, smoothing_steps_m)
+        signal.raise_signal(signal.SIGINT)
+        return run
+
+    monkeypatch.setattr(local_stage.LocalSolver, "solve", signalled)
+    starts = [fitted.global_result.values, fitted.model.values]
+    options = replace(default_options("averaged"), threads=2, restart_best=False)
+    with pytest.raises(KeyboardInterrupt):
+        local_stage.run_local(fitted.problem, starts, options)
 
 
 def test_global_stage_penalises_every_local_constraint(fitted):

@@ -75,7 +75,7 @@ from lpm.fit.identify import (
     simulate_like,
     verification_error,
 )
-from lpm.fit.local_stage import LocalOptions, LocalSolver
+from lpm.fit.local_stage import LocalOptions, LocalSolver, ctrl_c_stops_solves
 from lpm.fit.objective import residual_weight
 from lpm.fit.problem import IdentificationProblem
 from lpm.fit.residuals import Residuals
@@ -824,10 +824,16 @@ def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[st
         # One thread in a daemonic process (a fleet's Dask worker): the workers share the cores.
         daemonic = multiprocessing.current_process().daemon
         threads = 1 if daemonic else min(available_cores(), len(jobs))
-        with ThreadPoolExecutor(threads, thread_name_prefix="lpm-refit") as pool:
+        # Ctrl-C stops the solves of every thread; the refits not started are cancelled.
+        pool = ThreadPoolExecutor(threads, thread_name_prefix="lpm-refit")
+        with ctrl_c_stops_solves(), pool:
             futures = [(job, pool.submit(_run_refit, job)) for job in jobs]
-            for job, future in futures:
-                report(job, future.result())
+            try:
+                for job, future in futures:
+                    report(job, future.result())
+            except BaseException:
+                pool.shutdown(cancel_futures=True)
+                raise
         return results
     # Spawned workers, not forked: a fork of a process that has run CasADi and the compiled
     # code deadlocked (measured: workers idle at 5 % CPU for minutes).

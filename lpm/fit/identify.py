@@ -552,6 +552,14 @@ def identify(
     why it was or was not used; ``warnings`` lists what a user must know.
     """
     started = time.perf_counter()
+    identified = {Path(path).resolve() for path in identification_paths}
+    for path in verification_paths or ():
+        if Path(path).resolve() in identified:
+            raise LpmInputError(
+                path,
+                "given for verification and for identification: a verification test must be a "
+                "crash the fit has not seen",
+            )
     read_options = read_options or ReadOptions()
     options = PreprocessOptions.reading(dt_s, read_options)
     tests = load_tests(identification_paths, options, "identified", read_options)

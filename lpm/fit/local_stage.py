@@ -269,33 +269,49 @@ class _Interrupted(KeyboardInterrupt):
     """Raised inside an evaluation once Ctrl-C came: the callbacks answer NaN, Ipopt stops."""
 
 
+# Set once Ctrl-C came during solves of this process: every evaluation of every solver (of
+# every thread) then refuses, so each Ipopt stops; cleared by the outermost
+# :func:`ctrl_c_stops_solves` once it has raised KeyboardInterrupt.
+_INTERRUPTED = threading.Event()
+
+
+def _on_sigint(number, frame) -> None:
+    _INTERRUPTED.set()
+
+
 @contextmanager
-def _ctrl_c_sets(evaluator: _Evaluator) -> Iterator[None]:
-    """During a solve, SIGINT only sets ``evaluator.interrupted`` (main thread; elsewhere, and
-    where SIGINT is ignored, nothing changes: the solves of other threads are guarded by the
-    main thread's, as twins share the flag): a KeyboardInterrupt raised inside CasADi's
-    conversions would surface as a SystemError in a callback and be reported as a failed step,
-    and the run would go on."""
-    if threading.current_thread() is not threading.main_thread():
+def ctrl_c_stops_solves() -> Iterator[None]:
+    """While inside, SIGINT only sets a flag that every evaluation of every solver checks (main
+    thread; nested, in another thread or where SIGINT is ignored, nothing changes): a
+    KeyboardInterrupt raised inside CasADi's calls would surface as a SystemError in a
+    callback, or vanish inside a solver's construction, and the run would go on. On leaving,
+    a Ctrl-C that came raises KeyboardInterrupt, whatever finished in the meantime (solves in
+    other threads, the construction of a solver)."""
+    outermost = threading.current_thread() is threading.main_thread() and signal.getsignal(
+        signal.SIGINT
+    ) not in (signal.SIG_IGN, _on_sigint)
+    if not outermost:
         yield
         return
-    previous = signal.getsignal(signal.SIGINT)
-    if previous is signal.SIG_IGN:
-        yield
-        return
-    signal.signal(signal.SIGINT, lambda number, frame: setattr(evaluator, "interrupted", True))
+    previous = signal.signal(signal.SIGINT, _on_sigint)
     try:
         yield
+    except BaseException:
+        _INTERRUPTED.clear()
+        raise
     finally:
         signal.signal(signal.SIGINT, previous)
+    if _INTERRUPTED.is_set():
+        _INTERRUPTED.clear()
+        raise KeyboardInterrupt
 
 
 class _Evaluator:
     """Residuals and Jacobian in the unit-scaled decision variables (the free parameters),
     remembered per point. Once interrupted (Ctrl-C), every evaluation raises
     :class:`_Interrupted`, which the callbacks turn into NaN so that Ipopt stops; the solver
-    then raises KeyboardInterrupt. Twins (``residuals`` and ``stop`` of another evaluator, for
-    another thread) share the interruption."""
+    then raises KeyboardInterrupt (:func:`ctrl_c_stops_solves`; the flag is the process's, so
+    every thread's solves stop)."""
 
     def __init__(
         self,
@@ -304,14 +320,12 @@ class _Evaluator:
         span: np.ndarray,
         prior: EndPrior | None = None,
         residuals: Residuals | None = None,
-        stop: threading.Event | None = None,
     ):
         self.problem = problem
         self.prior = prior
         self.offset, self.span = offset, span
         self.columns = np.nonzero(problem.free)[0]
         self.residuals = residuals or Residuals(problem.template, problem.measurements, "smooth")
-        self.stop = stop or threading.Event()
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
         self._residual_key: tuple | None = None
@@ -321,22 +335,12 @@ class _Evaluator:
 
     @property
     def interrupted(self) -> bool:
-        """Ctrl-C came (in this evaluator or a twin)."""
-        return self.stop.is_set()
-
-    @interrupted.setter
-    def interrupted(self, value: bool) -> None:
-        if value:
-            self.stop.set()
-        else:
-            self.stop.clear()
+        """Ctrl-C came during solves of this process."""
+        return _INTERRUPTED.is_set()
 
     def twin(self) -> _Evaluator:
-        """An evaluator of the same problem for another thread: compiled buffers of its own,
-        the interruption shared."""
-        return _Evaluator(
-            self.problem, self.offset, self.span, self.prior, self.residuals.twin(), self.stop
-        )
+        """An evaluator of the same problem for another thread: compiled buffers of its own."""
+        return _Evaluator(self.problem, self.offset, self.span, self.prior, self.residuals.twin())
 
     def full(self, z: np.ndarray) -> np.ndarray:
         """Every parameter's value at decision variables ``z``."""
@@ -384,7 +388,7 @@ class _Evaluator:
         try:
             return evaluate()
         except KeyboardInterrupt:
-            self.interrupted = True
+            _INTERRUPTED.set()
             raise _Interrupted from None
 
 
@@ -598,6 +602,18 @@ class LocalSolver:
         judge: Callable[[np.ndarray], float] | None = None,
         evaluator: _Evaluator | None = None,
     ):
+        # Ctrl-C while CasADi builds the NLP (it calls the callbacks' Python methods) is held
+        # until the solver is built, then raised.
+        with ctrl_c_stops_solves():
+            self._build(problem, options, judge, evaluator)
+
+    def _build(
+        self,
+        problem: IdentificationProblem,
+        options: LocalOptions | None,
+        judge: Callable[[np.ndarray], float] | None,
+        evaluator: _Evaluator | None,
+    ) -> None:
         self.problem = problem
         self._judge = judge
         self.options = options or default_options(problem.template.integrator)
@@ -768,7 +784,7 @@ class LocalSolver:
         held = [index for _, _, index in self.flat]
         lower[held] = upper[held] = z[held]
         try:
-            with _ctrl_c_sets(self.evaluator):
+            with ctrl_c_stops_solves():
                 solution = self.solver(
                     x0=z, p=[eps, scale], lbx=lower, ubx=upper, lbg=-np.inf, ubg=0.0
                 )
@@ -820,7 +836,22 @@ def run_local(
 ) -> LocalResult:
     """Refine from each start (until two agree, with ``agree_rtol``; over ``threads`` threads
     without it), then (``restart_best``) once more from the best answer unless that answer is
-    a kept start; every Ipopt status is recorded, the runs in the order of their starts."""
+    a kept start; every Ipopt status is recorded, the runs in the order of their starts.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        When Ctrl-C came at any moment of the stage (:func:`ctrl_c_stops_solves`): while a
+        solver was built, during the solves of any thread or between them.
+    """
+    with ctrl_c_stops_solves():
+        return _run_local(problem, starts, options)
+
+
+def _run_local(
+    problem: IdentificationProblem, starts: list[np.ndarray], options: LocalOptions | None
+) -> LocalResult:
+    """:func:`run_local`'s work."""
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
     threads = min(solver.options.threads or available_cores(), len(starts))
@@ -849,7 +880,8 @@ def run_local(
 
 def _solve_in_threads(solvers: list[LocalSolver], starts: list[np.ndarray]) -> list[LocalRun]:
     """Every start solved by one of ``solvers``, each in a thread of its own taking the next
-    start when it is free; the runs in the order of the starts. Ctrl-C stops every solve."""
+    start when it is free; the runs in the order of the starts. Ctrl-C stops every solve (the
+    caller's :func:`ctrl_c_stops_solves` installs the handler in the main thread)."""
     free: queue.SimpleQueue[LocalSolver] = queue.SimpleQueue()
     for solver in solvers:
         free.put(solver)
@@ -861,10 +893,7 @@ def _solve_in_threads(solvers: list[LocalSolver], starts: list[np.ndarray]) -> l
         finally:
             free.put(solver)
 
-    with (
-        _ctrl_c_sets(solvers[0].evaluator),
-        ThreadPoolExecutor(len(solvers), thread_name_prefix="lpm-local") as pool,
-    ):
+    with ThreadPoolExecutor(len(solvers), thread_name_prefix="lpm-local") as pool:
         return list(pool.map(solve, starts))
 
 
