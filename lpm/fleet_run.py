@@ -26,7 +26,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME, SCHEMES, available_cores
+from lpm.fit import DEFAULT_SCHEME, SCHEMES, usable_cores
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.reader import ReadOptions
@@ -335,7 +335,6 @@ def _identify_vehicle(
     """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows."""
     from lpm.analysis.discover import discover
     from lpm.fit.identify import identify
-    from lpm.fit.local_stage import default_options
     from lpm.reports import discover as discover_report
     from lpm.reports import identify as identify_report
 
@@ -358,10 +357,6 @@ def _identify_vehicle(
             starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
             read_options=reading,
             integrator=settings.integrator or DEFAULT_SCHEME,
-            # One thread a vehicle: the workers already share out the cores.
-            local_options=replace(
-                default_options(settings.integrator or DEFAULT_SCHEME), threads=1
-            ),
         )
     if settings.discover:
         document = discover_report.write_outputs(found, folder)
@@ -739,7 +734,7 @@ def fleet(
         shown = _Progress(len(todo), progress)
         try:
             records.update(
-                _compute(todo, settings, out, workers or available_cores(), scheduler, shown.update)
+                _compute(todo, settings, out, workers or usable_cores(), scheduler, shown.update)
             )
         finally:
             shown.close()

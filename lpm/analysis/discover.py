@@ -60,7 +60,7 @@ from scipy.signal import find_peaks
 
 from lpm.analysis.predict import predict
 from lpm.errors import LpmInputError
-from lpm.fit import available_cores
+from lpm.fit import usable_cores
 from lpm.fit.effect_fit import (
     SPREAD_STARTS_PER_PARAMETER,
     EffectFitResult,
@@ -810,9 +810,9 @@ class _Progress:
 
 
 def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[str, EffectFitResult]:
-    """Run the jobs, in parallel over ``workers`` processes (for 1, in this one, over threads as
-    many as its cores, one in a daemonic process: each refit builds its own solvers and
-    compiled buffers, so its result is the one it gets alone; measured on the embedded series,
+    """Run the jobs, in parallel over ``workers`` processes (for 1, in this one, over
+    :func:`lpm.fit.usable_cores` threads: each refit builds its own solvers and compiled
+    buffers, so its result is the one it gets alone; measured on the embedded series,
     19.5 s for the whole command against 21.4-22.1 s one refit after another)."""
     results = {}
 
@@ -821,9 +821,7 @@ def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[st
         progress.done(f"{job.name} Etot {fit.objective:.3g} (base {fit.base_objective:.3g})")
 
     if workers <= 1 or len(jobs) <= 1:
-        # One thread in a daemonic process (a fleet's Dask worker): the workers share the cores.
-        daemonic = multiprocessing.current_process().daemon
-        threads = 1 if daemonic else min(available_cores(), len(jobs))
+        threads = min(usable_cores(), len(jobs))
         # Ctrl-C stops the solves of every thread; the refits not started are cancelled.
         pool = ThreadPoolExecutor(threads, thread_name_prefix="lpm-refit")
         with ctrl_c_stops_solves(), pool:
@@ -1066,9 +1064,8 @@ def discover(
     library = candidate_library(effects, extra_effects)
     if workers is None:
         # A daemonic process (a Dask or multiprocessing worker, as in lpm fleet) may not start
-        # children: the refits then run in it.
-        daemonic = multiprocessing.current_process().daemon
-        workers = 1 if daemonic else available_cores()
+        # children: the refits then run in it (usable_cores is 1 there).
+        workers = usable_cores()
     baseline = identify(
         identification_paths,
         verification_paths,

@@ -24,7 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from lpm.fit import available_cores
+from lpm.fit import usable_cores
 from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
 from lpm.fit.problem import IdentificationProblem, constraint_matrix
 from lpm.fit.residuals import Residuals
@@ -124,8 +124,9 @@ class LocalOptions:
     threads : int or None
         Threads over which :func:`run_local` solves its starts, each with a solver and compiled
         buffers of its own, so every run is the one a single thread would make (default None:
-        the cores this process may use; 1 solves them in turn, as does ``agree_rtol``, whose
-        stop depends on the order). The restart from the best answer follows them.
+        :func:`lpm.fit.usable_cores`, 1 in a fleet's worker; 1 solves them in turn, as does
+        ``agree_rtol``, whose stop depends on the order). The restart from the best answer
+        follows them.
     """
 
     smoothing_steps_m: tuple[float, ...] = SMOOTHING_STEPS_M
@@ -615,7 +616,6 @@ class LocalSolver:
         evaluator: _Evaluator | None,
     ) -> None:
         self.problem = problem
-        self._judge = judge
         self.options = options or default_options(problem.template.integrator)
         free = problem.free
         self.offset = problem.lower[free]
@@ -672,7 +672,7 @@ class LocalSolver:
     def twin(self) -> LocalSolver:
         """The same NLP with its own Ipopt instance and compiled buffers (the code is not built
         again), so that two threads can solve at once; a Ctrl-C stops both."""
-        return LocalSolver(self.problem, self.options, self._judge, self.evaluator.twin())
+        return LocalSolver(self.problem, self.options, self.judge, self.evaluator.twin())
 
     def to_unit(self, values: np.ndarray) -> np.ndarray:
         """Decision variables of a full parameter vector (clipped into the bounds)."""
@@ -854,7 +854,7 @@ def _run_local(
     """:func:`run_local`'s work."""
     started = time.perf_counter()
     solver = LocalSolver(problem, options)
-    threads = min(solver.options.threads or available_cores(), len(starts))
+    threads = min(solver.options.threads or usable_cores(), len(starts))
     runs: list[LocalRun] = []
     if threads > 1 and solver.options.agree_rtol is None:
         runs = _solve_in_threads([solver] + [solver.twin() for _ in range(threads - 1)], starts)

@@ -114,8 +114,9 @@ def recipe(
         repr((form, integrator, with_jacobian, model.effect_names, len(model.parameter_names))),
     ]
     for speed, length in zip(impact_speeds_kmh, lengths, strict=True):
-        inputs = [np.asarray(value, dtype=float).tolist() for value in model.crash_inputs(speed)]
-        start = initial_state(effects, model.crash_inputs(speed)[0] / 3.6)
+        crash = model.crash_inputs(speed)
+        inputs = [np.asarray(value, dtype=float).tolist() for value in crash]
+        start = initial_state(effects, crash[0] / 3.6)
         parts.append(repr((inputs, [float(value) for value in start], length)))
         parts.append(repr(residual_weight(length)))
     return "\n".join(parts)
