@@ -80,7 +80,7 @@ def _with(name: str, **settings) -> VehicleModel:
     return replace(model, **settings)
 
 
-@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+@pytest.mark.parametrize("integrator", ["euler", "rk4", "averaged"])
 @pytest.mark.parametrize("name", list(CASES))
 def test_effect_models_match_the_virtual_test_integrator(name, integrator):
     hidden = CASES[name][1]
@@ -104,6 +104,22 @@ def test_rk4_with_an_effect_is_rk4_and_nearer_a_fine_step_reference(name):
     errors = {s: np.max(np.abs(p.displacement_m - fine)) for s, p in coarse.items()}
     # Measured: Euler misses by 5-10 mm at the model step, RK4 by well under a millimetre.
     assert errors["rk4"] < 0.2 * errors["euler"], errors
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_averaged_scheme_with_an_effect_converges_at_first_order(name):
+    """Against RK4 at 10 us, the averaged scheme's largest displacement error halves with the
+    step (first order) and is a few millimetres at the model step."""
+    reference = simulate(_with(name, dt_s=1e-5, integrator="rk4"), 48.3, duration_s=0.15)
+    errors = []
+    for factor in (1, 2, 4):
+        dt = 1.25e-3 / factor
+        ours = simulate(_with(name, dt_s=dt, integrator="averaged"), 48.3, duration_s=0.15)
+        fine = np.interp(ours.time_s, reference.time_s, reference.displacement_m)
+        errors.append(np.max(np.abs(ours.displacement_m - fine)))
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    assert all(1.6 < ratio < 2.6 for ratio in ratios), (errors, ratios)
+    assert errors[0] < 0.02, errors
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -167,15 +183,16 @@ def test_a_model_json_of_the_one_effect_format_still_loads(tmp_path):
     assert loaded.effect_parameters == {"unloading_share": 1.0, "unloading_factor": 4.0}
 
 
+@pytest.mark.parametrize("integrator", ["euler", "averaged"])
 @pytest.mark.parametrize("name", list(CASES))
-def test_compiled_effect_residuals_and_jacobian(name):
+def test_compiled_effect_residuals_and_jacobian(name, integrator):
     """Residuals of a model with an effect against its simulator, and their Jacobian in every
     parameter (the 18, then the effect's) against central differences."""
-    model = _with(name)
+    model = _with(name, integrator=integrator)
     measured = 0.9 * simulate(paper_model(), 32.4, duration_s=0.15).displacement_m
     residuals = Residuals(model, [Measurement("t", 32.4, measured)], "smooth")
     r, jac = residuals(model.values, 1e-3)
-    x, _, _ = simulator(measured.size, model.effects, "smooth")(
+    x, _, _ = simulator(measured.size, model.effects, "smooth", integrator)(
         model.theta, model.effect_vector, *model.crash_inputs(32.4), 1e-3
     )
     expected = (np.asarray(x).ravel() - measured) * np.sqrt(1000 / measured.size)

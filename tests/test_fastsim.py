@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from lpm.model.dynamics import simulator
+from lpm.model.effects import EFFECTS
 from lpm.model.fastsim import simulate_many
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
+from lpm.model.vehicle import paper_model
 from tests.test_model import _reference_euler
 
 
@@ -44,3 +49,32 @@ def test_single_vector_and_bad_shapes():
     assert simulate_many(PAPER_VALUES, 29.9, 10).shape == (1, 10)
     with pytest.raises(ValueError, match="shape"):
         simulate_many(np.zeros((3, 17)), 29.9, 10)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "averaged", "rk4"])
+@pytest.mark.parametrize("name", sorted(EFFECTS))
+def test_a_model_with_an_effect_runs_compiled_as_its_simulator(name, integrator):
+    """Columns in the order of the model's parameter names; the model's mass, step, Cest and
+    scaling speeds used; the compiled loop equal to CasADi's VM and to the SX simulator."""
+    effect = EFFECTS[name]
+    model = replace(
+        paper_model().with_effects((effect,), effect.defaults()),
+        mass_kg=1234.0,
+        dt_s=1e-3,
+        integrator=integrator,
+    )
+    rng = np.random.default_rng(5)
+    ranges = effect.start_ranges(0.5)
+    lower, upper = np.array([ranges[p.name] for p in effect.parameters], dtype=float).T
+    theta = _population(9)
+    values = np.hstack([theta, lower + rng.random((9, lower.size)) * (upper - lower)])
+    compiled = simulate_many(values, 40.0, 120, model=model, backend="c")
+    vm = simulate_many(values, 40.0, 120, model=model, backend="casadi")
+    assert np.allclose(compiled, vm, rtol=1e-12, atol=1e-12)
+    sim = simulator(120, model.effects, "exact", integrator)
+    for row, candidate in zip(compiled, values, strict=True):
+        x, _, _ = sim(candidate[:18], candidate[18:], *model.crash_inputs(40.0), 0.0)
+        assert np.allclose(row, np.asarray(x).ravel(), rtol=1e-12, atol=1e-12)
+    assert np.max(np.abs(compiled - simulate_many(theta, 40.0, 120, integrator=integrator))) > 1e-3
+    with pytest.raises(ValueError, match="shape"):
+        simulate_many(theta, 40.0, 120, model=model)

@@ -4,15 +4,11 @@ measurements, and the linear inequality constraints A values <= 0."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 
-import casadi as ca
 import numpy as np
 
 from lpm.fit.objective import Measurement, displacement_error
-from lpm.model.dynamics import Effects, simulator
-from lpm.model.fastsim import SCHEMES, simulate_many
-from lpm.model.parameters import N_PARAMETERS
+from lpm.model.fastsim import simulate_many
 from lpm.model.vehicle import VehicleModel
 
 # Eq. 10-11 of the paper: p2_s >= p1_s and p4_s >= p3_s.
@@ -31,12 +27,6 @@ def constraint_matrix(pairs: tuple[tuple[str, str], ...], names: list[str]) -> n
         row[names.index(lower)] = 1.0
         row[names.index(upper)] = -1.0
     return rows
-
-
-@lru_cache(maxsize=64)
-def _batch_simulator(effects: Effects, integrator: str, n_steps: int) -> ca.Function:
-    """The exact simulator of a model with effects as SX, for many candidates per call."""
-    return simulator(n_steps, effects, "exact", integrator).expand()
 
 
 @dataclass
@@ -103,33 +93,13 @@ class IdentificationProblem:
         return replace(self, template=model)
 
     def per_test_errors(self, values: np.ndarray) -> np.ndarray:
-        """E_n (Eq. 9) of every test for parameter vectors (P, n), exact model: (P, tests).
-
-        The paper's model (Euler or averaged) runs in the compiled ``simulate_many``; a model
-        with effects, or RK4, in
-        CasADi's SX virtual machine, all candidates per call.
-        """
+        """E_n (Eq. 9) of every test for parameter vectors (P, n), exact model: (P, tests),
+        simulated by the compiled :func:`lpm.model.fastsim.simulate_many`."""
         values = np.atleast_2d(values)
-        model = self.template
-        theta, p = values[:, :N_PARAMETERS], values[:, N_PARAMETERS:]
         errors = np.empty((values.shape[0], len(self.measurements)))
         for column, meas in enumerate(self.measurements):
             n = meas.displacement_m.size
-            if model.effects or model.integrator not in SCHEMES:
-                sim = _batch_simulator(model.effects, model.integrator, n)
-                x, _, _ = sim(theta.T, p.T, *model.crash_inputs(meas.impact_speed_kmh), 0.0)
-                x = np.asarray(x).reshape(values.shape[0], n)
-            else:
-                x = simulate_many(
-                    theta,
-                    meas.impact_speed_kmh,
-                    n,
-                    mass_kg=model.mass_kg,
-                    dt_s=model.dt_s,
-                    cest=model.cest,
-                    scaling_speeds_kmh=model.scaling_speeds_kmh,
-                    integrator=model.integrator,
-                )
+            x = simulate_many(values, meas.impact_speed_kmh, n, model=self.template)
             errors[:, column] = displacement_error(x, meas.displacement_m)
         return errors
 

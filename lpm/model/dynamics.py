@@ -7,14 +7,15 @@ simulator serve every model, the paper's (no effects) included, for both schemes
 - ``euler``: the paper's forward Euler, ``x+ = x + dt v``, ``v+ = v + dt a``; an effect's
   (position, velocity) pairs declared semi-implicit take the new velocity.
 - ``rk4``: classical Runge-Kutta on the integrated states.
-- ``averaged`` (the paper's model without effects): forward Euler with the spring force
-  k(|x|) x and the damper coefficient c(|x|) averaged over the step's travel from x to
-  x + dt v (their integrals over it divided by its length, in closed form). Euler samples the
-  piecewise-linear curves at one point per step, so a simulated sample jumps in slope
-  whenever a breakpoint crosses it and the identification objective has a kink there; the
-  averages are continuously differentiable in the breakpoints, heights and states, so the
-  objective is too (no smoothing is needed), and the force's work over a step is exactly the
-  change of the spring's energy.
+- ``averaged``: forward Euler with the paper's spring force k(|x|) x and damper coefficient
+  c(|x|) averaged over the step's travel from x to x + dt v (their integrals over it divided
+  by its length, in closed form). Euler samples the piecewise-linear curves at one point per
+  step, so a simulated sample jumps in slope whenever a breakpoint crosses it and the
+  identification objective has a kink there; the averages are continuously differentiable in
+  the breakpoints, heights and states, so the objective is too, and the force's work over a
+  step is exactly the change of the spring's energy. An effect sees that averaged force as the
+  structure's force (:meth:`Effect.structure_force`), adds its own terms at the step's start,
+  and its states are stepped as forward Euler steps them.
 
 Memory states (a running maximum) are held during a step and set after it.
 """
@@ -98,11 +99,16 @@ def _points(effects: Effects, state, q, mass_kg, eps, p, form: Form) -> list[Mot
     return points
 
 
-def rates(effects: Effects, state, q, mass_kg, eps, p, form: Form):
-    """Time derivative of the state (0 for memory states) and the body's acceleration."""
+def rates(effects: Effects, state, q, mass_kg, eps, p, form: Form, structure_force_n=None):
+    """Time derivative of the state (0 for memory states) and the body's acceleration.
+
+    ``structure_force_n`` is the paper's structure force c v + k x before the effects act on
+    it (default: the curves at the state's crush)."""
     x, v = state[0], state[1]
-    spring, damper = characteristics(crush_of(x, form, eps), q, form, eps)
-    force = damper * v + spring * x
+    if structure_force_n is None:
+        spring, damper = characteristics(crush_of(x, form, eps), q, form, eps)
+        structure_force_n = damper * v + spring * x
+    force = structure_force_n
     points = _points(effects, state, q, mass_kg, eps, p, form)
     for effect, point in zip(effects, points, strict=True):
         force = effect.structure_force(point, force)
@@ -154,16 +160,15 @@ def step_function(effects: Effects = (), form: Form = "exact", integrator: str =
     def f(s):
         return rates(effects, s, q, m, eps, p, form)
 
-    r1, acceleration = f(state)
     if integrator == "averaged":
         x, v = state[0], state[1]
-        x_next = x + dt * v
         # Averaging makes the curves continuously differentiable: no smoothing, either form.
         table = q if form == "exact" else crash_constants(q, "exact")
-        spring, damper = averaged_forces(x, x_next, table)
-        acceleration = -(spring + damper * v) / m
-        nxt = ca.vertcat(x_next, v + dt * acceleration)
-    elif integrator == "euler":
+        spring, damper = averaged_forces(x, x + dt * v, table)
+        r1, acceleration = rates(effects, state, q, m, eps, p, form, spring + damper * v)
+    else:
+        r1, acceleration = f(state)
+    if integrator in ("euler", "averaged"):
         nxt = state + dt * r1
         entries = [nxt[i] for i in range(nxt.numel())]
         for position, velocity in _semi_implicit_pairs(effects):

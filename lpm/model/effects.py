@@ -173,7 +173,7 @@ class Effect:
         position with the new velocity): an internal oscillator stiffer than the step would
         gain energy every cycle with forward Euler.
     integrators : tuple of str
-        The schemes it supports (both by default).
+        The schemes it supports (every scheme by default).
     hint_terms : tuple of str
         Terms of the discovery's residual regression (:func:`lpm.analysis.discover.hint_library`)
         its missing force would load, for ranking the candidates (default none).
@@ -193,7 +193,7 @@ class Effect:
     states: ClassVar[tuple[str, ...]] = ()
     memory_states: ClassVar[tuple[str, ...]] = ()
     semi_implicit: ClassVar[tuple[tuple[str, str], ...]] = ()
-    integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4")
+    integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4", "averaged")
     hint_terms: ClassVar[tuple[str, ...]] = ()
     basin_parameter: ClassVar[str | None] = None
 

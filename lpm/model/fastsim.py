@@ -1,15 +1,12 @@
-"""Many crashes at once: the engine of the global search.
+"""Many crashes at once: the engine of the global search, the floor, bands and studies.
 
-``simulate_many`` runs the exact piecewise-linear model with the paper's fixed scheme,
-
-    a_i = -(c(|x_i|) v_i + k(|x_i|) x_i) / m,  x_{i+1} = x_i + dt v_i,  v_{i+1} = v_i + dt a_i,
-
-(or the ``averaged`` scheme: the same steps, the curves averaged over [x_i, x_{i+1}]) for a
-whole population of parameter vectors. The model equations are the CasADi functions of
-:mod:`lpm.model.equations`, turned into C by CasADi's code generator; a small C loop around
-them runs the population over the available cores (OpenMP). The shared library is compiled once and
-cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``). Without a C compiler the same
-CasADi functions run in CasADi's virtual machine, mapped over threads.
+``simulate_many`` runs the exact model (the paper's or one with effects) with its scheme for a
+whole population of parameter vectors. The model's step (:func:`lpm.model.dynamics.step_function`)
+and per-crash constants are CasADi functions turned into C by CasADi's code generator; a small
+C loop around them runs the population over the available cores (OpenMP). The shared library
+is compiled once per model structure and scheme and cached on disk (``$LPM_CACHE_DIR``, default
+``~/.cache/lpm``). Without a C compiler the same CasADi functions run in CasADi's virtual
+machine, mapped over threads.
 """
 
 from __future__ import annotations
@@ -17,21 +14,23 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from dataclasses import replace
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 from lpm.model.compiled import CompileError, compile_cached
-from lpm.model.dynamics import simulator, step_function
-from lpm.model.equations import constants_function, n_constants
-from lpm.model.parameters import (
-    N_PARAMETERS,
-    PAPER_CEST,
-    PAPER_MASS_KG,
-    PAPER_SCALING_SPEEDS_KMH,
-    Cest,
+from lpm.model.dynamics import (
+    Effects,
+    initial_state,
+    n_effect_parameters,
+    n_states,
+    simulator,
+    step_function,
 )
+from lpm.model.equations import constants_function, n_constants
+from lpm.model.parameters import N_PARAMETERS, PAPER_VALUES, Cest
 from lpm.model.vehicle import VehicleModel
 
 _DRIVER = r"""
@@ -40,35 +39,33 @@ _DRIVER = r"""
    chain of dependent operations, so candidates are advanced in blocks, step by step: the
    processor then overlaps the independent chains of a block. */
 #define LPM_BLOCK 16
-void lpm_simulate_many(long long n_candidates, long long n_steps, const double* theta,
-                       double impact_speed_kmh, double mass_kg, const double* cest,
-                       const double* speeds_kmh, double dt, double* out) {
+void lpm_simulate_many(long long n_candidates, long long n_steps, const double* values,
+                       const double* start, double impact_speed_kmh, double mass_kg,
+                       const double* cest, const double* speeds_kmh, double dt, double* out) {
   long long first;
   #pragma omp parallel for schedule(dynamic, 4)
   for (first = 0; first < n_candidates; first += LPM_BLOCK) {
-    double q[LPM_BLOCK][LPM_N_CONSTANTS], w[64], x[LPM_BLOCK], v[LPM_BLOCK], a[LPM_BLOCK];
-    double x_next;
-    casadi_int iw[8];
-    const double* arg[5];
-    double* res[1];
-    long long i, j, n = n_candidates - first < LPM_BLOCK ? n_candidates - first : LPM_BLOCK;
-    arg[1] = &impact_speed_kmh; arg[2] = cest; arg[3] = speeds_kmh;
+    double q[LPM_BLOCK][LPM_N_CONSTANTS], s[LPM_BLOCK][LPM_N_STATES], w[LPM_SZ_W];
+    double next[LPM_N_STATES], a, eps = 0.0;
+    casadi_int iw[LPM_SZ_IW];
+    const double* arg[LPM_SZ_ARG];
+    double* res[LPM_SZ_RES];
+    long long i, j, k, n = n_candidates - first < LPM_BLOCK ? n_candidates - first : LPM_BLOCK;
     for (j = 0; j < n; ++j) {
-      arg[0] = theta + (first + j) * 18;
+      arg[0] = values + (first + j) * LPM_N_VALUES;
+      arg[1] = &impact_speed_kmh; arg[2] = cest; arg[3] = speeds_kmh;
       res[0] = q[j];
       LPM_COEF(arg, res, iw, w, 0);
-      x[j] = 0.0;
-      v[j] = impact_speed_kmh / 3.6;
+      for (k = 0; k < LPM_N_STATES; ++k) s[j][k] = start[k];
     }
-    arg[3] = &mass_kg; arg[4] = &dt;
     for (i = 0; i < n_steps; ++i) {
       for (j = 0; j < n; ++j) {
-        out[(first + j) * n_steps + i] = x[j];
-        arg[0] = x + j; arg[1] = v + j; arg[2] = q[j]; res[0] = a + j;
-        LPM_ACC(arg, res, iw, w, 0);
-        x_next = x[j] + dt * v[j];
-        v[j] += dt * a[j];
-        x[j] = x_next;
+        out[(first + j) * n_steps + i] = s[j][0];
+        arg[0] = s[j]; arg[1] = q[j]; arg[2] = &mass_kg; arg[3] = &dt; arg[4] = &eps;
+        arg[5] = values + (first + j) * LPM_N_VALUES + 18;
+        res[0] = next; res[1] = &a;
+        LPM_STEP(arg, res, iw, w, 0);
+        for (k = 0; k < LPM_N_STATES; ++k) s[j][k] = next[k];
       }
     }
   }
@@ -78,43 +75,34 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
 _FLAGS = ["-std=gnu89", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared", "-fopenmp"]
 
 
-SCHEMES = ("euler", "averaged")  # the schemes whose step is x+ = x + dt v, v+ = v + dt a
-
-
-def _acceleration_function(integrator: str) -> ca.Function:
-    """``acc(x, v, constants, mass_kg, dt) -> a`` of the paper's model (no effects): the
-    acceleration a scheme of :data:`SCHEMES` steps the velocity with."""
-    x, v, m, dt = (ca.SX.sym(name) for name in ("x", "v", "mass_kg", "dt"))
-    constants = ca.SX.sym("constants", n_constants("exact"))
-    step = step_function((), "exact", integrator)
-    _, acc = step(ca.vertcat(x, v), constants, m, dt, 0.0, ca.SX(0, 1))
-    return ca.Function(f"acc_{integrator}", [x, v, constants, m, dt], [acc])
-
-
-def _generated_source(integrator: str) -> str:
-    acc, coef = _acceleration_function(integrator), constants_function("exact")
-    for function in (acc, coef):
-        if function.sz_w() > 64 or function.sz_iw() > 8:
-            raise RuntimeError(f"work vector of {function.name()} exceeds the driver's buffers")
+def _generated_source(effects: Effects, integrator: str) -> str:
+    step, coef = step_function(effects, "exact", integrator), constants_function("exact")
     generator = ca.CodeGenerator(
         "lpm_fastsim.c", {"with_header": False, "casadi_int": "long long int"}
     )
-    generator.add(acc)
+    generator.add(step)
     generator.add(coef)
-    defines = (
-        f"#define LPM_N_CONSTANTS {acc.size1_in(2)}\n#define LPM_COEF {coef.name()}\n"
-        f"#define LPM_ACC {acc.name()}\n"
-    )
+    sizes = {
+        "SZ_W": max(f.sz_w() for f in (step, coef)),
+        "SZ_IW": max(1, *(f.sz_iw() for f in (step, coef))),
+        "SZ_ARG": max(f.sz_arg() for f in (step, coef)),
+        "SZ_RES": max(f.sz_res() for f in (step, coef)),
+        "N_CONSTANTS": n_constants("exact"),
+        "N_STATES": n_states(effects),
+        "N_VALUES": N_PARAMETERS + n_effect_parameters(effects),
+    }
+    defines = "".join(f"#define LPM_{key} {value}\n" for key, value in sizes.items())
+    defines += f"#define LPM_COEF {coef.name()}\n#define LPM_STEP {step.name()}\n"
     return generator.dump() + defines + _DRIVER
 
 
-@lru_cache(maxsize=2)
-def _compiled_library(integrator: str = "euler") -> ctypes.CDLL | None:
-    """Compile (once, cached on disk) and load the C simulation of a scheme; None without a
-    compiler."""
+@lru_cache(maxsize=32)
+def _compiled_library(effects: Effects = (), integrator: str = "euler") -> ctypes.CDLL | None:
+    """Compile (once, cached on disk) and load the C simulation of a model structure; None
+    without a compiler."""
     try:
-        stem = "fastsim" if integrator == "euler" else f"fastsim_{integrator}"
-        target = compile_cached(_generated_source(integrator), stem, _FLAGS)
+        label = "_".join([integrator, *(effect.name for effect in effects)])
+        target = compile_cached(_generated_source(effects, integrator), f"fastsim_{label}", _FLAGS)
     except CompileError as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else "compilation failed"
         print(f"lpm: note: simulations run in CasADi's VM (slower): {reason}", file=sys.stderr)
@@ -124,6 +112,7 @@ def _compiled_library(integrator: str = "euler") -> ctypes.CDLL | None:
     library.lpm_simulate_many.argtypes = [
         ctypes.c_longlong,
         ctypes.c_longlong,
+        pointer,
         pointer,
         ctypes.c_double,
         ctypes.c_double,
@@ -145,80 +134,86 @@ def simulate_many(
     impact_speed_kmh: float,
     n_steps: int,
     *,
-    mass_kg: float = PAPER_MASS_KG,
-    dt_s: float = 1.25e-3,
+    model: VehicleModel | None = None,
+    mass_kg: float | None = None,
+    dt_s: float | None = None,
     cest: Cest | None = None,
-    scaling_speeds_kmh: tuple[float, float, float] = PAPER_SCALING_SPEEDS_KMH,
+    scaling_speeds_kmh: tuple[float, float, float] | None = None,
     backend: str = "auto",
-    integrator: str = "euler",
+    integrator: str | None = None,
 ) -> np.ndarray:
     """Displacement of many candidate models in one crash.
 
     Parameters
     ----------
     theta : numpy.ndarray
-        Shape (P, 18), parameters in Table 1 order (a single (18,) vector is accepted too).
+        Shape (P, n): every candidate's parameters. Without ``model``, the 18 of Table 1 in
+        their order; with it, ``model.parameter_names`` (the 18, then its effects'). A single
+        vector is accepted too.
     impact_speed_kmh : float
         Impact speed [km/h].
     n_steps : int
         Samples to return, the first at impact (x = 0).
-    mass_kg : float
-        Vehicle mass [kg].
-    dt_s : float
-        Step [s].
-    cest : Cest, optional
-        Estimated maximum crush; None means the paper's Eq. 7.
-    scaling_speeds_kmh : tuple of float
-        The three speeds of the scaling functions.
+    model : VehicleModel, optional
+        The model whose structure (effects, scheme) and settings are simulated; its parameter
+        values are not used. Without it, the paper's model.
+    mass_kg, dt_s, cest, scaling_speeds_kmh, integrator : optional
+        Vehicle mass [kg], step [s], estimated maximum crush, the three speeds of the scaling
+        functions and the scheme (:mod:`lpm.model.dynamics`); default the model's, or without
+        one the paper's (1.25 ms, Euler).
     backend : {"auto", "c", "casadi"}
-        The compiled C loop (``auto`` falls back to CasADi's VM without a compiler).
-    integrator : {"euler", "averaged"}
-        The scheme (:mod:`lpm.model.dynamics`).
+        The compiled C loop over the cores (``auto`` falls back to CasADi's VM without a
+        compiler).
 
     Returns
     -------
     numpy.ndarray
         Displacement [m] of shape (P, n_steps), column 0 at x = 0.
     """
-    theta = np.ascontiguousarray(np.atleast_2d(theta), dtype=float)
-    if theta.ndim != 2 or theta.shape[1] != N_PARAMETERS:
-        raise ValueError(f"theta must have shape (P, {N_PARAMETERS}), got {theta.shape}")
+    base = model if model is not None else VehicleModel(PAPER_VALUES)
+    given = {"mass_kg": mass_kg, "dt_s": dt_s, "cest": cest, "integrator": integrator}
+    given["scaling_speeds_kmh"] = scaling_speeds_kmh
+    settings = replace(base, **{key: value for key, value in given.items() if value is not None})
+    n_values = len(base.parameter_names)
+    values = np.ascontiguousarray(np.atleast_2d(theta), dtype=float)
+    if values.ndim != 2 or values.shape[1] != n_values:
+        raise ValueError(f"theta must have shape (P, {n_values}), got {values.shape}")
     if n_steps < 1:
         raise ValueError("n_steps must be positive")
-    if integrator not in SCHEMES:
-        raise ValueError(f"simulate_many runs the schemes {', '.join(SCHEMES)}, not {integrator}")
-    cest = cest or PAPER_CEST
-    library = _compiled_library(integrator) if backend in ("auto", "c") else None
+    library = None
+    if backend in ("auto", "c"):
+        library = _compiled_library(base.effects, settings.integrator)
     if library is None and backend == "c":
         raise RuntimeError("the compiled backend is not available")
     if library is None:
-        return _simulate_many_vm(
-            theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, scaling_speeds_kmh, integrator
-        )
-    out = np.empty((theta.shape[0], n_steps))
-    cest_abc = np.ascontiguousarray(cest.as_array())
-    speeds = np.ascontiguousarray(scaling_speeds_kmh, dtype=float)
+        return _simulate_many_vm(values, impact_speed_kmh, n_steps, settings)
+    out = np.empty((values.shape[0], n_steps))
+    v0, mass, cest_abc, speeds, dt = settings.crash_inputs(impact_speed_kmh)
+    start = np.ascontiguousarray(initial_state(base.effects, v0 / 3.6), dtype=float)
     library.lpm_simulate_many(
-        theta.shape[0],
+        values.shape[0],
         n_steps,
-        _as_pointer(theta),
-        float(impact_speed_kmh),
-        float(mass_kg),
-        _as_pointer(cest_abc),
-        _as_pointer(speeds),
-        float(dt_s),
+        _as_pointer(values),
+        _as_pointer(start),
+        float(v0),
+        float(mass),
+        _as_pointer(np.ascontiguousarray(cest_abc, dtype=float)),
+        _as_pointer(np.ascontiguousarray(speeds, dtype=float)),
+        float(dt),
         _as_pointer(out),
     )
     return out
 
 
-def _simulate_many_vm(theta, impact_speed_kmh, n_steps, mass_kg, dt_s, cest, speeds, integrator):
-    model = VehicleModel(
-        theta=theta[0], mass_kg=mass_kg, cest=cest, scaling_speeds_kmh=speeds, dt_s=dt_s
-    )
-    sim = simulator(max(n_steps, 2), (), "exact", integrator)
-    batch = sim.map(theta.shape[0], "thread", os.cpu_count() or 1)
+def _simulate_many_vm(
+    values: np.ndarray, impact_speed_kmh: float, n_steps: int, model: VehicleModel
+) -> np.ndarray:
+    sim = simulator(max(n_steps, 2), model.effects, "exact", model.integrator)
+    batch = sim.map(values.shape[0], "thread", os.cpu_count() or 1)
     x, _, _ = batch(
-        theta.T, np.zeros((0, theta.shape[0])), *model.crash_inputs(impact_speed_kmh), 0.0
+        values[:, :N_PARAMETERS].T,
+        values[:, N_PARAMETERS:].T,
+        *model.crash_inputs(impact_speed_kmh),
+        0.0,
     )
-    return np.asarray(x).reshape(theta.shape[0], -1)[:, :n_steps]
+    return np.asarray(x).reshape(values.shape[0], -1)[:, :n_steps]
