@@ -229,8 +229,8 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
 
 
 def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
-    """TEST ..., --verify, --out, --seed, --bounds and the reading options, shared by identify
-    and discover."""
+    """TEST ..., --verify, --out, --seed, --bounds, --epochs, --starts, --integrator and the
+    reading options, shared by identify and discover."""
     parser.add_argument(
         "tests",
         nargs="*",
@@ -251,6 +251,22 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         default="auto",
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
         "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
+    )
+    parser.add_argument(
+        "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"
+    )
+    parser.add_argument(
+        "--starts",
+        type=_at_least(0),
+        default=2,
+        help="K >= 0 distinct fireflies refined besides the best (2)",
+    )
+    parser.add_argument(
+        "--integrator",
+        choices=SCHEMES,
+        help="the model's scheme: Euler with the curves averaged over each step, whose "
+        "objective is continuously differentiable (default; identify's --start model.json's "
+        "own), or the paper's forward Euler",
     )
     _add_reading_arguments(parser)
 
@@ -761,6 +777,9 @@ def run_discover(args: argparse.Namespace) -> int:
             progress=True,
             read_options=_read_options(args),
             bounds=args.bounds,
+            epochs=args.epochs,
+            starts=args.starts,
+            integrator=args.integrator or DEFAULT_SCHEME,
         )
         document = write_outputs(result, out)
     print(f"verdict: {document['verdict']}")
@@ -894,27 +913,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="both",
         help="both stages (default), the paper's global search only, or Ipopt only",
     )
-    ide.add_argument(
-        "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"
-    )
-    ide.add_argument(
-        "--starts",
-        type=_at_least(0),
-        default=2,
-        help="K >= 0 distinct fireflies refined besides the best (2)",
-    )
     ide.add_argument("--dt", type=_positive, default=DEFAULT_DT_S, help="model step [s] (0.00125)")
     ide.add_argument(
         "--start",
         metavar="MODEL",
         help="with --stage local: refine this model.json (or 'paper') instead of the box centre",
-    )
-    ide.add_argument(
-        "--integrator",
-        choices=SCHEMES,
-        help="the model's scheme: Euler with the curves averaged over each step, whose "
-        "objective is continuously differentiable (default; a --start model.json's own), or "
-        "the paper's forward Euler",
     )
     _add_effects_from(ide, "that the --start MODEL holds")
     ide.set_defaults(run=run_identify)

@@ -134,15 +134,6 @@ class FleetSettings:
             raise LpmInputError("--epochs", f"must be at least 1, got {self.epochs}")
         if self.starts is not None and self.starts < 0:
             raise LpmInputError("--starts", f"must be 0 or more, got {self.starts}")
-        if self.discover and self.starts is not None:
-            raise LpmInputError(
-                "--starts", "does not apply with --discover (lpm discover has none)"
-            )
-        if self.discover and self.integrator is not None:
-            raise LpmInputError(
-                "--integrator",
-                "does not apply with --discover (its baseline is euler)",
-            )
         if self.integrator not in (None, *SCHEMES):
             raise LpmInputError("--integrator", f"must be one of {', '.join(SCHEMES)}")
 
@@ -346,7 +337,9 @@ def _identify_vehicle(
             verification,
             seed=settings.seed,
             epochs=settings.epochs,
+            starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
             read_options=reading,
+            integrator=settings.integrator or DEFAULT_SCHEME,
         )
     else:
         found = identify(
@@ -663,15 +656,14 @@ def fleet(
     epochs : int
         Global-stage epochs (268, as in the paper).
     starts : int, optional
-        Distinct fireflies refined besides the best (2); not with ``discover``.
+        Distinct fireflies refined besides the best (2).
     progress : bool
         Show vehicles done / failed / left (a bar on a terminal, plain lines otherwise).
     assume_barrier : bool
         Use CSV pulses and tests of blank or unknown configuration as rigid-barrier tests (as
         ``lpm identify --assume-barrier``); without it they are refused, vehicle by vehicle.
     integrator : {"averaged", "euler"}, optional
-        The identified models' scheme (as ``lpm identify --integrator``; default averaged);
-        not with ``discover``, whose baseline is Euler.
+        The identified models' scheme (as ``lpm identify --integrator``; default averaged).
     keep_offset, onset : bool
         Keep each test's pre-impact zero level, and detect the impact in each record (as
         ``lpm identify --keep-offset`` and ``--onset``).

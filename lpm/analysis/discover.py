@@ -60,7 +60,7 @@ from scipy.signal import find_peaks
 
 from lpm.analysis.predict import predict
 from lpm.errors import LpmInputError
-from lpm.fit import usable_cores
+from lpm.fit import DEFAULT_SCHEME, usable_cores
 from lpm.fit.effect_fit import (
     SPREAD_STARTS_PER_PARAMETER,
     EffectFitResult,
@@ -68,14 +68,13 @@ from lpm.fit.effect_fit import (
     fit_effect,
 )
 from lpm.fit.identify import (
-    NOT_CONVERGED,
     Bounds,
     IdentificationResult,
     identify,
     simulate_like,
     verification_error,
 )
-from lpm.fit.local_stage import LocalOptions, LocalSolver, ctrl_c_stops_solves
+from lpm.fit.local_stage import LocalSolver, ctrl_c_stops_solves
 from lpm.fit.objective import residual_weight
 from lpm.fit.problem import IdentificationProblem
 from lpm.fit.residuals import Residuals
@@ -252,6 +251,15 @@ class DiscoveryResult:
     # (``effect``), Etot with it (``gap_before``) and refitted without it (``gap_after``), and
     # the rules the model with it failed against the model without it (``reasons``).
     removed: list[dict] = field(default_factory=list)
+    refits: list[EffectFitResult] = field(default_factory=list)
+
+    @property
+    def refits_converged(self) -> float | None:
+        """The share of the refits whose taken answer converged at Ipopt's tolerance
+        (:attr:`lpm.fit.effect_fit.EffectFitResult.converged`); None when none ran."""
+        if not self.refits:
+            return None
+        return float(np.mean([fit.converged for fit in self.refits]))
 
     @property
     def effects(self) -> list[str]:
@@ -444,9 +452,9 @@ def _floor_refit(problem: IdentificationProblem, start: np.ndarray) -> float:
     most :data:`FLOOR_RESUMES` times). Every run is an upper bound of the floor's minimum, and
     a longer one is not always lower on the exact model (it minimises the smooth one)."""
     short = LocalSolver(problem)
-    widths = short.options.smoothing_steps_m[1:]
+    widths = short.options.smoothing_steps_m[1:] or short.options.smoothing_steps_m
     found = [short.solve(start, widths).objective]
-    solver = LocalSolver(problem, LocalOptions(max_iter=FLOOR_MAX_ITER))
+    solver = LocalSolver(problem, replace(short.options, max_iter=FLOOR_MAX_ITER))
     run = solver.solve(start, widths)
     found.append(run.objective)
     for _ in range(FLOOR_RESUMES):
@@ -809,7 +817,9 @@ class _Progress:
             self.bar.close()
 
 
-def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[str, EffectFitResult]:
+def _refit_all(
+    jobs: list[_Refit], workers: int, progress: _Progress, ledger: list[EffectFitResult]
+) -> dict[str, EffectFitResult]:
     """Run the jobs, in parallel over ``workers`` processes (for 1, in this one, over
     :func:`lpm.fit.usable_cores` threads: each refit builds its own solvers and compiled
     buffers, so its result is the one it gets alone; measured on the embedded series,
@@ -818,6 +828,7 @@ def _refit_all(jobs: list[_Refit], workers: int, progress: _Progress) -> dict[st
 
     def report(job: _Refit, fit: EffectFitResult) -> None:
         results[job.name] = fit
+        ledger.append(fit)
         progress.done(f"{job.name} Etot {fit.objective:.3g} (base {fit.base_objective:.3g})")
 
     if workers <= 1 or len(jobs) <= 1:
@@ -952,6 +963,7 @@ def _prune(
     seed: int | None,
     workers: int,
     progress: bool,
+    ledger: list[EffectFitResult],
 ) -> tuple[VehicleModel, float, list[dict]]:
     """Backward elimination of a model with two or more effects added: each effect is removed
     in turn (the others kept at their values) and the rest refitted from there; the model with
@@ -984,7 +996,7 @@ def _prune(
             )
         bar = _Progress(progress, len(jobs), "discover pruning")
         try:
-            fits = _refit_all(jobs, workers, bar)
+            fits = _refit_all(jobs, workers, bar, ledger)
         finally:
             bar.close()
         crashes = _crashes(model, baseline)
@@ -1028,6 +1040,8 @@ def discover(
     progress: bool = False,
     read_options: ReadOptions | None = None,
     bounds: Bounds = "auto",
+    starts: int = 2,
+    integrator: str = DEFAULT_SCHEME,
 ) -> DiscoveryResult:
     """Run the workflow (see the module docstring).
 
@@ -1060,6 +1074,9 @@ def discover(
     bounds : {"auto", "data", "paper"}
         The identification's search box (:func:`lpm.fit.identify.identify`), which every
         refit keeps.
+    starts, integrator
+        As for :func:`lpm.fit.identify.identify`: the baseline is exactly its answer, and
+        every refit keeps its scheme.
     """
     library = candidate_library(effects, extra_effects)
     if workers is None:
@@ -1073,23 +1090,11 @@ def discover(
         epochs=epochs,
         read_options=read_options,
         progress=progress,
-        integrator="euler",  # the scheme every library effect offers
+        integrator=integrator,
         bounds=bounds,
+        starts=starts,
     )
     notes: list[str] = []
-    # The forward-Euler baseline's objective is kinked: its smoothing steps stop once they
-    # stagnate and never meet Ipopt's strict tolerance, so that warning would come every run;
-    # every fit here is judged on the exact model. It is said once, as a note.
-    unconverged = [w for w in baseline.warnings if w.startswith(NOT_CONVERGED)]
-    if unconverged:
-        baseline = replace(
-            baseline, warnings=[w for w in baseline.warnings if w not in unconverged]
-        )
-        notes.append(
-            f"baseline: {unconverged[0]}; as expected of forward Euler's kinked objective "
-            "(its smoothing steps stop once they stagnate): every fit here is judged on the "
-            "exact model"
-        )
     problem = baseline.problem
     floor = fit_floor(baseline)
     model = baseline.model
@@ -1105,6 +1110,7 @@ def discover(
             "bound, so it is no lower reference here and a verdict none rests on it"
         )
     steps: list[Step] = []
+    refits: list[EffectFitResult] = []  # every refit run, in the order they ended
     remaining = dict(library)
     limit = len(library) if max_steps is None else max_steps
     hint = residual_hint(baseline, model)
@@ -1114,7 +1120,10 @@ def discover(
         bar = _Progress(progress, 1, "discover control")
         try:
             control = _refit_all(
-                [_Refit(CONTROL, problem, model, (), candidate_seed(seed, 1, ""), 0)], 1, bar
+                [_Refit(CONTROL, problem, model, (), candidate_seed(seed, 1, ""), 0)],
+                1,
+                bar,
+                refits,
             )[CONTROL]
         finally:
             bar.close()
@@ -1147,7 +1156,7 @@ def discover(
             jobs.insert(0, _Refit(CONTROL, problem, model, (), control_seed, control_spread))
         bar = _Progress(progress, len(jobs), f"discover step {number}")
         try:
-            fits = _refit_all(jobs, workers, bar)
+            fits = _refit_all(jobs, workers, bar, refits)
         finally:
             bar.close()
         control = fits.pop(CONTROL, None)
@@ -1190,7 +1199,9 @@ def discover(
         hint = residual_hint(baseline, model)
         if chosen is None:
             break
-    model, gap, removed = _prune(problem, model, gap, floor, baseline, seed, workers, progress)
+    model, gap, removed = _prune(
+        problem, model, gap, floor, baseline, seed, workers, progress, refits
+    )
     if removed:
         hint = residual_hint(baseline, model)
     for entry in removed:
@@ -1240,4 +1251,5 @@ def discover(
         unexplained,
         notes,
         removed,
+        refits,
     )

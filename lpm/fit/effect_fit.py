@@ -60,7 +60,13 @@ WARM_START_MU = 1e-6
 
 @dataclass
 class EffectFitResult:
-    """A refitted model with effects."""
+    """A refitted model with effects.
+
+    ``converged`` and ``optimality`` are those of the Ipopt run whose answer was taken
+    (:attr:`lpm.fit.local_stage.LocalRun.converged`); when the answer is the neutral start
+    itself, those of its cold run, converged only if that run ended no lower than the start
+    (up to :data:`ROUND_OFF`): the model it extends is then itself a first-order point.
+    """
 
     model: VehicleModel
     objective: float
@@ -68,6 +74,8 @@ class EffectFitResult:
     statuses: list[str]
     seconds: float
     base_objective: float
+    converged: bool = False
+    optimality: float = float("nan")
 
     @property
     def no_worse(self) -> bool:
@@ -210,13 +218,15 @@ def fit_effect(
     schedules = [(0, start, cold), (0, start, warm)]
     schedules += [(1, start, cold)] * (len(widths) > 1) + [(0, s, warm) for s in starts[1:]]
     runs = [solver.solve(values, widths[first:]) for first, values, solver in schedules]
-    pool = [run.values for run in runs if run.usable] + ([search.values] if search else [])
+    # Each answer with the run it came from (None for the global search's best).
+    answers = [(run.values, run) for run in runs if run.usable]
+    answers += [(search.values, None)] if search else []
     feasible = [
-        values
-        for values in pool
+        (values, run)
+        for values, run in answers
         if np.all(extended.violations(values, extended.physics) <= FEASIBILITY_TOLERANCE)
     ]
-    pool = np.array([start, *feasible])
+    pool = np.array([start, *(values for values, _ in feasible)])
     per_tests = extended.per_test_errors(pool)
     totals = per_tests.sum(axis=1)
     base_total = float(totals[0])  # the neutral start: the baseline
@@ -230,6 +240,12 @@ def fit_effect(
     best = min(np.nonzero(totals <= best_total + tolerance)[0], key=lambda i: change[i])
     statuses = [f"global: {search.status}"] if search else []
     statuses += [", ".join(run.statuses) for run in runs]
+    if best == 0:  # the neutral start: its cold run tells whether it is an optimum
+        taken = runs[0]
+        converged = taken.converged and taken.objective >= base_total * (1 - ROUND_OFF)
+    else:
+        taken = feasible[best - 1][1]
+        converged = taken is not None and taken.converged
     return EffectFitResult(
         extended.model_at(pool[best]),
         float(totals[best]),
@@ -237,4 +253,6 @@ def fit_effect(
         statuses,
         time.perf_counter() - started,
         float(np.sum(problem.errors_of(baseline))),  # the base's own Etot, by its own simulator
+        converged,
+        float("nan") if taken is None else taken.optimality,
     )

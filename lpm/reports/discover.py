@@ -40,6 +40,8 @@ def discovery_document(result: DiscoveryResult) -> dict:
         "gap_before": before,
         "gap_after": after,
         "gap_shrink": 1.0 - after / before if before > 0 else 0.0,
+        "refits": len(result.refits),
+        "refits_converged": result.refits_converged,
         "verification_before": _verification(result, verification_errors(baseline, baseline.model)),
         "verification_after": _verification(result, final_errors),
         "floor": {
@@ -67,6 +69,8 @@ def discovery_document(result: DiscoveryResult) -> dict:
                         "reasons": c.reasons,
                         "parameters": c.parameters,
                         "statuses": c.fit.statuses,
+                        "converged": c.fit.converged,
+                        "optimality": c.fit.optimality,
                         "seconds": c.fit.seconds,
                     }
                     for c in step.candidates
@@ -181,6 +185,12 @@ def report_markdown(document: dict) -> str:
         f"the final Etot {times:.3g} times it (the margin allows {floor['margin']:g} times).",
         "",
     ]
+    if document["refits_converged"] is not None:
+        lines += [
+            f"Refits: {document['refits']}, {100 * document['refits_converged']:.0f} % of them "
+            "converged at Ipopt's tolerance.",
+            "",
+        ]
     if document["warnings"]:
         lines += ["## Warnings", ""] + [f"- {w}" for w in document["warnings"]] + [""]
     for before, after in zip(
