@@ -45,6 +45,14 @@ def test_compiled_and_vm_backends_agree():
     assert np.allclose(compiled, vm, rtol=1e-12, atol=1e-12)
 
 
+def test_the_answer_does_not_depend_on_the_threads():
+    theta = _population(300, seed=5)  # 19 blocks: several chunks for each of two threads
+    one = simulate_many(theta, 48.3, 180, threads=1)
+    two = simulate_many(theta, 48.3, 180, threads=2)
+    assert np.array_equal(one, two)
+    assert np.allclose(one[0], _reference_euler(theta[0], 48.3)[:180], rtol=1e-12, atol=1e-12)
+
+
 def test_single_vector_and_bad_shapes():
     assert simulate_many(PAPER_VALUES, 29.9, 10).shape == (1, 10)
     with pytest.raises(ValueError, match="shape"):

@@ -14,12 +14,14 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+import threading
 from dataclasses import replace
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from lpm.fit import usable_cores
 from lpm.model.compiled import CompileError, compile_cached
 from lpm.model.dynamics import (
     Effects,
@@ -38,12 +40,13 @@ _DRIVER = r"""
    (with C99 they call libm's fmax, fmin, fabs, which are not inlined). Each time step is a
    chain of dependent operations, so candidates are advanced in blocks, step by step: the
    processor then overlaps the independent chains of a block. */
-#define LPM_BLOCK 16
+#define LPM_BLOCK %d
 void lpm_simulate_many(long long n_candidates, long long n_steps, const double* values,
                        const double* start, double impact_speed_kmh, double mass_kg,
-                       const double* cest, const double* speeds_kmh, double dt, double* out) {
+                       const double* cest, const double* speeds_kmh, double dt, double* out,
+                       int n_threads) {
   long long first;
-  #pragma omp parallel for schedule(dynamic, 4)
+  #pragma omp parallel for schedule(dynamic, %d) num_threads(n_threads)
   for (first = 0; first < n_candidates; first += LPM_BLOCK) {
     double q[LPM_BLOCK][LPM_N_CONSTANTS], s[LPM_BLOCK][LPM_N_STATES], w[LPM_SZ_W];
     double next[LPM_N_STATES], a, eps = 0.0;
@@ -71,6 +74,8 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
   }
 }
 """
+BLOCK = 16  # simulations advanced together, step by step
+BLOCKS_PER_THREAD = 4  # the loop's chunk: a thread takes this many blocks at a time
 # -fno-semantic-interposition lets gcc inline the generated functions into the driver loop.
 _FLAGS = ["-std=gnu89", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared", "-fopenmp"]
 
@@ -93,7 +98,7 @@ def _generated_source(effects: Effects, integrator: str) -> str:
     }
     defines = "".join(f"#define LPM_{key} {value}\n" for key, value in sizes.items())
     defines += f"#define LPM_COEF {coef.name()}\n#define LPM_STEP {step.name()}\n"
-    return generator.dump() + defines + _DRIVER
+    return generator.dump() + defines + _DRIVER % (BLOCK, BLOCKS_PER_THREAD)
 
 
 @lru_cache(maxsize=32)
@@ -120,9 +125,22 @@ def _compiled_library(effects: Effects = (), integrator: str = "euler") -> ctype
         pointer,
         ctypes.c_double,
         pointer,
+        ctypes.c_int,
     ]
     library.lpm_simulate_many.restype = None
     return library
+
+
+def simulation_threads(n_candidates: int) -> int:
+    """The compiled loop's threads for a population: one level of parallelism only, so 1 when
+    called from a thread other than the main one (a refit's or a local stage's thread, which
+    already share out the cores) and at most :func:`lpm.fit.usable_cores`, with at least
+    :data:`BLOCKS_PER_THREAD` blocks of simulations each: a thread with too little work only
+    waits at the loop's end, and on a loaded machine that wait is a scheduler time slice."""
+    if threading.current_thread() is not threading.main_thread():
+        return 1
+    blocks = -(-n_candidates // BLOCK)
+    return max(1, min(usable_cores(), blocks // BLOCKS_PER_THREAD))
 
 
 def _as_pointer(array: np.ndarray):
@@ -141,6 +159,7 @@ def simulate_many(
     scaling_speeds_kmh: tuple[float, float, float] | None = None,
     backend: str = "auto",
     integrator: str | None = None,
+    threads: int | None = None,
 ) -> np.ndarray:
     """Displacement of many candidate models in one crash.
 
@@ -164,6 +183,9 @@ def simulate_many(
     backend : {"auto", "c", "casadi"}
         The compiled C loop over the cores (``auto`` falls back to CasADi's VM without a
         compiler).
+    threads : int, optional
+        Threads of the compiled loop (default :func:`simulation_threads`); the answer does not
+        depend on it.
 
     Returns
     -------
@@ -201,6 +223,7 @@ def simulate_many(
         _as_pointer(np.ascontiguousarray(speeds, dtype=float)),
         float(dt),
         _as_pointer(out),
+        threads or simulation_threads(values.shape[0]),
     )
     return out
 
