@@ -97,7 +97,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lpm.analysis.discover import discover, verification_errors
+from lpm.analysis.discover import discover
+from lpm.analysis.rules import verification_errors
 from lpm.errors import LpmInputError
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from lpm.model.vehicle import VehicleModel

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ from metaheur.firefly import FireflyAlgorithm
 from metaheur.harmony import HarmonySearch
 from metaheur.hybrid import HybridFireflyHarmony
 from metaheur.options import FireflyOptions, HarmonyOptions, HybridOptions
+from metaheur.progress import progress_bar
 from metaheur.task import DEFAULT_PENALTY_FACTOR, ConstraintMode, Task
 
 METHODS: dict[str, tuple[type[Algorithm], type]] = {
@@ -97,48 +97,6 @@ def _result(task: Task, state: State, message: str) -> MinimizeResult:
         history=list(state.history),
         state=state,
     )
-
-
-class PlainProgress:
-    """Progress as a few plain lines on stderr (for a log file: no carriage returns).
-
-    A line at the start, at every tenth of ``total`` epochs (or every ``every`` epochs without
-    a total) and at the end, with the same postfix as the bar.
-    """
-
-    def __init__(self, total: int | None, initial: int, desc: str, every: int = 25) -> None:
-        self.total, self.n, self.desc = total, initial, desc
-        self.step = max(1, total // 10) if total else every
-        self.postfix = ""
-        self._write("start")
-
-    def _write(self, what: str) -> None:
-        of = f"/{self.total}" if self.total else ""
-        extra = f", {self.postfix}" if self.postfix else ""
-        print(f"{self.desc}: {what}, epoch {self.n}{of}{extra}", file=sys.stderr, flush=True)
-
-    def update(self, n: int = 1) -> None:
-        """Count ``n`` more epochs; write a line when a step is complete."""
-        self.n += n
-        if self.n % self.step == 0 and self.n != self.total:
-            self._write("running")
-
-    def set_postfix(self, **values: Any) -> None:
-        """What the next line reports besides the epoch."""
-        self.postfix = ", ".join(f"{key}={value}" for key, value in values.items())
-
-    def close(self) -> None:
-        """The last line: finished (all ``total`` epochs) or stopped (budget, callback, error)."""
-        self._write("finished" if self.total and self.n >= self.total else "stopped")
-
-
-def _progress_bar(total: int | None, initial: int, desc: str):
-    """tqdm's bar on a terminal, a few plain lines otherwise."""
-    if not sys.stderr.isatty():
-        return PlainProgress(total, initial, desc)
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, desc=desc, unit="epoch", mininterval=0.5)
 
 
 def minimize(
@@ -235,7 +193,7 @@ def minimize(
         state = algorithm.initial_state(task, rng, initial)
     bar = None
     if progress:
-        bar = _progress_bar(max_epochs, state.epoch, method)
+        bar = progress_bar(max_epochs, method, initial=state.epoch)
     message = "maximum number of epochs reached"
     try:
         while True:

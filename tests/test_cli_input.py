@@ -386,7 +386,7 @@ def test_ctrl_c_during_a_discover_refit_stops_with_130_and_no_files(tmp_path):
     at once, one line, exit 130, nothing written, instead of counting a failed refit."""
     out = tmp_path / "o"
     code, stderr, seconds = _interrupted(
-        ["discover", "--out", str(out)], "discover step 1: 1/", 0.5
+        ["discover", "--out", str(out)], "discover step 1: running, refit 1/", 0.5
     )
     assert_stopped(code, stderr, ("hybrid:", "discover control", "discover step", "lpm: compiling"))
     assert seconds < 10  # at once, not after the remaining refits

@@ -12,32 +12,20 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lpm.analysis.discover import (
-    FLOOR_MARGIN,
-    VERIFICATION_REFUSAL_RMS_M,
-    Candidate,
-    Step,
-    _Progress,
-    _prune,
-    _Refit,
-    _refit_all,
-    _run_refit,
-    discover,
-    fit_floor,
-    integrated_noise_covariance,
-    mispredicted_text,
-    residual_hint,
-    verification_errors,
-    verification_mispredicted,
-)
+from lpm.analysis.discover import Step, _prune, discover
+from lpm.analysis.floor import fit_floor, integrated_noise_covariance
+from lpm.analysis.hint import residual_hint
+from lpm.analysis.refits import RefitJob, refit_all, run_refit
+from lpm.analysis.rules import DEFAULT_RULES, Candidate, DecisionRules, verification_errors
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF, candidate_seed
 from lpm.fit.identify import identify
+from lpm.fleet_run import converged as fleet_converged
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.model.effects import EFFECTS
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
-from lpm.reports import discover as discover_report
 from lpm.reports.discover import (
     discovery_document,
     discovery_warnings,
@@ -51,6 +39,7 @@ from lpm.synth import (
     VirtualTestSpec,
     write_virtual_test,
 )
+from metaheur.progress import SilentProgress
 
 SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9
@@ -160,7 +149,7 @@ def clean(tmp_path_factory):
 
 def test_clean_data_gives_none(clean):
     assert clean.verdict == "none" and clean.effects == [] and clean.effect == "none"
-    assert clean.gap_after < FLOOR_MARGIN * clean.floor.total
+    assert clean.gap_after < DEFAULT_RULES.floor_margin * clean.floor.total
     # The truth plus noise: the floor is below the fit it bounds.
     assert clean.floor.total <= clean.gap_before
     assert clean.unexplained is None
@@ -183,7 +172,7 @@ def test_the_floor_is_below_the_fit_of_the_real_v10146(nhtsa_dir):
     continuous crash (measured: Etot 0.13 there, the baseline 2.5e-4); it still ends below the
     baseline, so a verdict none is reached with the baseline within the floor's margin."""
     result = discover([str(nhtsa_dir / "v10146")], seed=0)
-    assert result.floor.total < result.gap_before < FLOOR_MARGIN * result.floor.total
+    assert result.floor.total < result.gap_before < DEFAULT_RULES.floor_margin * result.floor.total
     assert result.verdict == "none"
     assert not any("no lower reference" in note for note in result.notes)
 
@@ -257,7 +246,7 @@ def test_two_hidden_effects_are_found_in_turn(tmp_path):
     # Step 2's control refits the engine alone from step 1's model: never worse than it.
     assert result.steps[0].control_objective is None
     assert result.steps[1].control_objective <= result.steps[0].gap_after * (1 + ROUND_OFF)
-    assert result.gap_after < FLOOR_MARGIN * result.floor.total
+    assert result.gap_after < DEFAULT_RULES.floor_margin * result.floor.total
     found = result.model.effect_parameters
     assert found["gap_m"] == pytest.approx(ENGINE.gap_m, rel=0.15)
     assert found["engine_fraction"] == pytest.approx(ENGINE.mass_fraction, rel=0.2)
@@ -286,7 +275,7 @@ def test_a_misreported_speed_is_unexplained_and_located(tmp_path):
         float(np.max(verification.done.native.displacement_m)), rel=1e-3
     )
     # Where: the worst phase of a crash the model gets wrong, a window inside its record.
-    if block["times_floor"] < FLOOR_MARGIN:
+    if block["times_floor"] < DEFAULT_RULES.floor_margin:
         assert block["test"] == verification.name and block["located_in"] == "verification"
     data = next(
         d
@@ -328,7 +317,7 @@ def test_a_hidden_effect_is_explained(tmp_path, hidden, name, truth):
     mount, Etot below the Maxwell element's): rejected for it, not for its fit."""
     result = _run(_series(tmp_path, **hidden))
     assert result.verdict == "explained" and result.effects == [name]
-    assert result.gap_after < FLOOR_MARGIN * result.floor.total
+    assert result.gap_after < DEFAULT_RULES.floor_margin * result.floor.total
     for parameter, (value, rel) in truth.items():
         assert result.model.effect_parameters[parameter] == pytest.approx(value, rel=rel)
     if name == "maxwell_element":
@@ -441,7 +430,7 @@ def test_refits_in_threads_are_the_refits_alone(clean):
     buffers: every result is the one the refit gets run by itself."""
     baseline = clean.baseline
     jobs = [
-        _Refit(
+        RefitJob(
             name,
             baseline.problem,
             baseline.model,
@@ -451,9 +440,11 @@ def test_refits_in_threads_are_the_refits_alone(clean):
         )
         for name in ("maxwell_element", "unloading_hysteresis")
     ]
-    threaded = _refit_all(jobs, 1, _Progress(False, len(jobs), "test"))
+    ledger = []
+    threaded = refit_all(jobs, 1, SilentProgress(), ledger)
+    assert sorted(fit.objective for fit in ledger) == sorted(f.objective for f in threaded.values())
     for job in jobs:
-        alone = _run_refit(job)
+        alone = run_refit(job)
         assert threaded[job.name].objective == alone.objective
         assert np.array_equal(threaded[job.name].model.values, alone.model.values)
 
@@ -468,7 +459,9 @@ def test_an_effect_that_adds_nothing_is_removed_at_the_end(clean):
     model = baseline.model.with_effects(effects, neutral)
     gap = float(np.sum(baseline.problem.errors_of(model)))
     assert gap == pytest.approx(clean.gap_before, rel=1e-9)  # neutral: the baseline exactly
-    pruned, left, removed = _prune(baseline.problem, model, gap, clean.floor, baseline, 0, 1, False)
+    pruned, left, removed = _prune(
+        baseline.problem, model, gap, clean.floor, baseline, 0, 1, False, [], DEFAULT_RULES
+    )
     assert len(removed) == 1 and len(pruned.effects) == 1
     (entry,) = removed
     assert entry["effect"] not in pruned.effect_names
@@ -476,24 +469,46 @@ def test_an_effect_that_adds_nothing_is_removed_at_the_end(clean):
     assert any("of the gap above the floor" in reason for reason in entry["reasons"])
 
 
-def test_a_verification_crash_missed_by_centimetres_is_mispredicted(clean, monkeypatch):
+def test_a_verification_crash_missed_by_centimetres_is_mispredicted(clean):
     """The clean series' model predicts its verification crash to millimetres: not
     mispredicted, no warning. The same model with its springs at half their heights misses it
     by centimetres (its E computed by simulation, not set): mispredicted by its record, with
     the rms miss of E; a miss the verdict allows (the refusal raised past it) is a warning
     naming the test, E and the rms miss."""
-    assert verification_mispredicted(clean.baseline, clean.model) == []
+    assert DEFAULT_RULES.mispredicted(clean.baseline, clean.model) == []
     assert not [w for w in discovery_document(clean)["warnings"] if "rms" in w]
     theta = clean.model.theta.copy()
     theta[0:4] *= 0.5
     soft = replace(clean, model=clean.model.with_theta(theta))
     (error,) = verification_errors(clean.baseline, soft.model)
-    assert error > 1000 * VERIFICATION_REFUSAL_RMS_M**2
-    (entry,) = verification_mispredicted(clean.baseline, soft.model)
+    assert error > 1000 * DEFAULT_RULES.verification_refusal_rms_m**2
+    (entry,) = DEFAULT_RULES.mispredicted(clean.baseline, soft.model)
     assert entry["rms_miss_m"] == pytest.approx(np.sqrt(error / 1000), rel=1e-12)
-    assert "mm rms, more than 20 mm" in mispredicted_text(entry)
+    assert "mm rms, more than 20 mm" in DEFAULT_RULES.mispredicted_text(entry)
     assert not [w for w in discovery_document(soft)["warnings"] if "rms" in w]
-    monkeypatch.setattr(discover_report, "VERIFICATION_REFUSAL_RMS_M", 1.0)
-    (warning,) = [w for w in discovery_document(soft)["warnings"] if "rms" in w]
+    lenient = replace(soft, rules=DecisionRules(verification_refusal_rms_m=1.0))
+    (warning,) = [w for w in discovery_document(lenient)["warnings"] if "rms" in w]
     name = clean.baseline.verification[0].name
     assert warning.startswith(f"the final model predicts {name} with E {error:.3g}")
+
+
+@pytest.mark.parametrize("series", ["embedded", "virtual"])
+def test_the_baseline_is_what_identify_returns(tmp_path, series):
+    """Discover starts from identify's own answer on the same tests, seed and options: the
+    same Etot, the same model, the same warnings and the same convergence."""
+    if series == "embedded":
+        identification = [str(p) for p in default_tests(DEFAULT_IDENTIFICATION)]
+        verification = [str(p) for p in default_tests(DEFAULT_VERIFICATION)]
+    else:
+        made = _series(tmp_path, seed=3, unloading=Unloading(6.0))
+        identification, verification = [made[s] for s in SPEEDS], [made[VERIFY]]
+    found = discover(identification, verification, seed=4, epochs=40, starts=1, max_steps=0)
+    alone = identify(identification, verification, seed=4, epochs=40, starts=1)
+    etot = float(np.sum(alone.per_test_errors()))
+    assert float(np.sum(found.baseline.per_test_errors())) == pytest.approx(etot, rel=1e-9)
+    assert found.gap_before == pytest.approx(etot, rel=1e-9)
+    assert np.array_equal(found.baseline.model.values, alone.model.values)
+    assert found.baseline.model.integrator == alone.model.integrator == "averaged"
+    assert found.baseline.warnings == alone.warnings
+    assert fleet_converged(found.baseline) == fleet_converged(alone)
+    assert found.steps == [] and found.refits == []

@@ -22,39 +22,17 @@ from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
 GLOBAL_STARTS = 3  # Ipopt starts from the best distinct members of the global population
-# Ipopt starts with the new effects' parameters spread over their bounds, per parameter
-# (measured on a hidden engine, three starts for the engine's five parameters all missed its
-# basin), each the best by Etot (the base at the model it extends) of SCREEN_FACTOR points of
-# a Latin hypercube: measured on the embedded series, one start per parameter screened from
-# eight reached what two unscreened ones did (unloading Etot 5.684e-5 both, engine 0.002846
-# against 0.002844, Maxwell 0.005082 against 0.005131, rate 0.006518 against 0.006520) with
-# 19 Ipopt runs instead of 30, 10.4 s against 18.7 s for the four refits on the loaded machine.
-# Three per parameter found the hidden engine of tests/test_discover.py near its truth (Etot
-# 5.4e-5, 0.8 times the floor; gap 0.124 m, true 0.12) where one ends at 7.1e-4 (gap 0.32 m),
-# but took discover on the embedded series from 20.5 s to 31.2 s (load 4; both with warm runs
-# only): not adopted (the command's 20 s target; discover's ``spread_per_parameter`` sets it).
-# One start in each of five strata of the gap from 0 to the largest measured crush (0.32 m)
-# instead of the five lowest in Etot of the same 40 points reached it with one per parameter
-# (Etot 5.4e-5 for candidate seeds 0 and 1, fraction 0.23, gap 0.124 m; seed 2 still 7.2e-4 at
-# gap 0.315 m): the lowest in Etot are those closest to the model it extends.
+# Ipopt starts with the effects' parameters spread over their start ranges, per parameter, each
+# screened as the best of SCREEN_FACTOR points of a Latin hypercube.
 SPREAD_STARTS_PER_PARAMETER = 1
 SCREEN_FACTOR = 8
-# Fits are equally good within this share of the best one's improvement on the baseline, and
-# within this ratio of what the best one leaves: measured on a hidden engine (baseline 0.215,
-# best refit 0.00094 near the truth), the improvement's share alone admitted a fit 2.9 times
-# worse, in a wrong basin (engine fraction 0.105 against 0.19-0.20 of the best fits).
+# Fits are equally good within this share of the best one's improvement on the baseline and
+# within this ratio of what the best one leaves; of them the least change is taken.
 EQUAL_FIT_SHARE = 0.02
 EQUAL_FIT_RATIO = 0.25
 FEASIBILITY_TOLERANCE = 1e-4  # of a candidate's physics constraints, as A values <= this
-# Ipopt's barrier parameter at the first iterate of a warm run. Its default, 0.1, suits a cold
-# start: against an objective of Etot 1e-5 to 1e-2 the barrier term rules the first
-# iterations, which head for the centre of the box and discard the start (measured on the
-# hidden engine of tests/test_discover.py: from an engine in contact at Etot 9.6e-5 the default
-# ended with the engine out of contact at 0.0026, 1e-6 in contact at 1.2e-5; the control refit
-# of that series' identification 0.0062 -> 0.0048 warm, 0.00616 cold). Cold runs explore: on
-# the embedded series only warm runs left the unloading's refit at Etot 5.11e-5 predicting the
-# verification crash with E 0.0025 (the identification 0.0022), a cold one reached 5.06e-5 and
-# 0.0011. The neutral start runs both ways, the spread starts warm.
+# Ipopt's barrier parameter at the first iterate of a warm run (its default, 0.1, suits a cold
+# start: it heads for the centre of the box and discards the start).
 WARM_START_MU = 1e-6
 
 
@@ -62,7 +40,9 @@ WARM_START_MU = 1e-6
 class EffectFitResult:
     """A refitted model with effects.
 
-    ``converged`` and ``optimality`` are those of the Ipopt run whose answer was taken
+    ``ended_at_start``: the answer is the neutral start itself (the model it extends), no run
+    having found a lower Etot: with the effect in the data, a search failure. ``converged``
+    and ``optimality`` are those of the Ipopt run whose answer was taken
     (:attr:`lpm.fit.local_stage.LocalRun.converged`); when the answer is the neutral start
     itself, those of its cold run, converged only if that run ended no lower than the start
     (up to :data:`ROUND_OFF`): the model it extends is then itself a first-order point.
@@ -76,6 +56,7 @@ class EffectFitResult:
     base_objective: float
     converged: bool = False
     optimality: float = float("nan")
+    ended_at_start: bool = False
 
     @property
     def no_worse(self) -> bool:
@@ -141,34 +122,25 @@ def fit_effect(
 ) -> EffectFitResult:
     """Refit the baseline extended by ``effects`` (none: the baseline refitted alike).
 
-    The extended model keeps the baseline's parameter description (what is fixed and why) and
-    adds the effects' parameters within their bounds. Its first start is the baseline with the
-    new effects at their neutral values (:meth:`lpm.model.effects.Effect.neutral`): for a nested
-    effect that is the baseline exactly, so the answer, the best of every start's run and of
-    the start itself, is never worse than the baseline (:attr:`EffectFitResult.no_worse`). The
-    identification's Ipopt stage (``local_options``, default
-    :class:`lpm.fit.local_stage.LocalOptions`) runs from it through the whole smoothing
-    schedule, as it is (cold) and with Ipopt's barrier parameter starting at
-    :data:`WARM_START_MU` (warm), and cold through the schedule without its widest width
-    (measured on two virtual tests with a hidden engine, each reached the true basin only with
-    one of them), then warm from
-    ``spread_per_parameter`` starts per parameter of every effect, the base's included (an
-    effect fitted without the one still missing may sit in a wrong basin)
-    (:data:`SPREAD_STARTS_PER_PARAMETER`), picked from ``screen_factor`` times as many points
-    of a Latin hypercube of the effects' start ranges (:meth:`Effect.start_ranges`, from the
-    largest measured crush) with the 18 parameters at the model it extends: the lowest in
-    Etot, or, for an effect with a ``basin_parameter`` (an engine's gap), the lowest in each of
-    as many equal strata of that parameter (an effect's parameters are poorly known a priori,
-    and a start in the wrong basin, say an engine gap past the maximum crush, stays there; the
-    lowest in Etot overall are those nearest to the model it extends), and from any
-    ``theta_starts`` (the 18
-    paper parameters of other fits, with the effects neutral). ``epochs`` > 0 first runs the
-    global stage (hybrid Firefly/HS with every physics constraint) with the neutral start in
-    its first population and refines its best distinct members too. Every answer is judged on
-    the exact model; among those that are equally good (within :data:`EQUAL_FIT_SHARE` of the
-    best one's improvement on the baseline and :data:`EQUAL_FIT_RATIO` of the best one's Etot)
-    the one that changes the baseline's parameters least (unit-scaled by their bounds) is
-    taken: equally good fits can predict other crashes very differently (GUIDE section 7).
+    The extended model keeps the baseline's parameter description and adds the effects'
+    parameters within their bounds. Its first start is the baseline with the new effects at
+    their neutral values (:meth:`lpm.model.effects.Effect.neutral`): for a nested effect that
+    is the baseline exactly, so the answer, the best of every run and of the start itself, is
+    never worse than the baseline (:attr:`EffectFitResult.no_worse`). The identification's
+    Ipopt stage (``local_options``, default for the model's scheme) runs from it cold and warm
+    (Ipopt's barrier parameter starting at :data:`WARM_START_MU`; with several smoothing
+    widths also cold without the widest), then warm from ``spread_per_parameter`` starts per
+    parameter of every effect, the base's included, each the lowest in Etot of
+    ``screen_factor`` times as many points of a Latin hypercube of the effects' start ranges
+    (:meth:`Effect.start_ranges`) with the 18 parameters at the model it extends (for an
+    effect with a ``basin_parameter``, such as an engine's gap, the lowest in each of as many
+    strata of it), and from any ``theta_starts`` (18 paper parameters of other fits, the
+    effects neutral). ``epochs`` > 0 first runs the global stage with the neutral start in its
+    first population and refines its best distinct members too. Every answer is judged on the
+    exact model; of those equally good (within :data:`EQUAL_FIT_SHARE` of the best one's
+    improvement and :data:`EQUAL_FIT_RATIO` of its Etot) the one that changes the baseline's
+    parameters least (unit-scaled by their bounds) is taken: equally good fits can predict
+    other crashes very differently.
     """
     started = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -255,4 +227,5 @@ def fit_effect(
         float(np.sum(problem.errors_of(baseline))),  # the base's own Etot, by its own simulator
         converged,
         float("nan") if taken is None else taken.optimality,
+        bool(best == 0),
     )

@@ -175,7 +175,7 @@ class Effect:
     integrators : tuple of str
         The schemes it supports (every scheme by default).
     hint_terms : tuple of str
-        Terms of the discovery's residual regression (:func:`lpm.analysis.discover.hint_library`)
+        Terms of the discovery's residual regression (:func:`lpm.analysis.hint.hint_library`)
         its missing force would load, for ranking the candidates (default none).
     basin_parameter : str or None
         The parameter whose value decides which basin a refit ends in (an engine's gap: a
@@ -303,6 +303,7 @@ class UnloadingHysteresis(Effect):
     states = ("x_max",)
     memory_states = ("x_max",)
     hint_terms = ("[v < 0]", "x [v < 0]", "v [v < 0]", "x_max - x")
+    basin_parameter = "unloading_share"
 
     def upgrade(self, values: dict[str, float]) -> dict[str, float]:
         """A model.json written before the share existed meant the plastic unloading alone."""

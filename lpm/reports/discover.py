@@ -2,20 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from lpm.analysis.discover import (
-    EQUAL_CANDIDATES_RATIO,
-    FLOOR_MARGIN,
-    MIN_SHRINK,
-    VERIFICATION_REFUSAL_RMS_M,
-    VERIFICATION_TOLERANCE,
-    DiscoveryResult,
-    mispredicted_text,
-    verification_errors,
-)
+from lpm.analysis.discover import DiscoveryResult
+from lpm.analysis.rules import DecisionRules, verification_errors
 from lpm.fit.identify import simulate_like
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import plot_comparison, save_figure
@@ -42,14 +35,16 @@ def discovery_document(result: DiscoveryResult) -> dict:
         "gap_shrink": 1.0 - after / before if before > 0 else 0.0,
         "refits": len(result.refits),
         "refits_converged": result.refits_converged,
+        "candidates_at_start": [c.effect for c in result.candidates if c.fit.ended_at_start],
         "verification_before": _verification(result, verification_errors(baseline, baseline.model)),
         "verification_after": _verification(result, final_errors),
         "floor": {
             "total": result.floor.total,
             "scheme": result.floor.scheme,
             "noise": result.floor.noise,
-            "margin": FLOOR_MARGIN,
+            "margin": result.rules.floor_margin,
         },
+        "rules": asdict(result.rules),
         "steps": [
             {
                 "added": step.added,
@@ -71,6 +66,7 @@ def discovery_document(result: DiscoveryResult) -> dict:
                         "statuses": c.fit.statuses,
                         "converged": c.fit.converged,
                         "optimality": c.fit.optimality,
+                        "ended_at_start": c.fit.ended_at_start,
                         "seconds": c.fit.seconds,
                     }
                     for c in step.candidates
@@ -92,10 +88,8 @@ def discovery_document(result: DiscoveryResult) -> dict:
     }
 
 
-# A verification crash missed by more than this rms displacement, within the verdict's
-# VERIFICATION_REFUSAL_RMS_M, is one a user is told of: a miss by a centimetre (measured before
-# the band rule: the right answers of the held-out runs of heldout3 and heldout4 E 0.0005-0.016,
-# 0.7-4.0 mm; one right answer of heldout2, an engine, E 0.12, 11 mm, would be warned of).
+# A verification crash missed by more than this rms displacement, within what the verdict
+# allows, is one a user is told of: a miss by a centimetre.
 VERIFICATION_MISS_RMS_M = 0.01
 
 
@@ -105,17 +99,18 @@ def discovery_warnings(
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
     so a verdict of none does not rest on it; a step in which other candidates met every rule
     too did not single out the effect it added; a verification crash the final model misses
-    by more than :data:`VERIFICATION_MISS_RMS_M` rms that the verdict allowed (up to
-    :data:`lpm.analysis.discover.VERIFICATION_REFUSAL_RMS_M`); and first the identification's own
-    warnings (a mis-zeroed sensor, a peak the fit misses...). ``verification_after``: the
-    final model's E of each verification test."""
+    by more than :data:`VERIFICATION_MISS_RMS_M` rms that the verdict allowed (up to the
+    rules' ``verification_refusal_rms_m``); and first the identification's own warnings (a
+    mis-zeroed sensor, a peak the fit misses...). ``verification_after``: the final model's E
+    of each verification test."""
     found = list(result.baseline.warnings)
+    refusal_rms_m = result.rules.verification_refusal_rms_m
     for data, error in zip(result.baseline.verification, verification_after, strict=True):
         rms_m = (error / 1000.0) ** 0.5
-        if VERIFICATION_MISS_RMS_M < rms_m <= VERIFICATION_REFUSAL_RMS_M:
+        if VERIFICATION_MISS_RMS_M < rms_m <= refusal_rms_m:
             found.append(
                 f"the final model predicts {data.name} with E {error:.3g} ({1e3 * rms_m:.0f} mm "
-                f"rms): within the {1e3 * VERIFICATION_REFUSAL_RMS_M:.0f} mm the verdict "
+                f"rms): within the {1e3 * refusal_rms_m:.0f} mm the verdict "
                 f"{result.verdict} allows, but a miss by a centimetre"
             )
     if result.floor.total > baseline_etot:
@@ -175,6 +170,7 @@ def report_markdown(document: dict) -> str:
     """report.md of the workflow."""
     effects = ", ".join(document["effects"]) or "none"
     floor = document["floor"]
+    rules = DecisionRules(**document["rules"])
     times = document["gap_after"] / floor["total"] if floor["total"] > 0 else float("inf")
     lines = [
         "# Discovery report",
@@ -188,7 +184,9 @@ def report_markdown(document: dict) -> str:
     if document["refits_converged"] is not None:
         lines += [
             f"Refits: {document['refits']}, {100 * document['refits_converged']:.0f} % of them "
-            "converged at Ipopt's tolerance.",
+            "converged at Ipopt's tolerance; candidates whose refit ended at its neutral start (no "
+            f"run found a lower Etot than the model extended): "
+            f"{', '.join(document['candidates_at_start']) or 'none'}.",
             "",
         ]
     if document["warnings"]:
@@ -232,7 +230,7 @@ def report_markdown(document: dict) -> str:
     if document["unexplained"]:
         u = document["unexplained"]
         if u["located_in"] == "verification":
-            crashes = "; ".join(mispredicted_text(o) for o in u["verification_mispredicted"])
+            crashes = "; ".join(rules.mispredicted_text(o) for o in u["verification_mispredicted"])
             opening = (
                 f"The identification tests are fitted to Etot {u['gap']:.3g}, "
                 f"{u['times_floor']:.3g} times the floor, within the margin, but the final model "
@@ -258,12 +256,14 @@ def report_markdown(document: dict) -> str:
         ]
     lines += [
         "",
-        f"A candidate is accepted when it closes at least {MIN_SHRINK * 100:.0f} % of the gap "
-        "above the floor (what sensor noise and the model's scheme would leave with the right "
-        f"physics) and predicts the verification tests no worse than {VERIFICATION_TOLERANCE:g} "
-        "times the current model (when there are any); of the accepted within "
-        f"{(EQUAL_CANDIDATES_RATIO - 1) * 100:.0f} % of the lowest Etot, the best prediction of "
-        "the verification tests is added (the lowest Etot without verification tests). A first "
+        "A candidate is accepted when it closes at least "
+        f"{rules.min_shrink * 100:.0f} % of the gap above the floor (what sensor noise and the "
+        "model's scheme would leave with the right physics) and predicts the verification tests "
+        f"no worse than {rules.verification_tolerance:g} times the current model (when there "
+        "are any); of the accepted within "
+        f"{(rules.equal_candidates_ratio - 1) * 100:.0f} % of the lowest Etot, the best "
+        "prediction of the verification tests is added (the lowest Etot without verification "
+        "tests). A first "
         f"round is run when the baseline is beyond {floor['margin']:g} times the floor, further "
         "rounds while the fit is above the floor and a candidate was added; what is left within "
         f"{floor['margin']:g} times the floor is explained, when every verification test's "
