@@ -168,6 +168,17 @@ def test_effective_samples_of_ar1_series(rho):
         assert effective_samples(series) == pytest.approx(expected, rel=0.15)
 
 
+def test_effective_samples_of_short_records_are_overstated_by_about_a_fifth():
+    # A crash record's length (230 samples) and correlation (tau 19): over 200 seeds the median
+    # n_eff is 1.18 times n (1 - rho) / (1 + rho), the middle 80 % from 0.56 to 1.84 times.
+    rho, n = 0.9, 230
+    rng = np.random.default_rng(11)
+    ratios = [
+        effective_samples([_ar1(rng, n, rho)]) / (n * (1 - rho) / (1 + rho)) for _ in range(200)
+    ]
+    assert 1.0 < np.median(ratios) < 1.4
+
+
 def _polynomial_fits(y: np.ndarray, x: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Residuals and unit-scaled Jacobians of polynomials of degree 1 to 4 fitted to y, every
     coefficient in [-5, 5]."""

@@ -58,8 +58,9 @@ class LogEvidence:
 
 def _integrated_autocorrelation_time(series: np.ndarray) -> float:
     """Geyer's initial monotone sequence estimate of 1 + 2 sum_k rho_k of one series, at least
-    1 (1 for a series of fewer than 4 samples or no variance)."""
-    x = np.asarray(series, dtype=float) - np.mean(series)
+    1 (1 for a series of fewer than 4 samples or all zero). The autocorrelation is taken about
+    zero, the likelihood's noise mean."""
+    x = np.asarray(series, dtype=float)
     n = x.size
     if n < 4 or not np.any(x):
         return 1.0
@@ -77,8 +78,9 @@ def effective_samples(residuals_per_test: Sequence[np.ndarray]) -> float:
     """The number of effectively independent residuals over all tests.
 
     Each test counts n / tau, tau its residuals' integrated autocorrelation time estimated by
-    Geyer's initial monotone sequence (sums of pairs of the autocorrelation, kept while positive
-    and made non-increasing); tau is at least 1, so a test counts at most its n samples.
+    Geyer's initial monotone sequence (sums of pairs of the autocorrelation about zero, kept
+    while positive and made non-increasing); tau is at least 1, so a test counts at most its n
+    samples.
     """
     if len(residuals_per_test) == 0:
         raise ValueError("effective_samples needs the residuals of at least one test")
