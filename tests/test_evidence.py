@@ -100,7 +100,7 @@ def test_laplace_evidence_at_a_bound_equals_the_truncated_integral(truth_in_stan
     jacobian, side = unit_scaled(x[:, None], [0.0], [0.0], [width], np.array([True]))
     laplace = log_evidence(-y, jacobian, n, noise_variance=sigma**2, bound_side=side)
     assert side.tolist() == [-1]
-    assert laplace.total == pytest.approx(exact, abs=2e-3)
+    assert laplace.total == pytest.approx(exact, abs=5e-4)
 
 
 @pytest.mark.parametrize("side", [0, -1])
