@@ -376,21 +376,30 @@ def _instrumentation_line(
     return "|".join(str(f) for f in fields)
 
 
-def write_virtual_test(
-    spec: VirtualTestSpec, folder: Path, *, seed: int, title: str | None = None
+def write_ev5_export(
+    folder: Path,
+    time_s: np.ndarray,
+    acceleration_g: np.ndarray,
+    barrier_force_n: np.ndarray,
+    *,
+    impact_speed_kmh: float,
+    mass_kg: float,
+    title: str,
+    source: str = "lpm.synth virtual test",
 ) -> Path:
-    """Simulate, record and write one virtual test as an EV5 export with ``truth.json``.
+    """Write a recorded crash as an NHTSA EV5 ASCII X-Y export into ``folder`` (its name is
+    the test number): the vehicle CG X acceleration [g] as curve 1 and the barrier's total Fx
+    [N] as curve 2, sampled at ``time_s`` [s] (evenly spaced, 0 at impact), with the impact
+    speed [km/h] and test mass [kg] in the header. Files are written atomically.
 
-    Returns the export folder. Files are written atomically, the truth last.
+    Returns the export folder.
     """
     folder = Path(folder)
     stem = folder.name
-    rng = np.random.default_rng(seed)
-    data = record(spec, rng)
-    first, last = int(data["samples"][0]), int(data["samples"][-1])
-    delt_us = 1e6 / spec.sample_rate_hz
-    speed = spec.impact_speed_kmh if spec.reported_speed_kmh is None else spec.reported_speed_kmh
-    title = title or f"LPM VIRTUAL TEST {stem} AT {speed:g} KM/H"
+    step_s = (time_s[-1] - time_s[0]) / (time_s.size - 1)
+    first = int(round(time_s[0] / step_s))
+    last = first + time_s.size - 1
+    delt_us = 1e6 * step_s
     test_fields = [
         "V5",
         title,
@@ -406,16 +415,16 @@ def write_virtual_test(
         20,
         "OTH",
         "OTH",
-        f"{speed:g}",
+        f"{impact_speed_kmh:g}",
         0,
         0,
         0,
         2,
         "SYNTHETIC",
     ]
-    vehicle_fields = [1, 0, 0, 1986, "", "4S", "", "", 0, "", f"{spec.model.mass_kg:g}"]
+    vehicle_fields = [1, 0, 0, 1986, "", "4S", "", "", 0, "", f"{mass_kg:g}"]
     lines = [
-        f"# Source: lpm.synth virtual test - Test Number: {stem}",
+        f"# Source: {source} - Test Number: {stem}",
         "----- EV5 -----",
         "----- TEST -----",
         "|".join(str(f) for f in test_fields),
@@ -432,11 +441,34 @@ def write_virtual_test(
         ),
         "----- END -----",
     ]
-    channels = {1: data["acceleration_g"], 2: data["barrier_force_n"]}
+    channels = {1: acceleration_g, 2: barrier_force_n}
     for curve, values in channels.items():
-        text = "".join(f"{t:.6f}\t{y:.6f}\n" for t, y in zip(data["time_s"], values, strict=True))
+        text = "".join(f"{t:.6f}\t{y:.6f}\n" for t, y in zip(time_s, values, strict=True))
         atomic_write_text(folder / f"{stem}.{curve:03d}", text)
     atomic_write_text(folder / f"{stem}.EV5", "\r\n".join(lines) + "\r\n")
+    return folder
+
+
+def write_virtual_test(
+    spec: VirtualTestSpec, folder: Path, *, seed: int, title: str | None = None
+) -> Path:
+    """Simulate, record and write one virtual test as an EV5 export with ``truth.json``.
+
+    Returns the export folder. Files are written atomically, the truth last.
+    """
+    folder = Path(folder)
+    rng = np.random.default_rng(seed)
+    data = record(spec, rng)
+    speed = spec.impact_speed_kmh if spec.reported_speed_kmh is None else spec.reported_speed_kmh
+    write_ev5_export(
+        folder,
+        data["time_s"],
+        data["acceleration_g"],
+        data["barrier_force_n"],
+        impact_speed_kmh=speed,
+        mass_kg=spec.model.mass_kg,
+        title=title or f"LPM VIRTUAL TEST {folder.name} AT {speed:g} KM/H",
+    )
     truth = {
         "impact_speed_kmh": spec.impact_speed_kmh,
         **({"reported_speed_kmh": speed} if spec.reported_speed_kmh is not None else {}),
