@@ -12,7 +12,9 @@ into the barrier). Physics, each differing in form from the library's candidate 
   builds up over a few centimetres, then a power-law stiffening as the engine bay stacks up),
   odd in ``x`` and elastic (it unloads along the same curve and carries tension, as the paper's
   model does: separation belongs to unloading), times ``(v0 / 50 km/h) ^ speed_exponent``, plus
-  a constant viscous ``c v``. Not the paper's piecewise-linear ``k(|x|) x + c(|x|) v``.
+  a viscous ``c (1 - exp(-|x| / damping_crush_m)) v`` that grows as the crush engages the
+  structure (a pulse starts from zero). Not the paper's piecewise-linear
+  ``k(|x|) x + c(|x|) v``.
 - :class:`PowerLawUnloading` (library: unloading with a steep line): below the largest crush
   ``x_m`` reached, the structure unloads along ``F_m ((x - x_p) / (x_m - x_p)) ^ n`` to the
   permanent crush ``x_p = (1 - recovery) x_m``, and the barrier never pulls.
@@ -89,7 +91,9 @@ class Structure:
     reference_crush_m : float
         Crush at which ``hardening_g`` is given [m].
     damping_per_s : float
-        Viscous coefficient over the test mass [1/s] (c = m times it).
+        Viscous coefficient over the test mass [1/s] (c = m times it) once engaged.
+    damping_crush_m : float
+        The crush over which the viscous term engages (e-folding) [m].
     speed_exponent : float
         The static force scales as ``(v0 / 50 km/h) ^ speed_exponent``.
     """
@@ -101,6 +105,7 @@ class Structure:
     hardening_exponent: float = 1.6
     reference_crush_m: float = 0.5
     damping_per_s: float = 12.0
+    damping_crush_m: float = 0.05
     speed_exponent: float = 0.08
 
     def static_force_n(self, x_m: float, impact_speed_kmh: float) -> float:
@@ -124,10 +129,10 @@ class Structure:
         scale = (impact_speed_kmh / REFERENCE_SPEED_KMH) ** self.speed_exponent
         return self.mass_kg * STANDARD_GRAVITY * (onset + hardening) * scale
 
-    @property
-    def damping_nspm(self) -> float:
-        """The viscous coefficient [N s/m]."""
-        return self.mass_kg * self.damping_per_s
+    def damping_nspm(self, x_m: float) -> float:
+        """The viscous coefficient [N s/m] at the crush ``x_m``."""
+        engaged = 1.0 - math.exp(-abs(x_m) / self.damping_crush_m)
+        return self.mass_kg * self.damping_per_s * engaged
 
 
 @dataclass(frozen=True)
@@ -336,7 +341,7 @@ class _Crash:
 
     def structure_force_n(self, x: float, v: float) -> float:
         spec, s = self.spec, self.spec.structure
-        c = s.damping_nspm
+        c = s.damping_nspm(x)
         if self.peak is None:
             force = s.static_force_n(x, spec.impact_speed_kmh)
             if spec.rate is not None and v > spec.rate.threshold_speed_mps:

@@ -97,7 +97,10 @@ def test_the_undamped_structure_crushes_to_where_its_work_is_the_impact_energy()
 
 
 def test_at_a_crawl_the_structure_is_a_damped_linear_oscillator():
-    soft = Structure(mass_kg=1200.0, onset_g=3.0, onset_crush_m=0.3, hardening_g=0.0)
+    # The viscous term engaged within a micrometre: a constant damper at this crush.
+    soft = Structure(
+        mass_kg=1200.0, onset_g=3.0, onset_crush_m=0.3, hardening_g=0.0, damping_crush_m=1e-6
+    )
     speed_mps = 0.1
     spec = IndependentSpec(soft, speed_mps * 3.6)
     truth = simulate_independent(spec, duration_s=0.3)
