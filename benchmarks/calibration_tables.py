@@ -37,7 +37,7 @@ CLASSES = (
     "data fault",
     "fault removed by preprocessing",
 )
-BIN_EDGES = np.linspace(0.0, 1.0, 11)
+N_BINS = 10  # confidence bins of width 0.1
 
 
 def outcome_column(row: dict) -> str:
@@ -63,14 +63,15 @@ def reliability(rows: list[dict]) -> list[dict]:
     stated = [r for r in rows if isinstance(r.get("confidence"), int | float)]
     bins = []
     # Bin k holds [k / 10, (k + 1) / 10); the last one holds 1.0 as well.
-    index = np.minimum((np.array([r["confidence"] for r in stated]) * 10).astype(int), 9)
-    for k, (low, high) in enumerate(zip(BIN_EDGES[:-1], BIN_EDGES[1:], strict=True)):
+    confidences = np.array([r["confidence"] for r in stated], dtype=float)
+    index = np.minimum(np.floor(confidences * N_BINS).astype(int), N_BINS - 1)
+    for k in range(N_BINS):
         inside = [r for r, i in zip(stated, index, strict=True) if i == k]
         if inside:
             bins.append(
                 {
-                    "low": float(low),
-                    "high": float(high),
+                    "low": k / N_BINS,
+                    "high": (k + 1) / N_BINS,
                     "cases": len(inside),
                     "mean_confidence": float(np.mean([r["confidence"] for r in inside])),
                     "share_right": float(np.mean([bool(r["right"]) for r in inside])),
