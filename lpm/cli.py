@@ -782,8 +782,20 @@ def run_discover(args: argparse.Namespace) -> int:
             integrator=args.integrator or DEFAULT_SCHEME,
         )
         document = write_outputs(result, out)
-    print(f"verdict: {document['verdict']}")
+    confidence = document["confidence"]
+    print(
+        f"verdict: {document['verdict']}"
+        + ("" if confidence is None else f" (confidence {confidence:.3g})")
+    )
     print(f"effects: {', '.join(document['effects']) or 'none'}")
+    if document["ambiguous_between"]:
+        print(f"not separable: {', '.join(document['ambiguous_between'])}")
+    if document["next_test"]:
+        t = document["next_test"]
+        print(
+            f"next test: a barrier test at {t['impact_speed_kmh']:g} km/h separates them best "
+            f"({t['metric']}: {t['predicted'][0]:.4g} against {t['predicted'][1]:.4g})"
+        )
     for warning in document["warnings"]:
         _warn(warning)
     print(
@@ -799,7 +811,8 @@ def run_discover(args: argparse.Namespace) -> int:
             why = "; ".join(c["reasons"])
             print(
                 f"  step {number}: {c['effect']}: Etot {c['objective']:.4g} "
-                f"(base {c['base_objective']:.4g}), {c['verdict']}" + (f": {why}" if why else "")
+                f"(base {c['base_objective']:.4g}), probability {c['probability']:.3g}, "
+                f"{c['verdict']}" + (f": {why}" if why else "")
             )
     if document["unexplained"]:
         u = document["unexplained"]

@@ -1,24 +1,30 @@
 """The discrepancy workflow: find where the model and the measurement disagree, name the missing
-effects one after another, add them, refit, and say what is left.
+effects one after another, add them, refit, and say what is left and how sure it is.
 
 1. The baseline is the two-stage identification (:func:`lpm.fit.identify.identify`, exactly its
    answer); the *floor* of its fit (:func:`lpm.analysis.floor.fit_floor`) is what sensor noise
    and the model's scheme would leave had the model the right physics.
-2. Within the rules' ``floor_margin`` times its floor there is nothing to explain: ``none``.
-3. Otherwise the model is first refitted alike (the *control*: if it beats the identification,
-   the candidates extend it), then a *step* refits every remaining candidate effect on the
-   current model (:func:`lpm.fit.effect_fit.fit_effect`, among its starts the current model
-   itself: every candidate is nested, so none ends worse than its base), in the order of the
-   residual hint (:func:`lpm.analysis.hint.residual_hint`), and judges each by the decision
-   rules (:class:`lpm.analysis.rules.DecisionRules`); of the accepted ones, one is added.
-4. Steps go on while the fit is above its floor and a candidate is accepted; a later step also
-   refits the current model's effects spread afresh (its control), so that a candidate is
-   credited only with what its own effect adds. With two or more effects added, a backward
-   elimination ends the search (:func:`_prune`).
-5. The verdict is ``explained`` when what is left is within the margin and the final model
-   predicts every verification crash (``none`` alike when nothing was added), else
-   ``unexplained``, with where the gap lives and what it looks like
-   (:func:`lpm.analysis.where.unexplained_block`).
+2. The model is refitted alike (the *control*: if it beats the identification, the candidates
+   extend it), then a *step* refits every remaining candidate effect on the current model
+   (:func:`lpm.fit.effect_fit.fit_effect`; every candidate is nested, so none ends worse than
+   its base), in the order of the residual hint (:func:`lpm.analysis.hint.residual_hint`).
+3. The current model and its extensions are compared by their evidence
+   (:func:`lpm.analysis.selection.score_models`: the Laplace marginal likelihood under one
+   noise model, posterior probabilities at equal prior odds). The most probable is the next
+   current model; those within the rules' ``decision_odds`` of it are not separable.
+4. Steps go on while an extension is the most probable and the fit is above its floor (at it,
+   no extension can fit better, so none can be more probable); a later step also refits the current
+   model's effects spread afresh (its control), so that a candidate is credited only with what
+   its own effect adds. With two or more effects added, a backward elimination by the same
+   evidence ends the search (:func:`_prune`).
+5. The verification crashes never choose: after the choice they confirm it (their maximum crush
+   within the final model's band, their record within the rules' rms). The verdict is
+   ``unexplained`` when the final model is beyond ``floor_margin`` times the floor or
+   mispredicts a verification crash (with where the gap lives,
+   :func:`lpm.analysis.where.unexplained_block`), ``ambiguous`` when a step's choice was not
+   separable (with the next test to run, :func:`lpm.analysis.next_test.next_test`),
+   ``explained`` when effects were added, else ``none``; ``confidence`` is the posterior
+   probability of the choices made (:attr:`DiscoveryResult.confidence`).
 
 The hint and the signatures decide nothing: the hint orders the refits, the signatures are
 descriptive.
@@ -33,8 +39,10 @@ import numpy as np
 
 from lpm.analysis.floor import Floor, fit_floor
 from lpm.analysis.hint import hint_share, residual_hint
+from lpm.analysis.next_test import next_test
 from lpm.analysis.refits import RefitJob, refit_all
 from lpm.analysis.rules import DEFAULT_RULES, Candidate, DecisionRules, verification_errors
+from lpm.analysis.selection import score_models, separable_from_best, set_name
 from lpm.analysis.where import locate, signatures, unexplained_block
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME, usable_cores
@@ -50,6 +58,7 @@ from lpm.io.reader import ReadOptions
 from lpm.model.effects import Effect
 from lpm.model.registry import known_effects
 from lpm.model.vehicle import VehicleModel
+from lpm.signal.metrics import pulse_metrics
 from lpm.signal.pulse import Pulse
 from metaheur.progress import progress_bar
 
@@ -63,31 +72,50 @@ PRUNE_SEED_STEP = 1000  # the pruning rounds' seeds: past any step's number
 
 @dataclass
 class Step:
-    """One round: the candidates refitted on the current model and the one added, if any."""
+    """One round: the current model and its candidate extensions compared by their evidence,
+    and the one added, if any.
+
+    ``current`` is the set name of the model the step started from (after its control),
+    ``current_probability`` its posterior probability among those compared; ``not_separable``
+    the set names within the decision odds of the most probable, that one first;
+    ``chosen_probability`` the most probable one's; ``n_effective`` the effective samples of
+    the step's noise model; ``compared`` the models by set name (not written out).
+    """
 
     added: str | None
     gap_before: float
     gap_after: float
     candidates: list[Candidate]
     hint: dict
-    # Candidates that met every rule but were not added (a better or equal fit was): the data
-    # do not single out the one added.
-    rivals: list[Candidate] = field(default_factory=list)
+    current: str = "none"
+    current_log_evidence: float = float("nan")
+    current_probability: float = 0.0
+    chosen_probability: float = 0.0
+    not_separable: list[str] = field(default_factory=list)
+    n_effective: float = float("nan")
     # Etot of the step's control (a later step's refit of the current model's effects alone;
-    # None in the first step) and whether it became the current model the candidates were
-    # judged against (their ``base_objective`` stays the model they extend).
+    # None in the first step) and whether it became the current model.
     control_objective: float | None = None
     control_adopted: bool = False
+    compared: dict[str, VehicleModel] = field(default_factory=dict, repr=False)
+
+    @property
+    def ambiguous(self) -> bool:
+        """The data do not separate the most probable model from another one."""
+        return len(self.not_separable) > 1
 
 
 @dataclass
 class DiscoveryResult:
     """What the workflow found.
 
-    ``verdict`` is ``none`` (the baseline was at its floor), ``explained`` (effects were added
-    and what is left is within the floor's margin) or ``unexplained`` (a gap above the floor
-    remains that no candidate explains, or the final model mispredicts a verification crash;
-    ``unexplained`` then says where and what it looks like).
+    ``verdict`` is ``none`` (no extension is more probable and the fit is within the floor's
+    margin), ``explained`` (effects were added, the fit is within the margin and the
+    verification crashes confirm it), ``ambiguous`` (as explained, but a step's choice was not
+    separable from another model: ``ambiguous_between`` names them, ``next_test`` the barrier
+    test that would best separate them) or ``unexplained`` (a gap beyond the margin remains,
+    or the final model mispredicts a verification crash; ``unexplained`` says where and what it
+    looks like).
     """
 
     baseline: IdentificationResult
@@ -102,10 +130,27 @@ class DiscoveryResult:
     notes: list[str]
     # Effects added in a step and removed at the end (:func:`_prune`): each with its name
     # (``effect``), Etot with it (``gap_before``) and refitted without it (``gap_after``), and
-    # the rules the model with it failed against the model without it (``reasons``).
+    # why (``reasons``).
     removed: list[dict] = field(default_factory=list)
     refits: list[EffectFitResult] = field(default_factory=list)
     rules: DecisionRules = DEFAULT_RULES
+    ambiguous_between: list[str] = field(default_factory=list)
+    next_test: dict | None = None
+
+    @property
+    def confidence(self) -> float | None:
+        """The posterior probability of the choices made, multiplied over the steps (at equal
+        prior odds among the models each step compared): of the model chosen, or for the
+        ambiguous step of the models not separable together. None when no step ran."""
+        if not self.steps:
+            return None
+        found = 1.0
+        for step in self.steps:
+            if step.ambiguous and self.verdict == "ambiguous":
+                found *= sum(_probability(step, name) for name in step.not_separable)
+            else:
+                found *= step.chosen_probability
+        return float(found)
 
     @property
     def refits_converged(self) -> float | None:
@@ -118,12 +163,11 @@ class DiscoveryResult:
     @property
     def effects(self) -> list[str]:
         """The effects of the final model, in the order added."""
-        gone = {entry["effect"] for entry in self.removed}
-        return [step.added for step in self.steps if step.added and step.added not in gone]
+        return [effect.name for effect in self.model.effects]
 
     @property
     def effect(self) -> str:
-        """The first effect added, or ``none``."""
+        """The first effect of the final model, or ``none``."""
         return self.effects[0] if self.effects else "none"
 
     @property
@@ -142,6 +186,13 @@ class DiscoveryResult:
     def candidates(self) -> list[Candidate]:
         """Every candidate of every step."""
         return [c for step in self.steps for c in step.candidates]
+
+
+def _probability(step: Step, name: str) -> float:
+    """The posterior probability of a compared model of a step, by set name."""
+    if name == step.current:
+        return step.current_probability
+    return next(c.probability for c in step.candidates if set_name(c.fit.model) == name)
 
 
 def candidate_library(
@@ -206,14 +257,12 @@ def _prune(
     workers: int,
     progress: bool,
     ledger: list[EffectFitResult],
-    rules: DecisionRules,
 ) -> tuple[VehicleModel, float, list[dict]]:
     """Backward elimination of a model with two or more effects added: each effect is removed
-    in turn (the others kept at their values) and the rest refitted from there; the model with
-    it is judged as a candidate extending the model without it
-    (:meth:`lpm.analysis.rules.DecisionRules.judge`), and the effect whose removal costs least
-    among those that fail is removed, until every remaining one passes: an effect added in a
-    step may owe its gain to the refit of an earlier one spread afresh with it."""
+    in turn (the others kept at their values) and the rest refitted from there; the model and
+    those without one effect are compared by their evidence, and while one without an effect
+    is the most probable it replaces the model: an effect added in a step may owe its gain to
+    the refit of an earlier one spread afresh with it."""
     removed: list[dict] = []
     round_number = 0
     while len(model.effects) >= 2:
@@ -226,42 +275,69 @@ def _prune(
                 {k: v for k, v in model.effect_parameters.items() if k not in own},
             )
             name = f"(without {effect.name})"
-            jobs.append(
-                RefitJob(
-                    name,
-                    problem,
-                    reduced,
-                    (),
-                    candidate_seed(seed, PRUNE_SEED_STEP + round_number, name),
-                    0,
-                )
-            )
+            seed_of = candidate_seed(seed, PRUNE_SEED_STEP + round_number, name)
+            jobs.append(RefitJob(name, problem, reduced, (), seed_of, 0))
         fits = _run_jobs(jobs, "discover pruning", workers, progress, ledger)
-        crashes = _crashes(model, baseline)
-        per_test, verification = problem.errors_of(model), verification_errors(baseline, model)
-        failing = []
+        compared = {set_name(model): model}
+        without = {}
         for effect, job in zip(model.effects, jobs, strict=True):
-            without = fits[job.name]
-            fit = EffectFitResult(model, gap, per_test, [], 0.0, without.objective)
-            judged = rules.judge(
-                effect.name,
-                fit,
-                without.objective,
-                floor,
-                verification,
-                verification_errors(baseline, without.model),
-                _inactive(model, crashes),
-            )
-            if judged.reasons and not _inactive(without.model, _crashes(without.model, baseline)):
-                failing.append((without, effect.name, judged.reasons))
-        if not failing:
+            fit = fits[job.name]
+            if not _inactive(fit.model, _crashes(fit.model, baseline)):
+                compared[set_name(fit.model)] = fit.model
+                without[set_name(fit.model)] = (effect.name, fit)
+        scored, _ = score_models(problem, compared, floor.total)
+        best = max(scored, key=lambda name: scored[name].probability)
+        if best == set_name(model):
             break
-        without, name, reasons = min(failing, key=lambda item: item[0].objective)
+        name, fit = without[best]
+        odds = np.exp(scored[best].evidence.total - scored[set_name(model)].evidence.total)
+        reason = f"the model without it is {odds:.3g} times as probable given the data"
         removed.append(
-            {"effect": name, "gap_before": gap, "gap_after": without.objective, "reasons": reasons}
+            {"effect": name, "gap_before": gap, "gap_after": fit.objective, "reasons": [reason]}
         )
-        model, gap = without.model, without.objective
+        model, gap = fit.model, fit.objective
     return model, gap, removed
+
+
+def _compare(
+    problem: IdentificationProblem,
+    baseline: IdentificationResult,
+    model: VehicleModel,
+    candidates: list[Candidate],
+    floor: Floor,
+    rules: DecisionRules,
+) -> tuple[dict, float, list[str]]:
+    """Score the current model and the candidates that may be compared; fill in each
+    candidate's evidence, probability and verdict. Returns the scores, the effective samples
+    and the set names not separable from the most probable (that one first)."""
+    compared = {set_name(model): model}
+    for c in candidates:
+        if not c.reasons:
+            compared[set_name(c.fit.model)] = c.fit.model
+    scored, n_effective = score_models(problem, compared, floor.total)
+    order = separable_from_best(scored, rules.decision_odds)
+    for c in candidates:
+        if c.reasons:
+            continue
+        s = scored[set_name(c.fit.model)]
+        c.log_evidence, c.probability, c.uncertainty = (
+            s.evidence.total,
+            s.probability,
+            s.uncertainty,
+        )
+        c.evidence_fit, c.evidence_occam = s.evidence.fit, s.evidence.occam
+        name = set_name(c.fit.model)
+        c.verdict = (
+            "chosen" if name == order[0] else "not separable" if name in order else "less probable"
+        )
+    return scored, n_effective, order
+
+
+def _next_test(result_models: dict[str, VehicleModel], baseline: IdentificationResult):
+    """The barrier test that best separates the models (:func:`lpm.analysis.next_test.next_test`,
+    bands from the identification tests)."""
+    metrics = [pulse_metrics(d.done.native) for d in baseline.identification]
+    return next_test(result_models, baseline.measured(), measured_metrics=metrics)
 
 
 def discover(
@@ -355,7 +431,7 @@ def discover(
     remaining = dict(library)
     limit = len(library) if max_steps is None else max_steps
     hint = residual_hint(baseline, model)
-    if gap >= rules.floor_margin * floor.total and remaining and limit:
+    if remaining and limit:
         # The control, first: the paper's model refitted alike. If it beats the identification
         # it is the baseline, and the candidates extend it.
         control_job = RefitJob(CONTROL, problem, model, (), candidate_seed(seed, 1, ""), 0)
@@ -363,13 +439,12 @@ def discover(
         if control.objective < gap * (1 - ROUND_OFF):
             notes.append(
                 f"the control refit of the paper's model improved the baseline ({gap:.4g} -> "
-                f"{control.objective:.4g}); candidates extend it and must beat it"
+                f"{control.objective:.4g}); candidates extend it"
             )
             model, gap = control.model, control.objective
             baseline = replace(baseline, model=model)
             hint = residual_hint(baseline, model)
-    added = False
-    while rules.search_on(gap, floor, added) and remaining and len(steps) < limit:
+    while remaining and len(steps) < limit:
         number = len(steps) + 1
         gap_before = gap
         ranked = sorted(remaining, key=lambda name: -hint_share(hint, remaining[name]))
@@ -392,46 +467,60 @@ def discover(
         control = fits.pop(CONTROL, None)
         adopted = (
             control is not None
-            and control.objective < gap
+            and control.objective < gap * (1 - ROUND_OFF)
             and not _inactive(control.model, _crashes(control.model, baseline))
         )
         if adopted:
             notes.append(
                 f"step {number}: the current model's effects refitted alike improved it "
-                f"({gap:.4g} -> {control.objective:.4g}); candidates must beat it"
+                f"({gap:.4g} -> {control.objective:.4g}); candidates extend it"
             )
             model, gap = control.model, control.objective
-        base_verification = verification_errors(baseline, model)
         candidates = [
-            rules.judge(
+            Candidate(
                 name,
                 fit,
-                gap,
-                floor,
                 verification_errors(baseline, fit.model),
-                base_verification,
-                _inactive(fit.model, _crashes(fit.model, baseline)),
+                reasons=rules.excluded(fit, _inactive(fit.model, _crashes(fit.model, baseline))),
             )
             for name, fit in ((name, fits[name]) for name in ranked)
         ]
-        accepted = [c for c in candidates if not c.reasons]
-        chosen = rules.choose(accepted)
-        rivals = [c for c in accepted if c is not chosen]
-        if chosen is not None:
-            chosen.verdict = "chosen"
-            model, gap = chosen.fit.model, chosen.objective
-            del remaining[chosen.effect]
-            added = True
-        added = chosen.effect if chosen else None
-        control_objective = None if control is None else control.objective
-        steps.append(
-            Step(added, gap_before, gap, candidates, hint, rivals, control_objective, adopted)
+        scored, n_effective, order = _compare(problem, baseline, model, candidates, floor, rules)
+        current = set_name(model)
+        chosen = next((c for c in candidates if c.verdict == "chosen"), None)
+        step = Step(
+            chosen.effect if chosen else None,
+            gap_before,
+            gap,
+            candidates,
+            hint,
+            current,
+            scored[current].evidence.total,
+            scored[current].probability,
+            scored[order[0]].probability,
+            order,
+            n_effective,
+            None if control is None else control.objective,
+            adopted,
+            {name: s.model for name, s in scored.items()},
         )
-        hint = residual_hint(baseline, model)
+        steps.append(step)
         if chosen is None:
             break
+        model, gap = chosen.fit.model, chosen.objective
+        del remaining[chosen.effect]
+        step.gap_after = gap
+        hint = residual_hint(baseline, model)
+        if gap <= floor.total:
+            # At the floor no extension can fit better (an Etot below it counts as it), and
+            # its parameters' Occam factor is at most 1: none can be more probable.
+            notes.append(
+                f"step {number}: the fit is at its floor (Etot {gap:.3g}, floor "
+                f"{floor.total:.3g}): no further extension can be more probable, none refitted"
+            )
+            break
     model, gap, removed = _prune(
-        problem, model, gap, floor, baseline, seed, workers, progress, refits, rules
+        problem, model, gap, floor, baseline, seed, workers, progress, refits
     )
     if removed:
         hint = residual_hint(baseline, model)
@@ -443,10 +532,13 @@ def discover(
         )
     mispredicted = rules.mispredicted(baseline, model)
     fitted = gap < rules.floor_margin * floor.total
-    if fitted and not mispredicted:
-        verdict = "explained" if any(step.added for step in steps) else "none"
-    else:
+    ambiguous = next((step for step in reversed(steps) if step.ambiguous), None)
+    if not fitted or mispredicted:
         verdict = "unexplained"
+    elif ambiguous is not None:
+        verdict = "ambiguous"
+    else:
+        verdict = "explained" if model.effects else "none"
     for entry in mispredicted:
         notes.append(
             f"{rules.mispredicted_text(entry)}: the model does not explain a crash it has not seen"
@@ -464,11 +556,14 @@ def discover(
             f"(among the identification tests largest in "
             f"{unexplained['largest_in_identification']})"
         )
+    between, proposed = [], None
+    if verdict == "ambiguous":
+        between = list(ambiguous.not_separable)
+        proposed = _next_test({name: ambiguous.compared[name] for name in between}, baseline)
     if not baseline.verification:
         notes.append(
-            "no verification test: the verdict rests on the identification tests alone (a "
-            "crash the fit has not seen, --verify, would also be judged against the model's "
-            "band)"
+            "no verification test: nothing confirms the choice (a crash the fit has not seen, "
+            "--verify, would be predicted by the final model and judged against its band)"
         )
     return DiscoveryResult(
         baseline,
@@ -484,4 +579,6 @@ def discover(
         removed,
         refits,
         rules,
+        between,
+        proposed,
     )

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lpm.analysis.floor import Floor
+from lpm.analysis.evidence import DECISION_ODDS
 from lpm.analysis.predict import predict
 from lpm.fit.effect_fit import EffectFitResult
 from lpm.fit.identify import IdentificationResult, verification_error
@@ -19,13 +19,26 @@ from lpm.signal.metrics import pulse_metrics
 
 @dataclass
 class Candidate:
-    """One refitted effect of one step and the rules it met or failed."""
+    """One refitted effect of one step: its fit, its evidence among the step's compared models
+    and why it was not compared, if it was not.
+
+    ``verification`` (E of each verification test) is reported, never used to choose.
+    ``log_evidence`` (with its ``evidence_fit`` and ``evidence_occam`` parts) and
+    ``probability`` are those of :func:`lpm.analysis.selection.score_models`; ``uncertainty``
+    is how far its log posterior odds against the best move when the effective samples are
+    halved or doubled [nats]. ``verdict``: ``chosen``, ``not separable`` (within the decision
+    odds of the chosen model), ``less probable`` or ``excluded`` (with ``reasons``).
+    """
 
     effect: str
     fit: EffectFitResult
     verification: list[float]
-    score: float
-    verdict: str = "rejected"
+    log_evidence: float = float("nan")
+    evidence_fit: float = float("nan")
+    evidence_occam: float = float("nan")
+    probability: float = 0.0
+    uncertainty: float = float("nan")
+    verdict: str = "excluded"
     reasons: list[str] = field(default_factory=list)
 
     @property
@@ -50,103 +63,35 @@ class DecisionRules:
 
     Attributes
     ----------
-    min_shrink : float
-        The share of the gap above the floor a candidate must close to be accepted.
+    decision_odds : float
+        Posterior odds at which the most probable model counts as separated from another (20:
+        at least 20 times as probable given the data, at equal prior odds); models within them
+        make the verdict ``ambiguous``.
     floor_margin : float
-        Within this multiple of the floor a fit leaves nothing for an effect to explain.
-    equal_candidates_ratio : float
-        Accepted candidates within this ratio of the lowest Etot are equally good fits; of
-        them the best prediction of the verification tests is added.
-    verification_tolerance : float
-        A candidate may predict the verification tests at most this many times worse (E) than
-        the model it extends.
+        A fit within this multiple of its floor leaves nothing to explain: when no candidate is
+        chosen, the verdict is ``none`` within it and ``unexplained`` beyond it.
     verification_refusal_rms_m : float
-        The final model must predict every verification record within this rms displacement
-        [m] for the verdict ``explained`` (or ``none``).
+        After the choice, the final model must predict every verification record within this
+        rms displacement [m] (and its maximum crush within the band) to confirm it; otherwise
+        the verdict is ``unexplained``.
     """
 
-    min_shrink: float = 0.7
+    decision_odds: float = DECISION_ODDS
     floor_margin: float = 8.0
-    equal_candidates_ratio: float = 1.25
-    verification_tolerance: float = 2.0
     verification_refusal_rms_m: float = 0.02
 
-    def judge(
-        self,
-        name: str,
-        fit: EffectFitResult,
-        gap: float,
-        floor: Floor,
-        verification: list[float],
-        base_verification: list[float],
-        inactive: list[str],
-    ) -> Candidate:
-        """A candidate with every rule it fails, in words with the numbers; ``inactive``: why its
-        effects do not act as they describe in the refitted crashes
-        (:meth:`lpm.model.effects.Effect.inactive`), each a failed rule."""
+    def excluded(self, fit: EffectFitResult, inactive: list[str]) -> list[str]:
+        """Why a candidate's refit is not compared, in words with the numbers: an effect that
+        does not act as it describes in its refitted crashes (``inactive``,
+        :meth:`lpm.model.effects.Effect.inactive`), or a refit that ends worse than the model
+        it extends (a search failure: every candidate is nested)."""
         reasons = list(inactive)
-        above = gap - floor.total
-        closed = (gap - fit.objective) / above if above > 0 else 0.0
-        if closed < self.min_shrink:
-            reasons.append(
-                f"closes {round(100 * closed)} % of the gap above the floor (Etot {gap:.3g} -> "
-                f"{fit.objective:.3g}, floor {floor.total:.3g}); at least "
-                f"{100 * self.min_shrink:.0f} % needed"
-            )
-        if base_verification and sum(verification) > self.verification_tolerance * sum(
-            base_verification
-        ):
-            reasons.append(
-                f"predicts the verification tests with E {sum(verification):.3g}, more than "
-                f"{self.verification_tolerance:g} times the current model's "
-                f"{sum(base_verification):.3g}"
-            )
-        if gap < self.floor_margin * floor.total and self.floor_margin * fit.objective > gap:
-            reasons.append(
-                f"the current model is already within {self.floor_margin:g} times the floor "
-                f"(Etot {gap:.3g}, floor {floor.total:.3g}) and this candidate's Etot "
-                f"{fit.objective:.3g} is more than 1/{self.floor_margin:g} of it "
-                f"({gap / self.floor_margin:.3g}): not beyond the margin of a fit with the effect"
-            )
         if not fit.no_worse:
             reasons.append(
                 f"ends worse than the model it extends (Etot {fit.objective:.4g} against "
                 f"{fit.base_objective:.4g})"
             )
-        score = fit.objective / floor.total if floor.total > 0 else float("inf")
-        return Candidate(name, fit, verification, score, "rejected", reasons)
-
-    def search_on(self, gap: float, floor: Floor, added: bool) -> bool:
-        """Whether another round is run: before any effect is added, while the gap is at least
-        ``floor_margin`` times the floor (within it nothing is left to explain); once the data
-        have shown a missing effect, while the fit is above the floor itself (a first effect added
-        in a wrong basin, or a second effect still missing, can leave less than the margin)."""
-        return gap >= (1.0 if added else self.floor_margin) * floor.total
-
-    def choose(self, accepted: list[Candidate]) -> Candidate | None:
-        """The candidate added among the accepted ones: of those within
-        ``equal_candidates_ratio`` of the lowest Etot, the best prediction of the verification
-        tests (the lowest Etot without them); the others get their reason."""
-        if not accepted:
-            return None
-        best = min(c.objective for c in accepted)
-        equal = [c for c in accepted if c.objective <= self.equal_candidates_ratio * best]
-        chosen = min(equal, key=lambda c: (sum(c.verification), c.objective))
-        for c in accepted:
-            if c is chosen:
-                continue
-            if c in equal:
-                c.reasons.append(
-                    f"as good a fit as {chosen.effect} (Etot {c.objective:.3g} against "
-                    f"{chosen.objective:.3g}) but predicts the verification tests worse (E "
-                    f"{sum(c.verification):.3g} against {sum(chosen.verification):.3g})"
-                )
-            else:
-                c.reasons.append(
-                    f"{chosen.effect} closes more (Etot {chosen.objective:.3g} against "
-                    f"{c.objective:.3g})"
-                )
-        return chosen
+        return reasons
 
     def mispredicted(self, result: IdentificationResult, model: VehicleModel) -> list[dict]:
         """The verification crashes the model mispredicts: their measured maximum crush outside

@@ -6,6 +6,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 
 from lpm.analysis.discover import DiscoveryResult
 from lpm.analysis.rules import DecisionRules, verification_errors
@@ -21,6 +22,18 @@ def _verification(result: DiscoveryResult, errors: list[float]) -> list[dict]:
     ]
 
 
+CONFIDENCE_MEANING = (
+    "the posterior probability of the choices made, multiplied over the steps, at equal prior "
+    "odds among the models each step compared (Laplace evidence): of the final model for "
+    "explained, none and unexplained, of the models listed together for ambiguous"
+)
+
+
+def _finite(value: float) -> float | None:
+    """A number for JSON: None where not finite."""
+    return float(value) if np.isfinite(value) else None
+
+
 def discovery_document(result: DiscoveryResult) -> dict:
     """The content of discovery.json."""
     baseline = result.baseline
@@ -29,6 +42,10 @@ def discovery_document(result: DiscoveryResult) -> dict:
     return {
         "verdict": result.verdict,
         "effects": result.effects,
+        "confidence": result.confidence,
+        "confidence_meaning": CONFIDENCE_MEANING,
+        "ambiguous_between": result.ambiguous_between,
+        "next_test": result.next_test,
         "effect": result.effect,
         "gap_before": before,
         "gap_after": after,
@@ -52,6 +69,11 @@ def discovery_document(result: DiscoveryResult) -> dict:
                 "gap_after": step.gap_after,
                 "control_objective": step.control_objective,
                 "control_adopted": step.control_adopted,
+                "current": step.current,
+                "current_log_evidence": step.current_log_evidence,
+                "current_probability": step.current_probability,
+                "not_separable": step.not_separable,
+                "n_effective": step.n_effective,
                 "hint": step.hint,
                 "candidates": [
                     {
@@ -59,7 +81,11 @@ def discovery_document(result: DiscoveryResult) -> dict:
                         "objective": c.objective,
                         "base_objective": c.base_objective,
                         "verification": c.verification,
-                        "score": c.score,
+                        "log_evidence": _finite(c.log_evidence),
+                        "evidence_fit": _finite(c.evidence_fit),
+                        "evidence_occam": _finite(c.evidence_occam),
+                        "probability": c.probability,
+                        "score_uncertainty": _finite(c.uncertainty),
                         "verdict": c.verdict,
                         "reasons": c.reasons,
                         "parameters": c.parameters,
@@ -97,8 +123,7 @@ def discovery_warnings(
     result: DiscoveryResult, baseline_etot: float, verification_after: list[float]
 ) -> list[str]:
     """What a user must know about the verdict: a floor above the baseline bounds nothing,
-    so a verdict of none does not rest on it; a step in which other candidates met every rule
-    too did not single out the effect it added; a verification crash the final model misses
+    so a verdict of none does not rest on it; a verification crash the final model misses
     by more than :data:`VERIFICATION_MISS_RMS_M` rms that the verdict allowed (up to the
     rules' ``verification_refusal_rms_m``); and first the identification's own warnings (a
     mis-zeroed sensor, a peak the fit misses...). ``verification_after``: the final model's E
@@ -118,19 +143,6 @@ def discovery_warnings(
             f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
             f"({baseline_etot:.3g}): its refit ended above the fit it should bound, so the "
             f"verdict {result.verdict} is not supported by a floor"
-        )
-    for number, step in enumerate(result.steps, start=1):
-        if not step.rivals or step.added is None:
-            continue
-        added = next(c for c in step.candidates if c.effect == step.added)
-        others = ", ".join(
-            f"{c.effect} (Etot {c.objective:.3g}, verification E {sum(c.verification):.3g})"
-            for c in step.rivals
-        )
-        found.append(
-            f"step {number}: {others} met every rule too, beside {added.effect} (Etot "
-            f"{added.objective:.3g}, verification E {sum(added.verification):.3g}): the data do "
-            f"not single out the effect added"
         )
     return found
 
@@ -161,6 +173,10 @@ def plot_loops(result: DiscoveryResult, path: Path) -> None:
     save_figure(fig, path)
 
 
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def _hint_text(hint: dict) -> str:
     terms = ", ".join(f"{t['term']} ({100 * t['share']:.0f} %)" for t in hint["terms"]) or "-"
     return f"{terms}; the sparse fit explains {100 * hint['r2']:.0f} % of the residual force"
@@ -172,10 +188,28 @@ def report_markdown(document: dict) -> str:
     floor = document["floor"]
     rules = DecisionRules(**document["rules"])
     times = document["gap_after"] / floor["total"] if floor["total"] > 0 else float("inf")
+    confidence = document["confidence"]
+    sure = "" if confidence is None else f" Confidence {confidence:.3g} ({CONFIDENCE_MEANING})."
+    between = ""
+    if document["ambiguous_between"]:
+        between = f" The data cannot separate: {', '.join(document['ambiguous_between'])}."
     lines = [
         "# Discovery report",
         "",
-        f"**Verdict: {document['verdict']}.** Effects added: {effects}. Identification Etot "
+        f"**Verdict: {document['verdict']}.**{sure}{between}",
+        "",
+    ]
+    if document["next_test"]:
+        t = document["next_test"]
+        lines += [
+            f"**Next test:** a barrier test at {t['impact_speed_kmh']:g} km/h, where "
+            f"{' and '.join(t['models'])} differ most in {t['metric']} ("
+            f"{t['predicted'][0]:.4g} against {t['predicted'][1]:.4g}, "
+            f"{t['separation_sd']:.2g} standard deviations of their bands apart).",
+            "",
+        ]
+    lines += [
+        f"Effects of the final model: {effects}. Identification Etot "
         f"{document['gap_before']:.5g} -> {document['gap_after']:.5g} "
         f"({100 * document['gap_shrink']:.1f} % smaller); floor of the fit {floor['total']:.3g}, "
         f"the final Etot {times:.3g} times it (the margin allows {floor['margin']:g} times).",
@@ -201,17 +235,22 @@ def report_markdown(document: dict) -> str:
         "",
         "## Steps",
         "",
-        "| step | candidate | Etot | base Etot | verification E | Etot / floor | verdict "
-        "| reasons |",
-        "|---|---|---|---|---|---|---|---|",
+        "| step | candidate | Etot | base Etot | log evidence | probability | verification E "
+        "(not used to choose) | verdict | reasons |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for number, step in enumerate(document["steps"], 1):
+        lines.append(
+            f"| {number} | {step['current']} (current) | {step['gap_before']:.4g} | - | "
+            f"{_number(step['current_log_evidence'])} | {step['current_probability']:.3g} | - "
+            "| - | - |"
+        )
         for c in step["candidates"]:
             verification = ", ".join(f"{e:.3g}" for e in c["verification"]) or "-"
             lines.append(
                 f"| {number} | {c['effect']} | {c['objective']:.4g} | {c['base_objective']:.4g} "
-                f"| {verification} | {c['score']:.3g} | {c['verdict']} | "
-                f"{'; '.join(c['reasons']) or '-'} |"
+                f"| {_number(c['log_evidence'])} | {c['probability']:.3g} | {verification} | "
+                f"{c['verdict']} | {'; '.join(c['reasons']) or '-'} |"
             )
     for number, step in enumerate(document["steps"], 1):
         control = ""
@@ -219,8 +258,7 @@ def report_markdown(document: dict) -> str:
             taken = "adopted" if step["control_adopted"] else "not adopted"
             control = (
                 f" (the current model's effects refitted alone: Etot "
-                f"{step['control_objective']:.4g}, {taken}; the candidates were judged "
-                f"against the current model after it)"
+                f"{step['control_objective']:.4g}, {taken})"
             )
         lines.append(
             f"\nStep {number}: {step['added'] or 'nothing'} added, Etot "
@@ -256,19 +294,16 @@ def report_markdown(document: dict) -> str:
         ]
     lines += [
         "",
-        "A candidate is accepted when it closes at least "
-        f"{rules.min_shrink * 100:.0f} % of the gap above the floor (what sensor noise and the "
-        "model's scheme would leave with the right physics) and predicts the verification tests "
-        f"no worse than {rules.verification_tolerance:g} times the current model (when there "
-        "are any); of the accepted within "
-        f"{(rules.equal_candidates_ratio - 1) * 100:.0f} % of the lowest Etot, the best "
-        "prediction of the verification tests is added (the lowest Etot without verification "
-        "tests). A first "
-        f"round is run when the baseline is beyond {floor['margin']:g} times the floor, further "
-        "rounds while the fit is above the floor and a candidate was added; what is left within "
-        f"{floor['margin']:g} times the floor is explained, when every verification test's "
-        "measured maximum crush lies within the final model's 95 % band at its speed (as `lpm "
-        "predict` gives it); a crush outside it makes the verdict unexplained.",
+        "The current model and each candidate extension are compared by their evidence (the "
+        "Laplace approximation of the marginal likelihood: the fit against the share of the "
+        "parameters' bounds the data leave, the residuals counted as the effective independent "
+        "samples of the best fit, an Etot below the floor counted as the floor); the most "
+        "probable is kept, and a model within "
+        f"{rules.decision_odds:g}:1 posterior odds of it is not separable (ambiguous). The "
+        "verification crashes do not choose: the final model must then predict each (maximum "
+        "crush within its 95 % band, record within "
+        f"{1e3 * rules.verification_refusal_rms_m:.0f} mm rms) and leave at most "
+        f"{floor['margin']:g} times the floor, else the verdict is unexplained.",
         "",
         "## Where the gap was (baseline)",
         "",

@@ -1,0 +1,108 @@
+"""Choosing among fitted models by their evidence: each compared model's Laplace log evidence
+(:mod:`lpm.analysis.evidence`) from its residuals and Gauss-Newton Jacobian at its fit, under
+one noise model shared by the models compared, and their posterior probabilities at equal prior
+odds."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from lpm.analysis.evidence import (
+    LogEvidence,
+    effective_samples,
+    log_evidence,
+    not_separable,
+    posterior_probabilities,
+    unit_scaled,
+)
+from lpm.fit.local_stage import default_options
+from lpm.fit.problem import IdentificationProblem
+from lpm.fit.residuals import Residuals
+from lpm.model.vehicle import VehicleModel
+
+# The effective samples are varied by this factor either way for a score's uncertainty.
+N_EFFECTIVE_FACTOR = 2.0
+
+
+@dataclass
+class Scored:
+    """One compared model: its log evidence and posterior probability among those compared,
+    and how much its log posterior odds against the best move when the effective samples
+    are halved or doubled (``uncertainty``, nats; 0 for the best)."""
+
+    model: VehicleModel
+    evidence: LogEvidence
+    probability: float
+    uncertainty: float
+
+
+def set_name(model: VehicleModel) -> str:
+    """A model's effects as a ``+``-joined set name in the order added (``none`` for none)."""
+    return "+".join(effect.name for effect in model.effects) or "none"
+
+
+def _residuals(problem: IdentificationProblem, model: VehicleModel) -> tuple:
+    """The residuals r (N,) and Jacobian of a model at its values, with the smoothing width
+    its Ipopt stage ends at."""
+    width = default_options(model.integrator).smoothing_steps_m[-1]
+    return Residuals(model, problem.measurements, "smooth")(model.values, width)
+
+
+def _per_test(problem: IdentificationProblem, r: np.ndarray) -> list[np.ndarray]:
+    lengths = [m.displacement_m.size for m in problem.measurements]
+    return np.split(r, np.cumsum(lengths)[:-1])
+
+
+def score_models(
+    problem: IdentificationProblem, models: Mapping[str, VehicleModel], floor: float
+) -> tuple[dict[str, Scored], float]:
+    """Score fitted models against each other.
+
+    The noise is Gaussian with each model's own variance (its SSR, at least ``floor``, the
+    SSR correct physics would leave, over the samples), the samples counting as the effective
+    ones of the residuals of the model that fits best (the closest to noise;
+    :func:`lpm.analysis.evidence.effective_samples`), the prior uniform over the free
+    parameters' bounds. Returns each model's :class:`Scored` and the effective samples.
+    """
+    residuals = {name: _residuals(problem, model) for name, model in models.items()}
+    closest = min(residuals, key=lambda name: float(residuals[name][0] @ residuals[name][0]))
+    n_effective = effective_samples(_per_test(problem, residuals[closest][0]))
+
+    def evidences(n: float) -> dict[str, LogEvidence]:
+        found = {}
+        for name, model in models.items():
+            extended = problem.for_model(model)
+            r, jacobian = residuals[name]
+            unit, side = unit_scaled(
+                jacobian, model.values, extended.lower, extended.upper, extended.free
+            )
+            found[name] = log_evidence(r, unit, min(n, r.size), floor=floor, bound_side=side)
+        return found
+
+    central = evidences(n_effective)
+    probabilities = posterior_probabilities({n: e.total for n, e in central.items()})
+    best = max(probabilities, key=probabilities.get)
+    varied = [evidences(n_effective * f) for f in (1 / N_EFFECTIVE_FACTOR, N_EFFECTIVE_FACTOR)]
+
+    def odds(found: dict[str, LogEvidence], name: str) -> float:
+        return found[name].total - found[best].total
+
+    scored = {
+        name: Scored(
+            models[name],
+            central[name],
+            probabilities[name],
+            max(abs(odds(v, name) - odds(central, name)) for v in varied),
+        )
+        for name in models
+    }
+    return scored, n_effective
+
+
+def separable_from_best(scored: Mapping[str, Scored], odds: float) -> list[str]:
+    """The compared models the data cannot separate from the most probable one at these
+    posterior odds, most probable first (:func:`lpm.analysis.evidence.not_separable`)."""
+    return not_separable({name: s.probability for name, s in scored.items()}, odds)
