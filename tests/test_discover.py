@@ -6,17 +6,17 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from lpm.analysis.discover import Step, _prune, discover
+from lpm.analysis.discover import _prune, discover
 from lpm.analysis.floor import fit_floor, integrated_noise_covariance
 from lpm.analysis.hint import residual_hint
 from lpm.analysis.refits import RefitJob, refit_all, run_refit
-from lpm.analysis.rules import DEFAULT_RULES, Candidate, DecisionRules, verification_errors
+from lpm.analysis.rules import DEFAULT_RULES, DecisionRules, verification_errors
+from lpm.analysis.selection import select
 from lpm.cli import main
 from lpm.fit.effect_fit import ROUND_OFF, candidate_seed
 from lpm.fit.identify import identify
@@ -28,7 +28,6 @@ from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
 from lpm.reports.discover import (
     discovery_document,
-    discovery_warnings,
 )
 from lpm.synth import (
     Maxwell,
@@ -110,10 +109,16 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
     names = {c["effect"] for c in step["candidates"]}
     assert names == set(EFFECTS)  # every library effect was tried
     for c in step["candidates"]:
-        assert c["verdict"] == ("chosen" if c["effect"] == "unloading_hysteresis" else "rejected")
-        # Every rejection says why, with its numbers; the chosen one failed nothing.
-        assert bool(c["reasons"]) == (c["verdict"] == "rejected")
+        expected = (
+            {"chosen"} if c["effect"] == "unloading_hysteresis" else {"less probable", "excluded"}
+        )
+        assert c["verdict"] in expected
+        # Every exclusion says why, with its numbers; the compared ones were excluded by nothing.
+        assert bool(c["reasons"]) == (c["verdict"] == "excluded")
         assert all(any(ch.isdigit() for ch in reason) for reason in c["reasons"])
+    # The choice is separated from the model without it and every other extension.
+    assert step["not_separable"] == ["unloading_hysteresis"]
+    assert doc["confidence"] >= DEFAULT_RULES.decision_probability
     _assert_nested(doc["steps"])
     chosen = next(c for c in step["candidates"] if c["verdict"] == "chosen")
     assert chosen["parameters"]["unloading_factor"] == pytest.approx(6.0, rel=0.2)  # the truth
@@ -136,10 +141,12 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
 
 def test_rate_maxwell_and_occupants_are_not_found_on_hidden_unloading(embedded):
     _, doc = embedded
-    for c in doc["steps"][0]["candidates"]:
+    (step,) = doc["steps"]
+    chosen = next(c for c in step["candidates"] if c["verdict"] == "chosen")
+    for c in step["candidates"]:
         if c["effect"] in ("rate_sensitive_crush", "maxwell_element", "restrained_occupant"):
-            assert c["verdict"] == "rejected"
-            assert any("of the gap above the floor" in reason for reason in c["reasons"])
+            assert c["verdict"] in ("less probable", "excluded")
+            assert c["probability"] * DEFAULT_RULES.decision_odds < chosen["probability"]
 
 
 @pytest.fixture(scope="module")
@@ -402,27 +409,20 @@ def test_a_floor_above_the_baseline_is_a_warning_on_the_verdict(clean):
     assert discovery_document(mis_zeroed)["warnings"][0] == "t1: mis-zeroed"
 
 
-def test_a_rival_that_met_every_rule_too_is_a_warning(clean):
-    """An outside tester's car with unloading that differs from loading: second_mass was added
-    (Etot 9.31e-6) while unloading_hysteresis (1.24e-5) met every rule too; discovery.json's
-    warnings say the data do not single out the effect added."""
-
-    def candidate(effect, objective, verification):
-        fit = SimpleNamespace(objective=objective, base_objective=1e-3)
-        return Candidate(effect, fit, [verification], objective / 1e-6)
-
-    added, rival = candidate("second_mass", 9.31e-6, 0.002), candidate("unloading", 1.24e-5, 0.001)
-
-    def single_out(rivals):
-        step = Step("second_mass", 1e-3, 9.31e-6, [added, rival], {}, rivals)
-        final_errors = verification_errors(clean.baseline, clean.model)
-        found = discovery_warnings(replace(clean, steps=[step]), clean.gap_before, final_errors)
-        return [w for w in found if "single out" in w]
-
-    assert single_out([]) == []
-    (warning,) = single_out([rival])
-    assert warning.startswith("step 1: unloading (Etot 1.24e-05, verification E 0.001)")
-    assert "beside second_mass (Etot 9.31e-06, verification E 0.002)" in warning
+def test_an_effect_is_claimed_only_at_the_decision_odds():
+    """A step keeps its current model unless an extension is at least the decision odds (20)
+    times as probable as it; the models within the odds of the one selected, either way, are
+    not separable from it (the choice is then ambiguous)."""
+    odds = DEFAULT_RULES.decision_odds
+    # 0.8 / 0.1 = 8 < 20: nothing claimed; the extension is not separable from the model kept.
+    assert select({"none": 0.1, "a": 0.8, "b": 0.1}, "none", odds) == ("none", ["none", "a", "b"])
+    # 0.95 / 0.04 > 20 and 0.95 / 0.01 > 20: a claimed, separated from the rest.
+    assert select({"none": 0.04, "a": 0.95, "b": 0.01}, "none", odds) == ("a", ["a"])
+    # a is claimed against none, but b is within the odds of a: ambiguous between a and b.
+    assert select({"none": 0.001, "a": 0.6, "b": 0.399}, "none", odds) == ("a", ["a", "b"])
+    # The current model most probable: kept.
+    assert select({"none": 0.9, "a": 0.1}, "none", odds) == ("none", ["none", "a"])
+    assert DEFAULT_RULES.decision_probability == pytest.approx(20 / 21)
 
 
 def test_refits_in_threads_are_the_refits_alone(clean):
@@ -466,7 +466,7 @@ def test_an_effect_that_adds_nothing_is_removed_at_the_end(clean):
     (entry,) = removed
     assert entry["effect"] not in pruned.effect_names
     assert entry["gap_before"] == gap and left == entry["gap_after"] <= gap * (1 + ROUND_OFF)
-    assert any("of the gap above the floor" in reason for reason in entry["reasons"])
+    assert any("times as probable as without it" in reason for reason in entry["reasons"])
 
 
 def test_a_verification_crash_missed_by_centimetres_is_mispredicted(clean):

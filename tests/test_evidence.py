@@ -136,6 +136,27 @@ def test_a_parameter_the_data_do_not_see_costs_nothing():
     assert with_blind.n_determined == 2
 
 
+def test_beyond_the_ceiling_the_noise_variance_is_the_ceilings():
+    """An SSR beyond the ceiling: the fit is the tempered Gaussian log-likelihood of the
+    residuals at the variance ceiling / N (scipy's normal density), and the Hessian that of
+    that variance; within [floor, ceiling] the variance is the SSR's own."""
+    design, y, estimate, _, lower, upper = _line_problem(seed=5)
+    jacobian, _ = unit_scaled(design, estimate, lower, upper, np.ones(2, dtype=bool))
+    r = design @ estimate - y
+    n, ssr, n_effective = y.size, float(r @ r), 10.0
+    ceiling = ssr / 4.0
+    capped = log_evidence(r, jacobian, n_effective, ceiling=ceiling)
+    sd = np.sqrt(ceiling / n)
+    assert capped.fit == pytest.approx(n_effective / n * norm.logpdf(r, scale=sd).sum(), rel=1e-12)
+    assert capped.noise_variance == pytest.approx(ceiling / n, rel=1e-12)
+    known = log_evidence(r, jacobian, n_effective, noise_variance=ceiling / n)
+    assert capped.total == pytest.approx(known.total, rel=1e-12)
+    inside = log_evidence(r, jacobian, n_effective, floor=ssr / 2, ceiling=2 * ssr)
+    assert inside.total == pytest.approx(log_evidence(r, jacobian, n_effective).total, rel=1e-12)
+    with pytest.raises(ValueError, match="below the floor"):
+        log_evidence(r, jacobian, n_effective, floor=2.0, ceiling=1.0)
+
+
 def test_profiled_noise_gives_the_bayes_factors_of_noise_integrated_out():
     # With sigma integrated out under p(sigma) ~ 1/sigma, a linear model's evidence in a wide
     # box is closed-form; its common constant cancels in the factors between models.
@@ -261,3 +282,5 @@ def test_models_within_the_decision_odds_are_not_separable():
     # 0.96 / 0.04 = 24 > 20: separated.
     assert not_separable({"a": 0.96, "b": 0.04}) == ["a"]
     assert not_separable({"a": 0.5, "b": 0.5}, odds=3.0) == ["a", "b"]
+    # Either way from a given model: b is 16 times a, c 24 times less probable than a.
+    assert not_separable({"a": 0.048, "b": 0.95, "c": 0.002}, reference="a") == ["a", "b"]

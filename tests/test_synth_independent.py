@@ -104,9 +104,13 @@ def test_at_a_crawl_the_structure_is_a_damped_linear_oscillator():
     speed_mps = 0.1
     spec = IndependentSpec(soft, speed_mps * 3.6)
     truth = simulate_independent(spec, duration_s=0.3)
-    k = soft.mass_kg * STANDARD_GRAVITY * soft.onset_g / soft.onset_crush_m * (
-        spec.impact_speed_kmh / 50.0
-    ) ** soft.speed_exponent
+    k = (
+        soft.mass_kg
+        * STANDARD_GRAVITY
+        * soft.onset_g
+        / soft.onset_crush_m
+        * (spec.impact_speed_kmh / 50.0) ** soft.speed_exponent
+    )
     omega = math.sqrt(k / soft.mass_kg)
     zeta = soft.damping_per_s / (2 * omega)
     omega_d = omega * math.sqrt(1 - zeta**2)

@@ -10,13 +10,15 @@ effects one after another, add them, refit, and say what is left and how sure it
    its base), in the order of the residual hint (:func:`lpm.analysis.hint.residual_hint`).
 3. The current model and its extensions are compared by their evidence
    (:func:`lpm.analysis.selection.score_models`: the Laplace marginal likelihood under one
-   noise model, posterior probabilities at equal prior odds). The most probable is the next
-   current model; those within the rules' ``decision_odds`` of it are not separable.
-4. Steps go on while an extension is the most probable and the fit is above its floor (at it,
-   no extension can fit better, so none can be more probable); a later step also refits the current
-   model's effects spread afresh (its control), so that a candidate is credited only with what
-   its own effect adds. With two or more effects added, a backward elimination by the same
-   evidence ends the search (:func:`_prune`).
+   noise model, posterior probabilities at equal prior odds). An extension is chosen when it
+   is the most probable and at least the rules' ``decision_odds`` times as probable as the
+   current model; otherwise the current model is kept. The models within the decision odds of
+   the one selected are not separable from it.
+4. Steps go on while an extension is chosen and the fit is above its floor (at it no
+   extension can fit better, so none can be more probable); a later step also refits the
+   current model's effects spread afresh (its control), so that a candidate is credited only
+   with what its own effect adds. With two or more effects added, a backward elimination by
+   the same evidence ends the search (:func:`_prune`).
 5. The verification crashes never choose: after the choice they confirm it (their maximum crush
    within the final model's band, their record within the rules' rms). The verdict is
    ``unexplained`` when the final model is beyond ``floor_margin`` times the floor or
@@ -24,7 +26,8 @@ effects one after another, add them, refit, and say what is left and how sure it
    :func:`lpm.analysis.where.unexplained_block`), ``ambiguous`` when a step's choice was not
    separable (with the next test to run, :func:`lpm.analysis.next_test.next_test`),
    ``explained`` when effects were added, else ``none``; ``confidence`` is the posterior
-   probability of the choices made (:attr:`DiscoveryResult.confidence`).
+   probability of the choices made (:attr:`DiscoveryResult.confidence`), and below the
+   probability of the decision odds the next test is proposed too.
 
 The hint and the signatures decide nothing: the hint orders the refits, the signatures are
 descriptive.
@@ -42,7 +45,7 @@ from lpm.analysis.hint import hint_share, residual_hint
 from lpm.analysis.next_test import next_test
 from lpm.analysis.refits import RefitJob, refit_all
 from lpm.analysis.rules import DEFAULT_RULES, Candidate, DecisionRules, verification_errors
-from lpm.analysis.selection import score_models, separable_from_best, set_name
+from lpm.analysis.selection import score_models, select, set_name
 from lpm.analysis.where import locate, signatures, unexplained_block
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME, usable_cores
@@ -77,9 +80,10 @@ class Step:
 
     ``current`` is the set name of the model the step started from (after its control),
     ``current_probability`` its posterior probability among those compared; ``not_separable``
-    the set names within the decision odds of the most probable, that one first;
-    ``chosen_probability`` the most probable one's; ``n_effective`` the effective samples of
-    the step's noise model; ``compared`` the models by set name (not written out).
+    the set names within the decision odds of the one selected (chosen, or the current model
+    kept), that one first; ``chosen_probability`` the selected one's; ``n_effective`` the
+    effective samples of the step's noise model; ``compared`` the models by set name (not
+    written out).
     """
 
     added: str | None
@@ -101,8 +105,8 @@ class Step:
 
     @property
     def ambiguous(self) -> bool:
-        """The data do not separate the most probable model from another one."""
-        return len(self.not_separable) > 1
+        """An effect was added, but the data do not separate the model chosen from another."""
+        return self.added is not None and len(self.not_separable) > 1
 
 
 @dataclass
@@ -140,8 +144,9 @@ class DiscoveryResult:
     @property
     def confidence(self) -> float | None:
         """The posterior probability of the choices made, multiplied over the steps (at equal
-        prior odds among the models each step compared): of the model chosen, or for the
-        ambiguous step of the models not separable together. None when no step ran."""
+        prior odds among the models each step compared): of the model selected (chosen, or the
+        current one kept), or for the ambiguous step of the models not separable together.
+        None when no step ran."""
         if not self.steps:
             return None
         found = 1.0
@@ -257,12 +262,14 @@ def _prune(
     workers: int,
     progress: bool,
     ledger: list[EffectFitResult],
+    rules: DecisionRules,
 ) -> tuple[VehicleModel, float, list[dict]]:
     """Backward elimination of a model with two or more effects added: each effect is removed
     in turn (the others kept at their values) and the rest refitted from there; the model and
-    those without one effect are compared by their evidence, and while one without an effect
-    is the most probable it replaces the model: an effect added in a step may owe its gain to
-    the refit of an earlier one spread afresh with it."""
+    those without one effect are compared by their evidence, and while the model is not the
+    decision odds times as probable as the most probable one without an effect, that one
+    replaces it: an effect added in a step may owe its gain to the refit of an earlier one
+    spread afresh with it."""
     removed: list[dict] = []
     round_number = 0
     while len(model.effects) >= 2:
@@ -285,13 +292,20 @@ def _prune(
             if not _inactive(fit.model, _crashes(fit.model, baseline)):
                 compared[set_name(fit.model)] = fit.model
                 without[set_name(fit.model)] = (effect.name, fit)
-        scored, _ = score_models(problem, compared, floor.total)
-        best = max(scored, key=lambda name: scored[name].probability)
-        if best == set_name(model):
+        scored, _ = score_models(problem, compared, floor.total, rules.floor_margin * floor.total)
+        if len(scored) == 1:
+            break
+        # Each effect is kept only while claimed at the decision odds against the model
+        # without it.
+        best = max(without, key=lambda name: scored[name].probability)
+        if scored[set_name(model)].probability >= rules.decision_odds * scored[best].probability:
             break
         name, fit = without[best]
-        odds = np.exp(scored[best].evidence.total - scored[set_name(model)].evidence.total)
-        reason = f"the model without it is {odds:.3g} times as probable given the data"
+        odds = np.exp(scored[set_name(model)].evidence.total - scored[best].evidence.total)
+        reason = (
+            f"the model with it is {odds:.3g} times as probable as without it given the data "
+            f"(an effect is kept at {rules.decision_odds:g} times)"
+        )
         removed.append(
             {"effect": name, "gap_before": gap, "gap_after": fit.objective, "reasons": [reason]}
         )
@@ -301,36 +315,40 @@ def _prune(
 
 def _compare(
     problem: IdentificationProblem,
-    baseline: IdentificationResult,
     model: VehicleModel,
     candidates: list[Candidate],
     floor: Floor,
     rules: DecisionRules,
-) -> tuple[dict, float, list[str]]:
+) -> tuple[dict, float, str, list[str]]:
     """Score the current model and the candidates that may be compared; fill in each
-    candidate's evidence, probability and verdict. Returns the scores, the effective samples
-    and the set names not separable from the most probable (that one first)."""
+    candidate's evidence, probability and verdict (:func:`lpm.analysis.selection.select` at
+    the decision odds). Returns the scores, the effective samples, the set name selected
+    (chosen, or the current model kept) and the set names within the decision odds of it (it
+    first)."""
     compared = {set_name(model): model}
     for c in candidates:
         if not c.reasons:
             compared[set_name(c.fit.model)] = c.fit.model
-    scored, n_effective = score_models(problem, compared, floor.total)
-    order = separable_from_best(scored, rules.decision_odds)
+    scored, n_effective = score_models(
+        problem, compared, floor.total, rules.floor_margin * floor.total
+    )
+    probabilities = {name: s.probability for name, s in scored.items()}
+    selected, within = select(probabilities, set_name(model), rules.decision_odds)
     for c in candidates:
         if c.reasons:
             continue
-        s = scored[set_name(c.fit.model)]
+        name = set_name(c.fit.model)
+        s = scored[name]
         c.log_evidence, c.probability, c.uncertainty = (
             s.evidence.total,
             s.probability,
             s.uncertainty,
         )
         c.evidence_fit, c.evidence_occam = s.evidence.fit, s.evidence.occam
-        name = set_name(c.fit.model)
         c.verdict = (
-            "chosen" if name == order[0] else "not separable" if name in order else "less probable"
+            "chosen" if name == selected else "not separable" if name in within else "less probable"
         )
-    return scored, n_effective, order
+    return scored, n_effective, selected, within
 
 
 def _next_test(result_models: dict[str, VehicleModel], baseline: IdentificationResult):
@@ -485,7 +503,7 @@ def discover(
             )
             for name, fit in ((name, fits[name]) for name in ranked)
         ]
-        scored, n_effective, order = _compare(problem, baseline, model, candidates, floor, rules)
+        scored, n_effective, selected, within = _compare(problem, model, candidates, floor, rules)
         current = set_name(model)
         chosen = next((c for c in candidates if c.verdict == "chosen"), None)
         step = Step(
@@ -497,8 +515,8 @@ def discover(
             current,
             scored[current].evidence.total,
             scored[current].probability,
-            scored[order[0]].probability,
-            order,
+            scored[selected].probability,
+            within,
             n_effective,
             None if control is None else control.objective,
             adopted,
@@ -520,7 +538,7 @@ def discover(
             )
             break
     model, gap, removed = _prune(
-        problem, model, gap, floor, baseline, seed, workers, progress, refits
+        problem, model, gap, floor, baseline, seed, workers, progress, refits, rules
     )
     if removed:
         hint = residual_hint(baseline, model)
@@ -556,16 +574,12 @@ def discover(
             f"(among the identification tests largest in "
             f"{unexplained['largest_in_identification']})"
         )
-    between, proposed = [], None
-    if verdict == "ambiguous":
-        between = list(ambiguous.not_separable)
-        proposed = _next_test({name: ambiguous.compared[name] for name in between}, baseline)
     if not baseline.verification:
         notes.append(
             "no verification test: nothing confirms the choice (a crash the fit has not seen, "
             "--verify, would be predicted by the final model and judged against its band)"
         )
-    return DiscoveryResult(
+    result = DiscoveryResult(
         baseline,
         model,
         steps,
@@ -579,6 +593,12 @@ def discover(
         removed,
         refits,
         rules,
-        between,
-        proposed,
+        list(ambiguous.not_separable) if verdict == "ambiguous" else [],
     )
+    unsure = ambiguous if verdict == "ambiguous" else None
+    if verdict != "unexplained" and (result.confidence or 1.0) < rules.decision_probability:
+        unsure = next((step for step in reversed(steps) if len(step.not_separable) > 1), None)
+    if unsure is not None:
+        names = unsure.not_separable
+        result.next_test = _next_test({name: unsure.compared[name] for name in names}, baseline)
+    return result

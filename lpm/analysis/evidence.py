@@ -115,13 +115,15 @@ def log_evidence(
     n_effective: float,
     *,
     floor: float = 0.0,
+    ceiling: float = np.inf,
     bound_side: np.ndarray | None = None,
     noise_variance: float | None = None,
 ) -> LogEvidence:
     """Laplace approximation of the log evidence of a least-squares fit.
 
     The likelihood of the N residuals, tempered by w = n_effective / N, is Gaussian with the
-    noise variance ``max(SSR, floor) / N`` (its maximum; or ``noise_variance`` if known); the
+    noise variance ``SSR / N`` held within ``[floor, ceiling] / N`` (its maximum over that
+    range; or ``noise_variance`` if known); the
     Gauss-Newton Hessian is ``w J^T J / variance``. A Gaussian of the box's peak density stands
     in for the prior along each free parameter (half of one at a bound, where the likelihood's
     slope enters too), so a direction the data do not determine costs nothing.
@@ -136,6 +138,9 @@ def log_evidence(
         Effectively independent samples (:func:`effective_samples`), shared by compared models.
     floor : float
         The SSR that correct physics would leave; an SSR below it counts as the floor.
+    ceiling : float
+        The largest SSR noise can leave: beyond it the noise variance stays ``ceiling / N``
+        and the residuals' excess counts in full against the fit.
     bound_side : numpy.ndarray, optional
         Per free parameter -1 (at its lower bound), +1 (upper) or 0 (inside, the default).
     noise_variance : float, optional
@@ -147,8 +152,10 @@ def log_evidence(
     if not 0.0 < n_effective <= n_samples:
         raise ValueError(f"n_effective {n_effective} must lie in (0, N = {n_samples}]")
     weight = n_effective / n_samples
+    if not ceiling >= floor:
+        raise ValueError(f"the ceiling {ceiling} lies below the floor {floor}")
     ssr = max(float(r @ r), floor)
-    variance = ssr / n_samples if noise_variance is None else float(noise_variance)
+    variance = min(ssr, ceiling) / n_samples if noise_variance is None else float(noise_variance)
     if not variance > 0.0:
         raise ValueError("the noise variance is zero: give a floor or a noise_variance")
     fit = -0.5 * n_effective * np.log(2.0 * np.pi * variance) - 0.5 * weight * ssr / variance
@@ -200,12 +207,21 @@ def posterior_probabilities(
     return dict(zip(names, probability.tolist(), strict=True))
 
 
-def not_separable(probabilities: Mapping[str, float], odds: float = DECISION_ODDS) -> list[str]:
-    """The models the data cannot separate from the most probable one: those whose posterior
-    probability is more than 1 / ``odds`` of the best's, most probable first (the best
-    included; more than one name means the choice is ambiguous)."""
+def not_separable(
+    probabilities: Mapping[str, float], odds: float = DECISION_ODDS, reference: str | None = None
+) -> list[str]:
+    """The models the data cannot separate from ``reference`` (default the most probable):
+    those whose posterior odds against it lie within ``odds`` either way, ``reference`` first,
+    then the most probable first (more than one name: the data do not single one out)."""
     if not odds > 1.0:
         raise ValueError(f"decision odds {odds} must exceed 1")
-    best = max(probabilities.values())
-    kept = [name for name, p in probabilities.items() if p * odds > best]
-    return sorted(kept, key=lambda name: -probabilities[name])
+    if reference is None:
+        reference = max(probabilities, key=probabilities.get)
+    kept = [
+        name
+        for name, p in probabilities.items()
+        if name != reference
+        and p * odds > probabilities[reference]
+        and p < odds * probabilities[reference]
+    ]
+    return [reference, *sorted(kept, key=lambda name: -probabilities[name])]

@@ -68,8 +68,10 @@ class DecisionRules:
         at least 20 times as probable given the data, at equal prior odds); models within them
         make the verdict ``ambiguous``.
     floor_margin : float
-        A fit within this multiple of its floor leaves nothing to explain: when no candidate is
-        chosen, the verdict is ``none`` within it and ``unexplained`` beyond it.
+        How far the floor (what correct physics would leave, estimated at the baseline's
+        values) is known: noise may leave up to this multiple of it. In the evidence the noise
+        variance is held between the floor and this multiple (beyond it a fit's excess counts
+        in full against it), and a final model beyond it is ``unexplained``.
     verification_refusal_rms_m : float
         After the choice, the final model must predict every verification record within this
         rms displacement [m] (and its maximum crush within the band) to confirm it; otherwise
@@ -79,6 +81,12 @@ class DecisionRules:
     decision_odds: float = DECISION_ODDS
     floor_margin: float = 8.0
     verification_refusal_rms_m: float = 0.02
+
+    @property
+    def decision_probability(self) -> float:
+        """The posterior probability of the decision odds against one other model: a confidence
+        below it is low (the next test is proposed)."""
+        return self.decision_odds / (1.0 + self.decision_odds)
 
     def excluded(self, fit: EffectFitResult, inactive: list[str]) -> list[str]:
         """Why a candidate's refit is not compared, in words with the numbers: an effect that

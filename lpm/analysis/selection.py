@@ -57,12 +57,16 @@ def _per_test(problem: IdentificationProblem, r: np.ndarray) -> list[np.ndarray]
 
 
 def score_models(
-    problem: IdentificationProblem, models: Mapping[str, VehicleModel], floor: float
+    problem: IdentificationProblem,
+    models: Mapping[str, VehicleModel],
+    floor: float,
+    ceiling: float = np.inf,
 ) -> tuple[dict[str, Scored], float]:
     """Score fitted models against each other.
 
-    The noise is Gaussian with each model's own variance (its SSR, at least ``floor``, the
-    SSR correct physics would leave, over the samples), the samples counting as the effective
+    The noise is Gaussian with each model's own variance (its SSR over the samples, held
+    between ``floor``, the SSR correct physics would leave, and ``ceiling``, the most noise
+    can leave, since the floor is known only within a margin), the samples counting as the effective
     ones of the residuals of the model that fits best (the closest to noise;
     :func:`lpm.analysis.evidence.effective_samples`), the prior uniform over the free
     parameters' bounds. Returns each model's :class:`Scored` and the effective samples.
@@ -79,7 +83,9 @@ def score_models(
             unit, side = unit_scaled(
                 jacobian, model.values, extended.lower, extended.upper, extended.free
             )
-            found[name] = log_evidence(r, unit, min(n, r.size), floor=floor, bound_side=side)
+            found[name] = log_evidence(
+                r, unit, min(n, r.size), floor=floor, ceiling=ceiling, bound_side=side
+            )
         return found
 
     central = evidences(n_effective)
@@ -102,7 +108,14 @@ def score_models(
     return scored, n_effective
 
 
-def separable_from_best(scored: Mapping[str, Scored], odds: float) -> list[str]:
-    """The compared models the data cannot separate from the most probable one at these
-    posterior odds, most probable first (:func:`lpm.analysis.evidence.not_separable`)."""
-    return not_separable({name: s.probability for name, s in scored.items()}, odds)
+def select(probabilities: Mapping[str, float], current: str, odds: float) -> tuple[str, list[str]]:
+    """The model a step ends with and those the data cannot separate from it.
+
+    An extension is chosen when it is the most probable and at least ``odds`` times as
+    probable as the ``current`` model (an effect is claimed at the decision odds against the
+    model without it); otherwise ``current`` is kept. Returns the selected name and the names
+    within ``odds`` of it either way, it first (:func:`lpm.analysis.evidence.not_separable`).
+    """
+    best = max(probabilities, key=probabilities.get)
+    selected = best if probabilities[best] >= odds * probabilities[current] else current
+    return selected, not_separable(probabilities, odds, selected)
