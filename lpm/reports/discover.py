@@ -24,8 +24,9 @@ def _verification(result: DiscoveryResult, errors: list[float]) -> list[dict]:
 
 CONFIDENCE_MEANING = (
     "the posterior probability of the choices made, multiplied over the steps, at equal prior "
-    "odds among the models each step compared (Laplace evidence): of the final model for "
-    "explained, none and unexplained, of the models listed together for ambiguous"
+    "odds among the models each step compared (Laplace evidence): of the model each step "
+    "selected (an effect added, or the current model kept), and for ambiguous of the models "
+    "listed together"
 )
 
 
@@ -297,12 +298,14 @@ def report_markdown(document: dict) -> str:
         "The current model and each candidate extension are compared by their evidence (the "
         "Laplace approximation of the marginal likelihood: the fit against the share of the "
         "parameters' bounds the data leave, the residuals counted as the effective independent "
-        "samples of the best fit, an Etot below the floor counted as the floor); the most "
-        "probable is kept, and a model within "
-        f"{rules.decision_odds:g}:1 posterior odds of it is not separable (ambiguous). The "
-        "verification crashes do not choose: the final model must then predict each (maximum "
-        "crush within its 95 % band, record within "
-        f"{1e3 * rules.verification_refusal_rms_m:.0f} mm rms) and leave at most "
+        "samples of the best fit, the noise variance held between the floor and "
+        f"{floor['margin']:g} times it). An effect is added only when its model is the most "
+        f"probable and at least {rules.decision_odds:g} times as probable as the current one; "
+        f"a model within {rules.decision_odds:g}:1 posterior odds of the one selected is not "
+        "separable from it (ambiguous when an effect was added). The verification crashes do "
+        "not choose: the final model must then predict each (maximum crush within its 95 % "
+        f"band, record within {1e3 * rules.verification_refusal_rms_m:.0f} mm rms) and leave "
+        "at most "
         f"{floor['margin']:g} times the floor, else the verdict is unexplained.",
         "",
         "## Where the gap was (baseline)",
