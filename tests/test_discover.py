@@ -321,7 +321,7 @@ def test_a_speed_misreported_by_eleven_percent_is_unexplained(tmp_path):
 def test_a_hidden_effect_is_explained(tmp_path, hidden, name, truth):
     """Named, in its true basin, and what is left within the floor's margin. On the Maxwell
     series the engine's refit is a mass moving inside the car (measured: gap 1.0 m, a 1 Hz
-    mount, Etot below the Maxwell element's): rejected for it, not for its fit."""
+    mount, Etot below the Maxwell element's): excluded for it, not for its fit."""
     result = _run(_series(tmp_path, **hidden))
     assert result.verdict == "explained" and result.effects == [name]
     assert result.gap_after < DEFAULT_RULES.floor_margin * result.floor.total
@@ -331,8 +331,9 @@ def test_a_hidden_effect_is_explained(tmp_path, hidden, name, truth):
         # An engine that fits better than the Maxwell element is refused for its mechanism.
         (engine,) = [c for c in result.steps[0].candidates if c.effect == "second_mass"]
         (chosen,) = [c for c in result.steps[0].candidates if c.verdict == "chosen"]
-        assert engine.verdict == "rejected" and engine.reasons
+        assert engine.verdict in ("excluded", "less probable")
         if engine.objective < chosen.objective:
+            assert engine.verdict == "excluded"
             assert any("does not meet the barrier" in reason for reason in engine.reasons)
 
 
