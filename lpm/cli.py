@@ -810,8 +810,8 @@ def run_discover(args: argparse.Namespace) -> int:
         for c in step["candidates"]:
             why = "; ".join(c["reasons"])
             print(
-                f"  step {number}: {c['effect']}: Etot {c['objective']:.4g} "
-                f"(base {c['base_objective']:.4g}), probability {c['probability']:.3g}, "
+                f"  step {number}: {c['effect']}: Etot {c['objective']:.5g} "
+                f"(base {c['base_objective']:.5g}), probability {c['probability']:.3g}, "
                 f"{c['verdict']}" + (f": {why}" if why else "")
             )
     if document["unexplained"]:

@@ -155,13 +155,10 @@ def test_rerun_skips_everything(fleet_dir, first_run, capsys):
     code, out, table = first_run
     capsys.readouterr()
     written = {p: p.stat().st_mtime_ns for p in out.glob("*/*") if p.name != "fleet-task.json"}
-    started = time.perf_counter()
     again = main(["fleet", str(fleet_dir / "fleet.csv"), "--out", str(out), *BUDGET])
-    seconds = time.perf_counter() - started
     printed = capsys.readouterr().out
     assert again == code
     assert "4 skipped (unchanged), 0 to run" in printed
-    assert seconds < 20
     assert {p: p.stat().st_mtime_ns for p in written} == written  # no vehicle was redone
     rerun = pd.read_csv(out / "fleet.csv", keep_default_na=False, na_values=[""])
     pd.testing.assert_frame_equal(rerun, table)

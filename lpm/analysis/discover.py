@@ -437,7 +437,7 @@ def discover(
     noise = "no record before impact" if floor.noise is None else f"{floor.noise:.2g}"
     notes.append(
         f"floor of the fit: Etot {floor.total:.3g} (scheme {floor.scheme:.2g}, noise {noise}); "
-        f"the baseline's Etot {gap:.3g} is {gap / floor.total:.3g} times it"
+        f"the baseline's Etot {gap:.5g} is {gap / floor.total:.3g} times it"
     )
     if floor.total > gap:
         notes.append(

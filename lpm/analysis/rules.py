@@ -143,7 +143,7 @@ class DecisionRules:
         return mispredicted
 
     def mispredicted_text(self, entry: dict) -> str:
-        """Why a verification crash of :func:`verification_mispredicted` is mispredicted, in words
+        """Why a verification crash of :meth:`mispredicted` is mispredicted, in words
         with its numbers."""
         low, high = entry["band_m"]
         crush = (

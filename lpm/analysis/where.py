@@ -96,7 +96,7 @@ def _loop_energy(pulse: Pulse, mass_kg: float) -> tuple[float, float]:
 def signatures(result: IdentificationResult) -> dict:
     """Measured against baseline: energy returned, force after separation, secondary peaks, and
     the dominant frequency of the acceleration residual. Descriptive: they decide nothing
-    (the hint, :func:`residual_hint`, ranks the candidates)."""
+    (the hint, :func:`lpm.analysis.hint.residual_hint`, ranks the candidates)."""
     found = {}
     for data in result.identification:
         measured = data.done.pulse
@@ -151,9 +151,9 @@ def unexplained_block(
     where the displacement residual exceeds half its largest value there), how large it is
     against the floor, and what the residual looks like (the hint's terms, its dominant
     frequency and how much of it a straight line in time carries). ``verification_mispredicted``
-    lists the verification crashes the model mispredicts (``mispredicted``,
-    :func:`verification_mispredicted`); with ``in_verification`` (the identification tests
-    are fitted within the margin) where is sought in those crashes, and
+    lists the verification crashes the model mispredicts (``mispredicted``, from
+    :meth:`lpm.analysis.rules.DecisionRules.mispredicted`); with ``in_verification`` (the
+    identification tests are fitted within the margin) where is sought in those crashes, and
     ``largest_in_identification`` names the identification test and phase where the final
     model's own gap is largest."""
     names = {entry["test"] for entry in mispredicted} if in_verification else set()

@@ -236,20 +236,25 @@ def report_markdown(document: dict) -> str:
         "",
         "## Steps",
         "",
-        "| step | candidate | Etot | base Etot | log evidence | probability | verification E "
-        "(not used to choose) | verdict | reasons |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
+    if document["steps"]:
+        lines += [
+            "| step | candidate | Etot | base Etot | log evidence | probability | verification "
+            "E (not used to choose) | verdict | reasons |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+    else:
+        lines.append("No step ran: no candidate effect was refitted.")
     for number, step in enumerate(document["steps"], 1):
         lines.append(
-            f"| {number} | {step['current']} (current) | {step['gap_before']:.4g} | - | "
+            f"| {number} | {step['current']} (current) | {step['gap_before']:.5g} | - | "
             f"{_number(step['current_log_evidence'])} | {step['current_probability']:.3g} | - "
             "| - | - |"
         )
         for c in step["candidates"]:
             verification = ", ".join(f"{e:.3g}" for e in c["verification"]) or "-"
             lines.append(
-                f"| {number} | {c['effect']} | {c['objective']:.4g} | {c['base_objective']:.4g} "
+                f"| {number} | {c['effect']} | {c['objective']:.5g} | {c['base_objective']:.5g} "
                 f"| {_number(c['log_evidence'])} | {c['probability']:.3g} | {verification} | "
                 f"{c['verdict']} | {'; '.join(c['reasons']) or '-'} |"
             )
@@ -259,11 +264,11 @@ def report_markdown(document: dict) -> str:
             taken = "adopted" if step["control_adopted"] else "not adopted"
             control = (
                 f" (the current model's effects refitted alone: Etot "
-                f"{step['control_objective']:.4g}, {taken})"
+                f"{step['control_objective']:.5g}, {taken})"
             )
         lines.append(
             f"\nStep {number}: {step['added'] or 'nothing'} added, Etot "
-            f"{step['gap_before']:.4g} -> {step['gap_after']:.4g}{control}; "
+            f"{step['gap_before']:.5g} -> {step['gap_after']:.5g}{control}; "
             f"hint: {_hint_text(step['hint'])}."
         )
     if document["unexplained"]:
