@@ -26,6 +26,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -34,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME, SCHEMES, usable_cores
+from lpm.fit import DEFAULT_SCHEME, SCHEMES, set_thread_budget, usable_cores
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.reader import ReadOptions
@@ -42,6 +43,7 @@ from lpm.model.parameters import PARAMETER_NAMES
 
 if TYPE_CHECKING:  # the identification stack, pandas and Dask load when a fleet runs
     import pandas as pd
+    from distributed import Client, LocalCluster
 
     from lpm.fit.identify import IdentificationResult
     from lpm.model.vehicle import VehicleModel
@@ -55,6 +57,8 @@ ROLES = ("identify", "verify")
 REQUIRED_COLUMNS = ("vehicle", "test", "role")
 OPTIONAL_COLUMNS = ("v0_kmh", "mass_kg")
 DEFAULT_STARTS = 2
+# The cores of one vehicle's identification: each worker thread runs one task at a time.
+TASK_THREADS = 1
 VEHICLE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\- ]*")
 RESERVED_NAMES = {TABLE_FILE, PARQUET_FILE, TESTS_FILE, REPORT_FILE}
 TABLE_COLUMNS = [
@@ -323,36 +327,28 @@ def _test_rows(
 def _identify_vehicle(
     task: VehicleTask, settings: FleetSettings, folder: Path
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows."""
-    from lpm.analysis.discover import discover
-    from lpm.fit.identify import identify
-    from lpm.reports import discover as discover_report
-    from lpm.reports import identify as identify_report
+    """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows.
 
-    identification, verification = task.paths("identify"), task.paths("verify")
-    reading = read_options(task, settings)
+    Only the stack that runs is imported: discover's adds 0.45 s of CPU to each worker's first
+    task (measured), and a plain fleet never uses it."""
     if settings.discover:
-        found = discover(
-            identification,
-            verification,
-            seed=settings.seed,
-            epochs=settings.epochs,
-            starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
-            read_options=reading,
-            integrator=settings.integrator or DEFAULT_SCHEME,
-        )
+        from lpm.analysis.discover import discover as run
+        from lpm.reports.discover import write_outputs
     else:
-        found = identify(
-            identification,
-            verification,
-            seed=settings.seed,
-            epochs=settings.epochs,
-            starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
-            read_options=reading,
-            integrator=settings.integrator or DEFAULT_SCHEME,
-        )
+        from lpm.fit.identify import identify as run
+        from lpm.reports.identify import write_outputs
+
+    found = run(
+        task.paths("identify"),
+        task.paths("verify"),
+        seed=settings.seed,
+        epochs=settings.epochs,
+        starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
+        read_options=read_options(task, settings),
+        integrator=settings.integrator or DEFAULT_SCHEME,
+    )
+    document = write_outputs(found, folder)
     if settings.discover:
-        document = discover_report.write_outputs(found, folder)
         baseline, model = found.baseline, found.model
         total = document["gap_after"]
         verification_e = [row["E"] for row in document["verification_after"]]
@@ -360,7 +356,6 @@ def _identify_vehicle(
         is_converged = converged(baseline)
         said = [*baseline.warnings, *document["warnings"]]
     else:
-        document = identify_report.write_outputs(found, folder)
         baseline, model = found, found.model
         total = document["objective"]["total"]
         verification_e = [row["E"] for row in document["verification"]]
@@ -389,11 +384,16 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, LpmInputError) else f"{exc.__class__.__name__}: {text}"[:500]
 
 
-def run_vehicle(task: VehicleTask, settings: FleetSettings, out: str) -> dict[str, Any]:
+def run_vehicle(
+    task: VehicleTask, settings: FleetSettings, out: str, threads: int = TASK_THREADS
+) -> dict[str, Any]:
     """A vehicle's task (run on a worker): identify, write its outputs, record the outcome.
 
     Every exception is caught into the row (``status = error`` with a one-line ``error``);
     the record, with the task's hash, is written last to ``OUT/<vehicle>/fleet-task.json``.
+    ``threads`` is the worker process's thread budget (:func:`lpm.fit.set_thread_budget`),
+    given to it explicitly: a worker need not be daemonic (``dask worker --no-nanny``), and
+    then :func:`lpm.fit.usable_cores` would give each of its tasks every core.
 
     Returns
     -------
@@ -401,6 +401,7 @@ def run_vehicle(task: VehicleTask, settings: FleetSettings, out: str) -> dict[st
         ``digest``, ``refused`` (the inputs were refused, so the same inputs fail the same
         way), ``row`` (the vehicle's table row) and ``tests`` (one row per test).
     """
+    set_thread_budget(threads)
     folder = Path(out) / task.vehicle
     (folder / TASK_FILE).unlink(missing_ok=True)
     started = time.perf_counter()
@@ -498,6 +499,12 @@ def _killed_record(task: VehicleTask, exc: BaseException) -> dict[str, Any]:
     return {"digest": task.digest, "refused": False, "row": row, "tests": []}
 
 
+def _close(client: Client, cluster: LocalCluster | None) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
 def _compute(
     tasks: Sequence[VehicleTask],
     settings: FleetSettings,
@@ -505,8 +512,10 @@ def _compute(
     workers: int,
     scheduler: str | None,
     on_done: Callable[[dict[str, Any]], None],
-) -> dict[str, dict[str, Any]]:
-    """Run the tasks on Dask; returns the records by vehicle."""
+) -> tuple[dict[str, dict[str, Any]], Future]:
+    """Run the tasks on Dask; returns the records by vehicle and the closing of the client and
+    cluster, begun in a thread once every record is in (the caller writes the fleet's table and
+    report meanwhile: the worker processes take 1-2 s to exit, measured)."""
     import dask
     from distributed import Client, LocalCluster, as_completed
 
@@ -523,7 +532,7 @@ def _compute(
                 processes=True,
                 host="127.0.0.1",
                 dashboard_address=None,
-                env={"OMP_NUM_THREADS": "1", "LPM_CACHE_DIR": str(cache_dir())},
+                env={"OMP_NUM_THREADS": str(TASK_THREADS), "LPM_CACHE_DIR": str(cache_dir())},
             )
             client = Client(cluster)
         else:
@@ -542,6 +551,7 @@ def _compute(
                     task,
                     settings,
                     str(out),
+                    TASK_THREADS,
                     key=f"lpm-fleet-{task.vehicle}-{task.digest[:16]}",
                     retries=1,
                 ): task
@@ -557,12 +567,12 @@ def _compute(
                 on_done(record["row"])
         except BaseException:
             client.cancel(list(futures))
+            _close(client, cluster)
             raise
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    return records
+    closer = ThreadPoolExecutor(1, thread_name_prefix="lpm-fleet-close")
+    closing = closer.submit(_close, client, cluster)
+    closer.shutdown(wait=False)
+    return records, closing
 
 
 def _table(records: Sequence[dict[str, Any]], settings: FleetSettings) -> pd.DataFrame:
@@ -721,21 +731,27 @@ def fleet(
             f"{len(tasks)} vehicles: {len(records)} skipped (unchanged), {len(todo)} to run",
             flush=True,
         )
+    closing = None
     if todo:
         _warm_compiled_code()
         shown = _Progress(len(todo), progress)
         try:
-            records.update(
-                _compute(todo, settings, out, workers or usable_cores(), scheduler, shown.update)
+            computed, closing = _compute(
+                todo, settings, out, workers or usable_cores(), scheduler, shown.update
             )
         finally:
             shown.close()
-    ordered = [records[task.vehicle] for task in tasks]
-    table = _table(ordered, settings)
-    tests = pd.DataFrame([row for record in ordered for row in record["tests"]])
-    written = _write_table(table, out)
-    atomic_write(out / TESTS_FILE, lambda tmp: tests.to_csv(tmp, index=False))
-    write_report(table, tests, out)
+        records.update(computed)
+    try:
+        ordered = [records[task.vehicle] for task in tasks]
+        table = _table(ordered, settings)
+        tests = pd.DataFrame([row for record in ordered for row in record["tests"]])
+        written = _write_table(table, out)
+        atomic_write(out / TESTS_FILE, lambda tmp: tests.to_csv(tmp, index=False))
+        write_report(table, tests, out)
+    finally:
+        if closing is not None:
+            closing.result()
     table.attrs["skipped"] = len(tasks) - len(todo)
     if progress:
         failed = int((table["status"] != "ok").sum())

@@ -5,12 +5,14 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import multiprocessing as mp
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +21,10 @@ import pytest
 
 import lpm
 from lpm.cli import main
+from lpm.fit import set_thread_budget, usable_cores
 from lpm.fit.identify import identify
 from lpm.fleet_run import FleetSettings, read_manifest, read_options, task_digest
+from lpm.model.compiled import compiler
 from lpm.model.parameters import PARAMETER_NAMES
 from lpm.model.vehicle import paper_model
 from lpm.synth import SensorNoise, VirtualTestSpec, write_virtual_test
@@ -240,8 +244,6 @@ def test_malformed_manifest_is_refused(fleet_dir, tmp_path, capsys, manifest, me
         (["--workers", "0"], "--workers: must be at least 1"),
         (["--epochs", "0"], "--epochs: must be at least 1"),
         (["--starts", "-1"], "--starts: must be 0 or more"),
-        (["--discover", "--starts", "1"], "--starts: does not apply with --discover"),
-        (["--discover", "--integrator", "euler"], "--integrator: does not apply with --discover"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not with --scheduler"),
     ],
 )
@@ -293,7 +295,10 @@ def _stop(process: subprocess.Popen) -> None:
 
 
 def test_external_scheduler_and_worker(fleet_dir, first_run, tmp_path):
-    """``dask scheduler`` and one ``dask worker`` on 127.0.0.1, ``lpm fleet --scheduler``."""
+    """``dask scheduler`` and one ``dask worker`` on 127.0.0.1, ``lpm fleet --scheduler``.
+
+    The worker runs without a nanny, so it is not daemonic: the fleet's tasks give its process a
+    budget of one thread, which its compiled code's OpenMP pool keeps."""
     _, _, local = first_run
     address_file = tmp_path / "scheduler.json"
     manifest = tmp_path / "two.csv"
@@ -317,7 +322,7 @@ def test_external_scheduler_and_worker(fleet_dir, first_run, tmp_path):
         assert address.startswith("tcp://127.0.0.1:")
         worker = _start(
             "distributed.cli.dask_worker", address,
-            "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard",
+            "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard", "--no-nanny",
             log=tmp_path / "worker.log",
         )  # fmt: skip
         out = tmp_path / "out"
@@ -332,10 +337,44 @@ def test_external_scheduler_and_worker(fleet_dir, first_run, tmp_path):
         beta = local.set_index("vehicle").loc["beta"]
         assert table["Etot"][0] == pytest.approx(beta["Etot"], rel=1e-12)
         assert table["error"][1] == local.set_index("vehicle").loc["broken", "error"]
+
+        def threads_in_worker() -> tuple[int, str | None, int | None]:
+            import ctypes
+
+            from lpm.fit import usable_cores
+
+            loaded = "libgomp" in Path("/proc/self/maps").read_text()
+            omp = ctypes.CDLL("libgomp.so.1").omp_get_max_threads() if loaded else None
+            return usable_cores(), os.environ.get("OMP_NUM_THREADS"), omp
+
+        from distributed import Client
+
+        with Client(address, timeout="10s") as client:
+            (state,) = client.run(threads_in_worker).values()
+        assert state == (1, "1", 1 if compiler() else None)  # no compiler: no OpenMP loaded
     finally:
         for process in (worker, scheduler):
             if process is not None:
                 _stop(process)
+
+
+def _pool_worker_state() -> tuple[int, str | None, bool]:
+    return usable_cores(), os.environ.get("OMP_NUM_THREADS"), mp.current_process().daemon
+
+
+@pytest.mark.parametrize("budget", [None, 1])
+def test_thread_budget_reaches_a_process_pool_worker(budget):
+    """A ProcessPoolExecutor's worker is not daemonic: without a budget it may use every core
+    (this process's affinity), with one given by its initializer exactly that many threads."""
+    initializer = {} if budget is None else {"initializer": set_thread_budget, "initargs": (budget,)}
+    context = mp.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=context, **initializer) as pool:
+        cores, omp, daemonic = pool.submit(_pool_worker_state).result()
+    assert not daemonic
+    if budget is None:
+        assert cores == len(os.sched_getaffinity(0))
+    else:
+        assert (cores, omp) == (1, "1")
 
 
 def test_ctrl_c_keeps_finished_vehicles(fleet_dir, tmp_path):
