@@ -1,18 +1,24 @@
-"""simulate_many side by side in one run: a plain vectorised-numpy loop, the code of an earlier
-commit (``--against``, default b4810d0, read from git) and today's, for the paper's model, and
-today's for a model with each library effect.
+"""simulate_many side by side in one run: today's code, the code of earlier commits (``--against``,
+default b4810d0 and 0e3c87e, read from git) and a plain vectorised-numpy loop, for the paper's
+model and for a model with each library effect, both schemes.
 
     python benchmarks/bench_simulate_many.py [--population 20000] [--steps 240] [--repeats 5]
-                                             [--against COMMIT]
+                                             [--against b4810d0,0e3c87e]
 
-Prints the best of the repeats for each, simulations a second and the ratios, and checks that
-the implementations agree.
+For each it prints the best of the repeats in simulations a second by wall time (all the cores
+the call uses) and by process time (CPU seconds of every thread together: the throughput of
+one fully used core), the ratios to the earlier commits, the cost of one call at the
+populations the callers use (a test's errors in the local stage: one candidate; the global
+stage: tens to hundreds), and the machine's load (uptime) before and after. The
+implementations are checked to agree first.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
+import os
 import subprocess
 import tempfile
 import time
@@ -27,16 +33,20 @@ from lpm.model.parameters import LOWER_BOUNDS, UPPER_BOUNDS
 from lpm.model.vehicle import paper_model
 
 ROOT = Path(__file__).resolve().parent.parent
+SPEED_KMH = 32.4
+SMALL_POPULATIONS = (1, 30, 300)
+TARGETS = {"paper": 1e6, "one effect": 2e5}  # simulations a second, wall time (issue 25)
 
 
-def best_time(function, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls [s]."""
-    times = []
+def best_times(function, repeats: int) -> tuple[float, float]:
+    """Smallest wall time and smallest process time of ``repeats`` calls [s]."""
+    walls, cpus = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+        cpus.append(time.process_time() - cpu)
+        walls.append(time.perf_counter() - wall)
+    return min(walls), min(cpus)
 
 
 def earlier_simulate_many(commit: str):
@@ -68,49 +78,87 @@ def effect_population(name: str, theta: np.ndarray, rng: np.random.Generator):
     return model, np.hstack([theta, spread])
 
 
+def load() -> str:
+    """The load averages of ``uptime``."""
+    return "load average " + ", ".join(f"{value:.2f}" for value in os.getloadavg())
+
+
 def main() -> None:
-    """Run the comparison and print a table."""
+    """Run the comparison and print the tables."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--population", type=int, default=20_000)
     parser.add_argument("--steps", type=int, default=240)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--against", default="b4810d0")
+    parser.add_argument("--against", default="b4810d0,0e3c87e")
     args = parser.parse_args()
+    print(f"before: {load()}, {os.cpu_count()} cores")
     rng = np.random.default_rng(0)
     theta = LOWER_BOUNDS + rng.random((args.population, 18)) * (UPPER_BOUNDS - LOWER_BOUNDS)
     theta[:, 8:12] = np.sort(theta[:, 8:12].reshape(-1, 2, 2), axis=2).reshape(-1, 4)
-    speed, steps = 32.4, args.steps
-    earlier = earlier_simulate_many(args.against)
-    rows = {}
-    for integrator in ("euler", "averaged"):
-        old = lambda i=integrator: earlier(theta, speed, steps, integrator=i)  # noqa: E731
-        new = lambda i=integrator: simulate_many(theta, speed, steps, integrator=i)  # noqa: E731
-        old(), new()  # compile or load the cached libraries first
-        agree = np.max(np.abs(old() - new()))
-        rows[f"{args.against}, paper, {integrator}"] = best_time(old, args.repeats)
-        rows[f"today, paper, {integrator}"] = best_time(new, args.repeats)
-        print(f"paper's model, {integrator}: largest difference {agree:.2e} m")
-    plain = simulate_many_numpy(theta, speed, steps)
-    missed = np.max(np.abs(plain - simulate_many(theta, speed, steps)))
-    print(f"numpy loop against today: largest difference {missed:.2e} m")
-    rows["numpy vectorised loop, paper, euler"] = best_time(
-        lambda: simulate_many_numpy(theta, speed, steps), max(1, args.repeats // 2)
-    )
-    for name in EFFECTS:
-        model, values = effect_population(name, theta, rng)
+    steps = args.steps
+    earlier = {commit: earlier_simulate_many(commit) for commit in args.against.split(",")}
+    takes_model = {c: "model" in inspect.signature(f).parameters for c, f in earlier.items()}
+    cases = [("paper", None, theta)]
+    cases += [(name, *effect_population(name, theta, rng)) for name in EFFECTS]
+    rows: dict[tuple[str, str, str], tuple[float, float]] = {}
+    for name, model, values in cases:
         for integrator in ("euler", "averaged"):
-            def run(m=model, v=values, i=integrator):
-                return simulate_many(v, speed, steps, model=m, integrator=i)
+            given = {"integrator": integrator} | ({"model": model} if model else {})
+            runs = {"today": lambda v=values, g=given: simulate_many(v, SPEED_KMH, steps, **g)}
+            for commit, function in earlier.items():
+                if model is None or takes_model[commit]:
+                    runs[commit] = lambda v=values, g=given, f=function: f(v, SPEED_KMH, steps, **g)
+            results = {label: run() for label, run in runs.items()}  # compiles first
+            for label, x in results.items():
+                difference = np.max(np.abs(x - results["today"]))
+                if label != "today":
+                    print(f"{name}, {integrator}: {label} and today differ by {difference:.2e} m")
+            for label, run in runs.items():
+                rows[(label, name, integrator)] = best_times(run, args.repeats)
+    plain = simulate_many_numpy(theta, SPEED_KMH, steps)
+    missed = np.max(np.abs(plain - simulate_many(theta, SPEED_KMH, steps)))
+    print(f"paper, euler: the numpy loop and today differ by {missed:.2e} m")
+    rows[("numpy loop", "paper", "euler")] = best_times(
+        lambda: simulate_many_numpy(theta, SPEED_KMH, steps), max(1, args.repeats // 2)
+    )
 
-            run()
-            rows[f"today, {name}, {integrator}"] = best_time(run, args.repeats)
-    print(f"\nP = {args.population}, {steps} steps, {speed} km/h")
-    print(f"{'implementation, model, scheme':<48}{'time [ms]':>11}{'simulations/s':>15}")
-    for label, seconds in rows.items():
-        print(f"{label:<48}{seconds * 1e3:>11.1f}{args.population / seconds:>15.3g}")
+    print(f"\nP = {args.population}, {steps} steps, {SPEED_KMH} km/h; best of {args.repeats}")
+    print(f"{'code, model, scheme':<44}{'wall [ms]':>10}{'sims/s wall':>13}{'sims/s CPU':>12}")
+    for (label, name, integrator), (wall, cpu) in rows.items():
+        print(
+            f"{f'{label}, {name}, {integrator}':<44}{wall * 1e3:>10.1f}"
+            f"{args.population / wall:>13.3g}{args.population / cpu:>12.3g}"
+        )
+    print("\nratios, today over an earlier commit (wall; CPU)")
+    for (label, name, integrator), (wall, cpu) in rows.items():
+        if label in earlier:
+            today_wall, today_cpu = rows[("today", name, integrator)]
+            print(
+                f"{name}, {integrator}: {wall / today_wall:.2f}; {cpu / today_cpu:.2f} "
+                f"times as fast as {label}"
+            )
+    print("\ntargets (wall time on this machine, at the load printed)")
+    for (label, name, integrator), (wall, _) in rows.items():
+        if label == "today":
+            target = TARGETS["paper" if name == "paper" else "one effect"]
+            rate = args.population / wall
+            verdict = "met" if rate >= target else "NOT met"
+            print(f"{name}, {integrator}: {rate:.3g}/s against {target:.0e}: {verdict}")
+
+    print(f"\none call at small populations, paper's model, {steps} steps [us a call, wall]")
     for integrator in ("euler", "averaged"):
-        ratio = rows[f"{args.against}, paper, {integrator}"] / rows[f"today, paper, {integrator}"]
-        print(f"paper's model, {integrator}: today {ratio:.2f} times as fast as {args.against}")
+        for p in SMALL_POPULATIONS:
+            cells = []
+            for label, function in [("today", simulate_many), *earlier.items()]:
+                wall, _ = best_times(
+                    lambda f=function, i=integrator, q=p: f(
+                        theta[:q], SPEED_KMH, steps, integrator=i
+                    ),
+                    max(20, args.repeats * 10),
+                )
+                cells.append(f"{label} {wall * 1e6:8.1f}")
+            print(f"{integrator:>9}, P = {p:>4}: " + "   ".join(cells))
+    print(f"\nafter: {load()}")
 
 
 if __name__ == "__main__":

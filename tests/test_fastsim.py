@@ -1,4 +1,5 @@
-"""simulate_many against a straightforward loop and against CasADi's VM."""
+"""simulate_many against a straightforward loop and against CasADi's VM (the SX simulator's
+operations, which the compiled vector lanes must perform bit for bit)."""
 
 from __future__ import annotations
 
@@ -37,12 +38,71 @@ def test_matches_a_straightforward_loop(speed):
         assert np.allclose(row, _reference_euler(candidate, speed), rtol=1e-12, atol=1e-12)
 
 
+def _effect_values(effect, n, seed):
+    rng = np.random.default_rng(seed)
+    ranges = effect.start_ranges(0.5)
+    lower, upper = np.array([ranges[p.name] for p in effect.parameters], dtype=float).T
+    return np.hstack([_population(n, seed), lower + rng.random((n, lower.size)) * (upper - lower)])
+
+
 def test_compiled_and_vm_backends_agree():
     theta = _population(40, seed=3)
     theta[3, 8:10] = (0.6, 0.1)  # p2 < p1: the constraint is violated, it must still run
     compiled = simulate_many(theta, 32.4, 150, backend="c")
     vm = simulate_many(theta, 32.4, 150, backend="casadi")
-    assert np.allclose(compiled, vm, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(compiled, vm)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "averaged", "rk4"])
+@pytest.mark.parametrize("name", [None, *sorted(EFFECTS)])
+def test_every_block_size_and_step_count_equals_the_vm_bit_for_bit(name, integrator):
+    """Populations that fill no block, one, and one and a bit (the lanes, chains and unrolled
+    steps of the compiled loop), step counts around the unrolling, against CasADi's VM."""
+    model = paper_model()
+    if name is not None:
+        model = model.with_effects((EFFECTS[name],), EFFECTS[name].defaults())
+    values = _effect_values(EFFECTS[name], 37, 11) if name else _population(37, 11)
+    for n in (1, 5, 16, 17, 37):
+        for n_steps in (1, 2, 5, 6, 9):
+            compiled = simulate_many(
+                values[:n], 45.0, n_steps, model=model, integrator=integrator, backend="c"
+            )
+            vm = simulate_many(
+                values[:n], 45.0, n_steps, model=model, integrator=integrator, backend="casadi"
+            )
+            np.testing.assert_array_equal(compiled, vm)
+    long = simulate_many(values, 45.0, 151, model=model, integrator=integrator, backend="c")
+    np.testing.assert_array_equal(
+        long, simulate_many(values, 45.0, 151, model=model, integrator=integrator, backend="casadi")
+    )
+
+
+@pytest.mark.parametrize("integrator", ["euler", "averaged"])
+@pytest.mark.parametrize("name", [None, *sorted(EFFECTS)])
+def test_nan_and_inf_parameters_stay_in_their_own_lane(name, integrator):
+    """A candidate with a NaN or infinite parameter gives what the VM gives for it (NaN where
+    it does) and leaves the candidates simulated beside it exactly as they are alone."""
+    model = paper_model()
+    if name is not None:
+        model = model.with_effects((EFFECTS[name],), EFFECTS[name].defaults())
+    values = _effect_values(EFFECTS[name], 20, 4) if name else _population(20, 4)
+    spoiled = values.copy()
+    spoiled[1, 0] = np.nan  # a spring height
+    spoiled[4, 9] = np.inf  # a breakpoint
+    spoiled[6, 12] = -np.inf  # a damper scale
+    spoiled[9, -1] = np.nan  # the effect's last parameter (else a spring scale)
+    compiled = simulate_many(spoiled, 32.4, 80, model=model, integrator=integrator, backend="c")
+    vm = simulate_many(spoiled, 32.4, 80, model=model, integrator=integrator, backend="casadi")
+    np.testing.assert_array_equal(compiled, vm)  # NaN where the VM has NaN
+    assert np.isnan(compiled[1]).any()
+    clean = [i for i in range(20) if i not in (1, 4, 6, 9)]
+    alone = simulate_many(values[clean], 32.4, 80, model=model, integrator=integrator)
+    np.testing.assert_array_equal(compiled[clean], alone)
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_zero_candidates(backend):
+    assert simulate_many(np.zeros((0, 18)), 32.4, 50, backend=backend).shape == (0, 50)
 
 
 def test_single_vector_and_bad_shapes():

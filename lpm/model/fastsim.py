@@ -2,20 +2,24 @@
 
 ``simulate_many`` runs the exact model (the paper's or one with effects) with its scheme for a
 whole population of parameter vectors. The model's step (:func:`lpm.model.dynamics.step_function`)
-and per-crash constants are CasADi functions turned into C by CasADi's code generator; a small
-C loop around them runs the population over the available cores (OpenMP). The shared library
-is compiled once per model structure and scheme and cached on disk (``$LPM_CACHE_DIR``, default
-``~/.cache/lpm``). Without a C compiler the same CasADi functions run in CasADi's virtual
-machine, mapped over threads.
+and per-crash constants are CasADi SX functions written out as C on vectors of candidates
+(:mod:`lpm.model.vector_codegen`: one candidate per vector lane, the operations CasADi's virtual
+machine performs, bit for bit), the blocks of candidates spread over the available cores
+(OpenMP). The shared library is compiled once per model structure, scheme and processor level
+(AVX-512, AVX2, plain) and cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``).
+Without a C compiler the same CasADi functions run in CasADi's virtual machine, mapped over
+threads.
 """
 
 from __future__ import annotations
 
 import ctypes
 import os
+import re
 import sys
 from dataclasses import replace
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -31,102 +35,195 @@ from lpm.model.dynamics import (
 )
 from lpm.model.equations import constants_function, n_constants
 from lpm.model.parameters import N_PARAMETERS, PAPER_VALUES, Cest
+from lpm.model.vector_codegen import PRELUDE, emit
 from lpm.model.vehicle import VehicleModel
 
 _DRIVER = r"""
-/* Written in C89 so that CasADi's min/max/abs helpers compile to plain comparisons
-   (with C99 they call libm's fmax, fmin, fabs, which are not inlined). Each time step is a
-   chain of dependent operations, so candidates are advanced in blocks, step by step: the
-   processor then overlaps the independent chains of a block. */
-#define LPM_BLOCK 16
+/* A block simulates LPM_CHAINS x LPM_LANES candidates: LPM_CHAINS independent chains of
+   vectors, each holding one candidate per lane (the lanes beyond the last candidate repeat
+   the block's first). A time step is a chain of dependent operations: the processor overlaps
+   the chains. Steps are taken LPM_UNROLL at a time, which shares what one step computes at
+   its end and the next at its start (the averaged scheme's antiderivatives). */
+#define LPM_BLOCK (LPM_CHAINS * LPM_LANES)
+static void lpm_block(long long first, long long n, long long n_steps, const double* values,
+                      const double* start, double v0_kmh, double mass_kg, const double* cest,
+                      const double* speeds_kmh, double dt, double* out) {
+  long long i, j, count;
+  int lane;
+  double x[LPM_UNROLL][LPM_BLOCK];
+  const lpm_v v0 = LPM_ZERO + v0_kmh, mass = LPM_ZERO + mass_kg, step = LPM_ZERO + dt;
+  const lpm_v eps = LPM_ZERO;
+@DECLARE
+@LOAD
+@CONSTANTS
+@INVARIANTS
+  for (i = 0;; i += count) {
+@STORE
+    count = 1;
+    if (i + LPM_UNROLL < n_steps) {
+@STEPS
+      count = LPM_UNROLL;
+    } else if (i + 1 < n_steps) {
+@STEP
+    }
+    for (lane = 0; lane < n; ++lane)
+      for (j = 0; j < count; ++j) out[(first + lane) * n_steps + i + j] = x[j][lane];
+    if (i + count >= n_steps) break;
+  }
+}
+
 void lpm_simulate_many(long long n_candidates, long long n_steps, const double* values,
                        const double* start, double impact_speed_kmh, double mass_kg,
                        const double* cest, const double* speeds_kmh, double dt, double* out) {
   long long first;
-  #pragma omp parallel for schedule(dynamic, 4)
+  #pragma omp parallel for schedule(dynamic, 1) if (n_candidates > LPM_BLOCK)
   for (first = 0; first < n_candidates; first += LPM_BLOCK) {
-    double q[LPM_BLOCK][LPM_N_CONSTANTS], s[LPM_BLOCK][LPM_N_STATES], w[LPM_SZ_W];
-    double next[LPM_N_STATES], a, eps = 0.0;
-    casadi_int iw[LPM_SZ_IW];
-    const double* arg[LPM_SZ_ARG];
-    double* res[LPM_SZ_RES];
-    long long i, j, k, n = n_candidates - first < LPM_BLOCK ? n_candidates - first : LPM_BLOCK;
-    for (j = 0; j < n; ++j) {
-      arg[0] = values + (first + j) * LPM_N_VALUES;
-      arg[1] = &impact_speed_kmh; arg[2] = cest; arg[3] = speeds_kmh;
-      res[0] = q[j];
-      LPM_COEF(arg, res, iw, w, 0);
-      for (k = 0; k < LPM_N_STATES; ++k) s[j][k] = start[k];
-    }
-    for (i = 0; i < n_steps; ++i) {
-      for (j = 0; j < n; ++j) {
-        out[(first + j) * n_steps + i] = s[j][0];
-        arg[0] = s[j]; arg[1] = q[j]; arg[2] = &mass_kg; arg[3] = &dt; arg[4] = &eps;
-        arg[5] = values + (first + j) * LPM_N_VALUES + 18;
-        res[0] = next; res[1] = &a;
-        LPM_STEP(arg, res, iw, w, 0);
-        for (k = 0; k < LPM_N_STATES; ++k) s[j][k] = next[k];
-      }
-    }
+    long long n = n_candidates - first < LPM_BLOCK ? n_candidates - first : LPM_BLOCK;
+    lpm_block(first, n, n_steps, values, start, impact_speed_kmh, mass_kg, cest, speeds_kmh,
+              dt, out);
   }
 }
 """
-# -fno-semantic-interposition lets gcc inline the generated functions into the driver loop.
-_FLAGS = ["-std=gnu89", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared", "-fopenmp"]
+CHAINS = 2  # vectors of candidates a block advances together
+UNROLL = 4  # steps taken together
+# -ffp-contract=off: no fused multiply-adds, so that the lanes compute what CasADi's VM does.
+_FLAGS = [
+    "-std=gnu99",
+    "-O3",
+    "-fPIC",
+    "-shared",
+    "-fopenmp",
+    "-ffp-contract=off",
+    "-fno-math-errno",
+    "-Wno-psabi",
+]
 
 
-def _generated_source(effects: Effects, integrator: str) -> str:
+def _steps_function(step: ca.Function, count: int) -> ca.Function:
+    """``count`` steps: ``(state, ...) -> (state after them, x after each but the last)``."""
+    inputs = step.sx_in()
+    state, xs = inputs[0], []
+    for _ in range(count):
+        state = step(state, *inputs[1:])[0]
+        xs.append(state[0])
+    return ca.Function(f"{step.name()}_{count}", inputs, [state, ca.vertcat(*xs[:-1])])
+
+
+def _generated_source(
+    effects: Effects, integrator: str, chains: int = CHAINS, unroll: int = UNROLL
+) -> str:
+    """The C source of the simulation of a model structure and scheme.
+
+    The statements of one chain are written with ``@`` where a variable's name takes the
+    chain's suffix and ``LPM_CHAIN`` for its number, then repeated for every chain."""
     step, coef = step_function(effects, "exact", integrator), constants_function("exact")
-    generator = ca.CodeGenerator(
-        "lpm_fastsim.c", {"with_header": False, "casadi_int": "long long int"}
+    n_s, n_q = n_states(effects), n_constants("exact")
+    n_values = N_PARAMETERS + n_effect_parameters(effects)
+
+    def named(label):
+        return lambda k: f"{label}_{k}@"
+
+    def shared(label):
+        return lambda k: label
+
+    constants = emit(
+        coef,
+        [named("in"), shared("v0"), named("cest"), named("speeds")],
+        [named("q")],
+        (),
+        "c",
+        "@",
     )
-    generator.add(step)
-    generator.add(coef)
-    sizes = {
-        "SZ_W": max(f.sz_w() for f in (step, coef)),
-        "SZ_IW": max(1, *(f.sz_iw() for f in (step, coef))),
-        "SZ_ARG": max(f.sz_arg() for f in (step, coef)),
-        "SZ_RES": max(f.sz_res() for f in (step, coef)),
-        "N_CONSTANTS": n_constants("exact"),
-        "N_STATES": n_states(effects),
-        "N_VALUES": N_PARAMETERS + n_effect_parameters(effects),
+    step_inputs = [named("s"), named("q"), shared("mass"), shared("step"), shared("eps")]
+    step_inputs.append(lambda k: f"in_{N_PARAMETERS + k}@")
+    single = emit(step, step_inputs, [named("next"), None], [0], "t", "@")
+    steps = emit(
+        _steps_function(step, unroll), step_inputs, [named("next"), named("h")], [0], "u", "@"
+    )
+    states = [f"s_{k}@" for k in range(n_s)]
+    vectors = [f"in_{k}@" for k in range(n_values)] + states + [f"q_{k}@" for k in range(n_q)]
+    nexts = ", ".join(f"next_{k}@" for k in range(n_s))
+    advance = [f"s_{k}@ = next_{k}@;" for k in range(n_s)]
+    copy = "memcpy(&x[{row}][LPM_CHAIN * LPM_LANES], &{vector}, sizeof {vector});"
+    per_chain = {
+        "DECLARE": [f"lpm_v {', '.join(vectors)};"]
+        + [f"const lpm_v cest_{k}@ = LPM_ZERO + cest[{k}];" for k in range(3)]
+        + [f"const lpm_v speeds_{k}@ = LPM_ZERO + speeds_kmh[{k}];" for k in range(3)],
+        "LOAD": [
+            "for (lane = 0; lane < LPM_LANES; ++lane) {",
+            "const long long c = LPM_CHAIN * LPM_LANES + lane;",
+            "const double* row = values + (first + (c < n ? c : 0)) * LPM_N_VALUES;",
+        ]
+        + [f"in_{k}@[lane] = row[{k}];" for k in range(n_values)]
+        + [f"s_{k}@[lane] = start[{k}];" for k in range(n_s)]
+        + ["}"],
+        "CONSTANTS": constants.hoisted + constants.body,
+        "INVARIANTS": single.hoisted + steps.hoisted,
+        "STORE": [copy.format(row=0, vector="s_0@")],
+        "STEPS": ["{", f"lpm_v {nexts}, {', '.join(f'h_{k}@' for k in range(unroll - 1))};"]
+        + steps.body
+        + [copy.format(row=k + 1, vector=f"h_{k}@") for k in range(unroll - 1)]
+        + advance
+        + ["}"],
+        "STEP": ["{", f"lpm_v {nexts};", *single.body, *advance, "}"],
     }
-    defines = "".join(f"#define LPM_{key} {value}\n" for key, value in sizes.items())
-    defines += f"#define LPM_COEF {coef.name()}\n#define LPM_STEP {step.name()}\n"
-    return generator.dump() + defines + _DRIVER
+    source = _DRIVER
+    for key, lines in per_chain.items():
+        text = "\n".join(lines)
+        expanded = [
+            text.replace("@", f"_{chain}").replace("LPM_CHAIN ", f"{chain} ")
+            for chain in range(chains)
+        ]
+        source = source.replace(f"@{key}\n", "\n".join(expanded) + "\n")
+    header = f"#define LPM_CHAINS {chains}\n#define LPM_UNROLL {unroll}\n"
+    header += f"#define LPM_N_VALUES {n_values}\n"
+    return header + PRELUDE + source
+
+
+def _vector_flags() -> list[str]:
+    """``-march`` of the widest vectors this x86-64 processor runs (x86-64-v4: AVX-512,
+    x86-64-v3: AVX2), from ``/proc/cpuinfo``; none elsewhere (the compiler's default
+    vectors). The flags are part of the cached library's key."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return []
+    match = re.search(r"^flags\s*:(.*)$", text, re.MULTILINE)
+    flags = set(match.group(1).split()) if match else set()
+    if {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"} <= flags:
+        return ["-march=x86-64-v4"]
+    if {"avx2", "fma", "bmi1", "bmi2", "movbe", "f16c", "abm"} <= flags:
+        return ["-march=x86-64-v3"]
+    return []
 
 
 @lru_cache(maxsize=32)
 def _compiled_library(effects: Effects = (), integrator: str = "euler") -> ctypes.CDLL | None:
     """Compile (once, cached on disk) and load the C simulation of a model structure; None
-    without a compiler."""
+    without a compiler. A compiler that does not know the processor's level compiles for the
+    plain one."""
+    label = "_".join([integrator, *(effect.name for effect in effects)])
+    source = _generated_source(effects, integrator)
     try:
-        label = "_".join([integrator, *(effect.name for effect in effects)])
-        target = compile_cached(_generated_source(effects, integrator), f"fastsim_{label}", _FLAGS)
+        try:
+            target = compile_cached(source, f"fastsim_{label}", _FLAGS + _vector_flags())
+        except CompileError:
+            target = compile_cached(source, f"fastsim_{label}", _FLAGS)
     except CompileError as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else "compilation failed"
         print(f"lpm: note: simulations run in CasADi's VM (slower): {reason}", file=sys.stderr)
         return None
     library = ctypes.CDLL(str(target))
-    pointer = ctypes.POINTER(ctypes.c_double)
-    library.lpm_simulate_many.argtypes = [
-        ctypes.c_longlong,
-        ctypes.c_longlong,
-        pointer,
-        pointer,
-        ctypes.c_double,
-        ctypes.c_double,
-        pointer,
-        pointer,
-        ctypes.c_double,
-        pointer,
-    ]
+    pointer, number, count = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong
+    library.lpm_simulate_many.argtypes = [count, count, pointer, pointer, number, number]
+    library.lpm_simulate_many.argtypes += [pointer, pointer, number, pointer]
     library.lpm_simulate_many.restype = None
     return library
 
 
-def _as_pointer(array: np.ndarray):
-    return array.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+@lru_cache(maxsize=1)
+def _paper_model() -> VehicleModel:
+    return VehicleModel(PAPER_VALUES)
 
 
 def simulate_many(
@@ -170,10 +267,11 @@ def simulate_many(
     numpy.ndarray
         Displacement [m] of shape (P, n_steps), column 0 at x = 0.
     """
-    base = model if model is not None else VehicleModel(PAPER_VALUES)
+    base = model if model is not None else _paper_model()
     given = {"mass_kg": mass_kg, "dt_s": dt_s, "cest": cest, "integrator": integrator}
     given["scaling_speeds_kmh"] = scaling_speeds_kmh
-    settings = replace(base, **{key: value for key, value in given.items() if value is not None})
+    given = {key: value for key, value in given.items() if value is not None}
+    settings = replace(base, **given) if given else base
     n_values = len(base.parameter_names)
     values = np.ascontiguousarray(np.atleast_2d(theta), dtype=float)
     if values.ndim != 2 or values.shape[1] != n_values:
@@ -189,18 +287,19 @@ def simulate_many(
         return _simulate_many_vm(values, impact_speed_kmh, n_steps, settings)
     out = np.empty((values.shape[0], n_steps))
     v0, mass, cest_abc, speeds, dt = settings.crash_inputs(impact_speed_kmh)
-    start = np.ascontiguousarray(initial_state(base.effects, v0 / 3.6), dtype=float)
+    start = np.array(initial_state(base.effects, v0 / 3.6), dtype=float)
+    cest_abc, speeds = np.array(cest_abc, dtype=float), np.array(speeds, dtype=float)
     library.lpm_simulate_many(
         values.shape[0],
         n_steps,
-        _as_pointer(values),
-        _as_pointer(start),
+        values.ctypes.data,
+        start.ctypes.data,
         float(v0),
         float(mass),
-        _as_pointer(np.ascontiguousarray(cest_abc, dtype=float)),
-        _as_pointer(np.ascontiguousarray(speeds, dtype=float)),
+        cest_abc.ctypes.data,
+        speeds.ctypes.data,
         float(dt),
-        _as_pointer(out),
+        out.ctypes.data,
     )
     return out
 
@@ -208,6 +307,8 @@ def simulate_many(
 def _simulate_many_vm(
     values: np.ndarray, impact_speed_kmh: float, n_steps: int, model: VehicleModel
 ) -> np.ndarray:
+    if values.shape[0] == 0:  # CasADi maps over at least one
+        return np.empty((0, n_steps))
     sim = simulator(max(n_steps, 2), model.effects, "exact", model.integrator)
     batch = sim.map(values.shape[0], "thread", os.cpu_count() or 1)
     x, _, _ = batch(
