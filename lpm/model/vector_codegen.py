@@ -5,11 +5,13 @@ subexpressions are merged) into C statements on GCC vector-extension types (``lp
 of ``LPM_LANES`` doubles; ``lpm_i``: the matching 64-bit integer masks), one static
 single-assignment variable per instruction. Every operation is the one CasADi's virtual machine
 performs, lane by lane: arithmetic is IEEE arithmetic (bit for bit equal when compiled with
-``-ffp-contract=off``), comparisons give 1 or 0, ``fmin``/``fmax`` are C99's (a NaN operand
-gives the other one), ``if_else_zero`` is a select, and functions without a vector form (pow,
-exp, ...) call the C library once per lane. Instructions that do not depend on the inputs
-marked as varying are emitted separately, so that a caller can compute them once outside a
-loop.
+``-ffp-contract=off``; a division by a power of two is the equal multiplication), comparisons
+give 1 or 0, ``if_else_zero`` is a select, and functions without a vector form (pow, exp, ...)
+call the C library once per lane. ``fmin`` and ``fmax`` are ``x < y ? x : y`` and
+``x > y ? x : y`` (one instruction on x86, as CasADi's C89 code computes them): the VM's, C99's,
+differ only where an operand is NaN (they return the other one). Instructions that do not
+depend on the inputs marked as varying are emitted separately, so that a caller can compute
+them once outside a loop.
 """
 
 from __future__ import annotations
@@ -39,8 +41,8 @@ _ARITHMETIC = {
     ca.OP_AND: "LPM_TRUTH(({x} != 0.0) & ({y} != 0.0))",
     ca.OP_OR: "LPM_TRUTH(({x} != 0.0) | ({y} != 0.0))",
     ca.OP_IF_ELSE_ZERO: "LPM_SELECT({x} != 0.0, {y}, LPM_ZERO)",
-    ca.OP_FMIN: "LPM_SELECT(({x} < {y}) | ({y} != {y}), {x}, {y})",
-    ca.OP_FMAX: "LPM_SELECT(({x} > {y}) | ({y} != {y}), {x}, {y})",
+    ca.OP_FMIN: "LPM_MIN({x}, {y})",
+    ca.OP_FMAX: "LPM_MAX({x}, {y})",
     ca.OP_FABS: "(lpm_v)((lpm_i){x} & LPM_MAGNITUDE)",
     ca.OP_SIGN: "LPM_SELECT({x} < 0.0, LPM_MINUS_ONE, LPM_SELECT({x} > 0.0, LPM_ONE, {x}))",
 }
@@ -95,6 +97,23 @@ typedef long long lpm_i __attribute__((vector_size(8 * LPM_LANES)));
 #define LPM_TRUTH(mask) ((lpm_v)((lpm_i)LPM_ONE & (mask)))
 /* the lanes of a where the mask is set, of b elsewhere */
 #define LPM_SELECT(mask, a, b) ((lpm_v)(((lpm_i)(a) & (mask)) | ((lpm_i)(b) & ~(mask))))
+/* x < y ? x : y and x > y ? x : y, one instruction where the processor has it */
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#define LPM_MIN(x, y) ((lpm_v)_mm512_min_pd((__m512d)(x), (__m512d)(y)))
+#define LPM_MAX(x, y) ((lpm_v)_mm512_max_pd((__m512d)(x), (__m512d)(y)))
+#elif defined(__AVX__)
+#include <immintrin.h>
+#define LPM_MIN(x, y) ((lpm_v)_mm256_min_pd((__m256d)(x), (__m256d)(y)))
+#define LPM_MAX(x, y) ((lpm_v)_mm256_max_pd((__m256d)(x), (__m256d)(y)))
+#elif defined(__SSE2__)
+#include <emmintrin.h>
+#define LPM_MIN(x, y) ((lpm_v)_mm_min_pd((__m128d)(x), (__m128d)(y)))
+#define LPM_MAX(x, y) ((lpm_v)_mm_max_pd((__m128d)(x), (__m128d)(y)))
+#else
+#define LPM_MIN(x, y) LPM_SELECT((x) < (y), x, y)
+#define LPM_MAX(x, y) LPM_SELECT((x) > (y), x, y)
+#endif
 """
 
 
