@@ -48,8 +48,8 @@ _ARITHMETIC = {
 }
 # Operations evaluated lane by lane by the C library: (function, number of operands).
 _LIBRARY = {
-    ca.OP_POW: ("pow", 2),
-    ca.OP_CONSTPOW: ("pow", 2),
+    ca.OP_POW: ("lpm_pow", 2),
+    ca.OP_CONSTPOW: ("lpm_pow", 2),
     ca.OP_SQRT: ("sqrt", 1),
     ca.OP_EXP: ("exp", 1),
     ca.OP_LOG: ("log", 1),
@@ -97,6 +97,11 @@ typedef long long lpm_i __attribute__((vector_size(8 * LPM_LANES)));
 #define LPM_TRUTH(mask) ((lpm_v)((lpm_i)LPM_ONE & (mask)))
 /* the lanes of a where the mask is set, of b elsewhere */
 #define LPM_SELECT(mask, a, b) ((lpm_v)(((lpm_i)(a) & (mask)) | ((lpm_i)(b) & ~(mask))))
+/* pow(+0, y) is +0 for y > 0 (C99 F.9.4.4): without the call, which a rate that is
+   zero over much of a crash would make at every step */
+static double lpm_pow(double x, double y) {
+  return x == 0.0 && !signbit(x) && y > 0.0 ? 0.0 : pow(x, y);
+}
 /* x < y ? x : y and x > y ? x : y, one instruction where the processor has it */
 #if defined(__AVX512F__)
 #include <immintrin.h>
