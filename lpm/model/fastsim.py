@@ -72,11 +72,16 @@ static void lpm_block(long long first, long long n, long long n_steps, const dou
   }
 }
 
+/* Waking the other threads and waiting for the last of them costs tens of microseconds on an
+   idle machine and up to a scheduler's time slice (milliseconds) on a loaded one: less work
+   than LPM_PARALLEL_WORK candidate-steps (0.2-0.6 ms on one core) runs on the calling
+   thread. */
+#define LPM_PARALLEL_WORK (1LL << 18)
 void lpm_simulate_many(long long n_candidates, long long n_steps, const double* values,
                        const double* start, double impact_speed_kmh, double mass_kg,
                        const double* cest, const double* speeds_kmh, double dt, double* out) {
   long long first;
-  #pragma omp parallel for schedule(dynamic, 1) if (n_candidates > LPM_BLOCK)
+  #pragma omp parallel for schedule(dynamic, 1) if (n_candidates * n_steps >= LPM_PARALLEL_WORK)
   for (first = 0; first < n_candidates; first += LPM_BLOCK) {
     long long n = n_candidates - first < LPM_BLOCK ? n_candidates - first : LPM_BLOCK;
     lpm_block(first, n, n_steps, values, start, impact_speed_kmh, mass_kg, cest, speeds_kmh,
