@@ -89,8 +89,11 @@ void lpm_simulate_many(long long n_candidates, long long n_steps, const double* 
   }
 }
 """
-CHAINS = 2  # vectors of candidates a block advances together
-UNROLL = 4  # steps taken together
+# Vectors of candidates a block advances together, and steps taken together: 2 and 2 were the
+# fastest of 1-4 chains and 2-8 steps, measured on one core for the paper's model, second_mass
+# and unloading_hysteresis, both schemes (larger code runs slower).
+CHAINS = 2
+UNROLL = 2
 # -ffp-contract=off: no fused multiply-adds, so that the lanes compute what CasADi's VM does.
 _FLAGS = [
     "-std=gnu99",
