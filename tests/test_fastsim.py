@@ -3,6 +3,7 @@ operations, which the compiled vector lanes must perform bit for bit)."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from lpm.model.dynamics import simulator
 from lpm.model.effects import EFFECTS
-from lpm.model.fastsim import simulate_many
+from lpm.model.fastsim import PARALLEL_WORK, simulate_many
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS
 from lpm.model.vehicle import paper_model
 from tests.test_model import _reference_euler
@@ -98,6 +99,19 @@ def test_nan_and_inf_parameters_stay_in_their_own_lane(name, integrator):
     clean = [i for i in range(20) if i not in (1, 4, 6, 9)]
     alone = simulate_many(values[clean], 32.4, 80, model=model, integrator=integrator)
     np.testing.assert_array_equal(compiled[clean], alone)
+
+
+def test_a_large_population_shared_by_threads_equals_its_parts_from_concurrent_callers():
+    """A population large enough for the helper threads, simulated by three callers at once,
+    equals the same candidates simulated in small parts (each on its caller's thread alone,
+    equal to the VM above)."""
+    theta = _population(1500, seed=8)
+    assert theta.shape[0] * 240 >= PARALLEL_WORK
+    parts = np.vstack([simulate_many(theta[i : i + 100], 32.4, 240) for i in range(0, 1500, 100)])
+    with ThreadPoolExecutor(3) as pool:
+        results = list(pool.map(lambda _: simulate_many(theta, 32.4, 240), range(3)))
+    for result in results:
+        np.testing.assert_array_equal(result, parts)
 
 
 @pytest.mark.parametrize("backend", ["c", "casadi"])

@@ -4,11 +4,11 @@
 whole population of parameter vectors. The model's step (:func:`lpm.model.dynamics.step_function`)
 and per-crash constants are CasADi SX functions written out as C on vectors of candidates
 (:mod:`lpm.model.vector_codegen`: one candidate per vector lane, the operations CasADi's virtual
-machine performs, bit for bit), the blocks of candidates spread over the available cores
-(OpenMP). The shared library is compiled once per model structure, scheme and processor level
-(AVX-512, AVX2, plain) and cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``).
-Without a C compiler the same CasADi functions run in CasADi's virtual machine, mapped over
-threads.
+machine performs, bit for bit but for fmin/fmax of a NaN). A large population's blocks of
+candidates are shared by the calling thread and helper threads, one per further core. The
+shared library is compiled once per model structure, scheme and processor level (AVX-512,
+AVX2, plain) and cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``). Without a C
+compiler the same CasADi functions run in CasADi's virtual machine, mapped over threads.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import ctypes
 import os
 import re
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
@@ -72,21 +73,36 @@ static void lpm_block(long long first, long long n, long long n_steps, const dou
   }
 }
 
-/* Waking the other threads and waiting for the last of them costs tens of microseconds on an
-   idle machine and up to a scheduler's time slice (milliseconds) on a loaded one: less work
-   than LPM_PARALLEL_WORK candidate-steps (0.2-0.6 ms on one core) runs on the calling
-   thread. */
-#define LPM_PARALLEL_WORK (1LL << 18)
-void lpm_simulate_many(long long n_candidates, long long n_steps, const double* values,
-                       const double* start, double impact_speed_kmh, double mass_kg,
-                       const double* cest, const double* speeds_kmh, double dt, double* out) {
-  long long first;
-  #pragma omp parallel for schedule(dynamic, 1) if (n_candidates * n_steps >= LPM_PARALLEL_WORK)
-  for (first = 0; first < n_candidates; first += LPM_BLOCK) {
-    long long n = n_candidates - first < LPM_BLOCK ? n_candidates - first : LPM_BLOCK;
-    lpm_block(first, n, n_steps, values, start, impact_speed_kmh, mass_kg, cest, speeds_kmh,
-              dt, out);
+/* A population's blocks are taken one by one from a shared counter by the calling thread and
+   by the helper threads that are running: the caller waits for the blocks others have taken,
+   never for a helper that has not started (on a loaded machine, a time slice). */
+typedef struct {
+  long long n_candidates, n_steps;
+  const double *values, *start;
+  double v0_kmh, mass_kg;
+  const double *cest, *speeds_kmh;
+  double dt;
+  double* out;
+  long long next, done;
+} lpm_job;
+
+static long long lpm_blocks(const lpm_job* job) {
+  return (job->n_candidates + LPM_BLOCK - 1) / LPM_BLOCK;
+}
+
+void lpm_work(lpm_job* job) {
+  long long block;
+  while ((block = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED)) < lpm_blocks(job)) {
+    long long first = block * LPM_BLOCK;
+    long long n = job->n_candidates - first < LPM_BLOCK ? job->n_candidates - first : LPM_BLOCK;
+    lpm_block(first, n, job->n_steps, job->values, job->start, job->v0_kmh, job->mass_kg,
+              job->cest, job->speeds_kmh, job->dt, job->out);
+    __atomic_fetch_add(&job->done, 1, __ATOMIC_RELEASE);
   }
+}
+
+void lpm_wait(const lpm_job* job) {
+  while (__atomic_load_n(&job->done, __ATOMIC_ACQUIRE) < lpm_blocks(job)) sched_yield();
 }
 """
 # Vectors of candidates a block advances together, and steps taken together: 2 and 2 were the
@@ -100,7 +116,6 @@ _FLAGS = [
     "-O3",
     "-fPIC",
     "-shared",
-    "-fopenmp",
     "-ffp-contract=off",
     "-fno-math-errno",
     "-Wno-psabi",
@@ -183,7 +198,7 @@ def _generated_source(
             for chain in range(chains)
         ]
         source = source.replace(f"@{key}\n", "\n".join(expanded) + "\n")
-    header = f"#define LPM_CHAINS {chains}\n#define LPM_UNROLL {unroll}\n"
+    header = f"#include <sched.h>\n#define LPM_CHAINS {chains}\n#define LPM_UNROLL {unroll}\n"
     header += f"#define LPM_N_VALUES {n_values}\n"
     return header + PRELUDE + source
 
@@ -222,11 +237,66 @@ def _compiled_library(effects: Effects = (), integrator: str = "euler") -> ctype
         print(f"lpm: note: simulations run in CasADi's VM (slower): {reason}", file=sys.stderr)
         return None
     library = ctypes.CDLL(str(target))
-    pointer, number, count = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong
-    library.lpm_simulate_many.argtypes = [count, count, pointer, pointer, number, number]
-    library.lpm_simulate_many.argtypes += [pointer, pointer, number, pointer]
-    library.lpm_simulate_many.restype = None
+    library.lpm_work.argtypes = library.lpm_wait.argtypes = [ctypes.POINTER(_Job)]
+    library.lpm_work.restype = library.lpm_wait.restype = None
     return library
+
+
+class _Job(ctypes.Structure):
+    """A population to simulate: the C driver's ``lpm_job``."""
+
+    _fields_ = [
+        ("n_candidates", ctypes.c_longlong),
+        ("n_steps", ctypes.c_longlong),
+        ("values", ctypes.c_void_p),
+        ("start", ctypes.c_void_p),
+        ("v0_kmh", ctypes.c_double),
+        ("mass_kg", ctypes.c_double),
+        ("cest", ctypes.c_void_p),
+        ("speeds_kmh", ctypes.c_void_p),
+        ("dt", ctypes.c_double),
+        ("out", ctypes.c_void_p),
+        ("next", ctypes.c_longlong),
+        ("done", ctypes.c_longlong),
+    ]
+
+
+# Starting helpers costs tens of microseconds (a helper that starts late finds no work left):
+# a population of less work than this many candidate-steps (0.1-0.6 ms on one core) is
+# simulated by the calling thread alone.
+PARALLEL_WORK = 2**18
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+@lru_cache(maxsize=1)
+def _helpers() -> ThreadPoolExecutor:
+    """Threads that help callers through large populations, one fewer than the cores."""
+    return ThreadPoolExecutor(max(_cores() - 1, 1), "lpm-simulate")
+
+
+if hasattr(os, "register_at_fork"):  # a forked child has none of its parent's threads
+    os.register_at_fork(after_in_child=_helpers.cache_clear)
+
+
+def _help(library: ctypes.CDLL, job: _Job, arrays: tuple[np.ndarray, ...]) -> None:
+    """A helper's part of a job (``arrays``, the job's memory, held until it returns)."""
+    library.lpm_work(job)
+
+
+def _run(library: ctypes.CDLL, job: _Job, *arrays: np.ndarray) -> None:
+    """Simulate a job: the helpers (each holding the job and its arrays until it has looked
+    for work) and the calling thread take its blocks; return when every block is done."""
+    if job.n_candidates * job.n_steps >= PARALLEL_WORK:
+        for _ in range(_cores() - 1):
+            _helpers().submit(_help, library, job, arrays)
+    library.lpm_work(job)
+    library.lpm_wait(job)
 
 
 @lru_cache(maxsize=1)
@@ -268,7 +338,7 @@ def simulate_many(
         one the paper's (1.25 ms, Euler).
     backend : {"auto", "c", "casadi"}
         The compiled C loop over the cores (``auto`` falls back to CasADi's VM without a
-        compiler).
+        compiler). Safe to call from several threads at once.
 
     Returns
     -------
@@ -297,7 +367,7 @@ def simulate_many(
     v0, mass, cest_abc, speeds, dt = settings.crash_inputs(impact_speed_kmh)
     start = np.array(initial_state(base.effects, v0 / 3.6), dtype=float)
     cest_abc, speeds = np.array(cest_abc, dtype=float), np.array(speeds, dtype=float)
-    library.lpm_simulate_many(
+    job = _Job(
         values.shape[0],
         n_steps,
         values.ctypes.data,
@@ -308,7 +378,10 @@ def simulate_many(
         speeds.ctypes.data,
         float(dt),
         out.ctypes.data,
+        0,
+        0,
     )
+    _run(library, job, values, start, cest_abc, speeds, out)
     return out
 
 
