@@ -102,14 +102,15 @@ def test_nan_and_inf_parameters_stay_in_their_own_lane(name, integrator):
 
 
 def test_a_large_population_shared_by_threads_equals_its_parts_from_concurrent_callers():
-    """A population large enough for the helper threads, simulated by three callers at once,
-    equals the same candidates simulated in small parts (each on its caller's thread alone,
-    equal to the VM above)."""
+    """A population large enough for the helper threads, simulated by three callers at once
+    (each with two threads, not the default of one off the main thread), equals the same
+    candidates simulated in small parts (each on its caller's thread alone, equal to the VM
+    above)."""
     theta = _population(1500, seed=8)
     assert theta.shape[0] * 240 >= PARALLEL_WORK
     parts = np.vstack([simulate_many(theta[i : i + 100], 32.4, 240) for i in range(0, 1500, 100)])
     with ThreadPoolExecutor(3) as pool:
-        results = list(pool.map(lambda _: simulate_many(theta, 32.4, 240), range(3)))
+        results = list(pool.map(lambda _: simulate_many(theta, 32.4, 240, threads=2), range(3)))
     for result in results:
         np.testing.assert_array_equal(result, parts)
 
@@ -117,6 +118,14 @@ def test_a_large_population_shared_by_threads_equals_its_parts_from_concurrent_c
 @pytest.mark.parametrize("backend", ["c", "casadi"])
 def test_zero_candidates(backend):
     assert simulate_many(np.zeros((0, 18)), 32.4, 50, backend=backend).shape == (0, 50)
+
+
+def test_the_answer_does_not_depend_on_the_threads():
+    theta = _population(300, seed=5)  # many blocks for each of two threads
+    one = simulate_many(theta, 48.3, 180, threads=1)
+    two = simulate_many(theta, 48.3, 180, threads=2)
+    assert np.array_equal(one, two)
+    assert np.allclose(one[0], _reference_euler(theta[0], 48.3)[:180], rtol=1e-12, atol=1e-12)
 
 
 def test_single_vector_and_bad_shapes():

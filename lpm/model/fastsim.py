@@ -5,7 +5,7 @@ whole population of parameter vectors. The model's step (:func:`lpm.model.dynami
 and per-crash constants are CasADi SX functions written out as C on vectors of candidates
 (:mod:`lpm.model.vector_codegen`: one candidate per vector lane, the operations CasADi's virtual
 machine performs, bit for bit but for fmin/fmax of a NaN). A large population's blocks of
-candidates are shared by the calling thread and helper threads, one per further core. The
+candidates are shared by the calling thread and helper threads (:func:`simulation_threads`). The
 shared library is compiled once per model structure, scheme and processor level (AVX-512,
 AVX2, plain) and cached on disk (``$LPM_CACHE_DIR``, default ``~/.cache/lpm``). Without a C
 compiler the same CasADi functions run in CasADi's virtual machine, mapped over threads.
@@ -17,6 +17,7 @@ import ctypes
 import os
 import re
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from functools import lru_cache
@@ -25,6 +26,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from lpm.fit import usable_cores
 from lpm.model.compiled import CompileError, compile_cached
 from lpm.model.dynamics import (
     Effects,
@@ -267,17 +269,22 @@ class _Job(ctypes.Structure):
 PARALLEL_WORK = 2**18
 
 
-def _cores() -> int:
-    """The cores this process may run on."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+def simulation_threads(n_candidates: int, n_steps: int) -> int:
+    """The threads that simulate a population: one level of parallelism only, so 1 when called
+    from a thread other than the main one (a refit's or a local stage's thread, which already
+    share out the cores) and 1 for less work than :data:`PARALLEL_WORK` candidate-steps, else
+    :func:`lpm.fit.usable_cores` (1 in a pool's worker, or its thread budget)."""
+    if threading.current_thread() is not threading.main_thread():
+        return 1
+    if n_candidates * n_steps < PARALLEL_WORK:
+        return 1
+    return usable_cores()
 
 
 @lru_cache(maxsize=1)
 def _helpers() -> ThreadPoolExecutor:
-    """Threads that help callers through large populations, one fewer than the cores."""
-    return ThreadPoolExecutor(max(_cores() - 1, 1), "lpm-simulate")
+    """Threads that help callers through large populations (started as they are needed)."""
+    return ThreadPoolExecutor(os.cpu_count() or 1, "lpm-simulate")
 
 
 if hasattr(os, "register_at_fork"):  # a forked child has none of its parent's threads
@@ -289,12 +296,12 @@ def _help(library: ctypes.CDLL, job: _Job, arrays: tuple[np.ndarray, ...]) -> No
     library.lpm_work(job)
 
 
-def _run(library: ctypes.CDLL, job: _Job, *arrays: np.ndarray) -> None:
-    """Simulate a job: the helpers (each holding the job and its arrays until it has looked
-    for work) and the calling thread take its blocks; return when every block is done."""
-    if job.n_candidates * job.n_steps >= PARALLEL_WORK:
-        for _ in range(_cores() - 1):
-            _helpers().submit(_help, library, job, arrays)
+def _run(library: ctypes.CDLL, job: _Job, threads: int, *arrays: np.ndarray) -> None:
+    """Simulate a job on ``threads`` threads: ``threads - 1`` helpers (each holding the job and
+    its arrays until it has looked for work) and the calling thread take its blocks; return
+    when every block is done."""
+    for _ in range(threads - 1):
+        _helpers().submit(_help, library, job, arrays)
     library.lpm_work(job)
     library.lpm_wait(job)
 
@@ -316,6 +323,7 @@ def simulate_many(
     scaling_speeds_kmh: tuple[float, float, float] | None = None,
     backend: str = "auto",
     integrator: str | None = None,
+    threads: int | None = None,
 ) -> np.ndarray:
     """Displacement of many candidate models in one crash.
 
@@ -339,6 +347,9 @@ def simulate_many(
     backend : {"auto", "c", "casadi"}
         The compiled C loop over the cores (``auto`` falls back to CasADi's VM without a
         compiler). Safe to call from several threads at once.
+    threads : int, optional
+        Threads of the compiled loop (default :func:`simulation_threads`); the answer does not
+        depend on it.
 
     Returns
     -------
@@ -361,8 +372,9 @@ def simulate_many(
         library = _compiled_library(base.effects, settings.integrator)
     if library is None and backend == "c":
         raise RuntimeError("the compiled backend is not available")
+    threads = threads or simulation_threads(values.shape[0], n_steps)
     if library is None:
-        return _simulate_many_vm(values, impact_speed_kmh, n_steps, settings)
+        return _simulate_many_vm(values, impact_speed_kmh, n_steps, settings, threads)
     out = np.empty((values.shape[0], n_steps))
     v0, mass, cest_abc, speeds, dt = settings.crash_inputs(impact_speed_kmh)
     start = np.array(initial_state(base.effects, v0 / 3.6), dtype=float)
@@ -381,17 +393,17 @@ def simulate_many(
         0,
         0,
     )
-    _run(library, job, values, start, cest_abc, speeds, out)
+    _run(library, job, threads, values, start, cest_abc, speeds, out)
     return out
 
 
 def _simulate_many_vm(
-    values: np.ndarray, impact_speed_kmh: float, n_steps: int, model: VehicleModel
+    values: np.ndarray, impact_speed_kmh: float, n_steps: int, model: VehicleModel, threads: int
 ) -> np.ndarray:
     if values.shape[0] == 0:  # CasADi maps over at least one
         return np.empty((0, n_steps))
     sim = simulator(max(n_steps, 2), model.effects, "exact", model.integrator)
-    batch = sim.map(values.shape[0], "thread", os.cpu_count() or 1)
+    batch = sim.map(values.shape[0], "thread", threads)
     x, _, _ = batch(
         values[:, :N_PARAMETERS].T,
         values[:, N_PARAMETERS:].T,
