@@ -24,7 +24,6 @@ from lpm.cli import main
 from lpm.fit import set_thread_budget, usable_cores
 from lpm.fit.identify import identify
 from lpm.fleet_run import FleetSettings, read_manifest, read_options, task_digest
-from lpm.model.compiled import compiler
 from lpm.model.parameters import PARAMETER_NAMES
 from lpm.model.vehicle import paper_model
 from lpm.synth import SensorNoise, VirtualTestSpec, write_virtual_test
@@ -298,7 +297,7 @@ def test_external_scheduler_and_worker(fleet_dir, first_run, tmp_path):
     """``dask scheduler`` and one ``dask worker`` on 127.0.0.1, ``lpm fleet --scheduler``.
 
     The worker runs without a nanny, so it is not daemonic: the fleet's tasks give its process a
-    budget of one thread, which its compiled code's OpenMP pool keeps."""
+    budget of one thread (its local stages and simulations then run on one thread)."""
     _, _, local = first_run
     address_file = tmp_path / "scheduler.json"
     manifest = tmp_path / "two.csv"
@@ -338,20 +337,16 @@ def test_external_scheduler_and_worker(fleet_dir, first_run, tmp_path):
         assert table["Etot"][0] == pytest.approx(beta["Etot"], rel=1e-12)
         assert table["error"][1] == local.set_index("vehicle").loc["broken", "error"]
 
-        def threads_in_worker() -> tuple[int, str | None, int | None]:
-            import ctypes
-
+        def threads_in_worker() -> tuple[int, str | None]:
             from lpm.fit import usable_cores
 
-            loaded = "libgomp" in Path("/proc/self/maps").read_text()
-            omp = ctypes.CDLL("libgomp.so.1").omp_get_max_threads() if loaded else None
-            return usable_cores(), os.environ.get("OMP_NUM_THREADS"), omp
+            return usable_cores(), os.environ.get("OMP_NUM_THREADS")
 
         from distributed import Client
 
         with Client(address, timeout="10s") as client:
             (state,) = client.run(threads_in_worker).values()
-        assert state == (1, "1", 1 if compiler() else None)  # no compiler: no OpenMP loaded
+        assert state == (1, "1")
     finally:
         for process in (worker, scheduler):
             if process is not None:
@@ -366,7 +361,8 @@ def _pool_worker_state() -> tuple[int, str | None, bool]:
 def test_thread_budget_reaches_a_process_pool_worker(budget):
     """A ProcessPoolExecutor's worker is not daemonic: without a budget it may use every core
     (this process's affinity), with one given by its initializer exactly that many threads."""
-    initializer = {} if budget is None else {"initializer": set_thread_budget, "initargs": (budget,)}
+    given = {"initializer": set_thread_budget, "initargs": (budget,)}
+    initializer = {} if budget is None else given
     context = mp.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=context, **initializer) as pool:
         cores, omp, daemonic = pool.submit(_pool_worker_state).result()

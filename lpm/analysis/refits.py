@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from lpm.fit import usable_cores
+from lpm.fit import set_thread_budget, usable_cores
 from lpm.fit.effect_fit import EffectFitResult, fit_effect
 from lpm.fit.local_stage import ctrl_c_stops_solves
 from lpm.fit.problem import IdentificationProblem
@@ -21,8 +21,10 @@ from lpm.model.registry import load_effects, user_effect_files
 from lpm.model.vehicle import VehicleModel
 
 
-def _load_user_files(paths: Sequence[str]) -> None:
-    """A worker's initializer: load the user effects' files the jobs refer to."""
+def _start_worker(paths: Sequence[str], threads: int) -> None:
+    """A worker's initializer: its thread budget (a pool's worker is not daemonic, so it would
+    otherwise take every core), then the user effects' files the jobs refer to."""
+    set_thread_budget(threads)
     for path in paths:
         load_effects(path)
 
@@ -52,7 +54,8 @@ def run_refit(job: RefitJob) -> EffectFitResult:
 def refit_all(
     jobs: list[RefitJob], workers: int, progress: Any, ledger: list[EffectFitResult]
 ) -> dict[str, EffectFitResult]:
-    """Run the jobs over ``workers`` processes, or for 1 in this one over
+    """Run the jobs over ``workers`` processes (each given its share of
+    :func:`lpm.fit.usable_cores` as its thread budget), or for 1 in this one over
     :func:`lpm.fit.usable_cores` threads; each finished fit is appended to ``ledger`` and
     shown on ``progress`` (:func:`metaheur.progress.progress_bar`). Results by job name."""
     results = {}
@@ -81,11 +84,12 @@ def refit_all(
     # Spawned workers, not forked: a fork of a process that has run CasADi and the compiled
     # code can deadlock.
     files = user_effect_files(e for job in jobs for e in job.base.effects + job.effects)
+    processes = min(workers, len(jobs))
     with ProcessPoolExecutor(
-        max_workers=min(workers, len(jobs)),
+        max_workers=processes,
         mp_context=multiprocessing.get_context("spawn"),
-        initializer=_load_user_files,
-        initargs=(files,),
+        initializer=_start_worker,
+        initargs=(files, max(1, usable_cores() // processes)),
     ) as pool:
         futures = [(job, pool.submit(run_refit, job)) for job in jobs]
         for job, future in futures:
