@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import signal
@@ -12,10 +13,12 @@ import pytest
 
 from lpm.analysis.sensitivity import analyse
 from lpm.cli import main
+from lpm.errors import LpmInputError
 from lpm.fit import identify as identify_module
 from lpm.fit import local_stage
 from lpm.fit.global_stage import run_global
 from lpm.fit.identify import (
+    IdentificationResult,
     bound_warnings,
     build_problem,
     feasible,
@@ -534,6 +537,44 @@ def test_same_seed_same_result_json(series, tmp_path):
     assert docs[0] == docs[1]
     assert {"casadi", "ipopt", "numpy"} <= set(docs[0]["versions"])
     assert docs[0]["versions"]["ipopt"][0].isdigit()
+
+
+def _same(a, b) -> bool:
+    """Equal values: arrays element by element (NaN equal to NaN), dataclasses field by field,
+    containers item by item."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        fields = dataclasses.fields(a)
+        return type(a) is type(b) and all(
+            _same(getattr(a, f.name), getattr(b, f.name)) for f in fields
+        )
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return isinstance(b, list | tuple) and len(a) == len(b) and all(map(_same, a, b))
+    if isinstance(a, float) and np.isnan(a):
+        return isinstance(b, float) and np.isnan(b)
+    return a == b
+
+
+def test_a_result_reads_back_from_its_dict_and_from_result_json(fitted, tmp_path):
+    """from_dict(to_dict(r)) holds every field of r but the data's (problem, tests): the model,
+    both stages with their points and runs, the choice, seed, time, notes and warnings; so does
+    result.json as identify's outputs write it. Malformed content is refused naming the file."""
+    write_outputs(fitted, tmp_path)
+    written = json.loads((tmp_path / "result.json").read_text())
+    data_fields = {"problem", "identification", "verification"}
+    for data in (fitted.to_dict(), written):
+        back = IdentificationResult.from_dict(data)
+        for field in dataclasses.fields(fitted):
+            if field.name not in data_fields:
+                assert _same(getattr(back, field.name), getattr(fitted, field.name)), field.name
+        assert back.problem is None and back.identification == back.verification == []
+    assert back.local_result.best.converged == fitted.local_result.best.converged
+    assert len(fitted.local_result.runs) > 1 and fitted.global_result.population.shape[0] > 1
+    with pytest.raises(LpmInputError, match="^result.json: not a valid result file"):
+        IdentificationResult.from_dict({**written, "stages": [{"name": "local"}]})
 
 
 def _without_timings(value):

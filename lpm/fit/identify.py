@@ -14,12 +14,12 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME
+from lpm.fit import DEFAULT_SCHEME, result_json
 from lpm.fit.cest import EXACT_M, fit_cest
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import (
@@ -34,6 +34,7 @@ from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
+from lpm.model.effects import Effect
 from lpm.model.parameters import (
     PAPER_CEST,
     PAPER_MASS_KG,
@@ -118,10 +119,11 @@ class TestData:
 
 @dataclass
 class IdentificationResult:
-    """Everything an identification produced."""
+    """Everything an identification produced. One read back from its JSON form
+    (:meth:`from_dict`) has no ``problem`` and no tests' data."""
 
     model: VehicleModel
-    problem: IdentificationProblem
+    problem: IdentificationProblem | None
     identification: list[TestData]
     verification: list[TestData]
     global_result: GlobalResult | None
@@ -133,6 +135,19 @@ class IdentificationResult:
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     stage_choice: dict[str, dict] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (result.json but the report's comparisons with the measurements):
+        :func:`lpm.fit.result_json.to_dict`."""
+        return result_json.to_dict(self)
+
+    @classmethod
+    def from_dict(
+        cls, data: dict[str, Any], source: str = "result.json", effects: tuple[Effect, ...] = ()
+    ) -> IdentificationResult:
+        """A result read back from :meth:`to_dict`'s form (or result.json):
+        :func:`lpm.fit.result_json.from_dict`."""
+        return result_json.from_dict(cls, data, source, effects)
 
     def per_test_errors(self) -> np.ndarray:
         """E_n of the identification tests for the answer (exact model)."""

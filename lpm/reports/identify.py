@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import platform
-from collections import Counter
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -13,7 +12,7 @@ import numpy as np
 
 from lpm.analysis.sensitivity import analyse
 from lpm.fit.identify import IdentificationResult, simulate_like
-from lpm.fit.local_stage import LocalResult, ipopt_version
+from lpm.fit.local_stage import ipopt_version
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
 from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
@@ -60,64 +59,6 @@ def barrier_comparisons(result: IdentificationResult) -> dict[str, tuple]:
     return found
 
 
-def _stages(result: IdentificationResult) -> list[dict[str, Any]]:
-    stages = []
-    if result.global_result is not None:
-        g = result.global_result
-        stages.append(
-            {
-                "name": "global",
-                "objective": g.objective,
-                "evaluations": g.evaluations,
-                "epochs": g.epochs,
-                "seconds": g.seconds,
-                "status": g.status,
-                **_choice(result, "global"),
-            }
-        )
-    if result.local_result is not None:
-        local = result.local_result
-        best = local.best
-        runs = [
-            {
-                "start_objective": run.start_objective,
-                "objective": run.objective,
-                "iterations": run.iterations,
-                "ipopt_status": run.statuses,
-                "succeeded": run.succeeded,
-                "usable": run.usable,
-                "converged": run.converged,
-                "optimality": _finite(run.optimality),
-                "kept_start": run.kept_start,
-                "start_gain": run.start_gain,
-                "seconds": run.seconds,
-                **({"prior": run.prior} if local.prior is not None else {}),
-            }
-            for run in local.runs
-        ]
-        objective = best.objective if best is not None else float("nan")
-        status = _local_status(local)
-        stages.append(
-            {
-                "name": "local",
-                "objective": objective,
-                "iterations": sum(run.iterations for run in local.runs),
-                "seconds": local.seconds,
-                "status": status,
-                "converged": bool(best is not None and best.converged),
-                "optimality": _finite(best.optimality) if best is not None else None,
-                "optimality_definition": OPTIMALITY_DEFINITION,
-                "converged_share": sum(run.converged for run in local.runs) / len(local.runs)
-                if local.runs
-                else 0.0,
-                **_choice(result, "local"),
-                **({"end_prior": {**local.prior, **PRIOR_DEFINITION}} if local.prior else {}),
-                "runs": runs,
-            }
-        )
-    return stages
-
-
 def metrics_comparison(result: IdentificationResult) -> dict[str, dict[str, Any]]:
     """Per test, the pulse metrics measured (at the export's rate) and of the model's crash at
     the same speed (exact, until x returns to 0)."""
@@ -132,88 +73,14 @@ def metrics_comparison(result: IdentificationResult) -> dict[str, dict[str, Any]
     return compared
 
 
-PRIOR_DEFINITION = {
-    "definition": (
-        "per curve sqrt(weight) (h4 - h3) / (h4 + h3) share / (1 - p + share) appended to the "
-        "residuals (spring p2_s, k3_s, k4_s; damper p4_s, c3_s, c4_s); a last height doubling "
-        "at Cest costs the Etot of an rms miss of end_prior_mm over the identification tests; "
-        "the runs are ranked by Etot plus the prior, every objective reported is Etot (Eq. 8)"
-    )
-}
-
-OPTIMALITY_DEFINITION = (
-    "Ipopt's first-order optimality error at the last iterate of the answer's last smoothing "
-    "step (the larger of its dual and primal infeasibility), on the NLP as Ipopt solved it "
-    "(its objective Etot plus the end prior, when there is one)"
-)
-
-
-def _local_status(local: LocalResult) -> str:
-    """The local stage's status in a few words: the best run's last Ipopt status, then how
-    many runs ended with each status ("Solve_Succeeded (best); runs: 3 Solve_Succeeded, 1
-    Error_In_Step_Computation"), or that every run failed."""
-    counts = Counter(run.statuses[-1] for run in local.runs if run.statuses)
-    runs = ", ".join(f"{n} {status}" for status, n in sorted(counts.items(), key=lambda i: -i[1]))
-    if not runs:
-        return "not run"
-    best = local.best
-    if best is None:
-        return f"failed; runs: {runs}"
-    return f"{best.statuses[-1]} (best); runs: {runs}"
-
-
-def _finite(value: float) -> float | None:
-    return float(value) if np.isfinite(value) else None
-
-
-def _choice(result: IdentificationResult, stage: str) -> dict[str, Any]:
-    """Whether the stage's best was feasible, used, and why."""
-    choice = result.stage_choice.get(stage)
-    if choice is None:
-        return {"best_feasible": None, "used": False, "why": "no usable point"}
-    return {"best_feasible": choice["feasible"], "used": choice["used"], "why": choice["why"]}
-
-
 def result_document(result: IdentificationResult, barrier: dict) -> dict[str, Any]:
-    """The content of result.json."""
-    per_test = result.per_test_errors()
-    total = float(np.sum(per_test))
-    cest = result.model.cest
+    """The content of result.json: the result's JSON form
+    (:meth:`lpm.fit.identify.IdentificationResult.to_dict`), then the model's force against
+    the barrier's, the pulse metrics measured and modelled, and the packages' versions."""
     return {
-        "parameters": result.model.parameters,
-        "objective": {
-            "total": total,
-            "per_test": [
-                {
-                    "test": data.name,
-                    "impact_speed_kmh": data.done.test.impact_speed_kmh,
-                    "E": float(e),
-                    "share": float(e / total) if total > 0 else 0.0,
-                    "share_percent": float(100 * e / total) if total > 0 else 0.0,
-                }
-                for data, e in zip(result.identification, per_test, strict=True)
-            ],
-        },
-        "verification": [
-            {"test": data.name, "impact_speed_kmh": data.done.test.impact_speed_kmh, "E": float(e)}
-            for data, e in zip(result.verification, result.verification_errors(), strict=True)
-        ],
-        "stages": _stages(result),
-        "chosen_stage": result.chosen_stage,
-        "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": result.cest_note},
-        "mass_kg": result.model.mass_kg,
-        "dt_s": result.model.dt_s,
-        "integrator": result.model.integrator,
-        "seed": result.seed,
-        "seconds": result.seconds,
-        "tests": [data.path for data in result.identification],
-        "verification_tests": [data.path for data in result.verification],
-        "free_parameters": result.problem.free_names,
-        "constraints": [f"{a} <= {b}" for a, b in result.problem.physics],
+        **result.to_dict(),
         "barrier_force": {name: vars(found[0]) for name, found in barrier.items()},
         "metrics": metrics_comparison(result),
-        "notes": result.notes,
-        "warnings": result.warnings,
         "versions": package_versions(),
     }
 
