@@ -26,7 +26,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from lpm.fit import usable_cores
 from lpm.model.compiled import CompileError, compile_cached
 from lpm.model.dynamics import (
     Effects,
@@ -38,6 +37,7 @@ from lpm.model.dynamics import (
 )
 from lpm.model.equations import constants_function, n_constants
 from lpm.model.parameters import N_PARAMETERS, PAPER_VALUES, Cest
+from lpm.model.threads import usable_cores
 from lpm.model.vector_codegen import PRELUDE, emit
 from lpm.model.vehicle import VehicleModel
 
@@ -273,7 +273,7 @@ def simulation_threads(n_candidates: int, n_steps: int) -> int:
     """The threads that simulate a population: one level of parallelism only, so 1 when called
     from a thread other than the main one (a refit's or a local stage's thread, which already
     share out the cores) and 1 for less work than :data:`PARALLEL_WORK` candidate-steps, else
-    :func:`lpm.fit.usable_cores` (1 in a pool's worker, or its thread budget)."""
+    :func:`lpm.model.threads.usable_cores` (1 in a pool's worker, or its thread budget)."""
     if threading.current_thread() is not threading.main_thread():
         return 1
     if n_candidates * n_steps < PARALLEL_WORK:
