@@ -137,17 +137,99 @@ class IdentificationResult:
     stage_choice: dict[str, dict] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form (result.json but the report's comparisons with the measurements):
-        :func:`lpm.fit.result_json.to_dict`."""
-        return result_json.to_dict(self)
+        """The JSON form of a result computed in this process (its tests and problem at hand;
+        result.json is it with the report's comparisons with the measurements): the answer's
+        parameters and model, Etot per test, E per verification test, every stage with its
+        points (:mod:`lpm.fit.result_json`), how the answer was chosen, Cest, notes and
+        warnings."""
+        per_test = self.per_test_errors()
+        total = float(np.sum(per_test))
+        cest = self.model.cest
+        stages = []
+        if self.global_result is not None:
+            stages.append(
+                result_json.global_stage(self.global_result, self.stage_choice.get("global"))
+            )
+        if self.local_result is not None:
+            stages.append(
+                result_json.local_stage(self.local_result, self.stage_choice.get("local"))
+            )
+        return {
+            "parameters": self.model.parameters,
+            "objective": {
+                "total": total,
+                "per_test": [
+                    {
+                        "test": data.name,
+                        "impact_speed_kmh": data.done.test.impact_speed_kmh,
+                        "E": float(e),
+                        "share": float(e / total) if total > 0 else 0.0,
+                        "share_percent": float(100 * e / total) if total > 0 else 0.0,
+                    }
+                    for data, e in zip(self.identification, per_test, strict=True)
+                ],
+            },
+            "verification": [
+                {
+                    "test": data.name,
+                    "impact_speed_kmh": data.done.test.impact_speed_kmh,
+                    "E": float(e),
+                }
+                for data, e in zip(self.verification, self.verification_errors(), strict=True)
+            ],
+            "stages": stages,
+            "chosen_stage": self.chosen_stage,
+            "stage_choice": self.stage_choice,
+            "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": self.cest_note},
+            "mass_kg": self.model.mass_kg,
+            "dt_s": self.model.dt_s,
+            "integrator": self.model.integrator,
+            "seed": self.seed,
+            "seconds": self.seconds,
+            "tests": [data.path for data in self.identification],
+            "verification_tests": [data.path for data in self.verification],
+            "free_parameters": self.problem.free_names,
+            "constraints": [f"{a} <= {b}" for a, b in self.problem.physics],
+            "model": self.model.to_dict(),
+            "notes": self.notes,
+            "warnings": self.warnings,
+        }
 
     @classmethod
     def from_dict(
         cls, data: dict[str, Any], source: str = "result.json", effects: tuple[Effect, ...] = ()
     ) -> IdentificationResult:
-        """A result read back from :meth:`to_dict`'s form (or result.json):
-        :func:`lpm.fit.result_json.from_dict`."""
-        return result_json.from_dict(cls, data, source, effects)
+        """A result from :meth:`to_dict`'s form (or result.json): every field but those of the
+        data, which it does not hold (``problem`` None, no ``identification`` and
+        ``verification`` tests; their paths are ``data["tests"]`` and
+        ``data["verification_tests"]``); the model's effects as for
+        :meth:`lpm.model.vehicle.VehicleModel.from_dict`. Bad content raises LpmInputError
+        naming ``source``."""
+        try:
+            stages = {stage["name"]: stage for stage in data["stages"]}
+            return cls(
+                model=VehicleModel.from_dict(data["model"], source, effects),
+                problem=None,
+                identification=[],
+                verification=[],
+                global_result=result_json.global_result(stages["global"])
+                if "global" in stages
+                else None,
+                local_result=result_json.local_result(stages["local"])
+                if "local" in stages
+                else None,
+                chosen_stage=str(data["chosen_stage"]),
+                seed=data["seed"],
+                seconds=float(data["seconds"]),
+                cest_note=str(data["cest"]["note"]),
+                notes=list(data["notes"]),
+                warnings=list(data["warnings"]),
+                stage_choice=dict(data["stage_choice"]),
+            )
+        except LpmInputError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LpmInputError(source, f"not a valid result file (missing or bad {exc})") from None
 
     def per_test_errors(self) -> np.ndarray:
         """E_n of the identification tests for the answer (exact model)."""

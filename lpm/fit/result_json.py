@@ -1,22 +1,15 @@
-"""An identification's result as JSON and back: :meth:`IdentificationResult.to_dict
-<lpm.fit.identify.IdentificationResult.to_dict>` (result.json without the report's comparisons
-with the measurements) and ``from_dict``."""
+"""The stages of an identification as JSON and back, for
+:meth:`lpm.fit.identify.IdentificationResult.to_dict` and ``from_dict``."""
 
 from __future__ import annotations
 
 from collections import Counter
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from lpm.errors import LpmInputError
 from lpm.fit.global_stage import GlobalResult
 from lpm.fit.local_stage import LocalResult, LocalRun
-from lpm.model.effects import Effect
-from lpm.model.vehicle import VehicleModel
-
-if TYPE_CHECKING:
-    from lpm.fit.identify import IdentificationResult
 
 PRIOR_DEFINITION = {
     "definition": (
@@ -56,15 +49,16 @@ def _number(value: float | None) -> float:
     return float("nan") if value is None else float(value)
 
 
-def _choice(result: IdentificationResult, stage: str) -> dict[str, Any]:
+def _choice(choice: dict[str, Any] | None) -> dict[str, Any]:
     """Whether the stage's best was feasible, used, and why."""
-    choice = result.stage_choice.get(stage)
     if choice is None:
         return {"best_feasible": None, "used": False, "why": "no usable point"}
     return {"best_feasible": choice["feasible"], "used": choice["used"], "why": choice["why"]}
 
 
-def _global_stage(result: IdentificationResult, g: GlobalResult) -> dict[str, Any]:
+def global_stage(g: GlobalResult, choice: dict[str, Any] | None) -> dict[str, Any]:
+    """The global stage's entry of result.json's ``stages`` (``choice``: how its best fared
+    in the choice of the answer)."""
     return {
         "name": "global",
         "objective": g.objective,
@@ -72,7 +66,7 @@ def _global_stage(result: IdentificationResult, g: GlobalResult) -> dict[str, An
         "epochs": g.epochs,
         "seconds": g.seconds,
         "status": g.status,
-        **_choice(result, "global"),
+        **_choice(choice),
         "values": g.values.tolist(),
         "population": g.population.tolist(),
         "population_objective": g.population_objective.tolist(),
@@ -97,7 +91,8 @@ def _run(run: LocalRun, with_prior: bool) -> dict[str, Any]:
     }
 
 
-def _local_stage(result: IdentificationResult, local: LocalResult) -> dict[str, Any]:
+def local_stage(local: LocalResult, choice: dict[str, Any] | None) -> dict[str, Any]:
+    """The local stage's entry, with every run."""
     best = local.best
     return {
         "name": "local",
@@ -111,63 +106,14 @@ def _local_stage(result: IdentificationResult, local: LocalResult) -> dict[str, 
         "converged_share": sum(run.converged for run in local.runs) / len(local.runs)
         if local.runs
         else 0.0,
-        **_choice(result, "local"),
+        **_choice(choice),
         **({"end_prior": {**local.prior, **PRIOR_DEFINITION}} if local.prior else {}),
         "runs": [_run(run, local.prior is not None) for run in local.runs],
     }
 
 
-def to_dict(result: IdentificationResult) -> dict[str, Any]:
-    """The JSON form of a result computed in this process (its tests and problem at hand):
-    the answer's parameters and model, Etot per test, E per verification test, every stage
-    with its points, how the answer was chosen, Cest, notes and warnings."""
-    per_test = result.per_test_errors()
-    total = float(np.sum(per_test))
-    cest = result.model.cest
-    stages = []
-    if result.global_result is not None:
-        stages.append(_global_stage(result, result.global_result))
-    if result.local_result is not None:
-        stages.append(_local_stage(result, result.local_result))
-    return {
-        "parameters": result.model.parameters,
-        "objective": {
-            "total": total,
-            "per_test": [
-                {
-                    "test": data.name,
-                    "impact_speed_kmh": data.done.test.impact_speed_kmh,
-                    "E": float(e),
-                    "share": float(e / total) if total > 0 else 0.0,
-                    "share_percent": float(100 * e / total) if total > 0 else 0.0,
-                }
-                for data, e in zip(result.identification, per_test, strict=True)
-            ],
-        },
-        "verification": [
-            {"test": data.name, "impact_speed_kmh": data.done.test.impact_speed_kmh, "E": float(e)}
-            for data, e in zip(result.verification, result.verification_errors(), strict=True)
-        ],
-        "stages": stages,
-        "chosen_stage": result.chosen_stage,
-        "stage_choice": result.stage_choice,
-        "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": result.cest_note},
-        "mass_kg": result.model.mass_kg,
-        "dt_s": result.model.dt_s,
-        "integrator": result.model.integrator,
-        "seed": result.seed,
-        "seconds": result.seconds,
-        "tests": [data.path for data in result.identification],
-        "verification_tests": [data.path for data in result.verification],
-        "free_parameters": result.problem.free_names,
-        "constraints": [f"{a} <= {b}" for a, b in result.problem.physics],
-        "model": result.model.to_dict(),
-        "notes": result.notes,
-        "warnings": result.warnings,
-    }
-
-
-def _global_result(stage: dict[str, Any]) -> GlobalResult:
+def global_result(stage: dict[str, Any]) -> GlobalResult:
+    """The global stage's result from its entry."""
     return GlobalResult(
         values=np.array(stage["values"], dtype=float),
         objective=float(stage["objective"]),
@@ -180,7 +126,8 @@ def _global_result(stage: dict[str, Any]) -> GlobalResult:
     )
 
 
-def _local_result(stage: dict[str, Any]) -> LocalResult:
+def local_result(stage: dict[str, Any]) -> LocalResult:
+    """The local stage's result, every run, from its entry."""
     runs = [
         LocalRun(
             start_objective=float(run["start_objective"]),
@@ -200,35 +147,3 @@ def _local_result(stage: dict[str, Any]) -> LocalResult:
     if prior is not None:
         prior = {key: value for key, value in prior.items() if key not in PRIOR_DEFINITION}
     return LocalResult(runs=runs, seconds=float(stage["seconds"]), prior=prior)
-
-
-def from_dict(
-    cls: type[IdentificationResult],
-    data: dict[str, Any],
-    source: str = "result.json",
-    effects: tuple[Effect, ...] = (),
-) -> IdentificationResult:
-    """A result from its JSON form: every field but those of the data, which the file does not
-    hold (``problem`` None, no ``identification`` and ``verification`` tests; their paths are
-    ``data["tests"]`` and ``data["verification_tests"]``). Bad content raises LpmInputError
-    naming ``source``."""
-    try:
-        stages = {stage["name"]: stage for stage in data["stages"]}
-        model = VehicleModel.from_dict(data["model"], source, effects)
-        return cls(
-            model=model,
-            problem=None,
-            identification=[],
-            verification=[],
-            global_result=_global_result(stages["global"]) if "global" in stages else None,
-            local_result=_local_result(stages["local"]) if "local" in stages else None,
-            chosen_stage=str(data["chosen_stage"]),
-            seed=data["seed"],
-            seconds=float(data["seconds"]),
-            cest_note=str(data["cest"]["note"]),
-            notes=list(data["notes"]),
-            warnings=list(data["warnings"]),
-            stage_choice=dict(data["stage_choice"]),
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise LpmInputError(source, f"not a valid result file (missing or bad {exc})") from None
