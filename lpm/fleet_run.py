@@ -22,7 +22,6 @@ import hashlib
 import json
 import math
 import re
-import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -40,11 +39,13 @@ from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.reader import ReadOptions
 from lpm.model.parameters import PARAMETER_NAMES
+from metaheur.progress import progress_bar
 
 if TYPE_CHECKING:  # the identification stack, pandas and Dask load when a fleet runs
     import pandas as pd
     from distributed import Client, LocalCluster
 
+    from lpm.analysis.discover import DiscoveryResult
     from lpm.fit.identify import IdentificationResult
     from lpm.model.vehicle import VehicleModel
 
@@ -324,6 +325,35 @@ def _test_rows(
     return rows
 
 
+def _summed(errors: list[float]) -> float:
+    """The verification tests' E summed (NaN without one)."""
+    return float(np.sum(errors)) if errors else float("nan")
+
+
+def _identification_outcome(found: IdentificationResult) -> dict[str, Any]:
+    """A plain fleet's row fields that depend on the result, from the result itself: Etot,
+    the verification tests' E summed, converged and the warnings."""
+    return {
+        "Etot": float(np.sum(found.per_test_errors())),
+        "verification_E": _summed(found.verification_errors()),
+        "converged": converged(found),
+        "warnings": "; ".join(found.warnings),
+    }
+
+
+def _discovery_outcome(found: DiscoveryResult, document: dict[str, Any]) -> dict[str, Any]:
+    """The same for ``--discover``, from discovery.json's keys (``gap_after``,
+    ``verification_after``, ``effects``, ``warnings``) and the baseline identification's
+    result (converged, its warnings first)."""
+    return {
+        "Etot": document["gap_after"],
+        "verification_E": _summed([row["E"] for row in document["verification_after"]]),
+        "effects": ";".join(document["effects"]) or "none",
+        "converged": converged(found.baseline),
+        "warnings": "; ".join([*found.baseline.warnings, *document["warnings"]]),
+    }
+
+
 def _identify_vehicle(
     task: VehicleTask, settings: FleetSettings, folder: Path
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -349,30 +379,17 @@ def _identify_vehicle(
     )
     document = write_outputs(found, folder)
     if settings.discover:
-        baseline, model = found.baseline, found.model
-        total = document["gap_after"]
-        verification_e = [row["E"] for row in document["verification_after"]]
-        extra = {"effects": ";".join(document["effects"]) or "none"}
-        is_converged = converged(baseline)
-        said = [*baseline.warnings, *document["warnings"]]
+        baseline, outcome = found.baseline, _discovery_outcome(found, document)
     else:
-        baseline, model = found, found.model
-        total = document["objective"]["total"]
-        verification_e = [row["E"] for row in document["verification"]]
-        extra = {}
-        is_converged = converged(found)
-        said = list(found.warnings)
+        baseline, outcome = found, _identification_outcome(found)
+    model = found.model
     row = {
         "impact_speeds_kmh": ";".join(
             f"{d.done.test.impact_speed_kmh:g}" for d in baseline.identification
         ),
         "mass_kg": model.mass_kg,
-        "Etot": total,
-        "verification_E": float(np.sum(verification_e)) if verification_e else float("nan"),
-        **extra,
         "integrator": model.integrator,
-        "converged": is_converged,
-        "warnings": "; ".join(said),
+        **outcome,
         "notes": "; ".join(found.notes),
         **model.parameters,
     }
@@ -453,37 +470,19 @@ def _warm_compiled_code() -> None:
     simulate_many(paper_model().theta[None, :], 50.0, 2)
 
 
-class _Progress:
-    """Vehicles done / failed / left: a bar on a terminal, plain lines otherwise."""
+def _shown(bar: Any) -> Callable[[dict[str, Any]], None]:
+    """What shows a finished vehicle on ``bar`` (:func:`metaheur.progress.progress_bar`): its
+    name, state and time, and how many have failed."""
+    failed = 0
 
-    def __init__(self, total: int, show: bool) -> None:
-        from tqdm import tqdm
+    def show(row: dict[str, Any]) -> None:
+        nonlocal failed
+        failed += row["status"] != "ok"
+        state = "ok" if row["status"] == "ok" else f"error: {row['error']}"
+        bar.set_postfix_str(f"{row['vehicle']}: {state} ({row['seconds']:.1f} s; {failed} failed)")
+        bar.update(1)
 
-        self.done = self.failed = 0
-        self.total = total
-        self.show = show
-        self.bar = tqdm(total=total, unit="vehicle", disable=not (show and sys.stderr.isatty()))
-
-    def update(self, row: dict[str, Any]) -> None:
-        """Count one finished vehicle and show it."""
-        self.done += 1
-        self.failed += row["status"] != "ok"
-        left = self.total - self.done
-        if self.bar.disable:
-            if self.show:
-                state = "ok" if row["status"] == "ok" else f"error: {row['error']}"
-                print(
-                    f"[{self.done}/{self.total}] {row['vehicle']}: {state} "
-                    f"({row['seconds']:.1f} s; {self.failed} failed, {left} left)",
-                    flush=True,
-                )
-        else:
-            self.bar.set_postfix(failed=self.failed, left=left)
-            self.bar.update()
-
-    def close(self) -> None:
-        """End the bar."""
-        self.bar.close()
+    return show
 
 
 def _killed_record(task: VehicleTask, exc: BaseException) -> dict[str, Any]:
@@ -668,7 +667,8 @@ def fleet(
     starts : int, optional
         Distinct fireflies refined besides the best (2).
     progress : bool
-        Show vehicles done / failed / left (a bar on a terminal, plain lines otherwise).
+        Show each finished vehicle and how many failed (:func:`metaheur.progress.progress_bar`:
+        a bar on a terminal, a line per vehicle on stderr otherwise).
     assume_barrier : bool
         Use CSV pulses and tests of blank or unknown configuration as rigid-barrier tests (as
         ``lpm identify --assume-barrier``); without it they are refused, vehicle by vehicle.
@@ -734,13 +734,13 @@ def fleet(
     closing = None
     if todo:
         _warm_compiled_code()
-        shown = _Progress(len(todo), progress)
+        bar = progress_bar(len(todo), "fleet", "vehicle", every=1, enabled=progress)
         try:
             computed, closing = _compute(
-                todo, settings, out, workers or usable_cores(), scheduler, shown.update
+                todo, settings, out, workers or usable_cores(), scheduler, _shown(bar)
             )
         finally:
-            shown.close()
+            bar.close()
         records.update(computed)
     try:
         ordered = [records[task.vehicle] for task in tasks]

@@ -395,6 +395,15 @@ def test_ctrl_c_keeps_finished_vehicles(fleet_dir, tmp_path):
     rerun = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert rerun.returncode == 0
     assert f"{finished} skipped (unchanged), {6 - finished} to run" in rerun.stdout
+    left = 6 - finished  # off a terminal: a line per vehicle on stderr, the last one "finished"
+    lines = [line for line in rerun.stderr.splitlines() if line.startswith("fleet: ")]
+    assert lines[0] == f"fleet: start, vehicle 0/{left}"
+    assert [line.split(",")[1] for line in lines[1:]] == [
+        *(f" vehicle {k}/{left}" for k in range(1, left)),
+        f" vehicle {left}/{left}",
+    ]
+    assert lines[-1].startswith(f"fleet: finished, vehicle {left}/{left}, v")
+    assert all(line.endswith("; 0 failed)") and ": ok (" in line for line in lines[1:])
 
 
 @pytest.mark.slow
