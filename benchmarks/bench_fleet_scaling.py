@@ -1,6 +1,7 @@
 """lpm fleet's scaling: the command with 1 and 2 workers on equal vehicles, side by side.
 
     python benchmarks/bench_fleet_scaling.py [--vehicles 6] [--repeats 3] [--baseline TREE]
+                                             [--json PATH]
 
 A virtual fleet of equal vehicles (``lpm.synth``: the paper preset, each vehicle with the same
 identification tests at 25, 40 and 56 km/h and verification test at 48 km/h, full 0.3 s records
@@ -15,11 +16,13 @@ TREE``) the same runs of that code are interleaved with this one's (``PYTHONPATH
 From each run's ``fleet.csv`` it also prints the mean task time (``seconds``: one vehicle's
 identification and outputs in its worker) and the fixed time: the wall time less the tasks'
 seconds over the workers (cluster start and close, each worker's imports, the table and report).
+``--json`` writes every run's wall time, task seconds and load (benchmarks/results/).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -90,6 +93,7 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--baseline", help="a source tree of the code to compare with")
+    parser.add_argument("--json", help="also write every run's times to this file")
     args = parser.parse_args()
     codes = {"this code": None}
     if args.baseline:
@@ -102,6 +106,7 @@ def main() -> None:
         walls = {(name, w): [] for name in codes for w in WORKERS}
         tasks = {(name, w): [] for name in codes for w in WORKERS}
         loads = []
+        runs = []
         for repeat in range(args.repeats):
             for index, (name, tree) in enumerate(codes.items()):
                 for workers in WORKERS:
@@ -112,6 +117,16 @@ def main() -> None:
                     assert (table["status"] == "ok").all(), table[["vehicle", "error"]]
                     walls[name, workers].append(wall)
                     tasks[name, workers].append(float(table["seconds"].sum()))
+                    runs.append(
+                        {
+                            "code": name,
+                            "workers": workers,
+                            "repeat": repeat,
+                            "wall_s": wall,
+                            "task_seconds_sum": tasks[name, workers][-1],
+                            "load_1min_before": loads[-1],
+                        }
+                    )
     print(
         f"{args.vehicles} equal virtual vehicles, {args.epochs} epochs, {args.starts} starts; "
         f"lpm fleet --workers 1 and 2 alternating, {args.repeats} times; 1-minute load average "
@@ -139,6 +154,12 @@ def main() -> None:
             f"| {statistics.median(one) / statistics.median(two):.2f} | {ratios} "
             f"| {task[0]:.2f} / {task[1]:.2f} | {fixed[0]:.1f} / {fixed[1]:.1f} |"
         )
+    if args.json:
+        settings = {k: getattr(args, k) for k in ("vehicles", "epochs", "starts", "repeats")}
+        document = {**settings, "codes": codes, "cores": os.cpu_count(), "runs": runs}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(document, indent=2) + "\n")
+        print(f"written {args.json}")
 
 
 if __name__ == "__main__":

@@ -3,14 +3,15 @@ default b4810d0 and 0e3c87e, read from git) and a plain vectorised-numpy loop, f
 model and for a model with each library effect, both schemes.
 
     python benchmarks/bench_simulate_many.py [--population 20000] [--steps 240] [--repeats 5]
-                                             [--against b4810d0,0e3c87e]
+                                             [--against b4810d0,0e3c87e] [--json PATH]
 
 For each it prints the best of the repeats in simulations a second by wall time (all the cores
 the call uses) and by process time (CPU seconds of every thread together: the throughput of
 one fully used core), the ratios to the earlier commits, the cost of one call at the
 populations the callers use (a test's errors in the local stage: one candidate; the global
 stage: tens to hundreds), and the machine's load (uptime) before and after. The
-implementations are checked to agree first.
+implementations are checked to agree first. Every code's calls are interleaved, round by
+round; ``--json`` writes the times and loads too (benchmarks/results/simulate_many.json).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import inspect
+import json
 import os
 import subprocess
 import tempfile
@@ -40,13 +42,21 @@ TARGETS = {"paper": 1e6, "one effect": 2e5}  # simulations a second, wall time (
 
 def best_times(function, repeats: int) -> tuple[float, float]:
     """Smallest wall time and smallest process time of ``repeats`` calls [s]."""
-    walls, cpus = [], []
+    return interleaved_best_times({"": function}, repeats)[""]
+
+
+def interleaved_best_times(functions: dict, repeats: int) -> dict[str, tuple[float, float]]:
+    """Smallest wall and process time [s] of each function over ``repeats`` rounds, each round
+    calling every function once in turn (so that a change of the machine's load falls on all)."""
+    walls = {label: [] for label in functions}
+    cpus = {label: [] for label in functions}
     for _ in range(repeats):
-        wall, cpu = time.perf_counter(), time.process_time()
-        function()
-        cpus.append(time.process_time() - cpu)
-        walls.append(time.perf_counter() - wall)
-    return min(walls), min(cpus)
+        for label, function in functions.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            function()
+            cpus[label].append(time.process_time() - cpu)
+            walls[label].append(time.perf_counter() - wall)
+    return {label: (min(walls[label]), min(cpus[label])) for label in functions}
 
 
 def earlier_simulate_many(commit: str):
@@ -90,8 +100,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=240)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--against", default="b4810d0,0e3c87e")
+    parser.add_argument("--json", help="also write the times to this file")
     args = parser.parse_args()
-    print(f"before: {load()}, {os.cpu_count()} cores")
+    before = load()
+    print(f"before: {before}, {os.cpu_count()} cores")
     rng = np.random.default_rng(0)
     theta = LOWER_BOUNDS + rng.random((args.population, 18)) * (UPPER_BOUNDS - LOWER_BOUNDS)
     theta[:, 8:12] = np.sort(theta[:, 8:12].reshape(-1, 2, 2), axis=2).reshape(-1, 4)
@@ -113,8 +125,8 @@ def main() -> None:
                 difference = np.max(np.abs(x - results["today"]))
                 if label != "today":
                     print(f"{name}, {integrator}: {label} and today differ by {difference:.2e} m")
-            for label, run in runs.items():
-                rows[(label, name, integrator)] = best_times(run, args.repeats)
+            for label, times in interleaved_best_times(runs, args.repeats).items():
+                rows[(label, name, integrator)] = times
     plain = simulate_many_numpy(theta, SPEED_KMH, steps)
     missed = np.max(np.abs(plain - simulate_many(theta, SPEED_KMH, steps)))
     print(f"paper, euler: the numpy loop and today differ by {missed:.2e} m")
@@ -145,20 +157,41 @@ def main() -> None:
             verdict = "met" if rate >= target else "NOT met"
             print(f"{name}, {integrator}: {rate:.3g}/s against {target:.0e}: {verdict}")
 
+    small: dict[str, dict[str, float]] = {}
     print(f"\none call at small populations, paper's model, {steps} steps [us a call, wall]")
     for integrator in ("euler", "averaged"):
         for p in SMALL_POPULATIONS:
-            cells = []
-            for label, function in [("today", simulate_many), *earlier.items()]:
-                wall, _ = best_times(
-                    lambda f=function, i=integrator, q=p: f(
-                        theta[:q], SPEED_KMH, steps, integrator=i
-                    ),
-                    max(20, args.repeats * 10),
+            calls = {
+                label: lambda f=function, i=integrator, q=p: f(
+                    theta[:q], SPEED_KMH, steps, integrator=i
                 )
-                cells.append(f"{label} {wall * 1e6:8.1f}")
+                for label, function in [("today", simulate_many), *earlier.items()]
+            }
+            times = interleaved_best_times(calls, max(20, args.repeats * 10))
+            small[f"{integrator}, P = {p}"] = {label: wall for label, (wall, _) in times.items()}
+            cells = [f"{label} {wall * 1e6:8.1f}" for label, (wall, _) in times.items()]
             print(f"{integrator:>9}, P = {p:>4}: " + "   ".join(cells))
-    print(f"\nafter: {load()}")
+    after = load()
+    print(f"\nafter: {after}")
+    if args.json:
+        document = {
+            "population": args.population,
+            "steps": steps,
+            "speed_kmh": SPEED_KMH,
+            "repeats": args.repeats,
+            "cores": os.cpu_count(),
+            "load_before": before,
+            "load_after": after,
+            "best_seconds": [
+                {"code": label, "model": name, "scheme": integrator, "wall": w, "cpu": c}
+                for (label, name, integrator), (w, c) in rows.items()
+            ],
+            "small_population_call_seconds": small,
+            "targets_per_second": TARGETS,
+        }
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(document, indent=2) + "\n")
+        print(f"written {args.json}")
 
 
 if __name__ == "__main__":
