@@ -22,10 +22,10 @@ import hashlib
 import json
 import math
 import re
-import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -34,15 +34,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME, SCHEMES, usable_cores
+from lpm.fit import DEFAULT_SCHEME, SCHEMES, set_thread_budget, usable_cores
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.reader import ReadOptions
 from lpm.model.parameters import PARAMETER_NAMES
+from metaheur.progress import progress_bar
 
 if TYPE_CHECKING:  # the identification stack, pandas and Dask load when a fleet runs
     import pandas as pd
+    from distributed import Client, LocalCluster
 
+    from lpm.analysis.discover import DiscoveryResult
     from lpm.fit.identify import IdentificationResult
     from lpm.model.vehicle import VehicleModel
 
@@ -55,6 +58,8 @@ ROLES = ("identify", "verify")
 REQUIRED_COLUMNS = ("vehicle", "test", "role")
 OPTIONAL_COLUMNS = ("v0_kmh", "mass_kg")
 DEFAULT_STARTS = 2
+# The cores of one vehicle's identification: each worker thread runs one task at a time.
+TASK_THREADS = 1
 VEHICLE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\- ]*")
 RESERVED_NAMES = {TABLE_FILE, PARQUET_FILE, TESTS_FILE, REPORT_FILE}
 TABLE_COLUMNS = [
@@ -320,64 +325,71 @@ def _test_rows(
     return rows
 
 
+def _summed(errors: list[float]) -> float:
+    """The verification tests' E summed (NaN without one)."""
+    return float(np.sum(errors)) if errors else float("nan")
+
+
+def _identification_outcome(found: IdentificationResult) -> dict[str, Any]:
+    """A plain fleet's row fields that depend on the result, from the result itself: Etot,
+    the verification tests' E summed, converged and the warnings."""
+    return {
+        "Etot": float(np.sum(found.per_test_errors())),
+        "verification_E": _summed(found.verification_errors()),
+        "converged": converged(found),
+        "warnings": "; ".join(found.warnings),
+    }
+
+
+def _discovery_outcome(found: DiscoveryResult, document: dict[str, Any]) -> dict[str, Any]:
+    """The same for ``--discover``, from discovery.json's keys (``gap_after``,
+    ``verification_after``, ``effects``, ``warnings``) and the baseline identification's
+    result (converged, its warnings first)."""
+    return {
+        "Etot": document["gap_after"],
+        "verification_E": _summed([row["E"] for row in document["verification_after"]]),
+        "effects": ";".join(document["effects"]) or "none",
+        "converged": converged(found.baseline),
+        "warnings": "; ".join([*found.baseline.warnings, *document["warnings"]]),
+    }
+
+
 def _identify_vehicle(
     task: VehicleTask, settings: FleetSettings, folder: Path
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows."""
-    from lpm.analysis.discover import discover
-    from lpm.fit.identify import identify
-    from lpm.reports import discover as discover_report
-    from lpm.reports import identify as identify_report
+    """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows.
 
-    identification, verification = task.paths("identify"), task.paths("verify")
-    reading = read_options(task, settings)
+    Only the stack that runs is imported: discover's adds 0.45 s of CPU to each worker's first
+    task (measured), and a plain fleet never uses it."""
     if settings.discover:
-        found = discover(
-            identification,
-            verification,
-            seed=settings.seed,
-            epochs=settings.epochs,
-            starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
-            read_options=reading,
-            integrator=settings.integrator or DEFAULT_SCHEME,
-        )
+        from lpm.analysis.discover import discover as run
+        from lpm.reports.discover import write_outputs
     else:
-        found = identify(
-            identification,
-            verification,
-            seed=settings.seed,
-            epochs=settings.epochs,
-            starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
-            read_options=reading,
-            integrator=settings.integrator or DEFAULT_SCHEME,
-        )
+        from lpm.fit.identify import identify as run
+        from lpm.reports.identify import write_outputs
+
+    found = run(
+        task.paths("identify"),
+        task.paths("verify"),
+        seed=settings.seed,
+        epochs=settings.epochs,
+        starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
+        read_options=read_options(task, settings),
+        integrator=settings.integrator or DEFAULT_SCHEME,
+    )
+    document = write_outputs(found, folder)
     if settings.discover:
-        document = discover_report.write_outputs(found, folder)
-        baseline, model = found.baseline, found.model
-        total = document["gap_after"]
-        verification_e = [row["E"] for row in document["verification_after"]]
-        extra = {"effects": ";".join(document["effects"]) or "none"}
-        is_converged = converged(baseline)
-        said = [*baseline.warnings, *document["warnings"]]
+        baseline, outcome = found.baseline, _discovery_outcome(found, document)
     else:
-        document = identify_report.write_outputs(found, folder)
-        baseline, model = found, found.model
-        total = document["objective"]["total"]
-        verification_e = [row["E"] for row in document["verification"]]
-        extra = {}
-        is_converged = converged(found)
-        said = list(found.warnings)
+        baseline, outcome = found, _identification_outcome(found)
+    model = found.model
     row = {
         "impact_speeds_kmh": ";".join(
             f"{d.done.test.impact_speed_kmh:g}" for d in baseline.identification
         ),
         "mass_kg": model.mass_kg,
-        "Etot": total,
-        "verification_E": float(np.sum(verification_e)) if verification_e else float("nan"),
-        **extra,
         "integrator": model.integrator,
-        "converged": is_converged,
-        "warnings": "; ".join(said),
+        **outcome,
         "notes": "; ".join(found.notes),
         **model.parameters,
     }
@@ -389,11 +401,16 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, LpmInputError) else f"{exc.__class__.__name__}: {text}"[:500]
 
 
-def run_vehicle(task: VehicleTask, settings: FleetSettings, out: str) -> dict[str, Any]:
+def run_vehicle(
+    task: VehicleTask, settings: FleetSettings, out: str, threads: int = TASK_THREADS
+) -> dict[str, Any]:
     """A vehicle's task (run on a worker): identify, write its outputs, record the outcome.
 
     Every exception is caught into the row (``status = error`` with a one-line ``error``);
     the record, with the task's hash, is written last to ``OUT/<vehicle>/fleet-task.json``.
+    ``threads`` is the worker process's thread budget (:func:`lpm.fit.set_thread_budget`),
+    given to it explicitly: a worker need not be daemonic (``dask worker --no-nanny``), and
+    then :func:`lpm.fit.usable_cores` would give each of its tasks every core.
 
     Returns
     -------
@@ -401,6 +418,7 @@ def run_vehicle(task: VehicleTask, settings: FleetSettings, out: str) -> dict[st
         ``digest``, ``refused`` (the inputs were refused, so the same inputs fail the same
         way), ``row`` (the vehicle's table row) and ``tests`` (one row per test).
     """
+    set_thread_budget(threads)
     folder = Path(out) / task.vehicle
     (folder / TASK_FILE).unlink(missing_ok=True)
     started = time.perf_counter()
@@ -452,37 +470,19 @@ def _warm_compiled_code() -> None:
     simulate_many(paper_model().theta[None, :], 50.0, 2)
 
 
-class _Progress:
-    """Vehicles done / failed / left: a bar on a terminal, plain lines otherwise."""
+def _shown(bar: Any) -> Callable[[dict[str, Any]], None]:
+    """What shows a finished vehicle on ``bar`` (:func:`metaheur.progress.progress_bar`): its
+    name, state and time, and how many have failed."""
+    failed = 0
 
-    def __init__(self, total: int, show: bool) -> None:
-        from tqdm import tqdm
+    def show(row: dict[str, Any]) -> None:
+        nonlocal failed
+        failed += row["status"] != "ok"
+        state = "ok" if row["status"] == "ok" else f"error: {row['error']}"
+        bar.set_postfix_str(f"{row['vehicle']}: {state} ({row['seconds']:.1f} s; {failed} failed)")
+        bar.update(1)
 
-        self.done = self.failed = 0
-        self.total = total
-        self.show = show
-        self.bar = tqdm(total=total, unit="vehicle", disable=not (show and sys.stderr.isatty()))
-
-    def update(self, row: dict[str, Any]) -> None:
-        """Count one finished vehicle and show it."""
-        self.done += 1
-        self.failed += row["status"] != "ok"
-        left = self.total - self.done
-        if self.bar.disable:
-            if self.show:
-                state = "ok" if row["status"] == "ok" else f"error: {row['error']}"
-                print(
-                    f"[{self.done}/{self.total}] {row['vehicle']}: {state} "
-                    f"({row['seconds']:.1f} s; {self.failed} failed, {left} left)",
-                    flush=True,
-                )
-        else:
-            self.bar.set_postfix(failed=self.failed, left=left)
-            self.bar.update()
-
-    def close(self) -> None:
-        """End the bar."""
-        self.bar.close()
+    return show
 
 
 def _killed_record(task: VehicleTask, exc: BaseException) -> dict[str, Any]:
@@ -498,6 +498,12 @@ def _killed_record(task: VehicleTask, exc: BaseException) -> dict[str, Any]:
     return {"digest": task.digest, "refused": False, "row": row, "tests": []}
 
 
+def _close(client: Client, cluster: LocalCluster | None) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
 def _compute(
     tasks: Sequence[VehicleTask],
     settings: FleetSettings,
@@ -505,8 +511,10 @@ def _compute(
     workers: int,
     scheduler: str | None,
     on_done: Callable[[dict[str, Any]], None],
-) -> dict[str, dict[str, Any]]:
-    """Run the tasks on Dask; returns the records by vehicle."""
+) -> tuple[dict[str, dict[str, Any]], Future]:
+    """Run the tasks on Dask; returns the records by vehicle and the closing of the client and
+    cluster, begun in a thread once every record is in (the caller writes the fleet's table and
+    report meanwhile: the worker processes take 1-2 s to exit, measured)."""
     import dask
     from distributed import Client, LocalCluster, as_completed
 
@@ -523,7 +531,7 @@ def _compute(
                 processes=True,
                 host="127.0.0.1",
                 dashboard_address=None,
-                env={"OMP_NUM_THREADS": "1", "LPM_CACHE_DIR": str(cache_dir())},
+                env={"OMP_NUM_THREADS": str(TASK_THREADS), "LPM_CACHE_DIR": str(cache_dir())},
             )
             client = Client(cluster)
         else:
@@ -542,6 +550,7 @@ def _compute(
                     task,
                     settings,
                     str(out),
+                    TASK_THREADS,
                     key=f"lpm-fleet-{task.vehicle}-{task.digest[:16]}",
                     retries=1,
                 ): task
@@ -557,12 +566,12 @@ def _compute(
                 on_done(record["row"])
         except BaseException:
             client.cancel(list(futures))
+            _close(client, cluster)
             raise
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    return records
+    closer = ThreadPoolExecutor(1, thread_name_prefix="lpm-fleet-close")
+    closing = closer.submit(_close, client, cluster)
+    closer.shutdown(wait=False)
+    return records, closing
 
 
 def _table(records: Sequence[dict[str, Any]], settings: FleetSettings) -> pd.DataFrame:
@@ -658,7 +667,8 @@ def fleet(
     starts : int, optional
         Distinct fireflies refined besides the best (2).
     progress : bool
-        Show vehicles done / failed / left (a bar on a terminal, plain lines otherwise).
+        Show each finished vehicle and how many failed (:func:`metaheur.progress.progress_bar`:
+        a bar on a terminal, a line per vehicle on stderr otherwise).
     assume_barrier : bool
         Use CSV pulses and tests of blank or unknown configuration as rigid-barrier tests (as
         ``lpm identify --assume-barrier``); without it they are refused, vehicle by vehicle.
@@ -721,21 +731,27 @@ def fleet(
             f"{len(tasks)} vehicles: {len(records)} skipped (unchanged), {len(todo)} to run",
             flush=True,
         )
+    closing = None
     if todo:
         _warm_compiled_code()
-        shown = _Progress(len(todo), progress)
+        bar = progress_bar(len(todo), "fleet", "vehicle", every=1, enabled=progress)
         try:
-            records.update(
-                _compute(todo, settings, out, workers or usable_cores(), scheduler, shown.update)
+            computed, closing = _compute(
+                todo, settings, out, workers or usable_cores(), scheduler, _shown(bar)
             )
         finally:
-            shown.close()
-    ordered = [records[task.vehicle] for task in tasks]
-    table = _table(ordered, settings)
-    tests = pd.DataFrame([row for record in ordered for row in record["tests"]])
-    written = _write_table(table, out)
-    atomic_write(out / TESTS_FILE, lambda tmp: tests.to_csv(tmp, index=False))
-    write_report(table, tests, out)
+            bar.close()
+        records.update(computed)
+    try:
+        ordered = [records[task.vehicle] for task in tasks]
+        table = _table(ordered, settings)
+        tests = pd.DataFrame([row for record in ordered for row in record["tests"]])
+        written = _write_table(table, out)
+        atomic_write(out / TESTS_FILE, lambda tmp: tests.to_csv(tmp, index=False))
+        write_report(table, tests, out)
+    finally:
+        if closing is not None:
+            closing.result()
     table.attrs["skipped"] = len(tasks) - len(todo)
     if progress:
         failed = int((table["status"] != "ok").sum())
