@@ -19,6 +19,7 @@ from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.crashtest import CrashTest
+from lpm.io.csv_pulse import ACCELERATION_UNITS, SIGNS, TIME_UNITS
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, input_files, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
@@ -64,13 +65,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _StoreOnce(argparse.Action):
-    """Store an option's value, refusing a second occurrence (``--v0 40 --v0 50``)."""
+    """Store an option's value, refusing a second occurrence (``--v0 40 --v0 50``); the
+    option's name as given is kept for messages (``--v0`` for ``--test-v0``)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
         given = namespace.__dict__.setdefault("_given_once", set())
         if self.dest in given:
             parser.error(f"{option_string} given twice; give it once")
         given.add(self.dest)
+        namespace.__dict__.setdefault("_spelled", {})[self.dest] = option_string
         setattr(namespace, self.dest, values)
 
 
@@ -165,30 +168,57 @@ def _series(args: argparse.Namespace) -> tuple[list[str], list[str]]:
 
 
 def _add_reading_arguments(
-    parser: argparse.ArgumentParser,
-    speed: str = "--v0",
-    mass: str = "--mass",
-    barrier: bool = True,
+    parser: argparse.ArgumentParser, aliases: bool = True, barrier: bool = True
 ) -> None:
-    """The options of how tests are read: CSV speed and mass, overrides, offset, test type."""
+    """The options of how tests are read: CSV speed, mass, columns, units and sign, overrides,
+    offset, test type. ``aliases``: ``--v0`` and ``--mass`` are old names of ``--test-v0`` and
+    ``--test-mass`` (where ``--v0`` is not the command's own speed option)."""
     parser.add_argument(
-        speed,
+        *("--test-v0", "--v0") if aliases else ("--test-v0",),
         dest="test_speed_kmh",
         type=_speed_kmh,
         metavar="KMH",
-        help="impact speed [km/h] of every CSV pulse (else from its sidecar <pulse>.json)",
+        help="impact speed [km/h] of every CSV pulse (else from its sidecar <pulse>.json, or "
+        "as the model recorded it)",
     )
     parser.add_argument(
-        mass,
+        *("--test-mass", "--mass") if aliases else ("--test-mass",),
         dest="test_mass_kg",
         type=_positive,
         metavar="KG",
-        help="test mass [kg] of every CSV pulse (else from its sidecar <pulse>.json)",
+        help="test mass [kg] of every CSV pulse (else from its sidecar <pulse>.json, or as "
+        "the model recorded it)",
     )
     parser.add_argument(
         "--override-speed",
         action="store_true",
-        help=f"let {speed} and {mass} replace an export's own impact speed and mass",
+        help="let --test-v0 and --test-mass replace an export's own impact speed and mass",
+    )
+    parser.add_argument(
+        "--time-column", metavar="NAME", help="a CSV pulse's time column (default: by its name)"
+    )
+    parser.add_argument(
+        "--accel-column",
+        action="append",
+        metavar="NAME",
+        help="a CSV pulse's acceleration column (repeat to average several; default: by name)",
+    )
+    parser.add_argument(
+        "--units",
+        choices=tuple(ACCELERATION_UNITS),
+        help="unit of CSV acceleration columns whose names state none (default: by the energy "
+        "balance)",
+    )
+    parser.add_argument(
+        "--time-units",
+        choices=tuple(TIME_UNITS),
+        help="unit of a CSV time column whose name states none (default: s)",
+    )
+    parser.add_argument(
+        "--sign",
+        choices=SIGNS,
+        help="a CSV pulse's sign: forward positive (SAE J211, NHTSA) or deceleration positive "
+        "(default auto: by the energy balance)",
     )
     _add_preprocessing_arguments(parser)
     if barrier:
@@ -197,7 +227,6 @@ def _add_reading_arguments(
             action="store_true",
             help="use tests of blank or unknown configuration, and CSV pulses, as rigid-barrier",
         )
-    parser.set_defaults(speed_option=speed, mass_option=mass)
 
 
 def _add_preprocessing_arguments(parser: argparse.ArgumentParser) -> None:
@@ -215,6 +244,7 @@ def _add_preprocessing_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _read_options(args: argparse.Namespace) -> ReadOptions:
+    spelled = getattr(args, "_spelled", {})
     return ReadOptions(
         impact_speed_kmh=args.test_speed_kmh,
         mass_kg=args.test_mass_kg,
@@ -223,8 +253,13 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
         keep_offset=args.keep_offset,
         detect_onset=args.onset,
         override_speed=args.override_speed,
-        speed_option=args.speed_option,
-        mass_option=args.mass_option,
+        speed_option=spelled.get("test_speed_kmh", "--test-v0"),
+        mass_option=spelled.get("test_mass_kg", "--test-mass"),
+        time_column=args.time_column,
+        accel_columns=tuple(args.accel_column or ()),
+        units=args.units,
+        time_units=args.time_units,
+        sign=args.sign or "auto",
     )
 
 
@@ -931,7 +966,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="measurements for the statistics (default: the model's own tests)",
     )
     sen.add_argument("--out", required=True, help="output folder")
-    _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
+    _add_reading_arguments(sen, aliases=False)
     _add_effects_from(sen, "that MODEL holds")
     sen.set_defaults(run=run_sensitivity)
 
@@ -961,7 +996,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="M",
         help=f"OLC restraint distance [m] ({RESTRAINT_M:g})",
     )
-    _add_reading_arguments(pre_, speed="--test-v0", mass="--test-mass")
+    _add_reading_arguments(pre_, aliases=False)
     _add_effects_from(pre_, "that MODEL holds")
     pre_.set_defaults(run=run_predict)
 
@@ -1012,7 +1047,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     fle = commands.add_parser("fleet", help="identify every vehicle of a manifest on Dask")
     fle.add_argument(
-        "manifest", metavar="MANIFEST", help="CSV: vehicle, test, role[, v0_kmh, mass_kg]"
+        "manifest",
+        metavar="MANIFEST",
+        help="CSV: vehicle, test, role[, v0_kmh, mass_kg, barrier, time_column, accel_column, "
+        "units, time_units, sign]",
     )
     fle.add_argument("--out", required=True, help="output folder")
     fle.add_argument("--workers", type=int, help="local worker processes (the number of cores)")

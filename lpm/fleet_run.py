@@ -37,6 +37,7 @@ from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES, usable_cores
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
+from lpm.io.csv_pulse import ACCELERATION_UNITS, SIGNS, TIME_UNITS
 from lpm.io.reader import ReadOptions
 from lpm.model.parameters import PARAMETER_NAMES
 
@@ -53,7 +54,17 @@ TESTS_FILE = "fleet-tests.csv"
 REPORT_FILE = "report.md"
 ROLES = ("identify", "verify")
 REQUIRED_COLUMNS = ("vehicle", "test", "role")
-OPTIONAL_COLUMNS = ("v0_kmh", "mass_kg")
+# A CSV pulse's reading options, as ReadOptions names them; accel_column lists several
+# columns separated by ';'. The allowed values (None: any name).
+READING_COLUMNS = {
+    "time_column": None,
+    "accel_column": None,
+    "units": tuple(ACCELERATION_UNITS),
+    "time_units": tuple(TIME_UNITS),
+    "sign": SIGNS,
+}
+OPTIONAL_COLUMNS = ("v0_kmh", "mass_kg", "barrier", *READING_COLUMNS)
+BARRIER_VALUES = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}
 DEFAULT_STARTS = 2
 VEHICLE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\- ]*")
 RESERVED_NAMES = {TABLE_FILE, PARQUET_FILE, TESTS_FILE, REPORT_FILE}
@@ -88,12 +99,28 @@ class FleetTest:
         Identification or verification test.
     impact_speed_kmh, mass_kg : float or None
         For a CSV pulse: its impact speed [km/h] and test mass [kg].
+    barrier : bool or None
+        The manifest's ``barrier``: True to use a test of unknown configuration (a CSV pulse)
+        as a rigid-barrier test, False not to, None for ``--assume-barrier``'s choice.
+    reading : tuple of (name, value)
+        A CSV pulse's reading options (:class:`lpm.io.reader.ReadOptions` fields).
     """
 
     path: str
     role: str
     impact_speed_kmh: float | None = None
     mass_kg: float | None = None
+    barrier: bool | None = None
+    reading: tuple[tuple[str, Any], ...] = ()
+
+    def read_values(self) -> dict[str, Any]:
+        """The :class:`lpm.io.reader.ReadOptions` fields the manifest sets for this test."""
+        values: dict[str, Any] = dict(self.reading)
+        if self.impact_speed_kmh is not None:
+            values.update(impact_speed_kmh=self.impact_speed_kmh, mass_kg=self.mass_kg)
+        if self.barrier is not None:
+            values["assume_barrier"] = self.barrier
+        return values
 
 
 @dataclass(frozen=True)
@@ -169,7 +196,10 @@ def read_manifest(path: str | Path) -> list[VehicleTask]:
     path : str or Path
         A CSV file with columns ``vehicle``, ``test``, ``role`` (``identify`` or ``verify``)
         and optionally ``v0_kmh`` and ``mass_kg`` (for CSV pulses only: both, or neither when the
-        pulse has a sidecar ``<pulse>.json`` holding them). Test
+        pulse has a sidecar ``<pulse>.json`` holding them), ``barrier`` (true or false: use a
+        test of unknown configuration as a rigid-barrier test or not) and a CSV pulse's
+        ``time_column``, ``accel_column`` (several separated by ';'), ``units``,
+        ``time_units`` and ``sign`` (as the options of ``lpm identify``). Test
         paths are relative to the manifest's folder, or absolute.
 
     Returns
@@ -241,12 +271,49 @@ def read_manifest(path: str | Path) -> list[VehicleTask]:
             raise LpmInputError(
                 manifest, f"line {line}: v0_kmh and mass_kg are for CSV pulses, not {test}"
             )
-        fleet_test = FleetTest(str(location.resolve()), role, speed, mass)
+        barrier_text = row.get("barrier", "").lower()
+        if barrier_text and barrier_text not in BARRIER_VALUES:
+            raise LpmInputError(
+                manifest, f"line {line}: barrier must be true or false, got {row['barrier']!r}"
+            )
+        reading = _reading_options(manifest, line, row, test, is_csv)
+        fleet_test = FleetTest(
+            str(location.resolve()),
+            role,
+            speed,
+            mass,
+            BARRIER_VALUES.get(barrier_text),
+            reading,
+        )
         tests.setdefault(vehicle, []).append(fleet_test)
     for vehicle, listed in tests.items():
         if not any(t.role == "identify" for t in listed):
             raise LpmInputError(manifest, f"vehicle {vehicle} has no identify test")
     return [VehicleTask(vehicle, tuple(listed)) for vehicle, listed in tests.items()]
+
+
+def _reading_options(
+    manifest: Path, line: int, row: dict[str, str], test: str, is_csv: bool
+) -> tuple[tuple[str, Any], ...]:
+    """A manifest row's CSV reading options as ReadOptions fields; refused for an export
+    and for a value not allowed."""
+    found: list[tuple[str, Any]] = []
+    for column, allowed in READING_COLUMNS.items():
+        text = row.get(column, "")
+        if not text:
+            continue
+        if not is_csv:
+            raise LpmInputError(manifest, f"line {line}: {column} is for CSV pulses, not {test}")
+        if allowed is not None and text not in allowed:
+            raise LpmInputError(
+                manifest, f"line {line}: {column} {text!r} is not one of {', '.join(allowed)}"
+            )
+        if column == "accel_column":
+            names = tuple(name.strip() for name in text.split(";") if name.strip())
+            found.append(("accel_columns", names))
+        else:
+            found.append((column, text))
+    return tuple(found)
 
 
 def _files(location: Path) -> tuple[Path, list[Path]]:
@@ -284,17 +351,13 @@ def task_digest(task: VehicleTask, settings: FleetSettings) -> str:
 
 
 def read_options(task: VehicleTask, settings: FleetSettings) -> ReadOptions:
-    """How a vehicle's tests are read: the manifest's speed and mass for its CSV pulses,
-    ``--assume-barrier``, ``--keep-offset`` and ``--onset``."""
+    """How a vehicle's tests are read: the manifest's values per test (speed, mass, barrier,
+    CSV reading options), ``--assume-barrier``, ``--keep-offset`` and ``--onset``."""
     return ReadOptions(
         assume_barrier=settings.assume_barrier,
         keep_offset=settings.keep_offset,
         detect_onset=settings.onset,
-        per_test=tuple(
-            (t.path, t.impact_speed_kmh, t.mass_kg)
-            for t in task.tests
-            if t.impact_speed_kmh is not None
-        ),
+        per_test=tuple((t.path, t.read_values()) for t in task.tests if t.read_values()),
     )
 
 

@@ -31,6 +31,19 @@ def nhtsa_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
+def accent_csv() -> Path:
+    """The real NHTSA 7504 (Hyundai Accent) pulse as another tool exports it, in ``real``
+    beside LPM_NHTSA_DIR; skip when absent, fail when it is absent under CI."""
+    path = _nhtsa_root().parent / "real" / "nhtsa7504_accent" / "test-a.pulse.csv"
+    if not path.is_file():
+        message = f"the real Accent export not found at {path} (set LPM_NHTSA_DIR)"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+@pytest.fixture(scope="session")
 def virtual_export(tmp_path_factory) -> Path:
     """A short virtual 32.4 km/h test from the paper preset (clean, low noise)."""
     folder = tmp_path_factory.mktemp("virtual") / "vt"

@@ -144,9 +144,9 @@ def test_version(capsys):
 
 def test_csv_pulses_need_speed_and_mass_naming_existing_options(capsys, tmp_path, virtual_export):
     pulse = _csv(tmp_path / "pulse.csv", read_test(virtual_export))
-    for command, option in (("identify", "--v0"), ("discover", "--v0")):
+    for command in ("identify", "discover"):
         code, _, err = run(capsys, command, pulse, "--assume-barrier", "--out", tmp_path / "o")
-        assert_refused(code, err, f"{option} KMH", "pulse.json")
+        assert_refused(code, err, "--test-v0 KMH", "pulse.json")
     code, _, err = run(
         capsys,
         "sensitivity",

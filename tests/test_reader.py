@@ -98,7 +98,7 @@ def test_csv_reader(tmp_path, virtual_export):
     a = preprocess(csv, PreprocessOptions()).native.summary()
     b = preprocess(test).native.summary()
     assert a.max_crush_m == pytest.approx(b.max_crush_m)
-    with pytest.raises(LpmInputError, match="--v0"):
+    with pytest.raises(LpmInputError, match="--test-v0"):
         read_test(path, ReadOptions(mass_kg=1591))
 
 

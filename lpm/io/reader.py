@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 from lpm.errors import LpmInputError
 from lpm.io.crashtest import BARRIER_TEST_TYPES, UNKNOWN_TEST_TYPE, CrashTest
-from lpm.io.csv_pulse import read_csv_test, read_sidecar
+from lpm.io.csv_pulse import Sign, read_csv_test, read_sidecar
 from lpm.io.ev5 import read_ev5
 from lpm.io.isomme import is_isomme, read_isomme
 
@@ -37,9 +38,18 @@ class ReadOptions:
         Let ``impact_speed_kmh`` and ``mass_kg`` replace a test's own values.
     speed_option, mass_option : str
         The command's option names for ``impact_speed_kmh`` and ``mass_kg``, for messages.
-    per_test : tuple of (path, impact speed [km/h], mass [kg])
-        Values for single CSV pulses (a fleet manifest's columns), before ``impact_speed_kmh``
-        and ``mass_kg``.
+    time_column : str, optional
+        A CSV pulse's time column (default: found by its name).
+    accel_columns : tuple of str
+        A CSV pulse's acceleration columns to average (default: found by their names).
+    units, time_units : str, optional
+        The unit of a CSV pulse's acceleration (``g``, ``m/s^2``, ``ft/s^2``) and time (``s``,
+        ``ms``) columns whose names state none.
+    sign : {"auto", "forward", "deceleration"}
+        A CSV pulse's sign convention (default: found from the energy balance).
+    per_test : tuple of (path, dict)
+        Options for single tests (a fleet manifest's columns, a model's record of its tests):
+        field names of this class and their values, before the options' own.
     """
 
     impact_speed_kmh: float | None = None
@@ -49,16 +59,44 @@ class ReadOptions:
     keep_offset: bool = False
     detect_onset: bool = False
     override_speed: bool = False
-    speed_option: str = "--v0"
-    mass_option: str = "--mass"
-    per_test: tuple[tuple[str, float, float], ...] = ()
+    speed_option: str = "--test-v0"
+    mass_option: str = "--test-mass"
+    time_column: str | None = None
+    accel_columns: tuple[str, ...] = ()
+    units: str | None = None
+    time_units: str | None = None
+    sign: Sign = "auto"
+    per_test: tuple[tuple[str, dict[str, Any]], ...] = ()
 
     def for_path(self, path: str | Path) -> ReadOptions:
         """The options a test is read with: its own values from ``per_test``, if any."""
-        for given, speed, mass in self.per_test:
+        for given, values in self.per_test:
             if str(given) == str(path):
-                return replace(self, impact_speed_kmh=speed, mass_kg=mass, per_test=())
+                return replace(self, **values, per_test=())
         return self
+
+    def recorded(self) -> dict[str, Any]:
+        """The options that decide how a test is read, as a model records them (JSON): the
+        speed and mass given, the channels, the CSV columns, units and sign, the barrier
+        assumption, the offset and onset choices."""
+        skip = {"per_test", "speed_option", "mass_option", "override_speed"}
+        values = {k: v for k, v in asdict(self).items() if k not in skip}
+        values["channels"] = list(self.channels) if self.channels else None
+        values["accel_columns"] = list(self.accel_columns)
+        return values
+
+    @classmethod
+    def from_record(cls, values: dict[str, Any]) -> dict[str, Any]:
+        """The fields of a :meth:`recorded` dictionary this class knows, as field values (for
+        ``per_test``); unknown keys are left out."""
+        known = {f.name for f in fields(cls)} - {"per_test", "speed_option", "mass_option"}
+        found = {k: v for k, v in values.items() if k in known}
+        for key in ("channels", "accel_columns"):
+            if found.get(key) is not None:
+                found[key] = tuple(found[key])
+        if found.get("accel_columns") is None:
+            found.pop("accel_columns", None)
+        return found
 
 
 def test_name(path: str | Path) -> str:
@@ -104,7 +142,8 @@ def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest
                 path, "a CSV pulse has one channel: --channel is for EV5 and ISO-MME tests"
             )
         sidecar = path.with_suffix(".json")
-        values = given_values(path, read_sidecar(sidecar), options, f"the sidecar {sidecar.name}")
+        sidecar_values = read_sidecar(sidecar)
+        values = given_values(path, sidecar_values, options, f"the sidecar {sidecar.name}")
         for key, option, what, unit in (
             ("impact_speed_kmh", options.speed_option, "impact speed", "KMH"),
             ("mass_kg", options.mass_option, "test mass", "KG"),
@@ -115,7 +154,33 @@ def read_test(path: str | Path, options: ReadOptions | None = None) -> CrashTest
                     f"a CSV pulse needs its {what}: give {option} {unit} or a sidecar "
                     f"{sidecar.name} with {key}",
                 )
-        return read_csv_test(path, values["impact_speed_kmh"], values["mass_kg"])
+        return read_csv_test(
+            path,
+            values["impact_speed_kmh"],
+            values["mass_kg"],
+            time_column=options.time_column,
+            accel_columns=options.accel_columns,
+            units=options.units,
+            time_units=options.time_units,
+            sign=options.sign,
+            barrier=bool(sidecar_values["barrier"]),
+            filter_class=sidecar_values["filter_class"],
+        )
+    csv_only = [
+        option
+        for option, value in (
+            ("--time-column", options.time_column),
+            ("--accel-column", options.accel_columns),
+            ("--units", options.units),
+            ("--time-units", options.time_units),
+            ("--sign", options.sign != "auto"),
+        )
+        if value
+    ]
+    if csv_only:
+        raise LpmInputError(
+            path, f"{', '.join(csv_only)}: for CSV pulses; an export states its own columns"
+        )
     if is_isomme(path):
         test = read_isomme(path, options.channels)
     else:
