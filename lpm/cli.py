@@ -15,6 +15,7 @@ from typing import NoReturn
 
 import numpy as np
 
+from lpm.analysis.predict import CONVENTIONS, NO_DAMAGE_RANGE_KMH, NO_DAMAGE_SPEED_KMH
 from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
@@ -640,19 +641,19 @@ def run_identify(args: argparse.Namespace) -> int:
 
 def _measurements(model: VehicleModel, args: argparse.Namespace):
     """The measurements (name, impact speed, displacement on the model grid) of ``--tests``
-    (default: the model's own tests), their pulses at the export's rate (``native``), and the
-    notes of reading them."""
+    (default: the model's own tests, read as it recorded them), their pulses at the export's
+    rate (``native``), and the notes of reading them."""
     paths = _analysed_tests(model, args)
-    read_options = _read_options(args)
+    read_options = _recorded_options(model, args)
     options = PreprocessOptions.reading(model.dt_s, read_options)
     measured, natives, notes = [], [], []
     for path in paths:
         test = read_test(path, read_options)
         name = test_name(path)
-        note = barrier_note(test, name, read_options, "analysed")
+        note = barrier_note(test, name, read_options.for_path(path), "analysed")
         for warning in test.warnings:
             _warn(f"{name}: {warning}")
-        done = preprocess(test, options)
+        done = preprocess(test, replace(options, **_preprocess_values(read_options, path)))
         require_stop(done)
         notes += [note] if note else []
         if abs(test.mass_kg - model.mass_kg) > MASS_TOLERANCE * model.mass_kg:
@@ -667,9 +668,53 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
     return measured, natives, notes
 
 
+def _preprocess_values(read_options: ReadOptions, path: str) -> dict:
+    """The preprocessing choices (zero offset, onset) a test is read with: its own recorded
+    ones, else the command's."""
+    own = read_options.for_path(path)
+    return {"remove_offset": not own.keep_offset, "detect_onset": own.detect_onset}
+
+
+# The command's reading options (argparse destinations) and the ReadOptions fields they set.
+_READING_DESTS = {
+    "test_speed_kmh": "impact_speed_kmh",
+    "test_mass_kg": "mass_kg",
+    "time_column": "time_column",
+    "accel_column": "accel_columns",
+    "units": "units",
+    "time_units": "time_units",
+    "sign": "sign",
+    "channel": "channels",
+    "assume_barrier": "assume_barrier",
+    "keep_offset": "keep_offset",
+    "onset": "detect_onset",
+    "override_speed": "override_speed",
+}
+
+
+def _recorded_options(model: VehicleModel, args: argparse.Namespace) -> ReadOptions:
+    """The command's reading options, with each of the model's recorded tests read as the
+    model recorded it (speed, mass, columns, units, sign, barrier assumption, offset, onset)
+    except for what the command line gives, which overrides the record."""
+    given = set(getattr(args, "_given_once", set()))
+    given |= {dest for dest in _READING_DESTS if getattr(args, dest, None) is True}
+    overridden = {_READING_DESTS[dest] for dest in given if dest in _READING_DESTS}
+    per_test = []
+    for record in model.test_records:
+        values = ReadOptions.from_record(record.get("reading", {}))
+        per_test.append(
+            (record["path"], {k: v for k, v in values.items() if k not in overridden})
+        )
+    return replace(_read_options(args), per_test=tuple(per_test))
+
+
 def _analysed_tests(model: VehicleModel, args: argparse.Namespace) -> list[str]:
-    """The tests sensitivity and predict read: ``--tests``, default the model's own."""
-    return args.tests if args.tests is not None else model.source_tests
+    """The tests sensitivity and predict read: ``--tests``, default the model's own
+    identification tests (as recorded, else its ``source_tests``)."""
+    if args.tests is not None:
+        return args.tests
+    recorded = [r["path"] for r in model.test_records if r["role"] == "identification"]
+    return recorded or model.source_tests
 
 
 def run_sensitivity(args: argparse.Namespace) -> int:
@@ -702,8 +747,14 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     """``lpm predict``: every metric at each speed with its 95 % band; CSV, JSON, figure."""
-    from lpm.analysis.predict import predict
+    from lpm.analysis.predict import SpeedConvention, predict
     from lpm.reports.predict import write_outputs
+
+    if not 0 <= args.no_damage_speed < min(args.v0):
+        raise LpmInputError(
+            "--no-damage-speed",
+            f"must be at least 0 and below every --v0, got {args.no_damage_speed:g} km/h",
+        )
 
     inputs = [Path(args.model), *_effect_files(args)]
     with staged_outputs(args.out, inputs=inputs) as out:
@@ -712,7 +763,13 @@ def run_predict(args: argparse.Namespace) -> int:
         measured, natives, notes = _measurements(model, args)
         observed = [pulse_metrics(n, args.free_flight, args.restraint) for n in natives]
         result = predict(
-            model, args.v0, measured, args.free_flight, args.restraint, measured_metrics=observed
+            model,
+            args.v0,
+            measured,
+            args.free_flight,
+            args.restraint,
+            measured_metrics=observed,
+            convention=SpeedConvention(args.convention, args.no_damage_speed),
         )
         write_outputs(result, out)
     names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
@@ -995,6 +1052,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=RESTRAINT_M,
         metavar="M",
         help=f"OLC restraint distance [m] ({RESTRAINT_M:g})",
+    )
+    pre_.add_argument(
+        "--convention",
+        choices=CONVENTIONS,
+        default="campbell",
+        help="how a model identified at one speed predicts at others: Campbell's linear "
+        "crush-speed relation (default) or the energy of its force-crush curve",
+    )
+    pre_.add_argument(
+        "--no-damage-speed",
+        type=_number,
+        default=NO_DAMAGE_SPEED_KMH,
+        metavar="KMH",
+        help=f"Campbell's no-damage speed [km/h] ({NO_DAMAGE_SPEED_KMH:g}; the band holds "
+        f"{NO_DAMAGE_RANGE_KMH[0]:g}-{NO_DAMAGE_RANGE_KMH[1]:g})",
     )
     _add_reading_arguments(pre_, aliases=False)
     _add_effects_from(pre_, "that MODEL holds")

@@ -136,8 +136,15 @@ def test_band_is_the_delta_method_the_step_and_cest_errors_and_the_misfit(embedd
         value, error = getattr(p.metrics, name), p.step_error[name]
         below, above = np.add(p.cest_error[name], p.extrapolation_error[name])
         floor = p.misfit[name]
-        assert p.high(name) - value == pytest.approx(max(half + max(error, 0.0) + above, floor))
-        assert value - p.low(name) == pytest.approx(max(half - min(error, 0.0) - below, floor))
+        assert p.unclipped_high(name) - value == pytest.approx(
+            max(half + max(error, 0.0) + above, floor)
+        )
+        assert value - p.unclipped_low(name) == pytest.approx(
+            max(half - min(error, 0.0) - below, floor)
+        )
+        # the band ends at the physical limits: no metric below 0, no restitution above 1
+        assert p.low(name) == max(p.unclipped_low(name), 0.0)
+        assert p.high(name) == min(p.unclipped_high(name), 1.0 if name == "restitution" else np.inf)
         assert half > 0 and below <= 0 <= above
 
 
@@ -407,7 +414,8 @@ def test_a_band_below_zero_is_said_to_be_undetermined(embedded):
     for scale in (1.0, 400.0):
         result = predict(paper_model(), [30.0], embedded, covariance=covariance * scale)
         p = result.predictions[0]
-        below = {name for name in p.std if p.low(name) < 0}
+        below = {name for name in p.std if p.unclipped_low(name) < 0}
+        assert all(p.low(name) == 0.0 for name in below)
         noted = {
             name
             for name in METRIC_NAMES
@@ -473,7 +481,7 @@ def test_a_band_below_zero_names_what_took_it_there():
             metrics=metrics,
             std={"peak_deceleration_g": 1.0},
             misfit={"peak_deceleration_g": misfit_g},
-            low=lambda name: low_g if name == "peak_deceleration_g" else 1.0,
+            unclipped_low=lambda name: low_g if name == "peak_deceleration_g" else 1.0,
         )
 
     (by_floor,) = below_zero_notes([prediction(47.7, 67.0, -19.3)])

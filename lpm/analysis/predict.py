@@ -13,6 +13,9 @@ of the metric at the sample where its extremum or crossing lies. Parameters with
 error (fixed, on a bound, or not identifiable) are held at their values: the band does not
 include their uncertainty, and the notes say which they are.
 
+The band's ends stay within the metrics' physical limits: every metric is non-negative and the
+restitution at most 1 (a passive structure); a band cut there says so in the notes.
+
 The band also holds the scheme's discretisation error, estimated by the model itself: each
 metric is simulated again at half the model's step, and Richardson's estimate of the continuous
 crash's metric, m(dt) + (m(dt/2) - m(dt)) 2^p / (2^p - 1) for a scheme of order p, extends the
@@ -45,6 +48,21 @@ scaling negative is left out), and the band extends by the largest change of eac
 either side. At and between the tests' speeds the term is 0 (no simulation), and with fewer
 than two test speeds there is none. Cest's own continuation beyond the tests is Cest's term.
 
+A model identified at one speed has no speed scaling (it is fixed at 1): the tests cannot say
+how the car's forces change with speed, and the flat scaling carries the one test's split
+between spring and damper to every speed (v10146's model: 89 % of the crush at 40 km/h for
+49 % of the energy). At any other speed the prediction follows a convention of crash
+reconstruction (:class:`SpeedConvention`): the maximum crush by Campbell's linear relation
+between barrier-equivalent speed and crush, v0 = b0 + b1 C, through the model's crush at its
+speed with a stated no-damage speed b0 (default 8 km/h), or by the energy of the model's
+force-crush curve at its speed (the crush where it has absorbed m v0^2 / 2; beyond its end the
+force at the end continues); both scaling functions at that speed times the one factor that
+reaches that crush (:func:`scaled_to_crush`). The band holds the spread of the plausible
+conventions (Campbell with b0 over 5-11 km/h and the energy's) and of the split one speed
+cannot determine (the factor on both, on the spring only, on the damper only): the crash of
+each, the band extended by the largest change of each metric on either side
+(``convention_error``).
+
 Last, a floor from the fit's own misfit: with the tests' measured metrics given, the band of
 each metric reaches on each side at least the largest |measured - model| of that metric over
 those tests (``misfit``), the model simulated at each test's speed. Beyond the tests' speeds
@@ -67,6 +85,7 @@ from lpm.analysis.sensitivity import (
     Trajectories,
     analyse,
     band_quantile,
+    trajectories,
 )
 from lpm.model.dynamics import SCHEME_ORDER
 from lpm.model.parameters import DAMPER_SCALING, SPRING_SCALING
@@ -86,6 +105,58 @@ RELATIVE_MOVE = 1e-6  # the pulse moves by this fraction of its largest crush, s
 NODE_TOLERANCE_KMH = 1e-9  # a prediction this close to a test's speed is at that speed
 SCALINGS = (DAMPER_SCALING, SPRING_SCALING)
 CEST_FACTOR_RANGE = 100.0  # the scaling factor that keeps a crash to Cest is sought within 1/x..x
+# Campbell's no-damage speed b0 [km/h]: about 8 km/h, 5-11 km/h across the vehicles crash
+# reconstruction's stiffness coefficients are made for (NHTSA's, from barrier tests).
+NO_DAMAGE_SPEED_KMH = 8.0
+NO_DAMAGE_RANGE_KMH = (5.0, 11.0)
+CONVENTIONS = ("campbell", "energy")
+SPLITS = {"both": SCALINGS, "spring": (SPRING_SCALING,), "damper": (DAMPER_SCALING,)}
+UPPER_LIMITS = {"restitution": 1.0}  # every metric is >= 0; these are also bounded above
+
+
+@dataclass(frozen=True)
+class SpeedConvention:
+    """How a model identified at one speed predicts at other speeds.
+
+    Attributes
+    ----------
+    name : {"campbell", "energy"}
+        The maximum crush by Campbell's linear crush-speed relation, or by the energy of the
+        model's force-crush curve at its speed.
+    no_damage_speed_kmh : float
+        Campbell's b0 [km/h], the speed below which the car is not damaged.
+    """
+
+    name: str = "campbell"
+    no_damage_speed_kmh: float = NO_DAMAGE_SPEED_KMH
+
+    def __post_init__(self) -> None:
+        if self.name not in CONVENTIONS:
+            raise ValueError(f"convention must be one of {', '.join(CONVENTIONS)}")
+        if not self.no_damage_speed_kmh >= 0:
+            raise ValueError("the no-damage speed must be non-negative")
+
+    def describe(self, identified_kmh: float) -> str:
+        """The convention in words, for the report, the figure and the notes."""
+        if self.name == "campbell":
+            rule = (
+                "Campbell's linear crush-speed relation v0 = b0 + b1 C with a no-damage speed "
+                f"b0 = {self.no_damage_speed_kmh:g} km/h"
+            )
+        else:
+            rule = "the energy of the model's force-crush curve at its speed (m v0^2 / 2)"
+        low, high = self.no_damage_range()
+        return (
+            f"single identification speed ({identified_kmh:g} km/h): other speeds by {rule}, "
+            "the forces scaled to reach that crush; the band holds Campbell with b0 "
+            f"{low:g}-{high:g} km/h, the energy convention, and the speed scaling on the spring "
+            "and the damper, the spring only, the damper only"
+        )
+
+    def no_damage_range(self) -> tuple[float, float]:
+        """The no-damage speeds the band holds [km/h]: 5-11 km/h, and the one given."""
+        low, high = NO_DAMAGE_RANGE_KMH
+        return min(low, self.no_damage_speed_kmh), max(high, self.no_damage_speed_kmh)
 
 
 @dataclass(frozen=True)
@@ -126,6 +197,10 @@ class Prediction:
         |measured - model| over the tests the band is estimated from, beyond their speeds at
         least the nearest test's relative misfit times the prediction (0 without their
         metrics); the band reaches at least this far on each side.
+    convention_error : dict of str to tuple of float
+        Each metric's change (below <= 0, above >= 0) over the other speed conventions and
+        spring/damper splits of a single-speed model (:func:`convention_models`); 0 for a
+        model with a speed scaling and at its speed.
     """
 
     impact_speed_kmh: float
@@ -139,28 +214,36 @@ class Prediction:
     cest_error: dict[str, tuple[float, float]]
     extrapolation_error: dict[str, tuple[float, float]]
     misfit: dict[str, float]
+    convention_error: dict[str, tuple[float, float]] = field(default_factory=dict)
 
-    def low(self, name: str) -> float:
-        """Lower end of the 95 % band of a metric."""
-        reach = (
-            -min(self.step_error[name], 0.0)
-            - self.cest_error[name][0]
-            - self.extrapolation_error[name][0]
-        )
+    def _errors(self, name: str) -> tuple[float, float]:
+        """The sum of the Cest, extrapolation and convention terms (below, above)."""
+        convention = self.convention_error.get(name, (0.0, 0.0))
+        terms = (self.cest_error[name], self.extrapolation_error[name], convention)
+        return float(sum(t[0] for t in terms)), float(sum(t[1] for t in terms))
+
+    def unclipped_low(self, name: str) -> float:
+        """Lower end of a metric's band before the physical limit (0)."""
+        reach = -min(self.step_error[name], 0.0) - self._errors(name)[0]
         return getattr(self.metrics, name) - self._floored(name, reach, self.std[name])
 
-    def high(self, name: str) -> float:
-        """Upper end of the 95 % band of a metric."""
+    def low(self, name: str) -> float:
+        """Lower end of the band of a metric, at least 0 (every metric is non-negative)."""
+        return max(self.unclipped_low(name), 0.0)
+
+    def unclipped_high(self, name: str) -> float:
+        """Upper end of a metric's band before its physical limit."""
         return getattr(self.metrics, name) + self.reach_above(name, self.std[name])
+
+    def high(self, name: str) -> float:
+        """Upper end of the band of a metric, at most its physical limit (the restitution's
+        1)."""
+        return min(self.unclipped_high(name), UPPER_LIMITS.get(name, np.inf))
 
     def reach_above(self, name: str, std: float) -> float:
         """How far the band of a metric reaches above the prediction for a delta-method
         standard deviation ``std``."""
-        reach = (
-            max(self.step_error[name], 0.0)
-            + self.cest_error[name][1]
-            + self.extrapolation_error[name][1]
-        )
+        reach = max(self.step_error[name], 0.0) + self._errors(name)[1]
         return self._floored(name, reach, std)
 
     def _floored(self, name: str, reach: float, std: float) -> float:
@@ -180,13 +263,17 @@ class Prediction:
 
 @dataclass
 class PredictionResult:
-    """What :func:`predict` found."""
+    """What :func:`predict` found; ``convention`` says how a single-speed model predicts
+    at other speeds (None for a model with a speed scaling), ``measured`` holds the tests'
+    measured metrics (name, speed [km/h], metrics) where they were given."""
 
     model: VehicleModel
     tests: list[tuple[str, float]]
     predictions: list[Prediction]
     sensitivity: SensitivityResult
     notes: list[str] = field(default_factory=list)
+    convention: str | None = None
+    measured: list[tuple[str, float, PulseMetrics]] = field(default_factory=list)
 
 
 def metric_gradients(
@@ -390,26 +477,121 @@ def scaled_to_cest(model: VehicleModel, impact_speed_kmh: float) -> VehicleModel
     """The model with both scaling functions at ``impact_speed_kmh`` times one factor, the one
     whose crash's maximum crush is Cest(v0) (the model's own law of the crush in speed, which
     the identification matches at the tests): the scaling continued so that the crash keeps
-    to Cest. Found by Brent's method on the log of the factor within [1/100, 100] (to 1e-6);
-    None when no factor there reaches Cest."""
-    target = float(model.cest(impact_speed_kmh))
+    to Cest (:func:`scaled_to_crush`)."""
+    return scaled_to_crush(model, impact_speed_kmh, float(model.cest(impact_speed_kmh)))
+
+
+def scaled_to_crush(
+    model: VehicleModel, impact_speed_kmh: float, crush_m: float, groups=SCALINGS
+) -> VehicleModel | None:
+    """The model with the scaling functions of ``groups`` (the damper's and the spring's, or
+    one of them) at ``impact_speed_kmh`` times one factor, the one whose crash's maximum crush
+    is ``crush_m``, at every knot (the model is for this speed). Found by Brent's method on
+    the log of the factor within [1/100, 100] (to 1e-6); None when no factor there reaches it.
+    """
     knots = np.asarray(model.scaling_speeds_kmh)
-    here = [np.interp(impact_speed_kmh, knots, model.theta[g]) for g in SCALINGS]
+    here = [np.interp(impact_speed_kmh, knots, model.theta[g]) for g in groups]
 
     def scaled(log_factor: float) -> VehicleModel:
         theta = model.theta.copy()
-        for group, value in zip(SCALINGS, here, strict=True):
+        for group, value in zip(groups, here, strict=True):
             theta[group] = value * np.exp(log_factor)
         return model.with_theta(theta)
 
     def excess(log_factor: float) -> float:
         crush = pulse_metrics(simulate(scaled(log_factor), impact_speed_kmh)).max_crush_m
-        return float(crush - target)
+        return float(crush - crush_m)
 
     bound = np.log(CEST_FACTOR_RANGE)
     if not excess(-bound) * excess(bound) < 0:
         return None
     return scaled(brentq(excess, -bound, bound, xtol=1e-6))
+
+
+def identified_speed(model: VehicleModel) -> float | None:
+    """The one speed [km/h] a model was identified at when its speed scaling is fixed (a
+    single-speed identification: the middle scaling speed), else None."""
+    scaling = model.free[DAMPER_SCALING.start : SPRING_SCALING.stop]
+    return float(model.scaling_speeds_kmh[1]) if not scaling.any() else None
+
+
+def campbell_crush(
+    identified_kmh: float, crush_m: float, impact_speed_kmh: float, no_damage_kmh: float
+) -> float:
+    """Campbell's crush at ``impact_speed_kmh`` [m]: the straight line of crush in
+    barrier-equivalent speed through (no-damage speed, 0) and (``identified_kmh``,
+    ``crush_m``); 0 at or below the no-damage speed."""
+    share = (impact_speed_kmh - no_damage_kmh) / (identified_kmh - no_damage_kmh)
+    return max(crush_m * share, 0.0)
+
+
+def energy_crush(at_speed: Pulse, mass_kg: float, identified_kmh: float, impact_speed_kmh: float):
+    """The crush [m] at which the force-crush curve of the crash ``at_speed`` (force m times
+    the deceleration, to its maximum crush) has absorbed its work there times
+    (v0 / identified)^2, the kinetic energy's share; beyond the curve's end its last force
+    continues."""
+    end = int(np.argmax(at_speed.displacement_m))
+    crush = at_speed.displacement_m[: end + 1]
+    force = -mass_kg * at_speed.acceleration_mps2[: end + 1]
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (force[1:] + force[:-1]) * np.diff(crush))])
+    target = work[-1] * (impact_speed_kmh / identified_kmh) ** 2
+    if target <= work[-1] or not force[-1] > 0:
+        return float(np.interp(target, work, crush))
+    return float(crush[-1] + (target - work[-1]) / force[-1])
+
+
+def to_crush(
+    model: VehicleModel, impact_speed_kmh: float, crush_m: float, groups=SCALINGS
+) -> VehicleModel | None:
+    """The model made to crush ``crush_m`` at ``impact_speed_kmh``: Cest there moved to it
+    (its offset c shifted: the curves' breakpoints, fractions of Cest, follow the crush, as
+    between the speeds of a three-speed model) and the scaling of ``groups`` times the factor
+    that reaches it (:func:`scaled_to_crush`)."""
+    cest = model.cest
+    moved = replace(model, cest=replace(cest, c=cest.c + crush_m - float(cest(impact_speed_kmh))))
+    return scaled_to_crush(moved, impact_speed_kmh, crush_m, groups)
+
+
+def convention_models(
+    model: VehicleModel, impact_speed_kmh: float, convention: SpeedConvention
+) -> tuple[VehicleModel | None, list[VehicleModel], list[str]]:
+    """The crashes of a single-speed model at another speed: the model by ``convention``
+    (both scaling functions times one factor, to the convention's crush), the others of the
+    band (Campbell with the no-damage speeds of :meth:`SpeedConvention.no_damage_range` and
+    the one given, the energy convention; each with the factor on both, on the spring only,
+    on the damper only), and notes of those that could not reach their crush."""
+    identified = identified_speed(model)
+    if identified is None or abs(impact_speed_kmh - identified) <= NODE_TOLERANCE_KMH:
+        return None, [], []
+    at_speed = simulate(model, identified)
+    crush = pulse_metrics(at_speed).max_crush_m
+    targets = {
+        f"Campbell b0 {b0:g} km/h": campbell_crush(identified, crush, impact_speed_kmh, b0)
+        for b0 in sorted({*convention.no_damage_range(), convention.no_damage_speed_kmh})
+    }
+    energy = energy_crush(at_speed, model.mass_kg, identified, impact_speed_kmh)
+    targets["energy"] = energy
+    chosen = (
+        targets[f"Campbell b0 {convention.no_damage_speed_kmh:g} km/h"]
+        if convention.name == "campbell"
+        else energy
+    )
+    notes = []
+    main = to_crush(model, impact_speed_kmh, chosen) if chosen > 0 else None
+    others = []
+    for label, target in targets.items():
+        for split, groups in SPLITS.items():
+            found = to_crush(model, impact_speed_kmh, target, groups) if target > 0 else None
+            if found is None:
+                where = "spring and the damper" if split == "both" else split
+                notes.append(
+                    f"{impact_speed_kmh:g} km/h: {label} ({1e3 * target:.0f} mm) is not reached "
+                    f"with the speed scaling on the {where} within 1/100 to 100 times: left out "
+                    "of the band"
+                )
+            else:
+                others.append(found)
+    return main, others, notes
 
 
 @dataclass(frozen=True)
@@ -481,6 +663,7 @@ def predict(
     known: Sequence[str] = (),
     level_dof: float = np.inf,
     measured_metrics: Sequence[PulseMetrics] = (),
+    convention: SpeedConvention | None = None,
 ) -> PredictionResult:
     """Predict every metric at each speed, with its 95 % band.
 
@@ -513,7 +696,10 @@ def predict(
         The metrics of the ``measured`` tests' pulses (as ``lpm preprocess`` computes them), in
         their order: the band's floor is the model's largest misfit of each (:func:`misfits`).
         Without them there is no floor, which the notes say.
+    convention : SpeedConvention, optional
+        How a single-speed model predicts at other speeds (default: Campbell, b0 8 km/h).
     """
+    convention = convention or SpeedConvention()
     sensitivity = analyse(
         model, () if covariance is not None else measured, speeds_kmh, noise=noise
     )
@@ -555,12 +741,26 @@ def predict(
     else:
         notes.append("no measured metrics: the bands have no floor from the model's misfit")
     predictions = []
+    identified = identified_speed(model)
+    if identified is not None:
+        notes.append(convention.describe(identified))
     for given, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
         speed = float(given)
-        exact = simulate(model, speed)
-        gradients = metric_gradients(
-            exact, analysis.trajectories, n_all, free_flight_m, restraint_m
+        by_convention, others, convention_notes = convention_models(model, speed, convention)
+        notes += convention_notes
+        used = by_convention or model
+        if identified is not None and by_convention is None and speed != identified:
+            notes.append(
+                f"{speed:g} km/h: the convention's crush is not reached (or is none, at or "
+                "below the no-damage speed): the model's flat scaling is used"
+            )
+        exact = simulate(used, speed)
+        t = (
+            analysis.trajectories
+            if used is model
+            else trajectories(used, speed, max(exact.time_s.size, 2))
         )
+        gradients = metric_gradients(exact, t, n_all, free_flight_m, restraint_m)
         std = {name: float(np.sqrt(max(g @ covariance @ g, 0.0))) for name, g in gradients.items()}
         metrics = pulse_metrics(exact, free_flight_m, restraint_m)
         predictions.append(
@@ -573,12 +773,13 @@ def predict(
                 exact,
                 model.extrapolation_warning(speed),
                 quantile,
-                step_errors(model, speed, metrics, free_flight_m, restraint_m),
-                cest_errors(model, speed, metrics, node_speeds, free_flight_m, restraint_m),
+                step_errors(used, speed, metrics, free_flight_m, restraint_m),
+                cest_errors(used, speed, metrics, node_speeds, free_flight_m, restraint_m),
                 extrapolation_errors(
-                    model, speed, metrics, node_speeds, free_flight_m, restraint_m
+                    used, speed, metrics, node_speeds, free_flight_m, restraint_m
                 ),
                 misfit_floor(tested, speed, metrics),
+                metric_changes(others, speed, metrics, free_flight_m, restraint_m),
             )
         )
     notes.extend(
@@ -588,7 +789,16 @@ def predict(
     )
     notes.extend(below_zero_notes(predictions))
     return PredictionResult(
-        model, [(name, speed) for name, speed, _ in measured], predictions, sensitivity, notes
+        model,
+        [(name, speed) for name, speed, _ in measured],
+        predictions,
+        sensitivity,
+        notes,
+        convention.describe(identified) if identified is not None else None,
+        [
+            (name, float(speed), observed)
+            for (name, speed, _), observed in zip(measured, measured_metrics, strict=False)
+        ],
     )
 
 
@@ -599,7 +809,7 @@ def below_zero_notes(predictions: Sequence[Prediction]) -> list[str]:
     there."""
     notes = []
     for name in METRIC_NAMES:
-        speeds = [p for p in predictions if name in p.std and p.low(name) < 0]
+        speeds = [p for p in predictions if name in p.std and p.unclipped_low(name) < 0]
         if not speeds:
             continue
         by_misfit = [getattr(p.metrics, name) - p.misfit.get(name, 0.0) < 0 for p in speeds]
@@ -611,8 +821,10 @@ def below_zero_notes(predictions: Sequence[Prediction]) -> list[str]:
             cause = "the linear propagation does not hold there"
         notes.append(
             f"the 95 % band of {name} reaches below zero at "
-            + ", ".join(f"{p.impact_speed_kmh:g} km/h (low {p.low(name):.3g})" for p in speeds)
-            + f": {cause}; the metric is not determined"
+            + ", ".join(
+                f"{p.impact_speed_kmh:g} km/h (low {p.unclipped_low(name):.3g})" for p in speeds
+            )
+            + f": {cause}; the metric is not determined there (the band is cut at 0)"
         )
     return notes
 

@@ -91,6 +91,21 @@ class TestData:
     path: str
     done: PreprocessedTest
     note: str = ""
+    reading: dict = field(default_factory=dict)
+
+    def record(self, role: str) -> dict:
+        """What a model records of this test (:attr:`VehicleModel.test_records`): where it
+        is, its role, speed, mass, configuration and the options it was read with."""
+        test = self.done.test
+        return {
+            "path": str(Path(self.path).resolve()),
+            "role": role,
+            "impact_speed_kmh": test.impact_speed_kmh,
+            "mass_kg": test.mass_kg,
+            "configuration": test.test_type,
+            "assumed_barrier": not test.is_barrier,
+            "reading": dict(self.reading),
+        }
 
     @property
     def notes(self) -> list[str]:
@@ -181,7 +196,8 @@ def load_tests(
         )
         done = preprocess(test, options)
         require_stop(done)
-        tests.append(TestData(name, str(path), done, note))
+        reading = read_options.for_path(path).recorded()
+        tests.append(TestData(name, str(path), done, note, reading))
     seen: dict[str, str] = {}
     for test in tests:
         if test.name in seen:
@@ -643,7 +659,13 @@ def identify(
         stage_choice[name] = choice
     if stage == "both" and chosen_stage == "global":
         notes.append("no refinement beat the global stage's answer, which is kept")
-    model = identifiable_description(problem.model_at(values))
+    model = replace(
+        identifiable_description(problem.model_at(values)),
+        test_records=tuple(
+            [t.record("identification") for t in tests]
+            + [t.record("verification") for t in verification]
+        ),
+    )
     warnings += bound_warnings(problem, values)
     warnings += peak_warnings(model, tests)
     for data in verification:

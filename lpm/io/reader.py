@@ -70,8 +70,9 @@ class ReadOptions:
 
     def for_path(self, path: str | Path) -> ReadOptions:
         """The options a test is read with: its own values from ``per_test``, if any."""
+        here = Path(path).resolve()
         for given, values in self.per_test:
-            if str(given) == str(path):
+            if Path(given).resolve() == here:
                 return replace(self, **values, per_test=())
         return self
 
@@ -79,7 +80,7 @@ class ReadOptions:
         """The options that decide how a test is read, as a model records them (JSON): the
         speed and mass given, the channels, the CSV columns, units and sign, the barrier
         assumption, the offset and onset choices."""
-        skip = {"per_test", "speed_option", "mass_option", "override_speed"}
+        skip = {"per_test", "speed_option", "mass_option"}
         values = {k: v for k, v in asdict(self).items() if k not in skip}
         values["channels"] = list(self.channels) if self.channels else None
         values["accel_columns"] = list(self.accel_columns)

@@ -89,6 +89,12 @@ class VehicleModel:
         curves averaged over each step's travel (:mod:`lpm.model.dynamics`).
     source_tests : list of str
         Paths of the tests the model was identified from (empty for presets).
+    test_records : tuple of dict
+        Each identification and verification test as it was read: ``path`` (absolute),
+        ``role`` (``identification`` or ``verification``), ``impact_speed_kmh``, ``mass_kg``,
+        ``configuration`` (the test type), ``assumed_barrier`` and ``reading`` (the reading
+        options, :meth:`lpm.io.reader.ReadOptions.recorded`), so later commands read them
+        again without repeated options.
     name : str
         A label for reports.
     effects : tuple of Effect
@@ -107,6 +113,7 @@ class VehicleModel:
     dt_s: float = 1.25e-3
     integrator: Integrator = "euler"
     source_tests: list[str] = field(default_factory=list)
+    test_records: tuple[dict[str, Any], ...] = ()
     name: str = "model"
     effects: tuple[Effect, ...] = ()
     effect_parameters: dict[str, float] = field(default_factory=dict)
@@ -269,6 +276,7 @@ class VehicleModel:
             "dt_s": self.dt_s,
             "integrator": self.integrator,
             "source_tests": list(self.source_tests),
+            "tests": [dict(record) for record in self.test_records],
             "effects": self.effect_names,
             # The first effect (null for none): the field of the one-effect format.
             "effect": self.effect_names[0] if self.effects else None,
@@ -409,11 +417,38 @@ def _from_dict(cls, data: dict[str, Any], extra: tuple[Effect, ...]) -> VehicleM
         dt_s=dt_s,
         integrator=data.get("integrator", "euler"),
         source_tests=list(data.get("source_tests", [])),
+        test_records=_test_records(data.get("tests") or []),
         name=str(data.get("name", "model")),
         effects=effects,
         effect_parameters=effect_values,
         parameter_info=info,
     )
+
+
+TEST_ROLES = ("identification", "verification")
+
+
+def _test_records(raw: Any) -> tuple[dict[str, Any], ...]:
+    """The ``tests`` of model.json, checked: a list of objects, each with a path, a role, a
+    positive impact speed and mass, and a ``reading`` object."""
+    if not isinstance(raw, list):
+        raise _KeyProblem("tests must be a list of test records")
+    records = []
+    for index, record in enumerate(raw):
+        where = f"tests[{index}]."
+        if not isinstance(record, dict):
+            raise _KeyProblem(f"tests[{index}] must be an object")
+        if not isinstance(record.get("path"), str):
+            raise _KeyProblem(f"missing key {where}path (a string)")
+        if record.get("role") not in TEST_ROLES:
+            raise _KeyProblem(f"{where}role must be one of {', '.join(TEST_ROLES)}")
+        for key in ("impact_speed_kmh", "mass_kg"):
+            if not _number(record, key, where) > 0:
+                raise _KeyProblem(f"{where}{key} must be positive")
+        if not isinstance(record.get("reading", {}), dict):
+            raise _KeyProblem(f"{where}reading must be an object")
+        records.append(dict(record))
+    return tuple(records)
 
 
 def effect_info(effects: tuple[Effect, ...]) -> tuple[ParameterInfo, ...]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -23,44 +24,73 @@ def predictions_frame(result: PredictionResult) -> pd.DataFrame:
     return pd.DataFrame([p.row() for p in result.predictions])
 
 
+def band_label(result: PredictionResult) -> str:
+    """What the band is, in words: the envelope of its terms, conditional on the speed scaling
+    where one or two speeds cannot determine it."""
+    label = "envelope: 95 % parameter band, step, Cest, scaling and misfit"
+    distinct = len({speed for _, speed in result.tests})
+    if result.convention is not None:
+        return f"{label}, conventions and spring/damper split"
+    if distinct in (1, 2):
+        return f"{label}; conditional on the speed scaling ({distinct} test speeds)"
+    return label
+
+
 def plot_predictions(result: PredictionResult, path: Path) -> None:
-    """Each metric against impact speed with its 95 % band; the speeds of the tests the band
-    was estimated from marked, and the speeds outside the model's scaling shaded."""
+    """Each metric against impact speed: the prediction at each requested speed as a point
+    with its band as a bar (no line drawn between speeds: the model is not evaluated there),
+    the tests' measured values, and the speeds outside the model's scaling shaded; the
+    title says which speed convention a single-speed model predicted by."""
     speeds = np.array([p.impact_speed_kmh for p in result.predictions])
-    order = np.argsort(speeds)
-    fig, axes = plt.subplots(2, 4, figsize=(15, 7), sharex=True)
+    fig, axes = plt.subplots(2, 4, figsize=(15, 7.5), sharex=True)
     low, _, high = result.model.scaling_speeds_kmh
+    label = band_label(result)
     for ax, name in zip(axes.flat, PLOTTED, strict=True):
-        value = np.array([getattr(result.predictions[i].metrics, name) for i in order])
-        lower = np.array([result.predictions[i].low(name) for i in order])
-        upper = np.array([result.predictions[i].high(name) for i in order])
-        ax.fill_between(speeds[order], lower, upper, alpha=0.3, label="95 % band")
-        ax.plot(speeds[order], value, "o-", ms=3, label="prediction")
+        value = np.array([getattr(p.metrics, name) for p in result.predictions])
+        lower = np.array([p.low(name) for p in result.predictions])
+        upper = np.array([p.high(name) for p in result.predictions])
+        shown = np.isfinite(value)
+        ax.errorbar(
+            speeds[shown],
+            value[shown],
+            yerr=[(value - lower)[shown], (upper - value)[shown]],
+            fmt="o",
+            ms=4,
+            capsize=3,
+            label=f"prediction; bar: {label}",
+        )
+        measured = [(s, getattr(m, name)) for _, s, m in result.measured]
+        measured = [(s, v) for s, v in measured if np.isfinite(v)]
+        if measured:
+            ax.plot(*zip(*measured, strict=True), "ks", ms=5, mfc="none", label="measured test")
         for _, speed in result.tests:
             ax.axvline(speed, color="k", lw=0.8, ls=":")
         ax.set_title(METRIC_LABELS[name], fontsize=10)
         ax.grid(alpha=0.3)
-        # Every metric is non-negative: a band beyond 0 or past twice the largest prediction
-        # is cut at the axes (and says so), so that the others stay readable.
-        top = 2 * float(np.max(value)) if np.max(value) > 0 else float(np.max(upper))
-        if np.min(lower) < 0 or np.max(upper) > top:
-            ax.set_ylim(max(float(np.min(lower)), 0.0), min(float(np.max(upper)), top))
-            ax.text(
-                0.02, 0.96, "band cut at the axes", transform=ax.transAxes, fontsize=8, va="top"
-            )
-    span = (min(speeds.min(), low) - 1, max(speeds.max(), high) + 1)
+        # A band past twice the largest prediction is cut at the axes (and says so), so that
+        # the others stay readable; the bands themselves end at the physical limits.
+        if shown.any():
+            top = 2 * float(np.max(value[shown])) if np.max(value[shown]) > 0 else None
+            if top is not None and np.max(upper[shown]) > top:
+                ax.set_ylim(0.0, top)
+                ax.text(
+                    0.02, 0.96, "band cut at the axes", transform=ax.transAxes, fontsize=8,
+                    va="top",
+                )
+    span = (min(speeds.min(), low) - 2, max(speeds.max(), high) + 2)
     for ax in axes.flat:
         ax.axvspan(span[0], low, color="0.85", zorder=0)
         ax.axvspan(high, span[1], color="0.85", zorder=0)
         ax.set_xlim(*span)
     for ax in axes[-1]:
         ax.set_xlabel("impact speed [km/h]")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(
-        f"{result.model.name}: predictions with 95 % bands (dotted: test speeds; grey: "
-        "extrapolation)"
-    )
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    title = f"{result.model.name}: predictions (dotted: test speeds; grey: extrapolation)"
+    if result.convention is not None:
+        title += "\n" + textwrap.fill(result.convention, 170)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     save_figure(fig, path)
 
 
@@ -74,6 +104,12 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
         "level": LEVEL,
         "z": result.predictions[0].quantile if result.predictions else None,
         "tests": [{"test": name, "impact_speed_kmh": speed} for name, speed in result.tests],
+        "convention": result.convention,
+        "band": band_label(result),
+        "measured": [
+            {"test": name, "impact_speed_kmh": speed, "metrics": metrics.to_dict()}
+            for name, speed, metrics in result.measured
+        ],
         "predictions": [
             {
                 "impact_speed_kmh": p.impact_speed_kmh,
@@ -85,6 +121,9 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
                     name: list(pair) for name, pair in p.extrapolation_error.items()
                 },
                 "misfit": p.misfit,
+                "convention_error": {
+                    name: list(pair) for name, pair in p.convention_error.items()
+                },
                 "warning": p.warning,
             }
             for p in result.predictions

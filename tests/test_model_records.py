@@ -1,0 +1,92 @@
+"""A model remembers its tests: predict and sensitivity on a model.json need no repeated
+reading options, and options given on the command line override the record."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from lpm.cli import main
+from lpm.io.reader import read_test
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.fixture(scope="module")
+def identified(virtual_export, tmp_path_factory):
+    """A model identified (briefly) from a CSV pulse in an unusual convention (time in ms,
+    the deceleration positive, in m/s^2) with its speed, mass and barrier assumption given
+    on the command line: the options a later command would otherwise need again."""
+    folder = tmp_path_factory.mktemp("records")
+    test = read_test(virtual_export)
+    pulse = folder / "pulse.csv"
+    pd.DataFrame({"clock": 1e3 * test.time_s, "decel": -test.acceleration_mps2}).to_csv(
+        pulse, index=False, float_format="%.12g"
+    )
+    reading = ["--time-column", "clock", "--time-units", "ms", "--accel-column", "decel"]
+    reading += ["--units", "m/s^2", "--sign", "deceleration"]
+    code = main(
+        [
+            "identify", str(pulse), "--test-v0", "32.4", "--test-mass", "1591",
+            "--assume-barrier", *reading, "--epochs", "3", "--starts", "0",
+            "--out", str(folder / "fit"),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    return folder, pulse, reading
+
+
+def test_model_json_records_each_test(identified):
+    folder, pulse, _ = identified
+    (record,) = json.loads((folder / "fit" / "model.json").read_text())["tests"]
+    assert record["path"] == str(pulse.resolve()) and record["role"] == "identification"
+    assert (record["impact_speed_kmh"], record["mass_kg"]) == (32.4, 1591.0)
+    assert record["configuration"] == "UNK" and record["assumed_barrier"] is True
+    reading = record["reading"]
+    assert (reading["time_column"], reading["accel_columns"]) == ("clock", ["decel"])
+    assert (reading["units"], reading["time_units"], reading["sign"]) == (
+        "m/s^2",
+        "ms",
+        "deceleration",
+    )
+
+
+def test_predict_needs_no_repeated_options(identified, capsys):
+    folder, pulse, reading = identified
+    model = folder / "fit" / "model.json"
+    code, out, err = run(capsys, "predict", model, "--v0", "30", "--out", folder / "p")
+    assert code == 0, err
+    repeated = ["--test-v0", "32.4", "--test-mass", "1591", "--assume-barrier", *reading]
+    code, again, err = run(
+        capsys, "predict", model, "--v0", "30", "--tests", pulse, *repeated, "--out", folder / "q"
+    )
+    assert code == 0, err
+    same = json.loads((folder / "p" / "predictions.json").read_text())
+    given = json.loads((folder / "q" / "predictions.json").read_text())
+    assert same["predictions"] == given["predictions"]
+
+
+def test_sensitivity_needs_no_repeated_options(identified, capsys):
+    folder, _, _ = identified
+    model = folder / "fit" / "model.json"
+    code, out, err = run(capsys, "sensitivity", model, "--out", folder / "s")
+    assert code == 0, err
+    document = json.loads((folder / "s" / "sensitivity.json").read_text())
+    assert any(value is not None for value in document["std_error"].values())
+
+
+def test_the_command_line_overrides_the_record(identified, capsys):
+    """A different --test-mass replaces the recorded one: predict warns that the test is
+    another vehicle's."""
+    folder, _, _ = identified
+    model = folder / "fit" / "model.json"
+    code, _, err = run(
+        capsys, "predict", model, "--v0", "30", "--test-mass", "1800", "--out", folder / "m"
+    )
+    assert code == 0 and "the test mass 1800 kg is not the model's 1591 kg" in err
