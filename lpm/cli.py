@@ -286,7 +286,8 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", "data", "paper"),
         default="auto",
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
-        "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
+        "is (paper), or auto (default): paper when the energy balance widens no bound, data "
+        "otherwise (the box used is printed)",
     )
     _add_reading_arguments(parser)
 

@@ -26,7 +26,7 @@ from lpm.fit.identify import (
 )
 from lpm.fit.local_stage import LocalOptions, LocalSolver, default_options, distinct_starts
 from lpm.fit.objective import displacement_error
-from lpm.io.data import DEFAULT_IDENTIFICATION, default_tests
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions
 from lpm.model.equations import constants_function
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
@@ -470,10 +470,11 @@ def test_a_stiff_vehicle_beyond_table1_identifies_to_its_floor(tmp_path):
 def test_a_car_with_flat_speed_scaling_tested_at_other_speeds_identifies_to_its_floor(
     tmp_path,
 ):
-    """Table 1's scaling bounds grow with the paper car's speeds (4.3 at its lowest); a car whose
-    stiffness scaling is 6 at every speed, tested at 28.5, 42.8 and 57.1 km/h, needs more at its
-    lowest knot. The data box gives every knot the largest bound: the fit and its prediction of
-    a 35 km/h crash reach the truth's own errors (the old box: Etot 0.44, 2000 times worse)."""
+    """Table 1's scaling bounds are the paper car's speeds in m/s (4.3 at 15.5 km/h); a car
+    whose stiffness scaling is 6 at every speed, tested at 28.5, 42.8 and 57.1 km/h, needs more
+    at its lowest knot. The data box bounds each knot by its own speed in m/s (7.92 at
+    28.5 km/h): the fit and its prediction of a 35 km/h crash reach the truth's own errors
+    (Table 1's 4.3: Etot 0.44, 2000 times worse)."""
     theta = PAPER_VALUES.copy()
     for name, value in (("h1_k", 6.0), ("h2_k", 6.0), ("h3_k", 6.0)):
         theta[PARAMETER_NAMES.index(name)] = value
@@ -489,7 +490,34 @@ def test_a_car_with_flat_speed_scaling_tested_at_other_speeds_identifies_to_its_
     floor = sum(_truth_error(flat, data) for data in result.identification)
     assert float(np.sum(result.per_test_errors())) <= 1.5 * floor
     assert result.verification_errors()[0] <= 1.5 * _truth_error(flat, result.verification[0])
-    assert result.problem.upper[PARAMETER_NAMES.index("h1_k")] == pytest.approx(13.41)
+    assert result.problem.upper[PARAMETER_NAMES.index("h1_k")] == pytest.approx(28.5 / 3.6)
+
+
+def test_the_box_is_decided_by_the_tests_content_not_their_folder(tmp_path):
+    """The embedded series copied to another folder gets the same box as in place, and the
+    box from its energy balance and speeds fits and predicts its verification crash as well as
+    Table 1's (within 5 %): a wider box that fits better and predicts worse is not chosen.
+    (Every knot bounded by 13.41: Etot 0.00111, verification E 0.158 against Table 1's
+    0.0023.)"""
+    copy = tmp_path / "elsewhere"
+    shutil.copytree(default_tests(DEFAULT_IDENTIFICATION)[0].parent, copy)
+    names = [*DEFAULT_IDENTIFICATION, *DEFAULT_VERIFICATION]
+    in_place = [str(p) for p in default_tests(tuple(names))]
+    copied = [str(copy / name) for name in names]
+
+    def problem(paths):
+        tests = load_tests(paths, PreprocessOptions(), "identification", ReadOptions())
+        return build_problem(tests, 1.25e-3)[0]
+
+    here, there = problem(in_place[:3]), problem(copied[:3])
+    assert np.array_equal(here.upper, there.upper)
+    assert [n for n in here.notes if n.startswith("bounds")] == [
+        n for n in there.notes if n.startswith("bounds")
+    ]
+    found = identify(copied[:3], copied[3:], seed=0)
+    paper = identify(in_place[:3], in_place[3:], seed=0, bounds="paper")
+    assert float(np.sum(found.per_test_errors())) <= 1.05 * float(np.sum(paper.per_test_errors()))
+    assert found.verification_errors()[0] <= 1.05 * paper.verification_errors()[0]
 
 
 def test_bound_warnings_name_the_parameters_on_a_bound(fitted):

@@ -32,7 +32,6 @@ from lpm.fit.local_stage import (
 )
 from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem
-from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.parameters import (
     PAPER_CEST,
@@ -61,6 +60,8 @@ SCALING = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d", "h1_
 HEIGHTS = slice(0, 8)
 SPRING_HEIGHTS, DAMPER_HEIGHTS = range(0, 4), range(4, 8)
 MIDDLE_SCALING = [PARAMETER_NAMES.index(name) for name in ("h2_d", "h2_k")]
+DAMPER_SCALING_KNOTS = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d")]
+SPRING_SCALING_KNOTS = [PARAMETER_NAMES.index(name) for name in ("h1_k", "h2_k", "h3_k")]
 UPPER_SCALING = [PARAMETER_NAMES.index(name) for name in ("h3_d", "h3_k")]
 # A parameter within this share of its bound's span is reported as on the bound.
 ON_BOUND_SHARE = 1e-6
@@ -74,7 +75,6 @@ ENERGY_MARGIN = 2.0
 # A test's peak deceleration missed by more than this share is warned of (a quarter, as
 # predict's note on a wide peak band).
 PEAK_WARNING_SHARE = 0.25
-EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
 
 
@@ -220,32 +220,24 @@ def energy_ratios(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple[
     return mass * (paper_crush / crush) ** 2, mass * paper_crush / crush
 
 
+def energy_factors(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple[float, float]:
+    """How many times the spring and the damper height bounds of Table 1 are widened for
+    these tests: :data:`ENERGY_MARGIN` times :func:`energy_ratios`, never below 1 (Table 1 fits
+    the paper's car and anything softer). The margin: the energy scale underestimates a change
+    of stiffness, since the damper takes its share (a virtual car with three times the paper's
+    spring heights has a stiffness ratio of 1.8)."""
+    ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
+    stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
+    return stiffness, damping
+
+
 def vehicle_info(
     info: tuple[ParameterInfo, ...], mass_kg: float, cest: Cest, impact_speed_kmh: float
 ) -> tuple[ParameterInfo, ...]:
-    """Bounds from the data: every free scaling knot bounded by the largest Table 1 scaling
-    bound, and the spring and damper height bounds of ``info`` times
-    :data:`ENERGY_MARGIN` times :func:`energy_ratios` at the middle identification speed, never
-    narrowed (Table 1 fits the paper's car and anything softer). The margin: the energy scale
-    underestimates a change of stiffness, since the damper takes its share (a virtual car
-    with three times the paper's spring heights has a stiffness ratio of 1.8)."""
-    ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
-    stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
+    """Bounds from the data: the spring and damper height bounds of ``info`` times
+    :func:`energy_factors` at the middle identification speed."""
+    stiffness, damping = energy_factors(mass_kg, cest, impact_speed_kmh)
     info = list(info)
-    # Table 1's scaling bounds grow with the paper's speeds (4.3 at 15.5 km/h, 9 at 32.4,
-    # 13.41 at 48.3): a property of that car at those speeds. Tested at other speeds, a car's
-    # lowest knot may need more (a series scaled from one pulse fits 10 times better), so every
-    # free knot gets the largest.
-    largest_scaling = float(UPPER_BOUNDS[SCALING].max())
-    for i in SCALING:
-        if info[i].free and info[i].upper < largest_scaling:
-            info[i] = replace(
-                info[i],
-                upper=largest_scaling,
-                why=(info[i].why + "; " if info[i].why else "")
-                + f"bound raised to the largest Table 1 scaling bound ({largest_scaling:g}): "
-                "Table 1's grow with the paper car's speeds",
-            )
     for indices, factor, kind in (
         (SPRING_HEIGHTS, stiffness, "stiffness"),
         (DAMPER_HEIGHTS, damping, "damping"),
@@ -261,6 +253,30 @@ def vehicle_info(
                 f"{impact_speed_kmh:g} km/h (the {kind} scale m v0^2 / C^2 or 2 m v0 / C "
                 "against the paper's car)",
             )
+    return tuple(info)
+
+
+def knot_info(
+    info: tuple[ParameterInfo, ...], scaling_speeds_kmh: Sequence[float]
+) -> tuple[ParameterInfo, ...]:
+    """Scaling knots bounded by Table 1's own rule at the tests' speeds: Table 1's bounds of
+    the knots, 4.3, 9 and 13.41, are the paper's scaling speeds 15.5, 32.4 and 48.3 km/h in
+    m/s, so each free knot is bounded by its scaling speed in m/s, never below its Table 1
+    bound. (Every knot bounded by the largest, 13.41, let the embedded series copied to
+    another folder fit to Etot 0.00111 against Table 1's 0.00649 and predict its
+    verification crash at E 0.158 against 0.0023.)"""
+    info = list(info)
+    for group in (DAMPER_SCALING_KNOTS, SPRING_SCALING_KNOTS):
+        for i, speed in zip(group, scaling_speeds_kmh, strict=True):
+            bound = max(info[i].upper, speed / 3.6)
+            if info[i].free and bound > info[i].upper:
+                info[i] = replace(
+                    info[i],
+                    upper=bound,
+                    why=(info[i].why + "; " if info[i].why else "")
+                    + f"bound {bound:.4g}: its scaling speed {speed:g} km/h in m/s, as Table 1's "
+                    "bounds are the paper's speeds in m/s",
+                )
     return tuple(info)
 
 
@@ -321,16 +337,14 @@ def build_problem(
     """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values.
 
     ``bounds``: "data" widens the Table 1 height bounds by the energy balance
-    (:func:`vehicle_info`), "paper" keeps Table 1, "auto" is "paper" for the embedded virtual
-    Taurus (the car Table 1 was made for) and "data" for any other test. What a user must know
+    (:func:`vehicle_info`) and bounds the scaling knots of three or more speeds by their speeds
+    in m/s (:func:`knot_info`), "paper" keeps Table 1, "auto" decides by the tests' energy
+    scale: "paper" when no height bound needs widening (:func:`energy_factors` of 1), "data"
+    otherwise; the notes say which and why. What a user must know
     about the speeds (a single speed, two speeds) is appended to ``warnings``. ``integrator``
     is the identified model's scheme (:mod:`lpm.model.dynamics`).
     """
     warnings = warnings if warnings is not None else []
-    if bounds == "auto":
-        embedded = {str(path.resolve()) for path in default_tests(EMBEDDED_TESTS)}
-        paper_car = all(str(Path(t.path).resolve()) in embedded for t in tests)
-        bounds = "paper" if paper_car else "data"
     speeds = [t.done.test.impact_speed_kmh for t in tests]
     crushes = [t.done.native.summary().max_crush_m for t in tests]
     masses = [t.done.test.mass_kg for t in tests]
@@ -407,13 +421,32 @@ def build_problem(
             f"{len(ordered)} identification speeds: the scaling functions pass "
             f"through {', '.join(f'{s:g}' for s in scaling_speeds)} km/h"
         )
-    if bounds == "data":
-        info = vehicle_info(info, masses[0], cest, float(np.median(ordered)))
-    notes.append(
-        "bounds: Table 1 (the paper's car)"
-        if bounds == "paper"
-        else "bounds: Table 1 widened by the energy balance of the tests where it is stiffer"
-    )
+    middle = float(np.median(ordered))
+    widened = vehicle_info(info, masses[0], cest, middle)
+    if len(distinct) >= 3:
+        widened = knot_info(widened, scaling_speeds)
+    changed = [
+        f"{item.name} {item.upper:.4g}"
+        for item, before in zip(widened, info, strict=True)
+        if item.upper != before.upper
+    ]
+    decided = f"--bounds {bounds}"
+    if bounds == "auto":
+        bounds = "data" if changed else "paper"
+        decided += (
+            f": {'widened' if changed else 'nothing widened'} by the tests' energy and speeds"
+        )
+    if bounds == "data" and changed:
+        info = widened
+        box = (
+            f"Table 1 widened by the energy balance at {middle:g} km/h and, for three or more "
+            f"speeds, the scaling knots by their speeds in m/s: upper bounds {', '.join(changed)}"
+        )
+    elif len(distinct) >= 3:
+        box = "Table 1 (the paper's car)"
+    else:
+        box = "Table 1 with the heights bounded as the speeds' rule says"
+    notes.append(f"bounds: {box} ({decided})")
     if len(tests) != 3:
         notes.append(f"Cest: {cest_note}")
     template = VehicleModel(
@@ -552,8 +585,8 @@ def identify(
         ``keep_offset``).
     bounds : {"auto", "data", "paper"}
         The search box: Table 1 widened by the energy balance of the tests ("data"), Table 1
-        as it is ("paper"), or "auto" (default): "paper" for the embedded virtual Taurus,
-        "data" for any other tests.
+        as it is ("paper"), or "auto" (default): decided by the tests' energy scale
+        (:func:`build_problem`).
     integrator : {"averaged", "euler"}
         The identified model's scheme: forward Euler with the spring and damper curves
         averaged over each step's travel, whose objective is continuously differentiable
