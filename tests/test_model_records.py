@@ -90,3 +90,25 @@ def test_the_command_line_overrides_the_record(identified, capsys):
         capsys, "predict", model, "--v0", "30", "--test-mass", "1800", "--out", folder / "m"
     )
     assert code == 0 and "the test mass 1800 kg is not the model's 1591 kg" in err
+
+
+def test_the_real_accent_model_predicts_without_repeated_options(accent_csv, tmp_path, capsys):
+    """NHTSA 7504 (Accent, 56.2 km/h, 1330 kg, read as exported): identified with its speed,
+    mass and barrier assumption once, ``lpm predict accent/model.json`` needs none of them
+    again: it reads the test back (its measured crush, by double integration, 0.538 m) and
+    the model's crush at the test speed matches it within 2 mm."""
+    accent = tmp_path / "accent"
+    code, _, err = run(
+        capsys, "identify", accent_csv, "--test-v0", "56.2", "--test-mass", "1330",
+        "--assume-barrier", "--epochs", "60", "--starts", "0", "--out", accent,
+    )  # fmt: skip
+    assert code == 0, err
+    code, _, err = run(capsys, "predict", accent / "model.json", "--v0", "56.2", "--out", tmp_path)
+    assert code == 0, err
+    document = json.loads((tmp_path / "predictions.json").read_text())
+    (measured,) = document["measured"]
+    assert measured["impact_speed_kmh"] == 56.2
+    crush = measured["metrics"]["max_crush_m"]
+    assert crush == pytest.approx(0.5384, abs=1e-3)
+    (predicted,) = document["predictions"]
+    assert predicted["metrics"]["max_crush_m"] == pytest.approx(crush, abs=2e-3)
