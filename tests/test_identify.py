@@ -218,6 +218,28 @@ def test_single_speed_real_test(nhtsa_dir, tmp_path):
     assert "57.09 km/h only" in loaded.extrapolation_warning(30.0)
 
 
+def test_a_single_real_pulse_gives_the_same_answer_whatever_the_seed(nhtsa_dir):
+    """v10146 has several basins (measured: Etot 1.805e-4 and 3.038e-4 among them) and the
+    global stage's population converges into one, so from its starts alone seeds 0-4 ended
+    68 % apart. With starts spread over the box, seeds 0, 1 and 2 (1 and 2 ended at 3.038e-4)
+    reach one answer within 5 %, the best of the runs, and the basins the runs ended in are
+    reported."""
+    answers = []
+    for seed in (0, 1, 2):
+        result = identify([str(nhtsa_dir / "v10146")], seed=seed)
+        etot = float(np.sum(result.per_test_errors()))
+        ends = [
+            float(result.problem.total_error(run.values)[0])
+            for run in result.local_result.runs
+            if run.usable
+        ]
+        # the best run kept (ranked by Etot plus the local stage's weak end prior)
+        assert etot <= 1.001 * min(ends)
+        assert any("basins" in w and "the best is kept" in w for w in result.warnings)
+        answers.append(etot)
+    assert max(answers) <= 1.05 * min(answers), answers
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_noise_floor_on_random_in_family_vehicles(tmp_path, seed):

@@ -21,6 +21,7 @@ import numpy as np
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME
 from lpm.fit.cest import EXACT_M, fit_cest
+from lpm.fit.effect_fit import SCREEN_FACTOR, spread_starts
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import (
     LocalOptions,
@@ -76,6 +77,12 @@ ENERGY_MARGIN = 2.0
 # predict's note on a wide peak band).
 PEAK_WARNING_SHARE = 0.25
 FEASIBILITY_TOLERANCE = 1e-9
+# A single pulse's objective has several basins that the global stage's population, converged
+# into one, does not tell apart: the local stage also starts from this many points spread over
+# the box (each the best by Etot of SCREEN_FACTOR points of a Latin hypercube), and the basins
+# its runs end in are reported when they lie more than BASIN_SHARE apart.
+SINGLE_SPEED_SPREAD_STARTS = 4
+BASIN_SHARE = 0.05
 
 
 # The start of the warning a local stage whose best run did not meet Ipopt's strict tolerance
@@ -542,6 +549,51 @@ def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
     return bool(inside and violation <= FEASIBILITY_TOLERANCE * scale)
 
 
+def box_starts(problem: IdentificationProblem, rng: np.random.Generator, count: int) -> list:
+    """``count`` full parameter vectors spread over the box: the best by Etot of
+    ``SCREEN_FACTOR`` times as many points of a Latin hypercube of the free parameters, each
+    chain of the problem's ordering constraints (k1_s <= ... <= k4_s, p1_s <= p2_s, ...) sorted
+    so that every start is feasible."""
+    free = problem.free
+    names = problem.free_names
+    points = spread_starts(rng, SCREEN_FACTOR * count, problem.lower[free], problem.upper[free])
+    chains: list[list[int]] = []
+    for lower, upper in problem.physics:
+        if lower not in names or upper not in names:
+            continue
+        low, high = names.index(lower), names.index(upper)
+        chain = next((c for c in chains if c[-1] == low), None)
+        if chain is None:
+            chains.append([low, high])
+        else:
+            chain.append(high)
+    for chain in chains:
+        points[:, chain] = np.sort(points[:, chain], axis=1)
+    full = problem.full(points)
+    totals = problem.total_error(full)
+    order = np.argsort(np.where(np.isfinite(totals), totals, np.inf), kind="stable")
+    return [full[i] for i in order[:count]]
+
+
+def basin_warning(problem: IdentificationProblem, runs: Sequence) -> str | None:
+    """A warning when the converged runs of the local stage end in basins more than
+    :data:`BASIN_SHARE` apart in Etot: the best is kept, and another seed may find another."""
+    ends = sorted(
+        float(problem.total_error(run.values)[0]) for run in runs if run.usable and run.converged
+    )
+    basins: list[float] = []
+    for end in ends:
+        if not basins or end > (1.0 + BASIN_SHARE) * basins[-1]:
+            basins.append(end)
+    if len(basins) < 2:
+        return None
+    return (
+        f"the Ipopt runs from {len(runs)} distinct starts ended in {len(basins)} basins "
+        f"(Etot {', '.join(f'{b:.4g}' for b in basins)}; the next {basins[1] / basins[0] - 1:.0%}"
+        " above the best): the best is kept; another seed may find another basin"
+    )
+
+
 def identify(
     identification_paths: Sequence[str],
     verification_paths: Sequence[str] = (),
@@ -619,14 +671,18 @@ def identify(
     )
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []
+    rng = np.random.default_rng(seed)
+    single_speed = len({t.done.test.impact_speed_kmh for t in tests}) == 1
     if stage in ("both", "global"):
         global_result = run_global(
-            problem, seed=seed, epochs=epochs, progress=progress, constraints=problem.physics
+            problem, seed=rng, epochs=epochs, progress=progress, constraints=problem.physics
         )
         candidates.append(("global", global_result.values))
     if stage in ("both", "local"):
         if global_result is not None:
             starts_theta = distinct_starts(global_result.population, starts + 1)
+            if single_speed:
+                starts_theta += box_starts(problem, rng, SINGLE_SPEED_SPREAD_STARTS)
         elif start_theta is not None:
             starts_theta = [problem.full(np.asarray(start_theta, dtype=float)[problem.free])[0]]
         else:
@@ -654,6 +710,9 @@ def identify(
                 f"solves met its tolerance; the best run's last status: {best_run.statuses[-1]}, "
                 f"optimality error {best_run.optimality:.3g})"
             )
+        basins = basin_warning(problem, local_result.runs) if single_speed else None
+        if basins:
+            warnings.append(basins)
     notes = list(problem.notes) + [note for t in verification for note in t.notes]
     warnings += [warning for t in verification for warning in t.warnings]
     # The candidates are ranked by what the local stage minimises: Etot, plus its prior if
