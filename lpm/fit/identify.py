@@ -445,9 +445,10 @@ def build_problem(
         )
     if bounds == "data" and changed:
         info = widened
+        knots = ", the scaling knots by their speeds in m/s" if len(distinct) >= 3 else ""
         box = (
-            f"Table 1 widened by the energy balance at {middle:g} km/h and, for three or more "
-            f"speeds, the scaling knots by their speeds in m/s: upper bounds {', '.join(changed)}"
+            f"Table 1 widened by the energy balance at {middle:g} km/h{knots}: upper bounds "
+            f"{', '.join(changed)}"
         )
     elif len(distinct) >= 3:
         box = "Table 1 (the paper's car)"
