@@ -47,10 +47,12 @@ FLAT_DIRECTIONS = (
 # when a bound it could leave along a flat direction holds it).
 FLAT_ROUNDS = 3
 # A start kept because Ipopt's converged answer from it was no better on the exact model keeps
-# that certificate when it beats the answer by at most this share: the same optimum (measured
-# on the embedded series: the last iterations of a converged solve move Etot by 4.9e-7 of
-# itself, and a solve from the answer ends 4.9e-7 above it).
-KEPT_START_GAIN = 1e-6
+# that certificate when it beats the answer by at most this much Etot (plus prior): the same
+# optimum. What a converged solve resolves is absolute, not a share of Etot: measured, a solve
+# from its own answer ends 3.2e-9 above it on the embedded series (Etot 6.5e-3, a share of
+# 4.9e-7) and on an in-family series (Etot 4.8e-4, a share of 6.5e-6) alike; the bound is the
+# stage's default Ipopt tolerance (LocalOptions.tol, 1e-8).
+KEPT_START_GAIN = 1e-8
 # Ipopt stopped by a limit or without a step: the iterate it returns is a valid point, judged on
 # its merits (never counted as converged).
 STOPPED_STATUSES = (
@@ -217,8 +219,8 @@ class LocalRun:
     optimality: float = float("nan")
     kept_start: bool = False
     prior: float = 0.0
-    # How much better than Ipopt's answer the values returned are, relative to it, judged as
-    # the runs are (0 unless the start was kept).
+    # How much better than Ipopt's answer the values returned are, in Etot (plus prior), judged
+    # as the runs are (0 unless the start was kept).
     start_gain: float = 0.0
 
     @property
@@ -750,7 +752,7 @@ class LocalSolver:
         start_gain = 0.0
         if kept_start:
             answer = objective + prior
-            start_gain = (answer - start_objective - start_prior) / answer
+            start_gain = answer - start_objective - start_prior
             values, objective, prior = start_values, start_objective, start_prior
             if start_gain > KEPT_START_GAIN:  # the certificate was for the iterate set aside
                 optimality = float("nan")
