@@ -53,6 +53,16 @@ def package_file(tree: Path) -> str:
     return done.stdout.strip()
 
 
+def checked_trees(given: list[Path] | None) -> list[Path]:
+    """The trees to time (default this checkout), each checked to import its own lpm."""
+    trees = [tree.resolve() for tree in given or [ROOT]]
+    for tree in trees:
+        imported = package_file(tree)
+        if not Path(imported).is_relative_to(tree):
+            raise SystemExit(f"a run with {tree} imports {imported}, not that tree's lpm")
+    return trees
+
+
 def run_once(tree: Path, workers: int) -> tuple[float, float]:
     """Wall and CPU seconds of one ``lpm discover --workers N`` with ``tree``'s lpm."""
     with tempfile.TemporaryDirectory() as root:
@@ -75,11 +85,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[1])
     parser.add_argument("--tree", type=Path, action="append", help="a checkout (default: this)")
     args = parser.parse_args()
-    trees = [tree.resolve() for tree in args.tree or [ROOT]]
+    trees = checked_trees(args.tree)
     for tree in trees:
-        imported = package_file(tree)
-        if not Path(imported).is_relative_to(tree):
-            raise SystemExit(f"a run with {tree} imports {imported}, not that tree's lpm")
         run_once(tree, max(args.workers))  # compiles and caches the generated code
     print("| tree | workers | run | wall [s] | CPU, all processes [s] | load average (1 min) |")
     print("|---|---|---|---|---|---|")

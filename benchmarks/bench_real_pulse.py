@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 import pandas as pd
-from bench_discover_time import ROOT, package_file
+from bench_discover_time import ROOT, checked_trees
 
 CHILD = """
 import json, sys, time
@@ -82,11 +82,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--tree", type=Path, action="append", help="a checkout (default: this)")
     args = parser.parse_args()
-    trees = [tree.resolve() for tree in args.tree or [ROOT]]
-    for tree in trees:
-        imported = package_file(tree)
-        if not Path(imported).is_relative_to(tree):
-            raise SystemExit(f"a run with {tree} imports {imported}, not that tree's lpm")
+    trees = checked_trees(args.tree)
     with tempfile.TemporaryDirectory() as root:
         root = Path(root)
         pulse = write_pulse(accent_path(), root)
