@@ -173,9 +173,9 @@ class Effect:
         position with the new velocity): an internal oscillator stiffer than the step would
         gain energy every cycle with forward Euler.
     integrators : tuple of str
-        The schemes it supports (both by default).
+        The schemes it supports (every scheme by default).
     hint_terms : tuple of str
-        Terms of the discovery's residual regression (:func:`lpm.analysis.discover.hint_library`)
+        Terms of the discovery's residual regression (:func:`lpm.analysis.hint.hint_library`)
         its missing force would load, for ranking the candidates (default none).
     basin_parameter : str or None
         The parameter whose value decides which basin a refit ends in (an engine's gap: a
@@ -193,7 +193,7 @@ class Effect:
     states: ClassVar[tuple[str, ...]] = ()
     memory_states: ClassVar[tuple[str, ...]] = ()
     semi_implicit: ClassVar[tuple[tuple[str, str], ...]] = ()
-    integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4")
+    integrators: ClassVar[tuple[str, ...]] = ("euler", "rk4", "averaged")
     hint_terms: ClassVar[tuple[str, ...]] = ()
     basin_parameter: ClassVar[str | None] = None
 
@@ -303,6 +303,7 @@ class UnloadingHysteresis(Effect):
     states = ("x_max",)
     memory_states = ("x_max",)
     hint_terms = ("[v < 0]", "x [v < 0]", "v [v < 0]", "x_max - x")
+    basin_parameter = "unloading_share"
 
     def upgrade(self, values: dict[str, float]) -> dict[str, float]:
         """A model.json written before the share existed meant the plastic unloading alone."""
