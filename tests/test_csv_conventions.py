@@ -11,6 +11,8 @@ import pytest
 
 from lpm.cli import main
 from lpm.errors import LpmInputError
+from lpm.fit.identify import identify, simulate_like
+from lpm.fit.local_stage import KEPT_START_GAIN
 from lpm.fleet_run import read_manifest, read_options
 from lpm.io.reader import ReadOptions, barrier_note, read_test
 from lpm.signal.preprocess import preprocess
@@ -212,6 +214,15 @@ def _settings():
     return FleetSettings()
 
 
+def _accent_conventions(test, folder):
+    """The Accent's pulse in the canonical CSV and in another tool's deceleration-positive
+    export (``Time [ms]``, ``Acceleration [G]``)."""
+    g = test.acceleration_mps2 / STANDARD_GRAVITY
+    canonical = _write(folder, "c.csv", {"time [s]": test.time_s, "acceleration [g]": g})
+    flipped = _write(folder, "f.csv", {"Time [ms]": 1e3 * test.time_s, "Acceleration [G]": -g})
+    return canonical, flipped
+
+
 def test_the_real_accent_export(accent_csv, tmp_path):
     """NHTSA 7504 as Ryvexuz/crash-sim exports it (``t_s,accel_mps2``, forward positive):
     read as it is, its SOURCE.md's velocity change (58.1 km/h over the record) and sign; the
@@ -221,20 +232,26 @@ def test_the_real_accent_export(accent_csv, tmp_path):
     assert test.time_s.size == 3200 and test.sample_interval_s == pytest.approx(1e-4)
     assert "forward positive (SAE J211, NHTSA) by the energy balance" in test.choice_note
     assert "-58.1 km/h" in test.choice_note
-    canonical = _write(
-        tmp_path,
-        "c.csv",
-        {"time [s]": test.time_s, "acceleration [g]": test.acceleration_mps2 / STANDARD_GRAVITY},
-    )
-    flipped = _write(
-        tmp_path,
-        "f.csv",
-        {
-            "Time [ms]": 1e3 * test.time_s,
-            "Acceleration [G]": -test.acceleration_mps2 / STANDARD_GRAVITY,
-        },
-    )
     reference = preprocess(test).pulse.displacement_m
-    for path in (canonical, flipped):
+    for path in _accent_conventions(test, tmp_path):
         other = preprocess(read_test(path, options)).pulse.displacement_m
         assert np.allclose(other, reference, rtol=0, atol=1e-9), path.name
+
+
+def test_the_real_accent_gives_one_model_in_every_convention(accent_csv, tmp_path):
+    """The Accent identified from its export as it is, from the canonical CSV and from the
+    deceleration-positive one in ms and G: the same model, as far as the Ipopt stage resolves
+    one (Etot within its tolerance KEPT_START_GAIN, 1e-8; measured 7e-10 apart), every
+    parameter within 1e-5 of its bound span (measured 2e-6) and the crash within 1 um."""
+    options = ReadOptions(impact_speed_kmh=56.2, mass_kg=1330, assume_barrier=True)
+    paths = [accent_csv, *_accent_conventions(read_test(accent_csv, options), tmp_path)]
+    results = [identify([str(path)], seed=0, read_options=options) for path in paths]
+    reference = results[0]
+    span = reference.problem.upper - reference.problem.lower
+    etot = float(np.sum(reference.per_test_errors()))
+    crash = simulate_like(reference.model, reference.identification[0]).displacement_m
+    for path, result in zip(paths[1:], results[1:], strict=True):
+        assert abs(float(np.sum(result.per_test_errors())) - etot) <= KEPT_START_GAIN, path
+        assert np.all(np.abs(result.model.values - reference.model.values) <= 1e-5 * span), path
+        other = simulate_like(result.model, result.identification[0]).displacement_m
+        assert np.max(np.abs(other - crash)) <= 1e-6, path

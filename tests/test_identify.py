@@ -22,6 +22,7 @@ from lpm.fit.identify import (
     identify,
     load_tests,
     peak_warnings,
+    simulate_like,
     verification_error,
 )
 from lpm.fit.local_stage import LocalOptions, LocalSolver, default_options, distinct_starts
@@ -236,6 +237,28 @@ def test_a_single_real_pulse_gives_the_same_answer_whatever_the_seed(nhtsa_dir):
         # the best run kept (ranked by Etot plus the local stage's weak end prior)
         assert etot <= 1.001 * min(ends)
         assert any("basins" in w and "the best is kept" in w for w in result.warnings)
+        answers.append(etot)
+    assert max(answers) <= 1.05 * min(answers), answers
+
+
+def test_the_real_accent_gives_the_same_answer_whatever_the_seed(accent_csv):
+    """NHTSA 7504 (Accent, one 10 kHz crossmember channel, read as exported): seeds 0-4 end
+    within 5 % of each other in Etot (measured 2.956e-5 each, 0.002 % apart), each the best of
+    its own runs, and the fit is good: its maximum crush within 2 mm of the measured one."""
+    options = ReadOptions(impact_speed_kmh=56.2, mass_kg=1330, assume_barrier=True)
+    answers = []
+    for seed in range(5):
+        result = identify([str(accent_csv)], seed=seed, read_options=options)
+        etot = float(np.sum(result.per_test_errors()))
+        ends = [
+            float(result.problem.total_error(run.values)[0])
+            for run in result.local_result.runs
+            if run.usable
+        ]
+        assert etot <= 1.001 * min(ends)
+        (data,) = result.identification
+        crush = simulate_like(result.model, data).displacement_m.max()
+        assert crush == pytest.approx(data.done.pulse.displacement_m.max(), abs=2e-3)
         answers.append(etot)
     assert max(answers) <= 1.05 * min(answers), answers
 
