@@ -670,7 +670,7 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
         note = barrier_note(test, name, read_options.for_path(path), "analysed")
         for warning in test.warnings:
             _warn(f"{name}: {warning}")
-        done = preprocess(test, replace(options, **_preprocess_values(read_options, path)))
+        done = preprocess(test, replace(options, **read_options.for_path(path).preprocessing()))
         require_stop(done)
         notes += [note] if note else []
         if abs(test.mass_kg - model.mass_kg) > MASS_TOLERANCE * model.mass_kg:
@@ -683,13 +683,6 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
         measured.append((name, test.impact_speed_kmh, done.pulse.displacement_m))
         natives.append(done.native)
     return measured, natives, notes
-
-
-def _preprocess_values(read_options: ReadOptions, path: str) -> dict:
-    """The preprocessing choices (zero offset, onset) a test is read with: its own recorded
-    ones, else the command's."""
-    own = read_options.for_path(path)
-    return {"remove_offset": not own.keep_offset, "detect_onset": own.detect_onset}
 
 
 # The command's reading options (argparse destinations) and the ReadOptions fields they set.
@@ -716,13 +709,7 @@ def _recorded_options(model: VehicleModel, args: argparse.Namespace) -> ReadOpti
     given = set(getattr(args, "_given_once", set()))
     given |= {dest for dest in _READING_DESTS if getattr(args, dest, None) is True}
     overridden = {_READING_DESTS[dest] for dest in given if dest in _READING_DESTS}
-    per_test = []
-    for record in model.test_records:
-        values = ReadOptions.from_record(record.get("reading", {}))
-        per_test.append(
-            (record["path"], {k: v for k, v in values.items() if k not in overridden})
-        )
-    return replace(_read_options(args), per_test=tuple(per_test))
+    return _read_options(args).remembering(model.test_records, overridden)
 
 
 def _analysed_tests(model: VehicleModel, args: argparse.Namespace) -> list[str]:
@@ -730,8 +717,7 @@ def _analysed_tests(model: VehicleModel, args: argparse.Namespace) -> list[str]:
     identification tests (as recorded, else its ``source_tests``)."""
     if args.tests is not None:
         return args.tests
-    recorded = [r["path"] for r in model.test_records if r["role"] == "identification"]
-    return recorded or model.source_tests
+    return model.recorded_paths("identification") or model.source_tests
 
 
 def run_sensitivity(args: argparse.Namespace) -> int:

@@ -9,7 +9,9 @@ import pandas as pd
 import pytest
 
 from lpm.cli import main
-from lpm.io.reader import read_test
+from lpm.fit.identify import identify
+from lpm.io.reader import ReadOptions, read_test
+from lpm.model.vehicle import load_model
 
 
 def run(capsys, *argv):
@@ -31,11 +33,13 @@ def identified(virtual_export, tmp_path_factory):
     )
     reading = ["--time-column", "clock", "--time-units", "ms", "--accel-column", "decel"]
     reading += ["--units", "m/s^2", "--sign", "deceleration"]
+    verification = folder / "again.csv"  # the same crash under another name, read alike
+    verification.write_bytes(pulse.read_bytes())
     code = main(
         [
-            "identify", str(pulse), "--test-v0", "32.4", "--test-mass", "1591",
-            "--assume-barrier", *reading, "--epochs", "3", "--starts", "0",
-            "--out", str(folder / "fit"),
+            "identify", str(pulse), "--verify", str(verification), "--test-v0", "32.4",
+            "--test-mass", "1591", "--assume-barrier", *reading, "--epochs", "3",
+            "--starts", "0", "--out", str(folder / "fit"),
         ]
     )  # fmt: skip
     assert code == 0
@@ -44,7 +48,9 @@ def identified(virtual_export, tmp_path_factory):
 
 def test_model_json_records_each_test(identified):
     folder, pulse, _ = identified
-    (record,) = json.loads((folder / "fit" / "model.json").read_text())["tests"]
+    record, verification = json.loads((folder / "fit" / "model.json").read_text())["tests"]
+    assert verification["role"] == "verification"
+    assert verification["reading"] == record["reading"]
     assert record["path"] == str(pulse.resolve()) and record["role"] == "identification"
     assert (record["impact_speed_kmh"], record["mass_kg"]) == (32.4, 1591.0)
     assert record["configuration"] == "UNK" and record["assumed_barrier"] is True
@@ -55,6 +61,27 @@ def test_model_json_records_each_test(identified):
         "ms",
         "deceleration",
     )
+
+
+def test_identify_again_from_the_record_alone(identified):
+    """What ``discover --verify`` on a model needs: its recorded tests of each role
+    (``recorded_paths``) read with the options the record holds (``ReadOptions.remembering``,
+    nothing given): identified again with the same seed and budget, the same model, and the
+    same verification error."""
+    folder, _, _ = identified
+    model = load_model(folder / "fit" / "model.json")
+    options = ReadOptions().remembering(model.test_records)
+    again = identify(
+        model.recorded_paths("identification"),
+        model.recorded_paths("verification"),
+        seed=0,
+        epochs=3,
+        starts=0,
+        read_options=options,
+    )
+    assert again.model.values.tolist() == model.values.tolist()
+    (verified,) = json.loads((folder / "fit" / "result.json").read_text())["verification"]
+    assert again.verification_errors() == [verified["E"]]
 
 
 def test_predict_needs_no_repeated_options(identified, capsys):

@@ -196,15 +196,13 @@ def load_tests(
     one in which the car never stops (:func:`lpm.signal.preprocess.require_stop`)."""
     tests = []
     for path in paths:
-        test = read_test(path, read_options)
+        own = read_options.for_path(path)
+        test = read_test(path, own)
         name = test_name(path)
-        note = "; ".join(
-            filter(None, [barrier_note(test, name, read_options, role), *test.warnings])
-        )
-        done = preprocess(test, options)
+        note = "; ".join(filter(None, [barrier_note(test, name, own, role), *test.warnings]))
+        done = preprocess(test, replace(options, **own.preprocessing()))
         require_stop(done)
-        reading = read_options.for_path(path).recorded()
-        tests.append(TestData(name, str(path), done, note, reading))
+        tests.append(TestData(name, str(path), done, note, own.recorded()))
     seen: dict[str, str] = {}
     for test in tests:
         if test.name in seen:

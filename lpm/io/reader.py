@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -75,6 +76,25 @@ class ReadOptions:
             if Path(given).resolve() == here:
                 return replace(self, **values, per_test=())
         return self
+
+    def preprocessing(self) -> dict[str, bool]:
+        """The preprocessing choices these options make (for
+        :class:`lpm.signal.preprocess.PreprocessOptions`): the zero offset removed or kept, the
+        onset detected or not."""
+        return {"remove_offset": not self.keep_offset, "detect_onset": self.detect_onset}
+
+    def remembering(
+        self, records: Sequence[dict[str, Any]], overridden: Collection[str] = ()
+    ) -> ReadOptions:
+        """These options, with each test of a model's ``records``
+        (:attr:`lpm.model.vehicle.VehicleModel.test_records`) read as it was recorded (its
+        ``reading``) except the fields named in ``overridden`` (those a command line gives)."""
+        per_test = []
+        for record in records:
+            values = ReadOptions.from_record(record.get("reading", {}))
+            kept = {key: value for key, value in values.items() if key not in overridden}
+            per_test.append((record["path"], kept))
+        return replace(self, per_test=tuple(per_test))
 
     def recorded(self) -> dict[str, Any]:
         """The options that decide how a test is read, as a model records them (JSON): the

@@ -195,6 +195,11 @@ class VehicleModel:
         """Names of the model's effects, in order."""
         return [effect.name for effect in self.effects]
 
+    def recorded_paths(self, role: str) -> list[str]:
+        """The paths of the recorded tests of one role (``identification`` or
+        ``verification``), in their order."""
+        return [record["path"] for record in self.test_records if record["role"] == role]
+
     def with_theta(self, theta: np.ndarray) -> VehicleModel:
         """A copy with other values of the 18 paper parameters."""
         return replace(self, theta=np.asarray(theta, dtype=float))

@@ -63,11 +63,7 @@ class PreprocessOptions:
     def reading(cls, dt_s: float, read_options: ReadOptions) -> PreprocessOptions:
         """The settings for tests read with ``read_options`` (their zero offset and impact
         instant options) on a model step ``dt_s`` [s]; the filter class the default."""
-        return cls(
-            dt_s=dt_s,
-            detect_onset=read_options.detect_onset,
-            remove_offset=not read_options.keep_offset,
-        )
+        return cls(dt_s=dt_s, **read_options.preprocessing())
 
 
 @dataclass(frozen=True)
