@@ -219,6 +219,16 @@ def test_single_speed_real_test(nhtsa_dir, tmp_path):
     assert "57.09 km/h only" in loaded.extrapolation_warning(30.0)
 
 
+def _best_of_its_runs(result) -> float:
+    """Etot of an identification, checked to be the best its local stage's usable runs reached
+    (they are ranked by Etot plus the weak end prior, hence 0.1 %)."""
+    etot = float(np.sum(result.per_test_errors()))
+    runs = result.local_result.runs
+    ends = [float(result.problem.total_error(run.values)[0]) for run in runs if run.usable]
+    assert etot <= 1.001 * min(ends)
+    return etot
+
+
 def test_a_single_real_pulse_gives_the_same_answer_whatever_the_seed(nhtsa_dir):
     """v10146 has several basins (measured: Etot 1.805e-4 and 3.038e-4 among them) and the
     global stage's population converges into one, so from its starts alone seeds 0-4 ended
@@ -228,16 +238,8 @@ def test_a_single_real_pulse_gives_the_same_answer_whatever_the_seed(nhtsa_dir):
     answers = []
     for seed in (0, 1, 2):
         result = identify([str(nhtsa_dir / "v10146")], seed=seed)
-        etot = float(np.sum(result.per_test_errors()))
-        ends = [
-            float(result.problem.total_error(run.values)[0])
-            for run in result.local_result.runs
-            if run.usable
-        ]
-        # the best run kept (ranked by Etot plus the local stage's weak end prior)
-        assert etot <= 1.001 * min(ends)
         assert any("basins" in w and "the best is kept" in w for w in result.warnings)
-        answers.append(etot)
+        answers.append(_best_of_its_runs(result))
     assert max(answers) <= 1.05 * min(answers), answers
 
 
@@ -249,17 +251,10 @@ def test_the_real_accent_gives_the_same_answer_whatever_the_seed(accent_csv):
     answers = []
     for seed in range(5):
         result = identify([str(accent_csv)], seed=seed, read_options=options)
-        etot = float(np.sum(result.per_test_errors()))
-        ends = [
-            float(result.problem.total_error(run.values)[0])
-            for run in result.local_result.runs
-            if run.usable
-        ]
-        assert etot <= 1.001 * min(ends)
         (data,) = result.identification
         crush = simulate_like(result.model, data).displacement_m.max()
         assert crush == pytest.approx(data.done.pulse.displacement_m.max(), abs=2e-3)
-        answers.append(etot)
+        answers.append(_best_of_its_runs(result))
     assert max(answers) <= 1.05 * min(answers), answers
 
 

@@ -587,7 +587,7 @@ def basin_warning(problem: IdentificationProblem, runs: Sequence) -> str | None:
     if len(basins) < 2:
         return None
     return (
-        f"the Ipopt runs from {len(runs)} distinct starts ended in {len(basins)} basins "
+        f"the {len(runs)} Ipopt runs ended in {len(basins)} basins "
         f"(Etot {', '.join(f'{b:.4g}' for b in basins)}; the next {basins[1] / basins[0] - 1:.0%}"
         " above the best): the best is kept; another seed may find another basin"
     )
