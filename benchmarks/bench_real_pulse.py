@@ -10,8 +10,9 @@ and the barrier assumed, through the Python API, in a fresh process per run with
 one cold run (an empty compiled-code cache: the generated C code is compiled) and then
 ``--repeats`` rounds, the trees interleaved, each process identifying twice: the first
 identification of the process (compiled code cached, CasADi's functions built) and a warm
-second one. Prints a Markdown table of the wall time of identify and of its local stage, and
-Etot, then the medians per tree.
+second one. Prints a Markdown table of the wall time of identify and of its local stage, the
+CPU time of the warm identify (every thread of the process: less dependent on the other
+processes' load than the wall time) and Etot, then the medians per tree.
 """
 
 from __future__ import annotations
@@ -35,9 +36,10 @@ from lpm.fit.identify import identify
 from lpm.io.reader import ReadOptions
 times = []
 for _ in range(2):
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     result = identify([sys.argv[1]], seed=0, read_options=ReadOptions(assume_barrier=True))
-    times.append((time.perf_counter() - started, result.local_result.seconds))
+    wall = time.perf_counter() - started
+    times.append((wall, result.local_result.seconds, time.process_time() - cpu))
 etot = float(np.sum(result.per_test_errors()))
 print(json.dumps({"times": times, "etot": etot}))
 """
@@ -89,27 +91,32 @@ def main() -> None:
         caches = {tree: root / f"cache{i}" for i, tree in enumerate(trees)}
         print(
             "| tree | run | identify [s] | local stage [s] | warm identify [s] "
-            "| warm local stage [s] | Etot | load average (1 min) |"
+            "| warm local stage [s] | warm identify, CPU [s] | Etot | load average (1 min) |"
         )
-        print("|---|---|---|---|---|---|---|---|")
-        warm: dict[Path, list[tuple[float, float]]] = {tree: [] for tree in trees}
+        print("|---|---|---|---|---|---|---|---|---|")
+        warm: dict[Path, list[tuple[float, float, float]]] = {tree: [] for tree in trees}
         rounds = [("cold", trees)] + [(str(r), trees) for r in range(1, args.repeats + 1)]
         for label, ordered in rounds:
             for tree in ordered:
                 found = run_once(tree, pulse, caches[tree])
-                (first, first_local), (second, second_local) = found["times"]
+                (first, first_local, _), (second, second_local, second_cpu) = found["times"]
                 if label != "cold":
-                    warm[tree].append((second, second_local))
+                    warm[tree].append((second, second_local, second_cpu))
                 print(
                     f"| {tree} | {label} | {first:.2f} | {first_local:.2f} | {second:.2f} "
-                    f"| {second_local:.2f} | {found['etot']:.4g} | {os.getloadavg()[0]:.1f} |",
+                    f"| {second_local:.2f} | {second_cpu:.2f} | {found['etot']:.4g} "
+                    f"| {os.getloadavg()[0]:.1f} |",
                     flush=True,
                 )
     print()
     for tree, values in warm.items():
         identify_s = statistics.median(v[0] for v in values)
         local_s = statistics.median(v[1] for v in values)
-        print(f"median warm, {tree}: identify {identify_s:.2f} s, local stage {local_s:.2f} s")
+        cpu_s = statistics.median(v[2] for v in values)
+        print(
+            f"median warm, {tree}: identify {identify_s:.2f} s, local stage {local_s:.2f} s, "
+            f"identify CPU {cpu_s:.2f} s"
+        )
 
 
 if __name__ == "__main__":
