@@ -230,21 +230,30 @@ def test_preprocess_of_a_sign_flipped_pulse_writes_null_and_fitting_it_is_refuse
 ):
     from tests.test_cli_input import _csv
 
+    """A CSV pulse whose sign is flipped reads as deceleration positive (the energy balance,
+    stated; tests/test_csv_conventions.py); forced to be forward positive (``--sign
+    forward``), it speeds the car up: no crush, and nothing fits it."""
     test = read_test(virtual_export)
     flipped = replace(test, acceleration_mps2=-test.acceleration_mps2)
     path = _csv(tmp_path / "flip.csv", flipped, {"impact_speed_kmh": 32.4, "mass_kg": 1591})
-    code, out, err = run(capsys, "preprocess", path, "--out", tmp_path / "pre")
+    code, out, err = run(capsys, "preprocess", path, "--out", tmp_path / "auto")
+    assert code == 0 and "deceleration positive by the energy balance" in out + err
+    forward = ("--sign", "forward")
+    code, out, err = run(capsys, "preprocess", path, *forward, "--out", tmp_path / "pre")
     assert code == 0 and "maximum crush [m]                not defined" in out
     assert err.count("lpm: warning:") == 2 and "accelerates the car" in err
     document = json.loads((tmp_path / "pre" / "flip.json").read_text())
     assert document["max_crush_m"] is None and document["delta_v_kmh"] is None
     assert len(document["warnings"]) == 2
     for command in (["identify", "--epochs", "1"], ["discover"]):
-        code, _, err = run(capsys, *command, path, "--assume-barrier", "--out", tmp_path / "x")
+        code, _, err = run(
+            capsys, *command, path, *forward, "--assume-barrier", "--out", tmp_path / "x"
+        )
         assert_refused(code, err, str(path), "never stops cannot be fitted")
     code, _, err = run(
-        capsys, "sensitivity", "paper", "--tests", path, "--assume-barrier", "--out", tmp_path / "s"
-    )
+        capsys, "sensitivity", "paper", "--tests", path, *forward, "--assume-barrier",
+        "--out", tmp_path / "s",
+    )  # fmt: skip
     assert_refused(code, err, str(path), "never stops cannot be fitted")
     assert not (tmp_path / "x").exists() and not (tmp_path / "s").exists()
 
