@@ -15,10 +15,12 @@ from typing import NoReturn
 
 import numpy as np
 
+from lpm.analysis.predict import CONVENTIONS, NO_DAMAGE_RANGE_KMH, NO_DAMAGE_SPEED_KMH
 from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
 from lpm.fit import DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.crashtest import CrashTest
+from lpm.io.csv_pulse import ACCELERATION_UNITS, SIGNS, TIME_UNITS
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, input_files, read_test, test_name
 from lpm.model.dynamics import MAX_STEPS
@@ -64,13 +66,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _StoreOnce(argparse.Action):
-    """Store an option's value, refusing a second occurrence (``--v0 40 --v0 50``)."""
+    """Store an option's value, refusing a second occurrence (``--v0 40 --v0 50``); the
+    option's name as given is kept for messages (``--v0`` for ``--test-v0``)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
         given = namespace.__dict__.setdefault("_given_once", set())
         if self.dest in given:
             parser.error(f"{option_string} given twice; give it once")
         given.add(self.dest)
+        namespace.__dict__.setdefault("_spelled", {})[self.dest] = option_string
         setattr(namespace, self.dest, values)
 
 
@@ -165,30 +169,57 @@ def _series(args: argparse.Namespace) -> tuple[list[str], list[str]]:
 
 
 def _add_reading_arguments(
-    parser: argparse.ArgumentParser,
-    speed: str = "--v0",
-    mass: str = "--mass",
-    barrier: bool = True,
+    parser: argparse.ArgumentParser, aliases: bool = True, barrier: bool = True
 ) -> None:
-    """The options of how tests are read: CSV speed and mass, overrides, offset, test type."""
+    """The options of how tests are read: CSV speed, mass, columns, units and sign, overrides,
+    offset, test type. ``aliases``: ``--v0`` and ``--mass`` are old names of ``--test-v0`` and
+    ``--test-mass`` (where ``--v0`` is not the command's own speed option)."""
     parser.add_argument(
-        speed,
+        *("--test-v0", "--v0") if aliases else ("--test-v0",),
         dest="test_speed_kmh",
         type=_speed_kmh,
         metavar="KMH",
-        help="impact speed [km/h] of every CSV pulse (else from its sidecar <pulse>.json)",
+        help="impact speed [km/h] of every CSV pulse (else from its sidecar <pulse>.json, or "
+        "as the model recorded it)",
     )
     parser.add_argument(
-        mass,
+        *("--test-mass", "--mass") if aliases else ("--test-mass",),
         dest="test_mass_kg",
         type=_positive,
         metavar="KG",
-        help="test mass [kg] of every CSV pulse (else from its sidecar <pulse>.json)",
+        help="test mass [kg] of every CSV pulse (else from its sidecar <pulse>.json, or as "
+        "the model recorded it)",
     )
     parser.add_argument(
         "--override-speed",
         action="store_true",
-        help=f"let {speed} and {mass} replace an export's own impact speed and mass",
+        help="let --test-v0 and --test-mass replace an export's own impact speed and mass",
+    )
+    parser.add_argument(
+        "--time-column", metavar="NAME", help="a CSV pulse's time column (default: by its name)"
+    )
+    parser.add_argument(
+        "--accel-column",
+        action="append",
+        metavar="NAME",
+        help="a CSV pulse's acceleration column (repeat to average several; default: by name)",
+    )
+    parser.add_argument(
+        "--units",
+        choices=tuple(ACCELERATION_UNITS),
+        help="unit of CSV acceleration columns whose names state none (default: by the energy "
+        "balance)",
+    )
+    parser.add_argument(
+        "--time-units",
+        choices=tuple(TIME_UNITS),
+        help="unit of a CSV time column whose name states none (default: s)",
+    )
+    parser.add_argument(
+        "--sign",
+        choices=SIGNS,
+        help="a CSV pulse's sign: forward positive (SAE J211, NHTSA) or deceleration positive "
+        "(default auto: by the energy balance)",
     )
     _add_preprocessing_arguments(parser)
     if barrier:
@@ -197,7 +228,6 @@ def _add_reading_arguments(
             action="store_true",
             help="use tests of blank or unknown configuration, and CSV pulses, as rigid-barrier",
         )
-    parser.set_defaults(speed_option=speed, mass_option=mass)
 
 
 def _add_preprocessing_arguments(parser: argparse.ArgumentParser) -> None:
@@ -215,6 +245,7 @@ def _add_preprocessing_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _read_options(args: argparse.Namespace) -> ReadOptions:
+    spelled = getattr(args, "_spelled", {})
     return ReadOptions(
         impact_speed_kmh=args.test_speed_kmh,
         mass_kg=args.test_mass_kg,
@@ -223,8 +254,13 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
         keep_offset=args.keep_offset,
         detect_onset=args.onset,
         override_speed=args.override_speed,
-        speed_option=args.speed_option,
-        mass_option=args.mass_option,
+        speed_option=spelled.get("test_speed_kmh", "--test-v0"),
+        mass_option=spelled.get("test_mass_kg", "--test-mass"),
+        time_column=args.time_column,
+        accel_columns=tuple(args.accel_column or ()),
+        units=args.units,
+        time_units=args.time_units,
+        sign=args.sign or "auto",
     )
 
 
@@ -250,7 +286,8 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", "data", "paper"),
         default="auto",
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
-        "is (paper), or auto (default): paper for the embedded Taurus series, data otherwise",
+        "is (paper), or auto (default): paper when the energy balance widens no bound, data "
+        "otherwise (the box used is printed)",
     )
     parser.add_argument(
         "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"
@@ -621,19 +658,19 @@ def run_identify(args: argparse.Namespace) -> int:
 
 def _measurements(model: VehicleModel, args: argparse.Namespace):
     """The measurements (name, impact speed, displacement on the model grid) of ``--tests``
-    (default: the model's own tests), their pulses at the export's rate (``native``), and the
-    notes of reading them."""
+    (default: the model's own tests, read as it recorded them), their pulses at the export's
+    rate (``native``), and the notes of reading them."""
     paths = _analysed_tests(model, args)
-    read_options = _read_options(args)
+    read_options = _recorded_options(model, args)
     options = PreprocessOptions.reading(model.dt_s, read_options)
     measured, natives, notes = [], [], []
     for path in paths:
         test = read_test(path, read_options)
         name = test_name(path)
-        note = barrier_note(test, name, read_options, "analysed")
+        note = barrier_note(test, name, read_options.for_path(path), "analysed")
         for warning in test.warnings:
             _warn(f"{name}: {warning}")
-        done = preprocess(test, options)
+        done = preprocess(test, replace(options, **read_options.for_path(path).preprocessing()))
         require_stop(done)
         notes += [note] if note else []
         if abs(test.mass_kg - model.mass_kg) > MASS_TOLERANCE * model.mass_kg:
@@ -648,9 +685,39 @@ def _measurements(model: VehicleModel, args: argparse.Namespace):
     return measured, natives, notes
 
 
+# The command's reading options (argparse destinations) and the ReadOptions fields they set.
+_READING_DESTS = {
+    "test_speed_kmh": "impact_speed_kmh",
+    "test_mass_kg": "mass_kg",
+    "time_column": "time_column",
+    "accel_column": "accel_columns",
+    "units": "units",
+    "time_units": "time_units",
+    "sign": "sign",
+    "channel": "channels",
+    "assume_barrier": "assume_barrier",
+    "keep_offset": "keep_offset",
+    "onset": "detect_onset",
+    "override_speed": "override_speed",
+}
+
+
+def _recorded_options(model: VehicleModel, args: argparse.Namespace) -> ReadOptions:
+    """The command's reading options, with each of the model's recorded tests read as the
+    model recorded it (speed, mass, columns, units, sign, barrier assumption, offset, onset)
+    except for what the command line gives, which overrides the record."""
+    given = set(getattr(args, "_given_once", set()))
+    given |= {dest for dest in _READING_DESTS if getattr(args, dest, None) is True}
+    overridden = {_READING_DESTS[dest] for dest in given if dest in _READING_DESTS}
+    return _read_options(args).remembering(model.test_records, overridden)
+
+
 def _analysed_tests(model: VehicleModel, args: argparse.Namespace) -> list[str]:
-    """The tests sensitivity and predict read: ``--tests``, default the model's own."""
-    return args.tests if args.tests is not None else model.source_tests
+    """The tests sensitivity and predict read: ``--tests``, default the model's own
+    identification tests (as recorded, else its ``source_tests``)."""
+    if args.tests is not None:
+        return args.tests
+    return model.recorded_paths("identification") or model.source_tests
 
 
 def run_sensitivity(args: argparse.Namespace) -> int:
@@ -683,8 +750,14 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     """``lpm predict``: every metric at each speed with its 95 % band; CSV, JSON, figure."""
-    from lpm.analysis.predict import predict
+    from lpm.analysis.predict import SpeedConvention, predict
     from lpm.reports.predict import write_outputs
+
+    if not 0 <= args.no_damage_speed < min(args.v0):
+        raise LpmInputError(
+            "--no-damage-speed",
+            f"must be at least 0 and below every --v0, got {args.no_damage_speed:g} km/h",
+        )
 
     inputs = [Path(args.model), *_effect_files(args)]
     with staged_outputs(args.out, inputs=inputs) as out:
@@ -693,7 +766,13 @@ def run_predict(args: argparse.Namespace) -> int:
         measured, natives, notes = _measurements(model, args)
         observed = [pulse_metrics(n, args.free_flight, args.restraint) for n in natives]
         result = predict(
-            model, args.v0, measured, args.free_flight, args.restraint, measured_metrics=observed
+            model,
+            args.v0,
+            measured,
+            args.free_flight,
+            args.restraint,
+            measured_metrics=observed,
+            convention=SpeedConvention(args.convention, args.no_damage_speed),
         )
         write_outputs(result, out)
     names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
@@ -947,7 +1026,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="measurements for the statistics (default: the model's own tests)",
     )
     sen.add_argument("--out", required=True, help="output folder")
-    _add_reading_arguments(sen, speed="--test-v0", mass="--test-mass")
+    _add_reading_arguments(sen, aliases=False)
     _add_effects_from(sen, "that MODEL holds")
     sen.set_defaults(run=run_sensitivity)
 
@@ -977,7 +1056,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="M",
         help=f"OLC restraint distance [m] ({RESTRAINT_M:g})",
     )
-    _add_reading_arguments(pre_, speed="--test-v0", mass="--test-mass")
+    pre_.add_argument(
+        "--convention",
+        choices=CONVENTIONS,
+        default="campbell",
+        help="how a model identified at one speed predicts at others: Campbell's linear "
+        "crush-speed relation (default) or the energy of its force-crush curve",
+    )
+    pre_.add_argument(
+        "--no-damage-speed",
+        type=_number,
+        default=NO_DAMAGE_SPEED_KMH,
+        metavar="KMH",
+        help=f"Campbell's no-damage speed [km/h] ({NO_DAMAGE_SPEED_KMH:g}; the band holds "
+        f"{NO_DAMAGE_RANGE_KMH[0]:g}-{NO_DAMAGE_RANGE_KMH[1]:g})",
+    )
+    _add_reading_arguments(pre_, aliases=False)
     _add_effects_from(pre_, "that MODEL holds")
     pre_.set_defaults(run=run_predict)
 
@@ -1028,7 +1122,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     fle = commands.add_parser("fleet", help="identify every vehicle of a manifest on Dask")
     fle.add_argument(
-        "manifest", metavar="MANIFEST", help="CSV: vehicle, test, role[, v0_kmh, mass_kg]"
+        "manifest",
+        metavar="MANIFEST",
+        help="CSV: vehicle, test, role[, v0_kmh, mass_kg, barrier, time_column, accel_column, "
+        "units, time_units, sign]",
     )
     fle.add_argument("--out", required=True, help="output folder")
     fle.add_argument("--workers", type=int, help="local worker processes (the number of cores)")

@@ -21,6 +21,7 @@ import numpy as np
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME, result_json
 from lpm.fit.cest import EXACT_M, fit_cest
+from lpm.fit.effect_fit import SCREEN_FACTOR, spread_starts
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
 from lpm.fit.local_stage import (
     LocalOptions,
@@ -32,7 +33,6 @@ from lpm.fit.local_stage import (
 )
 from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem
-from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.effects import Effect
 from lpm.model.parameters import (
@@ -62,6 +62,8 @@ SCALING = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d", "h1_
 HEIGHTS = slice(0, 8)
 SPRING_HEIGHTS, DAMPER_HEIGHTS = range(0, 4), range(4, 8)
 MIDDLE_SCALING = [PARAMETER_NAMES.index(name) for name in ("h2_d", "h2_k")]
+DAMPER_SCALING_KNOTS = [PARAMETER_NAMES.index(name) for name in ("h1_d", "h2_d", "h3_d")]
+SPRING_SCALING_KNOTS = [PARAMETER_NAMES.index(name) for name in ("h1_k", "h2_k", "h3_k")]
 UPPER_SCALING = [PARAMETER_NAMES.index(name) for name in ("h3_d", "h3_k")]
 # A parameter within this share of its bound's span is reported as on the bound.
 ON_BOUND_SHARE = 1e-6
@@ -75,8 +77,13 @@ ENERGY_MARGIN = 2.0
 # A test's peak deceleration missed by more than this share is warned of (a quarter, as
 # predict's note on a wide peak band).
 PEAK_WARNING_SHARE = 0.25
-EMBEDDED_TESTS = DEFAULT_IDENTIFICATION + DEFAULT_VERIFICATION
 FEASIBILITY_TOLERANCE = 1e-9
+# A single pulse's objective has several basins that the global stage's population, converged
+# into one, does not tell apart: the local stage also starts from this many points spread over
+# the box (each the best by Etot of SCREEN_FACTOR points of a Latin hypercube), and the basins
+# its runs end in are reported when they lie more than BASIN_SHARE apart.
+SINGLE_SPEED_SPREAD_STARTS = 4
+BASIN_SHARE = 0.05
 
 
 # The start of the warning a local stage whose best run did not meet Ipopt's strict tolerance
@@ -92,6 +99,21 @@ class TestData:
     path: str
     done: PreprocessedTest
     note: str = ""
+    reading: dict = field(default_factory=dict)
+
+    def record(self, role: str) -> dict:
+        """What a model records of this test (:attr:`VehicleModel.test_records`): where it
+        is, its role, speed, mass, configuration and the options it was read with."""
+        test = self.done.test
+        return {
+            "path": str(Path(self.path).resolve()),
+            "role": role,
+            "impact_speed_kmh": test.impact_speed_kmh,
+            "mass_kg": test.mass_kg,
+            "configuration": test.test_type,
+            "assumed_barrier": not test.is_barrier,
+            "reading": dict(self.reading),
+        }
 
     @property
     def notes(self) -> list[str]:
@@ -271,14 +293,13 @@ def load_tests(
     one in which the car never stops (:func:`lpm.signal.preprocess.require_stop`)."""
     tests = []
     for path in paths:
-        test = read_test(path, read_options)
+        own = read_options.for_path(path)
+        test = read_test(path, own)
         name = test_name(path)
-        note = "; ".join(
-            filter(None, [barrier_note(test, name, read_options, role), *test.warnings])
-        )
-        done = preprocess(test, options)
+        note = "; ".join(filter(None, [barrier_note(test, name, own, role), *test.warnings]))
+        done = preprocess(test, replace(options, **own.preprocessing()))
         require_stop(done)
-        tests.append(TestData(name, str(path), done, note))
+        tests.append(TestData(name, str(path), done, note, own.recorded()))
     seen: dict[str, str] = {}
     for test in tests:
         if test.name in seen:
@@ -301,32 +322,24 @@ def energy_ratios(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple[
     return mass * (paper_crush / crush) ** 2, mass * paper_crush / crush
 
 
+def energy_factors(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple[float, float]:
+    """How many times the spring and the damper height bounds of Table 1 are widened for
+    these tests: :data:`ENERGY_MARGIN` times :func:`energy_ratios`, never below 1 (Table 1 fits
+    the paper's car and anything softer). The margin: the energy scale underestimates a change
+    of stiffness, since the damper takes its share (a virtual car with three times the paper's
+    spring heights has a stiffness ratio of 1.8)."""
+    ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
+    stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
+    return stiffness, damping
+
+
 def vehicle_info(
     info: tuple[ParameterInfo, ...], mass_kg: float, cest: Cest, impact_speed_kmh: float
 ) -> tuple[ParameterInfo, ...]:
-    """Bounds from the data: every free scaling knot bounded by the largest Table 1 scaling
-    bound, and the spring and damper height bounds of ``info`` times
-    :data:`ENERGY_MARGIN` times :func:`energy_ratios` at the middle identification speed, never
-    narrowed (Table 1 fits the paper's car and anything softer). The margin: the energy scale
-    underestimates a change of stiffness, since the damper takes its share (a virtual car
-    with three times the paper's spring heights has a stiffness ratio of 1.8)."""
-    ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
-    stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
+    """Bounds from the data: the spring and damper height bounds of ``info`` times
+    :func:`energy_factors` at the middle identification speed."""
+    stiffness, damping = energy_factors(mass_kg, cest, impact_speed_kmh)
     info = list(info)
-    # Table 1's scaling bounds grow with the paper's speeds (4.3 at 15.5 km/h, 9 at 32.4,
-    # 13.41 at 48.3): a property of that car at those speeds. Tested at other speeds, a car's
-    # lowest knot may need more (a series scaled from one pulse fits 10 times better), so every
-    # free knot gets the largest.
-    largest_scaling = float(UPPER_BOUNDS[SCALING].max())
-    for i in SCALING:
-        if info[i].free and info[i].upper < largest_scaling:
-            info[i] = replace(
-                info[i],
-                upper=largest_scaling,
-                why=(info[i].why + "; " if info[i].why else "")
-                + f"bound raised to the largest Table 1 scaling bound ({largest_scaling:g}): "
-                "Table 1's grow with the paper car's speeds",
-            )
     for indices, factor, kind in (
         (SPRING_HEIGHTS, stiffness, "stiffness"),
         (DAMPER_HEIGHTS, damping, "damping"),
@@ -342,6 +355,30 @@ def vehicle_info(
                 f"{impact_speed_kmh:g} km/h (the {kind} scale m v0^2 / C^2 or 2 m v0 / C "
                 "against the paper's car)",
             )
+    return tuple(info)
+
+
+def knot_info(
+    info: tuple[ParameterInfo, ...], scaling_speeds_kmh: Sequence[float]
+) -> tuple[ParameterInfo, ...]:
+    """Scaling knots bounded by Table 1's own rule at the tests' speeds: Table 1's bounds of
+    the knots, 4.3, 9 and 13.41, are the paper's scaling speeds 15.5, 32.4 and 48.3 km/h in
+    m/s, so each free knot is bounded by its scaling speed in m/s, never below its Table 1
+    bound. (Every knot bounded by the largest, 13.41, let the embedded series copied to
+    another folder fit to Etot 0.00111 against Table 1's 0.00649 and predict its
+    verification crash at E 0.158 against 0.0023.)"""
+    info = list(info)
+    for group in (DAMPER_SCALING_KNOTS, SPRING_SCALING_KNOTS):
+        for i, speed in zip(group, scaling_speeds_kmh, strict=True):
+            bound = max(info[i].upper, speed / 3.6)
+            if info[i].free and bound > info[i].upper:
+                info[i] = replace(
+                    info[i],
+                    upper=bound,
+                    why=(info[i].why + "; " if info[i].why else "")
+                    + f"bound {bound:.4g}: its scaling speed {speed:g} km/h in m/s, as Table 1's "
+                    "bounds are the paper's speeds in m/s",
+                )
     return tuple(info)
 
 
@@ -402,16 +439,14 @@ def build_problem(
     """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values.
 
     ``bounds``: "data" widens the Table 1 height bounds by the energy balance
-    (:func:`vehicle_info`), "paper" keeps Table 1, "auto" is "paper" for the embedded virtual
-    Taurus (the car Table 1 was made for) and "data" for any other test. What a user must know
+    (:func:`vehicle_info`) and bounds the scaling knots of three or more speeds by their speeds
+    in m/s (:func:`knot_info`), "paper" keeps Table 1, "auto" decides by the tests' energy
+    scale: "paper" when no height bound needs widening (:func:`energy_factors` of 1), "data"
+    otherwise; the notes say which and why. What a user must know
     about the speeds (a single speed, two speeds) is appended to ``warnings``. ``integrator``
     is the identified model's scheme (:mod:`lpm.model.dynamics`).
     """
     warnings = warnings if warnings is not None else []
-    if bounds == "auto":
-        embedded = {str(path.resolve()) for path in default_tests(EMBEDDED_TESTS)}
-        paper_car = all(str(Path(t.path).resolve()) in embedded for t in tests)
-        bounds = "paper" if paper_car else "data"
     speeds = [t.done.test.impact_speed_kmh for t in tests]
     crushes = [t.done.native.summary().max_crush_m for t in tests]
     masses = [t.done.test.mass_kg for t in tests]
@@ -488,13 +523,33 @@ def build_problem(
             f"{len(ordered)} identification speeds: the scaling functions pass "
             f"through {', '.join(f'{s:g}' for s in scaling_speeds)} km/h"
         )
-    if bounds == "data":
-        info = vehicle_info(info, masses[0], cest, float(np.median(ordered)))
-    notes.append(
-        "bounds: Table 1 (the paper's car)"
-        if bounds == "paper"
-        else "bounds: Table 1 widened by the energy balance of the tests where it is stiffer"
-    )
+    middle = float(np.median(ordered))
+    widened = vehicle_info(info, masses[0], cest, middle)
+    if len(distinct) >= 3:
+        widened = knot_info(widened, scaling_speeds)
+    changed = [
+        f"{item.name} {item.upper:.4g}"
+        for item, before in zip(widened, info, strict=True)
+        if item.upper != before.upper
+    ]
+    decided = f"--bounds {bounds}"
+    if bounds == "auto":
+        bounds = "data" if changed else "paper"
+        decided += (
+            f": {'widened' if changed else 'nothing widened'} by the tests' energy and speeds"
+        )
+    if bounds == "data" and changed:
+        info = widened
+        knots = ", the scaling knots by their speeds in m/s" if len(distinct) >= 3 else ""
+        box = (
+            f"Table 1 widened by the energy balance at {middle:g} km/h{knots}: upper bounds "
+            f"{', '.join(changed)}"
+        )
+    elif len(distinct) >= 3:
+        box = "Table 1 (the paper's car)"
+    else:
+        box = "Table 1 with the heights bounded as the speeds' rule says"
+    notes.append(f"bounds: {box} ({decided})")
     if len(tests) != 3:
         notes.append(f"Cest: {cest_note}")
     template = VehicleModel(
@@ -590,6 +645,51 @@ def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
     return bool(inside and violation <= FEASIBILITY_TOLERANCE * scale)
 
 
+def box_starts(problem: IdentificationProblem, rng: np.random.Generator, count: int) -> list:
+    """``count`` full parameter vectors spread over the box: the best by Etot of
+    ``SCREEN_FACTOR`` times as many points of a Latin hypercube of the free parameters, each
+    chain of the problem's ordering constraints (k1_s <= ... <= k4_s, p1_s <= p2_s, ...) sorted
+    so that every start is feasible."""
+    free = problem.free
+    names = problem.free_names
+    points = spread_starts(rng, SCREEN_FACTOR * count, problem.lower[free], problem.upper[free])
+    chains: list[list[int]] = []
+    for lower, upper in problem.physics:
+        if lower not in names or upper not in names:
+            continue
+        low, high = names.index(lower), names.index(upper)
+        chain = next((c for c in chains if c[-1] == low), None)
+        if chain is None:
+            chains.append([low, high])
+        else:
+            chain.append(high)
+    for chain in chains:
+        points[:, chain] = np.sort(points[:, chain], axis=1)
+    full = problem.full(points)
+    totals = problem.total_error(full)
+    order = np.argsort(np.where(np.isfinite(totals), totals, np.inf), kind="stable")
+    return [full[i] for i in order[:count]]
+
+
+def basin_warning(problem: IdentificationProblem, runs: Sequence) -> str | None:
+    """A warning when the converged runs of the local stage end in basins more than
+    :data:`BASIN_SHARE` apart in Etot: the best is kept, and another seed may find another."""
+    ends = sorted(
+        float(problem.total_error(run.values)[0]) for run in runs if run.usable and run.converged
+    )
+    basins: list[float] = []
+    for end in ends:
+        if not basins or end > (1.0 + BASIN_SHARE) * basins[-1]:
+            basins.append(end)
+    if len(basins) < 2:
+        return None
+    return (
+        f"the {len(runs)} Ipopt runs ended in {len(basins)} basins "
+        f"(Etot {', '.join(f'{b:.4g}' for b in basins)}; the next {basins[1] / basins[0] - 1:.0%}"
+        " above the best): the best is kept; another seed may find another basin"
+    )
+
+
 def identify(
     identification_paths: Sequence[str],
     verification_paths: Sequence[str] = (),
@@ -633,8 +733,8 @@ def identify(
         ``keep_offset``).
     bounds : {"auto", "data", "paper"}
         The search box: Table 1 widened by the energy balance of the tests ("data"), Table 1
-        as it is ("paper"), or "auto" (default): "paper" for the embedded virtual Taurus,
-        "data" for any other tests.
+        as it is ("paper"), or "auto" (default): decided by the tests' energy scale
+        (:func:`build_problem`).
     integrator : {"averaged", "euler"}
         The identified model's scheme: forward Euler with the spring and damper curves
         averaged over each step's travel, whose objective is continuously differentiable
@@ -667,14 +767,18 @@ def identify(
     )
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []
+    rng = np.random.default_rng(seed)
+    single_speed = len({t.done.test.impact_speed_kmh for t in tests}) == 1
     if stage in ("both", "global"):
         global_result = run_global(
-            problem, seed=seed, epochs=epochs, progress=progress, constraints=problem.physics
+            problem, seed=rng, epochs=epochs, progress=progress, constraints=problem.physics
         )
         candidates.append(("global", global_result.values))
     if stage in ("both", "local"):
         if global_result is not None:
             starts_theta = distinct_starts(global_result.population, starts + 1)
+            if single_speed:
+                starts_theta += box_starts(problem, rng, SINGLE_SPEED_SPREAD_STARTS)
         elif start_theta is not None:
             starts_theta = [problem.full(np.asarray(start_theta, dtype=float)[problem.free])[0]]
         else:
@@ -702,6 +806,9 @@ def identify(
                 f"solves met its tolerance; the best run's last status: {best_run.statuses[-1]}, "
                 f"optimality error {best_run.optimality:.3g})"
             )
+        basins = basin_warning(problem, local_result.runs) if single_speed else None
+        if basins:
+            warnings.append(basins)
     notes = list(problem.notes) + [note for t in verification for note in t.notes]
     warnings += [warning for t in verification for warning in t.warnings]
     # The candidates are ranked by what the local stage minimises: Etot, plus its prior if
@@ -740,7 +847,13 @@ def identify(
         stage_choice[name] = choice
     if stage == "both" and chosen_stage == "global":
         notes.append("no refinement beat the global stage's answer, which is kept")
-    model = identifiable_description(problem.model_at(values))
+    model = replace(
+        identifiable_description(problem.model_at(values)),
+        test_records=tuple(
+            [t.record("identification") for t in tests]
+            + [t.record("verification") for t in verification]
+        ),
+    )
     warnings += bound_warnings(problem, values)
     warnings += peak_warnings(model, tests)
     for data in verification:
