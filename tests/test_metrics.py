@@ -326,4 +326,4 @@ def test_a_rebound_faster_than_the_impact_is_warned_about():
         v = v0 + np.concatenate([[0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)])
         x = np.concatenate([[0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
         found = pulse_metrics(Pulse(t, a, v, x)).warnings
-        assert any("faster than its impact" in w for w in found) == warned
+        assert any("the car leaves faster than it hit" in w for w in found) == warned

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lpm.signal.pulse import Pulse, velocity_crossing
+from lpm.signal.sanity import implausible_metrics
 from lpm.units import STANDARD_GRAVITY
 
 METRIC_NAMES = (
@@ -116,10 +117,10 @@ def format_metric(value: float, spec: str, width: int = 0) -> str:
 def pulse_warnings(pulse: Pulse) -> tuple[str, ...]:
     """What is wrong with a pulse as a frontal barrier crash, one sentence each.
 
-    Three findings: the velocity never falls to 0 within the pulse (the car has not stopped, so
-    it has no maximum crush); the pulse accelerates the car, its velocity rising above the
-    impact speed by more than it ever falls below it (a sign flipped or the units wrong); and
-    the car rebounds faster than it hit (the crash gains energy).
+    Two findings of form: the velocity never falls to 0 within the pulse (the car has not
+    stopped, so it has no maximum crush); the pulse accelerates the car, its velocity rising
+    above the impact speed by more than it ever falls below it (a sign flipped or the units
+    wrong). The physical plausibility of the metrics is :mod:`lpm.signal.sanity`'s.
     """
     v, t = pulse.velocity_mps, pulse.time_s
     v0 = float(v[0])
@@ -136,12 +137,6 @@ def pulse_warnings(pulse: Pulse) -> tuple[str, ...]:
             f"the pulse accelerates the car from {v0 * 3.6:.1f} to {float(np.max(v)) * 3.6:.1f} "
             f"km/h (it slows it by at most {max(fall, 0.0) * 3.6:.1f} km/h): check the sign of "
             "the acceleration and its units"
-        )
-    elif -float(np.min(v)) > v0 > 0:
-        found.append(
-            f"the car rebounds at {-float(np.min(v)) * 3.6:.1f} km/h, faster than its impact at "
-            f"{v0 * 3.6:.1f} km/h (restitution above 1): the crash gains energy, which no "
-            "barrier crash does; for a simulation, the step is too coarse for the model"
         )
     return tuple(found)
 
@@ -225,6 +220,10 @@ def pulse_metrics(
     stopped = velocity_crossing(pulse.velocity_mps) is not None
     crush = summary.max_crush_m if stopped else math.nan
     rebound_kmh = summary.rebound_speed_kmh if stopped else math.nan
+    restitution = rebound_kmh / impact_kmh if impact_kmh > 0 else math.nan
+    implausible = implausible_metrics(
+        impact_kmh, crush, summary.peak_deceleration_g, restitution
+    )
     return PulseMetrics(
         max_crush_m=crush,
         time_of_max_crush_s=summary.time_of_max_crush_s if stopped else math.nan,
@@ -232,8 +231,8 @@ def pulse_metrics(
         impact_speed_kmh=impact_kmh,
         rebound_speed_kmh=rebound_kmh,
         delta_v_kmh=impact_kmh + rebound_kmh,
-        restitution=rebound_kmh / impact_kmh if impact_kmh > 0 else math.nan,
+        restitution=restitution,
         esw_g=v0**2 / (2 * STANDARD_GRAVITY * crush) if crush > 0 else math.nan,
         olc_g=occupant_load_criterion(pulse, free_flight_m, restraint_m, continued=stopped),
-        warnings=pulse_warnings(pulse),
+        warnings=(*pulse_warnings(pulse), *implausible),
     )
