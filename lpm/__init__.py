@@ -1,6 +1,6 @@
 """lpm: lumped-parameter crash models identified from NHTSA crash-test exports.
 
-The public names below are imported on first use, so that the command line (:func:`main`)
+The public names below are imported on first use, so that the command line (:func:`lpm.cli.main`)
 starts without importing CasADi, SciPy and Dask first, and a Ctrl-C while it imports them ends
 in one line, not a traceback.
 """

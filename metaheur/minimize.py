@@ -186,7 +186,8 @@ def minimize(
     progress : bool
         Show a progress bar with the current best.
     options : dataclass, optional
-        :class:`FireflyOptions`, :class:`HarmonyOptions` or :class:`HybridOptions`.
+        :class:`~metaheur.options.FireflyOptions`, :class:`~metaheur.options.HarmonyOptions`
+        or :class:`~metaheur.options.HybridOptions`.
     constraint_mode : {"penalty", "feasibility"}
         The paper's penalty (``penalty_factor`` times the squared violations) or the
         feasibility rule, which needs no factor.

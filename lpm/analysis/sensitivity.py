@@ -94,8 +94,9 @@ def trajectories(
 
 
 def crash_outputs(exact: Pulse, t: Trajectories) -> tuple[dict[str, float], dict[str, np.ndarray]]:
-    """The four outputs of the exact crash (:meth:`Pulse.summary`) and their gradients
-    (every parameter, then the impact speed) from the smooth trajectories on the same grid.
+    """The four outputs of the exact crash (:meth:`lpm.signal.pulse.Pulse.summary`) and their
+    gradients (every parameter, then the impact speed) from the smooth trajectories on the same
+    grid.
 
     Maximum crush, peak deceleration and rebound speed are taken at the sample where they
     occur (the discrete extremum; its derivative is that sample's). The time of maximum crush

@@ -166,29 +166,13 @@ def end_prior(problem: IdentificationProblem, options: LocalOptions) -> EndPrior
 def default_options(integrator: str = "euler") -> LocalOptions:
     """The Ipopt stage's default settings for a model's integrator.
 
-    The paper's Euler (and RK4) samples the piecewise-linear curves at each step, so the exact
-    objective has a kink wherever a sample crosses a node: the smooth model is solved at
-    shrinking widths, each step stopped once it stagnates. The ``averaged`` scheme's objective
-    is continuously differentiable in every parameter: one solve, strict tolerance only (Ipopt's
-    early acceptable-level exit disabled), at most 500 iterations (measured on the embedded
-    series and virtual in-family series: 150-220 iterations when it converges), and no
-    second-order corrections: every constraint is linear, so they cannot help, and on the
-    embedded series they ended two of three solves in a failed line search; then one more
-    solve from the best answer (``restart_best``: on in-family 12 a converged answer with
-    parameters against their bounds fell 4.1 % and predicted its verification crash 5.6 times
-    better). The flat directions are held (``hold_flat``) and the end prior of
-    :mod:`lpm.fit.prior` is appended at 1 mm (``end_prior_mm``), adopted by the rule of
-    benchmarks/PREREGISTERED_13.md written before its held-out run (embedded seeds 11, 12,
-    in-family 81-86, against the stage without them): 30 of 32 solves converged (28 of 32),
-    every answer a fixed point, verification E ratio median 0.85 and at most 1.00, Etot ratio
-    at most 1.051, stage time ratio median 0.69. The Hessian is the structured secant
-    (``structured-secant``: the embedded series is a large-residual problem, where Gauss-Newton
-    takes 130-210 iterations a solve and the secant 53-64), adopted by the rule written before
-    its held-out run (embedded seeds 15, 16, in-family 101-106, against the Gauss-Newton
-    stage): the same Etot and verification E on all 8 (ratios at most 1.0000), 32 of 32
-    solves converged (31 of 32), every answer a fixed point, the stage's seconds summed over
-    the 8 series 7.70 against 9.86 (embedded 0.83 and 1.26 s against 2.71 and 2.66 s; the
-    in-family series, small residuals, 1.15 times slower at the median).
+    The paper's Euler (and RK4) samples the piecewise-linear curves at each step, so its exact
+    objective has kinks: the smooth model is solved at shrinking widths, each step stopped once
+    it stagnates. The ``averaged`` scheme's objective is continuously differentiable: one solve
+    at strict tolerance (no acceptable-level exit, no second-order corrections, the constraints
+    being linear), one restart from the best answer, the flat directions held, the end prior of
+    :mod:`lpm.fit.prior` at 1 mm and the structured secant Hessian (a large-residual problem).
+    How each was chosen, with its data: the docs' decisions page.
     """
     if integrator != "averaged":
         return LocalOptions()

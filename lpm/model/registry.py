@@ -8,7 +8,7 @@ its class), so that loading it where the effect is unknown says exactly what to 
 come in only through ``--effects-from``.
 
 An installed distribution offers an effect by an entry point in the group ``lpm.effects`` whose
-name is the effect's :attr:`lpm.model.effects.Effect.name` and whose object is its class, e.g.
+name is the effect's ``name`` and whose object is its class, e.g.
 in ``pyproject.toml``::
 
     [project.entry-points."lpm.effects"]

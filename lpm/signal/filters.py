@@ -29,8 +29,9 @@ def cfc_coefficients(cfc: float, sample_interval_s: float) -> tuple[np.ndarray, 
 def check_rate(cfc: float, sample_interval_s: float) -> str | None:
     """A message when the sampling rate is too slow for the class, else None.
 
-    ``sample_interval_s`` is best the median time step (:attr:`CrashTest.sample_interval_s`);
-    a rate short of 10 x CFC by less than ``RATE_TOLERANCE`` (rounded time stamps) passes.
+    ``sample_interval_s`` is best the median time step
+    (:attr:`lpm.io.crashtest.CrashTest.sample_interval_s`); a rate short of 10 x CFC by less
+    than ``RATE_TOLERANCE`` (rounded time stamps) passes.
     """
     rate_hz = 1.0 / sample_interval_s
     if rate_hz * (1 + RATE_TOLERANCE) < MIN_RATE_FACTOR * cfc:
