@@ -166,6 +166,8 @@ def test_cli_outputs_follow_the_schema(series, tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "Etot" in report and "k1_s" in report and "Verification" in report
     assert "Pulse metrics, measured against model" in report and "occupant load" in report
+    assert "stiffness [kN/m]" in report and "damper at impact c(0) v0 / m" in report
+    assert [e["impact_speed_kmh"] for e in doc["engineering"]] == sorted({*SPEEDS, VERIFY})
     metrics = doc["metrics"]
     assert [metrics[n]["role"] for n in metrics] == ["identification"] * 3 + ["verification"]
     for compared in metrics.values():  # the fit reproduces the crushes it was made from
@@ -688,3 +690,29 @@ def test_a_kept_start_is_converged_only_at_ipopts_optimum():
     assert run(0.5 * KEPT_START_GAIN).converged
     assert not run(1e-3).converged
     assert not run(0.0, "Maximum_Iterations_Exceeded").converged
+
+
+def test_engineering_quantities_are_the_parameters_products():
+    """At the middle scaling speed the scaling functions are their knots h2_k and h2_d, so the
+    stiffness at zero crush is k1_s h2_k, the first breakpoint p1_s Cest (in mm), its force
+    the stiffness there times that crush, and the damper at impact c1_s h2_d v0 / m (in g):
+    the report's kN/m, kN, mm and g recomputed from the named parameters by hand."""
+    from lpm.reports.identify import engineering_quantities
+
+    model = load_model("paper")
+    p = model.parameters
+    speed = model.scaling_speeds_kmh[1]
+    e = engineering_quantities(model, speed)
+    cest_m = float(model.cest(speed))
+    assert e["impact_speed_kmh"] == speed
+    assert e["spring_crush_mm"] == pytest.approx(
+        [0, 1e3 * p["p1_s"] * cest_m, 1e3 * p["p2_s"] * cest_m, 1e3 * cest_m]
+    )
+    stiffness = [p[f"k{i}_s"] * p["h2_k"] / 1e3 for i in range(1, 5)]
+    assert e["stiffness_kn_per_m"] == pytest.approx(stiffness)
+    crush_m = np.array(e["spring_crush_mm"]) / 1e3
+    assert e["spring_force_kn"] == pytest.approx(np.array(stiffness) * crush_m)
+    assert e["damping_kn_s_per_m"][0] == pytest.approx(p["c1_s"] * p["h2_d"] / 1e3)
+    assert e["impact_deceleration_g"] == pytest.approx(
+        p["c1_s"] * p["h2_d"] * speed / 3.6 / (model.mass_kg * 9.80665)
+    )

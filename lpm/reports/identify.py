@@ -23,6 +23,8 @@ from lpm.reports.plots import plot_comparison, save_figure
 from lpm.signal.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
 from lpm.signal.filters import cfc_filter, check_rate
 from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, pulse_metrics
+from lpm.signal.pulse import Pulse
+from lpm.units import STANDARD_GRAVITY
 
 
 def package_versions() -> dict[str, str]:
@@ -179,6 +181,7 @@ def result_document(result: IdentificationResult, barrier: dict) -> dict[str, An
     per_test = result.per_test_errors()
     total = float(np.sum(per_test))
     cest = result.model.cest
+    metrics = metrics_comparison(result)
     return {
         "parameters": result.model.parameters,
         "objective": {
@@ -211,39 +214,121 @@ def result_document(result: IdentificationResult, barrier: dict) -> dict[str, An
         "free_parameters": result.problem.free_names,
         "constraints": [f"{a} <= {b}" for a, b in result.problem.physics],
         "barrier_force": {name: vars(found[0]) for name, found in barrier.items()},
-        "metrics": metrics_comparison(result),
+        "engineering": [engineering_quantities(result.model, v) for v in _speeds(result)],
+        "metrics": metrics,
         "notes": result.notes,
-        "warnings": result.warnings,
+        "warnings": [*result.warnings, *_implausible(metrics)],
         "versions": package_versions(),
     }
 
 
+def _speeds(result: IdentificationResult) -> list[float]:
+    """The distinct impact speeds of the identification and verification tests, ascending."""
+    tests = result.identification + result.verification
+    return sorted({d.done.test.impact_speed_kmh for d in tests})
+
+
+def _implausible(metrics: dict[str, dict[str, Any]]) -> list[str]:
+    """The warnings of each test's measured pulse and of the model's crash at its speed
+    (:func:`lpm.signal.metrics.pulse_warnings`, :mod:`lpm.signal.sanity`), naming the test."""
+    return [
+        f"{name} ({side}): {warning}"
+        for name, compared in metrics.items()
+        for side in ("measured", "model")
+        for warning in compared[side]["warnings"]
+    ]
+
+
 def curves(model: VehicleModel, impact_speed_kmh: float, crush_m: np.ndarray):
     """Spring [N/m] and damper [N s/m] characteristics at an impact speed (exact form)."""
-    q = np.asarray(
-        constants_function("smooth")(
-            model.theta, impact_speed_kmh, model.cest.as_array(), np.array(model.scaling_speeds_kmh)
-        )
-    ).ravel()
+    q = _coefficients(model, impact_speed_kmh)
     spring = np.interp(crush_m, [0, q[8], q[9], q[12]], q[0:4])
     damper = np.interp(crush_m, [0, q[10], q[11], q[12]], q[4:8])
     return spring, damper
 
 
-def plot_characteristics(model: VehicleModel, speeds_kmh: list[float], path: Path) -> None:
-    """Figure 2b: spring and damper characteristics against crush, at each test speed."""
-    fig, (ax_k, ax_c) = plt.subplots(1, 2, figsize=(10, 4))
+def _coefficients(model: VehicleModel, impact_speed_kmh: float) -> np.ndarray:
+    """The 13 per-crash constants of Eq. 4-7 (:func:`lpm.model.equations.crash_coefficients`)."""
+    return np.asarray(
+        constants_function("smooth")(
+            model.theta, impact_speed_kmh, model.cest.as_array(), np.array(model.scaling_speeds_kmh)
+        )
+    ).ravel()
+
+
+def engineering_quantities(model: VehicleModel, impact_speed_kmh: float) -> dict[str, Any]:
+    """The model at one impact speed in a crash engineer's units: the spring's crush
+    breakpoints [mm], its stiffness [kN/m] and force k(|x|) x [kN] at each, the damper's
+    breakpoints [mm] and coefficient [kN s/m] at each, and the deceleration the damper gives at
+    the impact instant, c(0) v0 / m [g] (the force of a damper struck at the impact speed)."""
+    q = _coefficients(model, impact_speed_kmh)
+    spring_m, damper_m = np.array([0, q[8], q[9], q[12]]), np.array([0, q[10], q[11], q[12]])
+    v0 = impact_speed_kmh / 3.6
+    return {
+        "impact_speed_kmh": float(impact_speed_kmh),
+        "spring_crush_mm": [float(x) for x in 1e3 * spring_m],
+        "stiffness_kn_per_m": [float(k) for k in q[0:4] / 1e3],
+        "spring_force_kn": [float(f) for f in q[0:4] * spring_m / 1e3],
+        "damper_crush_mm": [float(x) for x in 1e3 * damper_m],
+        "damping_kn_s_per_m": [float(c) for c in q[4:8] / 1e3],
+        "impact_deceleration_g": float(q[4] * v0 / (model.mass_kg * STANDARD_GRAVITY)),
+    }
+
+
+def impact_note(model: VehicleModel, pulse: Pulse, in_kn: bool = False) -> str:
+    """What the model's deceleration at t = 0 is (in g, or ``in_kn`` as the force on the
+    barrier): the damper struck at the impact speed, c(0) v0 / m at zero crush."""
+    speed = pulse.velocity_mps[0] * 3.6
+    at_zero = engineering_quantities(model, speed)["impact_deceleration_g"]
+    first = -float(pulse.acceleration_g[0])
+    scale, unit = (model.mass_kg * STANDARD_GRAVITY / 1e3, "kN") if in_kn else (1.0, "g")
+    formula = "c(0) v0" if in_kn else "c(0) v0 / m"
+    text = (
+        f"model at t = 0: {first * scale:.1f} {unit}, its damper struck at {speed:.1f} km/h\n"
+        f"({formula} = {at_zero * scale:.1f} {unit} at zero crush"
+    )
+    if model.integrator == "averaged":
+        travel_mm = 1e3 * pulse.velocity_mps[0] * model.dt_s
+        text += f"; averaged over the first step's {travel_mm:.0f} mm"
+    return text + ")"
+
+
+def plot_characteristics(
+    model: VehicleModel,
+    speeds_kmh: list[float],
+    path: Path,
+    crashes: dict[float, tuple[np.ndarray, ...]] | None = None,
+) -> None:
+    """Figure 2b in an engineer's terms: the spring's force-crush curve k(|x|) x [kN] against
+    crush [mm] at each speed and the damper coefficient against crush. Where a test has load
+    cells (``crashes``: speed -> measured crush [m], barrier force [N], the model's crush [m]
+    and force c x' + k x [N] along its crash), the barrier's force-crush is overlaid with the
+    model's, spring and damper together, as the barrier sees it."""
+    crashes = crashes or {}
+    fig, (ax_f, ax_c) = plt.subplots(1, 2, figsize=(11, 4.5))
     top = max(float(model.cest(s)) for s in speeds_kmh) * 1.1
     crush = np.linspace(0, top, 400)
-    for speed in speeds_kmh:
+    for k, speed in enumerate(speeds_kmh):
         spring, damper = curves(model, speed, crush)
-        ax_k.plot(crush * 100, spring / 1e3, label=f"{speed:g} km/h")
-        ax_c.plot(crush * 100, damper / 1e3, label=f"{speed:g} km/h")
-    ax_k.set(xlabel="crush [cm]", ylabel="spring k(|x|, v0) [kN/m]", title="spring")
-    ax_c.set(xlabel="crush [cm]", ylabel="damper c(|x|, v0) [kN s/m]", title="damper")
-    for ax in (ax_k, ax_c):
+        color = f"C{k}"
+        ax_f.plot(crush * 1e3, spring * crush / 1e3, color=color, lw=2, label=f"{speed:g} km/h")
+        ax_c.plot(crush * 1e3, damper / 1e3, color=color, label=f"{speed:g} km/h")
+        if speed in crashes:
+            measured_m, measured_n, model_m, model_n = crashes[speed]
+            ax_f.plot(measured_m * 1e3, measured_n / 1e3, ":", color=color, lw=1.2)
+            ax_f.plot(model_m * 1e3, model_n / 1e3, "--", color=color, lw=0.8)
+    ax_f.plot([], [], "k-", lw=2, label="model spring k(|x|) x")
+    if crashes:
+        ax_f.plot([], [], "k--", lw=0.8, label="model crash c x' + k x (CFC60)")
+        ax_f.plot([], [], "k:", lw=1.2, label="barrier load cells (CFC60)")
+    ax_f.set(xlabel="crush [mm]", ylabel="force on the barrier [kN]", title="force-crush")
+    ax_c.set(xlabel="crush [mm]", ylabel="damping coefficient [kN s/m]", title="damper c(|x|)")
+    ax_f.set_ylim(bottom=0)
+    ax_c.set_ylim(bottom=0)
+    for ax in (ax_f, ax_c):
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(fontsize=7)
+    fig.tight_layout()
     save_figure(fig, path)
 
 
@@ -272,16 +357,26 @@ def plot_scaling(model: VehicleModel, path: Path) -> None:
     save_figure(fig, path)
 
 
-def plot_barrier(name: str, time_s, measured, modelled, accelerometer, path: Path) -> None:
-    """Model force against the barrier's load cells."""
+def plot_barrier(
+    name: str, time_s, measured, modelled, accelerometer, path: Path, note: str = ""
+) -> None:
+    """Model force against the barrier's load cells; ``note`` explains the model's force at
+    the impact instant."""
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(time_s * 1e3, measured / 1e3, "k", label="barrier load cells, sum Fx (CFC60)")
     ax.plot(time_s * 1e3, accelerometer / 1e3, color="0.6", lw=1, label="-m a, accelerometers")
     ax.plot(time_s * 1e3, modelled / 1e3, "C3", label="model c x' + k x")
     ax.text(0.99, 0.02, "all CFC60", transform=ax.transAxes, ha="right", va="bottom")
-    ax.set(xlabel="time after impact [ms]", ylabel="force [kN]", title=f"{name}: barrier force")
+    if note:
+        ax.text(0.99, 0.55, note, transform=ax.transAxes, ha="right", va="top", fontsize=8)
+    ax.set(
+        xlabel="time after impact [ms]",
+        ylabel="force on the barrier [kN]",
+        title=f"{name}: barrier force, measured and modelled",
+    )
+    ax.set_ylim(bottom=min(0.0, float(np.min(measured)) / 1e3))
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8)
     save_figure(fig, path)
 
 
@@ -320,6 +415,32 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             f"| {name} | {value:.6g} | {PARAMETER_UNITS[name]} | {problem.lower[i]:g} "
             f"| {problem.upper[i]:g} | {note} |"
         )
+    lines += [
+        "",
+        "k_s, c_s are the heights of the curves and h_k, h_d their speed scaling: the stiffness "
+        "and damping at a speed are their products. In engineering units at each test speed:",
+        "",
+        "| impact speed | crush [mm] | stiffness [kN/m] | spring force [kN] "
+        "| damper crush [mm] | damping [kN s/m] | damper at impact c(0) v0 / m |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def row(values: list[float]) -> str:
+        return " / ".join(f"{v:.0f}" if abs(v) >= 10 else f"{v:.3g}" for v in values)
+
+    for e in document["engineering"]:
+        lines.append(
+            f"| {e['impact_speed_kmh']:g} km/h | {row(e['spring_crush_mm'])} "
+            f"| {row(e['stiffness_kn_per_m'])} | {row(e['spring_force_kn'])} "
+            f"| {row(e['damper_crush_mm'])} | {row(e['damping_kn_s_per_m'])} "
+            f"| {e['impact_deceleration_g']:.1f} g |"
+        )
+    lines += [
+        "",
+        "Each column lists the curve's four nodes: zero crush, the two breakpoints p Cest and "
+        "Cest; the spring force is k(|x|) x, the force-crush curve of Figure 2b. The damper "
+        "struck at the impact speed gives the model its deceleration at t = 0.",
+    ]
     cest = document["cest"]
     if cest["a"] == 0.0:
         cest_line = (
@@ -456,20 +577,37 @@ def write_outputs(result: IdentificationResult, out: Path) -> dict[str, Any]:
     barrier = barrier_comparisons(result)
     document = result_document(result, barrier)
     bands = verification_bands(result)
+    simulated_pulses = {}
     for data in result.identification + result.verification:
         role = "identification" if data in result.identification else "verification"
+        simulated = simulated_pulses[data.name] = simulate_like(result.model, data)
         plot_comparison(
             data.done.pulse,
-            [("model", simulate_like(result.model, data))],
+            [("model", simulated)],
             f"{data.name} ({role}, {data.done.test.impact_speed_kmh:g} km/h)",
             out / f"fig3_{data.name}.png",
             bands.get(data.name),
+            impact_note(result.model, simulated),
         )
-    speeds = [d.done.test.impact_speed_kmh for d in result.identification + result.verification]
-    plot_characteristics(result.model, sorted(set(speeds)), out / "fig2b_characteristics.png")
+    load_cells = {
+        data.done.test.impact_speed_kmh: (
+            data.done.pulse.displacement_m,
+            barrier[data.name][2],
+            simulated_pulses[data.name].displacement_m,
+            barrier[data.name][3],
+        )
+        for data in result.identification + result.verification
+        if data.name in barrier
+    }
+    plot_characteristics(
+        result.model, _speeds(result), out / "fig2b_characteristics.png", load_cells
+    )
     plot_scaling(result.model, out / "fig2c_scaling.png")
     for name, (_, time_s, measured, modelled, accelerometer) in barrier.items():
-        plot_barrier(name, time_s, measured, modelled, accelerometer, out / f"barrier_{name}.png")
+        note = impact_note(result.model, simulated_pulses[name], in_kn=True)
+        plot_barrier(
+            name, time_s, measured, modelled, accelerometer, out / f"barrier_{name}.png", note
+        )
     result.model.save(out / "model.json")
     atomic_write_text(out / "report.md", report_markdown(result, document))
     atomic_write_json(out / "result.json", document)
@@ -504,6 +642,15 @@ def summary_lines(document: dict[str, Any], out: Path) -> list[str]:
         + "   h_k: "
         + "  ".join(f"{p[f'h{i}_k']:.4g}" for i in range(1, 4))
     )
+    for e in document["engineering"]:
+        nodes = ", ".join(
+            f"{f:.0f} kN at {x:.0f} mm"
+            for f, x in zip(e["spring_force_kn"][1:], e["spring_crush_mm"][1:], strict=True)
+        )
+        lines.append(
+            f"at {e['impact_speed_kmh']:g} km/h: spring {nodes}; damper at impact "
+            f"{e['impact_deceleration_g']:.1f} g"
+        )
     for name, c in document["barrier_force"].items():
         lines.append(
             f"barrier force {name}: peak {100 * c['peak_error']:+.1f} %, NRMSE {c['nrmse']:.3f}"

@@ -49,10 +49,12 @@ def plot_overlay(
     title: str,
     path: Path,
     band: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    note: str = "",
 ) -> None:
     """Several pulses on the paper's Figure 3 axes: displacement [cm], velocity [km/h] and
     acceleration [g]; the first is drawn in black (the measured one, or the base model);
-    ``band`` (time [s], lower and upper displacement [m]) is shaded on the displacement."""
+    ``band`` (time [s], lower and upper displacement [m]) is shaded on the displacement;
+    ``note`` is written on the acceleration's axes."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     rows = (
         (lambda p: p.displacement_m * 100, "displacement [cm]"),
@@ -75,6 +77,8 @@ def plot_overlay(
             alpha=0.25,
             label="95 % prediction band",
         )
+    if note:
+        axes[-1].text(0.99, 0.04, note, transform=axes[-1].transAxes, ha="right", fontsize=8)
     axes[0].set_title(title)
     axes[0].legend()
     axes[-1].set_xlabel("time after impact [ms]")
@@ -87,8 +91,9 @@ def plot_comparison(
     title: str,
     path: Path,
     band: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    note: str = "",
 ) -> None:
     """The paper's Figure 3: simulated against measured displacement [cm], velocity [km/h] and
     acceleration [g]; ``band`` (time [s], lower and upper displacement [m]) is shaded on the
-    displacement."""
-    plot_overlay([("measured", measured), *simulated], title, path, band)
+    displacement; ``note`` is written on the acceleration's axes."""
+    plot_overlay([("measured", measured), *simulated], title, path, band, note)
