@@ -722,7 +722,14 @@ def run_design(args: argparse.Namespace) -> int:
     with staged_outputs(args.out, inputs=[Path(args.model), *_effect_files(args)]) as out:
         model = _model_for_speeds(args)
         result = design(
-            model, args.v0, args.vary, args.max_crush, args.minimize, max_peak_g=args.max_peak
+            model,
+            args.v0,
+            args.vary,
+            args.max_crush,
+            args.minimize,
+            max_peak_g=args.max_peak,
+            max_restitution=args.max_restitution,
+            max_olc_g=args.max_olc,
         )
         _require_stable_design(result.variant, args.v0, args.vary)
         write_outputs(result, out)
@@ -735,6 +742,8 @@ def run_design(args: argparse.Namespace) -> int:
             print(line)
     for note in result.notes:
         print(f"note: {note}")
+    for warning in result.warnings:
+        _warn(warning)
     print(f"written {args.out}/design.json, model.json, design.png")
     return 0
 
@@ -984,6 +993,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive,
         metavar="G",
         help="cap on the deceleration at every step [g] (default: none)",
+    )
+    des.add_argument(
+        "--max-restitution",
+        type=_positive,
+        metavar="E",
+        help="cap on the restitution, rebound over impact speed [-] (default: none)",
+    )
+    des.add_argument(
+        "--max-olc",
+        type=_positive,
+        metavar="G",
+        help="cap on the occupant load criterion [g], with --minimize peak (default: none)",
     )
     des.add_argument(
         "--vary", nargs="+", required=True, metavar="NAME", help="parameters the design may change"

@@ -287,3 +287,70 @@ def test_a_design_too_stiff_for_its_step_is_refused():
     with pytest.raises(LpmInputError, match="too stiff for the model's step") as raised:
         _require_stable_design(stiff, [40.0, 56.0], ["k4_s"])
     assert str(raised.value).count("\n") == 0 and "--vary k4_s" in str(raised.value)
+
+
+DAMPER = ["c1_s", "c2_s", "c3_s", "c4_s"]
+
+
+def test_a_side_effect_the_design_does_not_optimise_is_warned_of(tmp_path, capsys):
+    """Lowering the paper's 56 km/h peak through the damper alone makes the car bouncier: its
+    restitution and rebound rise (their exact metrics before and after say by how much), and
+    design warns of both on stderr and in design.json, naming --max-restitution; the OLC,
+    which falls, is not named."""
+    out = tmp_path / "d"
+    args = ["design", "paper", "--v0", "56", "--max-crush", "0.6", "--vary", *DAMPER]
+    code, _, err = run(capsys, *args, "--out", out)
+    assert code == 0, err
+    document = json.loads((out / "design.json").read_text())
+    (before,), (after,) = document["before"]["metrics"], document["after"]["metrics"]
+    assert after["restitution"] > 1.5 * before["restitution"]
+    assert after["olc_g"] < before["olc_g"]
+    rebound = f"{before['rebound_speed_kmh']:.4g} -> {after['rebound_speed_kmh']:.4g} km/h"
+    restitution = f"{before['restitution']:.4g} -> {after['restitution']:.4g} at 56 km/h"
+    for words, change in (("coefficient of restitution", restitution), ("rebound speed", rebound)):
+        (said,) = [w for w in document["warnings"] if f"makes the {words} worse" in w]
+        assert change in said and "--max-restitution" in said
+        assert f"lpm: warning: {said}" in err
+    assert not any("occupant load" in w for w in document["warnings"])
+
+
+def test_a_restitution_cap_holds_on_the_exact_model_and_costs_peak():
+    """With --max-restitution 0.25 the same design rebounds at most at a quarter of the
+    impact speed on the exact crash (restitution = rebound / impact speed, measured on the
+    simulated pulse), pays for it with a higher peak, and warns of no rebound any more."""
+    free = design(paper_model(), [56.0], DAMPER, 0.6)
+    capped = design(paper_model(), [56.0], DAMPER, 0.6, max_restitution=0.25)
+    (metrics,) = capped.after
+    exact = simulate(capped.variant, 56.0).summary()
+    assert exact.rebound_speed_kmh / 56.0 == pytest.approx(metrics.restitution)
+    assert metrics.restitution <= 0.25 + 1e-3 and metrics.restitution == pytest.approx(
+        0.25, abs=0.01
+    )
+    assert metrics.peak_deceleration_g > free.after[0].peak_deceleration_g + 1
+    assert capped.violated("restitution") == [] and capped.warnings == []
+    assert capped.to_dict()["max_restitution"] == 0.25
+
+
+def test_an_olc_cap_holds_on_the_exact_model():
+    """Minimising the peak at 40 and 56 km/h gives an OLC of about 31 g at 56 km/h; capped at
+    30 g, the exact crash's OLC (the Kuebler definition of pulse_metrics, not the design's
+    rows) is at most 30 g at both speeds, and the cap binds."""
+    free = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M)
+    assert max(m.olc_g for m in free.after) > 30.5
+    capped = design(paper_model(), [40.0, 56.0], VARY, LIMIT_M, max_olc_g=30.0)
+    olc = [m.olc_g for m in capped.after]
+    assert max(olc) <= 30.0 + PEAK_TOLERANCE_G and max(olc) == pytest.approx(30.0, abs=0.3)
+    assert capped.violated("olc_g") == []
+    assert max(m.peak_deceleration_g for m in capped.after) >= max(
+        m.peak_deceleration_g for m in free.after
+    )
+
+
+def test_an_olc_cap_on_the_olc_design_is_refused(tmp_path, capsys):
+    code, _, err = run(
+        capsys,
+        "design", "paper", "--v0", "40", "--max-crush", "0.4", "--minimize", "olc",
+        "--max-olc", "30", "--vary", "c1_s", "--out", tmp_path / "d",
+    )  # fmt: skip
+    assert_refused(code, err, "--max-olc: caps the OLC that --minimize olc minimises")
+    assert not (tmp_path / "d").exists()

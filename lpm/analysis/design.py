@@ -35,6 +35,7 @@ from lpm.model.variant import Change, model_with_values
 from lpm.model.vehicle import VehicleModel
 from lpm.signal.metrics import (
     FREE_FLIGHT_M,
+    METRIC_LABELS,
     RESTRAINT_M,
     PulseMetrics,
     free_flight_time,
@@ -46,7 +47,13 @@ from lpm.units import STANDARD_GRAVITY
 DESIGN_SMOOTHING_M = 1e-4  # smoothing width of the design model [m]
 DURATION_MARGIN = 1.5  # the smooth crash is simulated this many times the base crash's length
 CRUSH_TOLERANCE_M = 1e-4  # the exact design may exceed the limit by this before it is reported
-PEAK_TOLERANCE_G = 0.05  # likewise for the peak cap [g]
+PEAK_TOLERANCE_G = 0.05  # likewise for the peak cap and the OLC cap [g]
+RESTITUTION_TOLERANCE = 1e-3  # likewise for the restitution cap [-]
+# A metric the design does not optimise or bound is reported worse when it rises by more than
+# this fraction of its base value: ten times the exact model's disagreement with the smooth
+# optimum (0.1-0.2 % on the paper's model), so a warning is a change of the design, not of the
+# model's form.
+WORSE_FRACTION = 0.01
 OBJECTIVES = ("peak", "olc")
 # The feasibility phase stops this far inside the limits (relative): the optimisation's start.
 FEASIBILITY_MARGIN = 0.01
@@ -72,7 +79,10 @@ class DesignResult:
     iterations: int
     seconds: float
     max_peak_g: float | None = None
+    max_restitution: float | None = None
+    max_olc_g: float | None = None
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def crush_violated(self) -> list[float]:
@@ -84,16 +94,23 @@ class DesignResult:
             if not m.max_crush_m <= self.max_crush_m + CRUSH_TOLERANCE_M
         ]
 
-    @property
-    def peak_violated(self) -> list[float]:
-        """Speeds at which the exact design exceeds the peak cap (none without one)."""
-        if self.max_peak_g is None:
+    def violated(self, metric: str) -> list[float]:
+        """Speeds at which the exact design exceeds the cap on ``metric`` (one of
+        ``CAPS``' metrics) by more than its tolerance (none without a cap)."""
+        field_name, tolerance = CAPS[metric]
+        limit = getattr(self, field_name)
+        if limit is None:
             return []
         return [
             speed
             for speed, m in zip(self.speeds_kmh, self.after, strict=True)
-            if m.peak_deceleration_g > self.max_peak_g + PEAK_TOLERANCE_G
+            if getattr(m, metric) > limit + tolerance
         ]
+
+    @property
+    def peak_violated(self) -> list[float]:
+        """Speeds at which the exact design exceeds the peak cap (none without one)."""
+        return self.violated("peak_deceleration_g")
 
     def to_dict(self) -> dict:
         """The content of design.json."""
@@ -106,6 +123,8 @@ class DesignResult:
             "speeds_kmh": self.speeds_kmh,
             "max_crush_m": self.max_crush_m,
             "max_peak_g": self.max_peak_g,
+            "max_restitution": self.max_restitution,
+            "max_olc_g": self.max_olc_g,
             "vary": [c.name for c in self.changes],
             "before": {"metrics": at_speeds(self.before)},
             "after": {
@@ -119,13 +138,59 @@ class DesignResult:
             "seconds": self.seconds,
             "exact_crush_violated_at_kmh": self.crush_violated,
             "exact_peak_violated_at_kmh": self.peak_violated,
+            "exact_restitution_violated_at_kmh": self.violated("restitution"),
+            "exact_olc_violated_at_kmh": self.violated("olc_g"),
             "tolerance": {
                 "crush_m": CRUSH_TOLERANCE_M,
                 "peak_g": PEAK_TOLERANCE_G,
+                "olc_g": PEAK_TOLERANCE_G,
+                "restitution": RESTITUTION_TOLERANCE,
                 "smoothing_m": DESIGN_SMOOTHING_M,
+                "worse_fraction": WORSE_FRACTION,
             },
             "notes": self.notes,
+            "warnings": self.warnings,
         }
+
+
+# The metrics a design may cap: the DesignResult field of the cap, the exact model's tolerance.
+CAPS = {
+    "peak_deceleration_g": ("max_peak_g", PEAK_TOLERANCE_G),
+    "restitution": ("max_restitution", RESTITUTION_TOLERANCE),
+    "olc_g": ("max_olc_g", PEAK_TOLERANCE_G),
+}
+# The metrics a design can make worse while it lowers another: the option that bounds each
+# and the DesignResult field of its cap (the rebound speed is the restitution times v0).
+SIDE_EFFECTS = {
+    "peak_deceleration_g": ("--max-peak", "max_peak_g"),
+    "olc_g": ("--max-olc", "max_olc_g"),
+    "restitution": ("--max-restitution", "max_restitution"),
+    "rebound_speed_kmh": ("--max-restitution", "max_restitution"),
+}
+
+
+def worse_metrics(result: DesignResult) -> list[str]:
+    """One warning per metric the design neither minimises nor caps that rose at a speed by
+    more than ``WORSE_FRACTION`` of its base value, naming the option that bounds it."""
+    minimised = "olc_g" if result.objective == "olc" else "peak_deceleration_g"
+    found = []
+    for metric, (option, cap) in SIDE_EFFECTS.items():
+        if metric == minimised or getattr(result, cap) is not None:
+            continue
+        rises = [
+            (speed, getattr(b, metric), getattr(a, metric))
+            for speed, b, a in zip(result.speeds_kmh, result.before, result.after, strict=True)
+            if getattr(a, metric) > getattr(b, metric) * (1 + WORSE_FRACTION) + 1e-12
+        ]
+        if rises:
+            words, unit = METRIC_LABELS[metric].removesuffix("]").split(" [")
+            unit = "" if unit == "-" else f" {unit}"
+            found.append(
+                f"the design makes the {words} worse, which it does not optimise: "
+                + ", ".join(f"{b:.4g} -> {a:.4g}{unit} at {v:g} km/h" for v, b, a in rises)
+                + f" (bound it with {option})"
+            )
+    return found
 
 
 # Ipopt's verdicts that no point meets the constraints: there is no design to write.
@@ -142,26 +207,39 @@ def design(
     free_flight_m: float = FREE_FLIGHT_M,
     restraint_m: float = RESTRAINT_M,
     max_peak_g: float | None = None,
+    max_restitution: float | None = None,
+    max_olc_g: float | None = None,
 ) -> DesignResult:
     """Find the values of ``vary`` that minimise the largest peak deceleration (``"peak"``) or
     the largest occupant load criterion (``"olc"``, with its two distances) over
     ``speeds_kmh``, with the crush at every speed at most ``max_crush_m`` and, with
-    ``max_peak_g``, the deceleration at every step at most that [g].
+    ``max_peak_g``, the deceleration at every step at most that [g]; with
+    ``max_restitution``, the rebound speed at most that fraction of the impact speed (the
+    velocity at every step at least -max_restitution v0); with ``max_olc_g`` (for the peak),
+    the OLC at most that [g] (the occupant decelerated at that level stays within its
+    distances). ``warnings`` name each metric neither minimised nor capped that got worse.
 
     Raises
     ------
     LpmInputError
         For an unknown or fixed parameter in ``vary``, an objective other than ``peak`` or
-        ``olc``, or a peak cap that is not positive; and when the feasibility phase finds no
-        values of ``vary`` that meet the limits: there is no design to report (the message
-        says how close it came). When Ipopt's optimisation, from a start within the limits,
-        ends at a point of local infeasibility, the design is that start (noted; not
-        converged).
+        ``olc``, a cap that is not positive, or an OLC cap on the OLC's minimisation; and
+        when the feasibility phase finds no values of ``vary`` that meet the limits: there is
+        no design to report (the message says how close it came). When Ipopt's optimisation,
+        from a start within the limits, ends at a point of local infeasibility, the design is
+        that start (noted; not converged).
     """
     if objective not in OBJECTIVES:
         raise LpmInputError("--minimize", f"{objective!r} is not offered (peak or olc)")
-    if max_peak_g is not None and not max_peak_g > 0:
-        raise LpmInputError("--max-peak", f"{max_peak_g!r} is not a positive deceleration [g]")
+    for option, cap in (
+        ("--max-peak", max_peak_g),
+        ("--max-restitution", max_restitution),
+        ("--max-olc", max_olc_g),
+    ):
+        if cap is not None and not (np.isfinite(cap) and cap > 0):
+            raise LpmInputError(option, f"{cap!r} is not a positive limit")
+    if max_olc_g is not None and objective == "olc":
+        raise LpmInputError("--max-olc", "caps the OLC that --minimize olc minimises: drop one")
     names = model.parameter_names
     for name in vary:
         if name not in names:
@@ -184,7 +262,8 @@ def design(
     before_pulses = [simulate(model, v) for v in speeds_kmh]
     before = [pulse_metrics(pulse, free_flight_m, restraint_m) for pulse in before_pulses]
     n_speeds = len(speeds_kmh)
-    t1 = ca.MX.sym("t1", n_speeds if objective == "olc" else 0)
+    occupant_rows = objective == "olc" or max_olc_g is not None
+    t1 = ca.MX.sym("t1", n_speeds if occupant_rows else 0)
     t_stop = ca.MX.sym("t_stop", n_speeds)
     # Rows that must be <= 0: the limits (relative to the limit, for the feasibility phase),
     # the stop conditions, the objective's epigraph rows; and the OLC's equalities.
@@ -200,6 +279,9 @@ def design(
         excess.append((x - max_crush_m) / max_crush_m)
         if max_peak_g is not None:
             excess.append((-a / STANDARD_GRAVITY - max_peak_g) / max_peak_g)
+        v0 = speed / 3.6
+        if max_restitution is not None:
+            excess.append((-v / v0 - max_restitution) / max_restitution)
         # The crush limit holds over the horizon only if the car has stopped within it (a
         # softer design would crush on): its velocity is at most 0 at some time t_stop of the
         # horizon. (Not at the horizon's end: after x returns to 0 the smooth model swings on,
@@ -207,17 +289,23 @@ def design(
         stops.append(ca.dot(_hats(t_stop[k], time_s, model.dt_s), v))
         if objective == "peak":
             epigraph.append(-a / STANDARD_GRAVITY - s)
+        if not occupant_rows:
             continue
         # OLC: the occupant flies freely until it is free_flight_m ahead of the vehicle (t1,
         # on the linear interpolation of the samples), then decelerates at s [g]; s is the OLC
         # when it is the least deceleration that keeps the occupant within a further
-        # restraint_m of the vehicle at every step.
-        v0 = speed / 3.6
+        # restraint_m of the vehicle at every step (and the OLC is at most a cap G when the
+        # occupant decelerated at G stays within it).
         ahead = v0 * time_s - x
         equalities.append(ca.dot(_hats(t1[k], time_s, model.dt_s), ahead) - free_flight_m)
         late = ca.fmax(time_s - t1[k], 0)
-        occupant = v0 * time_s - 0.5 * s * STANDARD_GRAVITY * late**2
-        epigraph.append(occupant - x - (free_flight_m + restraint_m))
+        room = free_flight_m + restraint_m
+        if objective == "olc":
+            occupant = v0 * time_s - 0.5 * s * STANDARD_GRAVITY * late**2
+            epigraph.append(occupant - x - room)
+        else:
+            occupant = v0 * time_s - 0.5 * max_olc_g * STANDARD_GRAVITY * late**2
+            excess.append((occupant - x - room) / room)
     physics = [
         values[names.index(low)] - values[names.index(high)]
         for low, high in PAPER_CONSTRAINTS + MONOTONE_SPRING
@@ -225,39 +313,51 @@ def design(
     ]
     excess_rows = ca.vertcat(*excess)
     fixed_rows = ca.vertcat(*stops, *physics)
-    largest_excess = ca.Function("largest_excess", [z], [ca.mmax(excess_rows)])
+    # The limits' rows depend on the free-flight times t1 too under an OLC cap.
+    largest_excess = ca.Function("largest_excess", [z, t1], [ca.mmax(excess_rows)])
+    n_t1 = n_speeds if occupant_rows else 0
+    longest = max(horizons_s)
     box_z = (np.zeros(len(index)), np.ones(len(index)))
+    box_t1 = (np.full(n_t1, model.dt_s), np.full(n_t1, longest))
     box_stop = (np.zeros(n_speeds), np.array(horizons_s))
     start_z = np.clip((model.values[index] - lower) / span, 0.0, 1.0)
     start_pulses = before_pulses
+    start_t1 = [free_flight_time(q, free_flight_m) for q in before_pulses][:n_t1]
     feasibility_note = None
-    if float(largest_excess(start_z)) > 0:
+    if float(largest_excess(start_z, start_t1)) > 0:
         # Feasibility phase: the start breaks a limit. Minimise the largest relative excess r
         # over the limits (down to FEASIBILITY_MARGIN inside them), then optimise from there.
         r = ca.MX.sym("r")
         rows = ca.vertcat(excess_rows - r, fixed_rows)
         found, stats = _solve(
-            {"x": ca.vertcat(z, t_stop, r), "f": r, "g": rows},
+            {"x": ca.vertcat(z, t1, t_stop, r), "f": r, "g": ca.vertcat(rows, *equalities)},
             np.concatenate(
                 [
                     start_z,
+                    start_t1,
                     _stop_starts(before, horizons_s, model.dt_s),
-                    [float(largest_excess(start_z))],  # the start meets every row
+                    [float(largest_excess(start_z, start_t1))],  # the start meets every row
                 ]
             ),
             (
-                np.concatenate([box_z[0], box_stop[0], [-FEASIBILITY_MARGIN]]),
-                np.concatenate([box_z[1], box_stop[1], [np.inf]]),
+                np.concatenate([box_z[0], box_t1[0], box_stop[0], [-FEASIBILITY_MARGIN]]),
+                np.concatenate([box_z[1], box_t1[1], box_stop[1], [np.inf]]),
             ),
             rows.numel(),
-            0,
+            len(equalities),
             max_iterations,
         )
         status = str(stats["return_status"])
         closest_z = np.clip(found[: len(index)], 0.0, 1.0)
-        if not float(largest_excess(closest_z)) <= 0:
+        closest_t1 = found[len(index) : len(index) + n_t1]
+        if not float(largest_excess(closest_z, closest_t1)) <= 0:
+            caps = {
+                "peak_deceleration_g": max_peak_g,
+                "restitution": max_restitution,
+                "olc_g": max_olc_g,
+            }
             reason = _unreachable(
-                model, index, vary, closest_z, speeds_kmh, max_crush_m, max_peak_g, status,
+                model, index, vary, closest_z, speeds_kmh, max_crush_m, caps, status,
                 free_flight_m, restraint_m,
             )  # fmt: skip
             raise LpmInputError("--vary", reason)
@@ -271,10 +371,7 @@ def design(
         )
     start_metrics = [pulse_metrics(q, free_flight_m, restraint_m) for q in start_pulses]
     start_s = max(m.olc_g if objective == "olc" else m.peak_deceleration_g for m in start_metrics)
-    start_t1 = (
-        [free_flight_time(q, free_flight_m) for q in start_pulses] if objective == "olc" else []
-    )
-    longest = max(horizons_s)
+    start_t1 = [free_flight_time(q, free_flight_m) for q in start_pulses][:n_t1]
     inequality = ca.vertcat(excess_rows, fixed_rows, *epigraph)
     found, stats = _solve(
         {"x": ca.vertcat(z, s, t1, t_stop), "f": s, "g": ca.vertcat(inequality, *equalities)},
@@ -282,8 +379,8 @@ def design(
             [start_z, [start_s], start_t1, _stop_starts(start_metrics, horizons_s, model.dt_s)]
         ),
         (
-            np.concatenate([box_z[0], [0.0], np.full(len(start_t1), model.dt_s), box_stop[0]]),
-            np.concatenate([box_z[1], [np.inf], np.full(len(start_t1), longest), box_stop[1]]),
+            np.concatenate([box_z[0], [0.0], box_t1[0], box_stop[0]]),
+            np.concatenate([box_z[1], [np.inf], box_t1[1], box_stop[1]]),
         ),
         inequality.numel(),
         len(equalities),
@@ -320,6 +417,8 @@ def design(
         iterations=int(stats["iter_count"]),
         seconds=time.perf_counter() - started,
         max_peak_g=None if max_peak_g is None else float(max_peak_g),
+        max_restitution=None if max_restitution is None else float(max_restitution),
+        max_olc_g=None if max_olc_g is None else float(max_olc_g),
     )
     base_crush = max(m.max_crush_m for m in result.before)
     if base_crush > max_crush_m:
@@ -345,12 +444,20 @@ def design(
             + ", ".join(f"{v:g}" for v in result.crush_violated)
             + " km/h"
         )
-    if result.peak_violated:
-        result.notes.append(
-            f"the exact model exceeds the peak cap {max_peak_g:g} g the smooth one met at "
-            + ", ".join(f"{v:g}" for v in result.peak_violated)
-            + " km/h"
-        )
+    for metric, (field_name, _) in CAPS.items():
+        if result.violated(metric):
+            result.notes.append(
+                f"the exact model exceeds the cap {getattr(result, field_name):g} on the "
+                f"{METRIC_LABELS[metric]} the smooth one met at "
+                + ", ".join(f"{v:g}" for v in result.violated(metric))
+                + " km/h"
+            )
+    result.warnings += worse_metrics(result)
+    result.warnings += [
+        f"{v:g} km/h, the design: {w}"
+        for v, m in zip(result.speeds_kmh, result.after, strict=True)
+        for w in m.warnings
+    ]
     at_impact = [
         v for v, pulse in zip(speeds_kmh, after_pulses, strict=True) if pulse.peak_index == 0
     ]
@@ -437,7 +544,7 @@ def _unreachable(
     closest_z: np.ndarray,
     speeds_kmh: Sequence[float],
     max_crush_m: float,
-    max_peak_g: float | None,
+    caps: dict[str, float | None],
     status: str,
     free_flight_m: float,
     restraint_m: float,
@@ -446,11 +553,16 @@ def _unreachable(
     limits: the limits, and how close it came (the exact crash at its closest point)."""
     closest = model.with_values(_values_at(model, index, closest_z))
     metrics = [pulse_metrics(simulate(closest, v), free_flight_m, restraint_m) for v in speeds_kmh]
-    limits = f"--max-crush {max_crush_m:g} m"
-    reached = f"the largest crush {max(m.max_crush_m for m in metrics):.4g} m"
-    if max_peak_g is not None:
-        limits += f" and --max-peak {max_peak_g:g} g"
-        reached += f" and peak {max(m.peak_deceleration_g for m in metrics):.4g} g"
+    limits = [f"--max-crush {max_crush_m:g} m"]
+    reached = [f"the largest crush {max(m.max_crush_m for m in metrics):.4g} m"]
+    options = {"peak_deceleration_g": "--max-peak", "restitution": "--max-restitution",
+               "olc_g": "--max-olc"}  # fmt: skip
+    for metric, cap in caps.items():
+        if cap is not None:
+            limits.append(f"{options[metric]} {cap:g}")
+            largest = max(getattr(m, metric) for m in metrics)
+            reached.append(f"{METRIC_LABELS[metric]} {largest:.4g}")
+    limits, reached = " and ".join(limits), " and ".join(reached)
     return (
         f"no values of {', '.join(vary)} within their bounds meet {limits} at "
         f"{', '.join(f'{v:g}' for v in speeds_kmh)} km/h: the feasibility search (Ipopt: "
