@@ -423,6 +423,7 @@ def main() -> None:
     parser.add_argument("--family", choices=tuple(FAMILIES), default="development")
     parser.add_argument("--noise", choices=("integrated", "ar1", "white"), default="integrated")
     parser.add_argument("--figure", type=Path)
+    parser.add_argument("--results", type=Path, help="also write the study as JSON (docs/)")
     parser.add_argument("--cases", action="store_true", help="the outside tester's two cases")
     args = parser.parse_args()
     if args.cases:
@@ -441,6 +442,33 @@ def main() -> None:
             print_table(before.at_speed(speed), f"without the extrapolation terms, {speed:g} km/h")
     if args.figure:
         plot_coverage(coverage, family, args.figure)
+    if args.results:
+        write_results(coverage, args, args.results)
+
+
+def write_results(coverage: Coverage, args: argparse.Namespace, path: Path) -> None:
+    """The study as JSON, what ``docs/figures.py`` draws the validation page's figure from."""
+    metrics = {
+        name: {
+            "standardised_error": [float(z) for z in coverage.standardised_error(name)],
+            "coverage": float(coverage.rate(name)),
+            "coverage_of_true_value": float(coverage.rate(name, "true")),
+            "median_abs_error_over_half_width": float(coverage.median_normalised_error(name)),
+            "median_half_width_over_prediction": float(coverage.relative_width(name)),
+        }
+        for name in STUDIED
+    }
+    record = {
+        "benchmark": "bench_coverage",
+        "family": args.family,
+        "series": args.series,
+        "noise": args.noise,
+        "held_out_speeds_kmh": [float(v) for v in FAMILIES[args.family].held_out_speeds_kmh],
+        "pooled_coverage": float(coverage.pooled_rate(STUDIED)),
+        "metrics": metrics,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
 
 
 def print_table(coverage: Coverage, title: str) -> None:
