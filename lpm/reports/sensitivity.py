@@ -10,6 +10,7 @@ import numpy as np
 from lpm.analysis.sensitivity import OUTPUT_NAMES, SensitivityResult, correlation
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
+from lpm.signal.metrics import METRIC_LABELS
 from lpm.units import STANDARD_GRAVITY
 
 
@@ -21,7 +22,7 @@ def plot_correlation(result: SensitivityResult, path: Path) -> None:
     image = ax.imshow(np.ma.masked_invalid(corr), cmap="RdBu_r", vmin=-1, vmax=1)
     ax.set_xticks(range(len(names)), names, rotation=90)
     ax.set_yticks(range(len(names)), names)
-    ax.set_title("parameter correlation (blank: no standard error)")
+    ax.set_title("correlation of the identified parameters (blank: no standard error)")
     fig.colorbar(image, ax=ax, shrink=0.8)
     fig.tight_layout()
     save_figure(fig, path)
@@ -38,8 +39,9 @@ def plot_sensitivity_trajectories(result: SensitivityResult, path: Path, count: 
         ax.plot(t.time_s * 1e3, scaled[:, i] * 100, label=result.model.parameter_names[i])
     ax.set(
         xlabel="time after impact [ms]",
-        ylabel="p dx/dp [cm]",
-        title=f"displacement sensitivity at {first.impact_speed_kmh:g} km/h",
+        ylabel="change of the displacement for a 100 % change\nof the parameter, p dx/dp [cm]",
+        title=f"displacement sensitivity to the most influential parameters at "
+        f"{first.impact_speed_kmh:g} km/h",
     )
     ax.grid(alpha=0.3)
     ax.legend()
@@ -48,8 +50,8 @@ def plot_sensitivity_trajectories(result: SensitivityResult, path: Path, count: 
 
 def plot_tornado(result: SensitivityResult, path: Path) -> None:
     """Elasticities of every output at each speed, largest first."""
-    names = [*result.model.parameter_names, "impact_speed_kmh"]
-    fig, axes = plt.subplots(1, len(OUTPUT_NAMES), figsize=(16, 5.5), sharey=False)
+    names = [_what(n, result) for n in result.model.parameter_names] + ["impact speed"]
+    fig, axes = plt.subplots(1, len(OUTPUT_NAMES), figsize=(18, 6), sharey=False)
     for ax, output in zip(axes, OUTPUT_NAMES, strict=True):
         values = np.mean([np.abs(s.elasticities[output]) for s in result.speeds], axis=0)
         order = np.argsort(values)[-10:]
@@ -63,8 +65,8 @@ def plot_tornado(result: SensitivityResult, path: Path) -> None:
             )
         ax.set_yticks(np.arange(order.size), [names[i] for i in order])
         ax.axvline(0, color="k", lw=0.8)
-        ax.set_title(output)
-        ax.set_xlabel("elasticity d ln y / d ln p")
+        ax.set_title(METRIC_LABELS[output].split(" [")[0])
+        ax.set_xlabel("% change of the output per\n% change of the parameter")
     axes[0].legend()
     fig.tight_layout()
     save_figure(fig, path)
@@ -94,7 +96,10 @@ def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
         color="C1",
         alpha=0.3,
     )
-    ax_x.set(ylabel="displacement [cm]", title=f"prediction at {s.impact_speed_kmh:g} km/h")
+    ax_x.set(
+        ylabel="displacement [cm]",
+        title=f"the model's crash at {s.impact_speed_kmh:g} km/h with its 95 % prediction band",
+    )
     ax_a.set(xlabel="time after impact [ms]", ylabel="acceleration [g]")
     for ax in (ax_x, ax_a):
         ax.grid(alpha=0.3)
