@@ -47,9 +47,8 @@ FLAT_DIRECTIONS = (
 # when a bound it could leave along a flat direction holds it).
 FLAT_ROUNDS = 3
 # A start kept because Ipopt's converged answer from it was no better on the exact model keeps
-# that certificate when it beats the answer by at most this share: the same optimum (measured
-# on the embedded series: the last iterations of a converged solve move Etot by 4.9e-7 of
-# itself, and a solve from the answer ends 4.9e-7 above it).
+# that certificate when it beats the answer by at most this share: the same optimum, within
+# what the last iterations of a converged solve move Etot (docs: decisions).
 KEPT_START_GAIN = 1e-6
 # Ipopt stopped by a limit or without a step: the iterate it returns is a valid point, judged on
 # its merits (never counted as converged).
@@ -59,8 +58,7 @@ STOPPED_STATUSES = (
     "Maximum_WallTime_Exceeded",
     "Search_Direction_Becomes_Too_Small",
     # Ipopt could not compute a step (or restore feasibility) from its last accepted iterate;
-    # that iterate is still a valid point (on an outside tester's three offset-removed pulses
-    # every solve ended so, at Etot 0.00436 from a global answer at 5.16, which was kept).
+    # that iterate is still a valid point.
     "Error_In_Step_Computation",
     "Restoration_Failed",
 )
@@ -75,8 +73,7 @@ class LocalOptions:
     smoothing_steps_m : tuple of float
         Smoothing widths [m] solved in turn (default 3e-2, 3e-3, 3e-4).
     max_iter : int
-        Ipopt iterations per smoothing step (default 60: measured on the embedded series, on
-        clean virtual tests and on v10146, 100 iterations gain nothing at twice the time).
+        Ipopt iterations per smoothing step (default 60; docs: decisions).
     tol : float
         Ipopt tolerance (default 1e-8).
     hessian : {"gauss-newton", "structured-secant", "exact", "limited-memory"}
@@ -88,8 +85,7 @@ class LocalOptions:
         times a Jacobian's time).
     scale_objective : bool
         Divide the objective of each smoothing step by its value at that step's start, so that
-        Ipopt's tolerances are relative to Etot (default False: measured on the embedded
-        series, it changes neither the statuses nor the answer's Etot by more than 1 %).
+        Ipopt's tolerances are relative to Etot (default False; docs: decisions).
     stagnation : bool
         Stop a step once the objective stagnates (Ipopt's ``acceptable_*`` options above,
         default True); False leaves Ipopt's strict tolerance as the only test.

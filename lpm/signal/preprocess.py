@@ -265,9 +265,8 @@ def preprocess(test: CrashTest, options: PreprocessOptions | None = None) -> Pre
     if problem:
         raise LpmInputError(test.source, problem)
     # The record before impact is what the zero level is read from: before t = 0, or with
-    # onset detection before the onset found on the record as it is (an outside tester's
-    # record with its clock 30 ms off and a +0.5 g offset: no sample before t = 0, so the
-    # offset went unchecked and the crush came out 4.8 % deep).
+    # onset detection before the onset found on the record as it is (a record whose clock is
+    # off may have no sample before t = 0).
     time_s = test.time_s
     filtered = cfc_filter(test.acceleration_mps2, dt, options.cfc)
     t0 = 0.0
