@@ -85,3 +85,20 @@ def test_a_pulse_in_m_per_s2_labelled_as_g_is_warned_of(tmp_path, capsys):
     for start in ("restitution", "peak deceleration", "maximum crush"):
         assert any(w.startswith(start) for w in found)
         assert f"lpm: warning: wrong: {start}" in err
+
+
+def test_identify_on_a_pulse_in_m_per_s2_labelled_as_g_warns(tmp_path, capsys):
+    """The mislabelled pulse given to ``lpm identify`` (the issue's case: it was fitted with no
+    word): its measured pulse's implausible metrics are named in result.json's warnings and on
+    screen, whatever the fit."""
+    crash = simulate(replace(paper_model(), dt_s=1e-4), 56.0)
+    wrong = _write_pulse(tmp_path, "wrong", crash, "acceleration [g]", 1.0)
+    out = tmp_path / "id"
+    args = ["identify", wrong, "--assume-barrier", "--epochs", "3", "--starts", "0"]
+    assert main([*args, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    document = json.loads((out / "result.json").read_text(encoding="utf-8"))
+    measured = [w for w in document["warnings"] if w.startswith("wrong (measured): ")]
+    for start in ("restitution", "peak deceleration", "maximum crush"):
+        (said,) = [w for w in measured if w.startswith(f"wrong (measured): {start}")]
+        assert f"warning: {said}" in printed
