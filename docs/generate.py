@@ -103,7 +103,8 @@ def run(name: str, args: list[str], figures: list[str], out: Path, values: dict)
     printed = "\n".join([done.stdout.rstrip(), *warned])
     printed = printed.replace(str(run_dir), "out").replace(str(out), ".")
     text = [
-        "## Real output",
+        # A further run of a command is shown inside its guide's sections.
+        "## Real output" if name == args[0] else "### Real output",
         "",
         "Made by `docs/generate.py` at the docs build, on the embedded virtual Taurus series"
         + (" (the model from `lpm identify --out id`)" if "{model}" in args else "")
