@@ -695,7 +695,7 @@ def run_predict(args: argparse.Namespace) -> int:
         result = predict(
             model, args.v0, measured, args.free_flight, args.restraint, measured_metrics=observed
         )
-        write_outputs(result, out)
+        write_outputs(result, out, observed)
     names = [n for n in METRIC_NAMES if n != "impact_speed_kmh"]
     for p in result.predictions:
         for warning in p.metrics.warnings:

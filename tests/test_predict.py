@@ -480,3 +480,46 @@ def test_a_band_below_zero_names_what_took_it_there():
     assert "misfit of it at the tests (the band's floor) exceeds it" in by_floor
     (by_spread,) = below_zero_notes([prediction(47.7, 5.0, -19.3)])
     assert "the linear propagation does not hold there" in by_spread
+
+
+def test_the_figure_shows_the_measured_tests_and_what_the_band_is(embedded_tests):
+    """Each panel: the band at each requested speed cut at 0 (every metric is non-negative),
+    each test's measured metric at its speed, no line drawn between the requested speeds; the
+    title calls the band an envelope, conditional on the speed scaling with one test speed."""
+    import matplotlib.pyplot as plt
+
+    from lpm.reports.predict import PLOTTED, predictions_figure
+
+    measured, metrics = embedded_tests
+    covariance = np.nan_to_num(
+        predict(paper_model(), [30.0], measured).sensitivity.statistics.covariance
+    )
+    # A covariance 400 times the estimate takes some bands below 0.
+    result = predict(
+        paper_model(), [20.0, 40.0], measured, covariance=400 * covariance, measured_metrics=metrics
+    )
+    fig = predictions_figure(result, metrics)
+    title = fig._suptitle.get_text()
+    assert "envelope" in title and "conditional" not in title
+    cut = 0
+    for ax, name in zip(fig.axes, PLOTTED, strict=True):
+        (bars,) = ax.containers
+        assert bars.lines[0].get_linestyle() == "None"
+        ends = np.array(bars.lines[2][0].get_segments())
+        for (low, high), p in zip(ends[:, :, 1], result.predictions, strict=True):
+            assert low == pytest.approx(max(p.low(name), 0.0))
+            assert high == pytest.approx(p.high(name))
+            cut += p.low(name) < 0
+        crosses = [line for line in ax.lines if line.get_marker() == "x"]
+        assert [(line.get_xdata()[0], line.get_ydata()[0]) for line in crosses] == [
+            (pytest.approx(speed), pytest.approx(getattr(m, name)))
+            for (_, speed, _), m in zip(measured, metrics, strict=True)
+        ]
+    assert cut > 0
+    plt.close(fig)
+    one = predict(paper_model(), [40.0], measured[:1], measured_metrics=metrics[:1])
+    fig = predictions_figure(one, metrics[:1])
+    assert (
+        "with 1 test speed, conditional on the identified speed scaling" in fig._suptitle.get_text()
+    )
+    plt.close(fig)
