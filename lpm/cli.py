@@ -716,8 +716,7 @@ def _require_stable_design(
 ) -> None:
     """Refuse a design whose variant is too stiff for the model's step at a design speed:
     ``lpm simulate`` would refuse its model.json, and its metrics would be the unstable
-    scheme's (an outside tester's design set p1_s = p2_s: limit 5.1e-5 s against the
-    step's 1.25 ms, its peak 35.1 g where a step of 5e-5 s gives 43.5 g)."""
+    scheme's."""
     for speed in speeds_kmh:
         limit = variant.step_limit_s(speed)
         if limit < variant.dt_s:

@@ -470,8 +470,7 @@ def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[s
 def peak_warnings(model: VehicleModel, tests: list[TestData]) -> list[str]:
     """A warning per test whose peak deceleration the model misses by more than
     :data:`PEAK_WARNING_SHARE`: the fit matches displacements, which the peak (a maximum over
-    samples of their second derivative) barely moves (an outside tester's stiff car: model
-    41.6-93.1 g against 25.6-57.4 g measured, nothing said)."""
+    samples of their second derivative) barely moves."""
     found = []
     for data in tests:
         measured = pulse_metrics(data.done.native).peak_deceleration_g

@@ -15,7 +15,7 @@ from lpm.model.vehicle import VehicleModel
 PAPER_CONSTRAINTS = (("p1_s", "p2_s"), ("p3_s", "p4_s"))
 # A spring that does not soften with crush (the paper's own Table 2 is non-decreasing): without
 # it the heights the identification crashes barely reach drift to unphysical values and the
-# model fails at the next speed (GUIDE section 7).
+# model fails at the next speed.
 MONOTONE_SPRING = (("k1_s", "k2_s"), ("k2_s", "k3_s"), ("k3_s", "k4_s"))
 
 
