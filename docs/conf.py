@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pkgutil
+from pathlib import Path
+
 import lpm
+import metaheur
 
 project = "lpm"
 author = "the lpm developers"
@@ -47,6 +51,10 @@ nitpick_ignore_regex = [
     (r"py:data", r"(.*\.)?[A-Z][A-Z0-9_]+"),
     # Two references in modules other work owns now (issues 25, 28): fixed there, not here.
     (r"py:(attr|meth)", r"lpm\.analysis\.sensitivity\.Statistics\.level_dof|Effect\.start_ranges"),
+    # Short references in lpm.analysis.rules and .where, modules the lead is still changing:
+    # residual_hint is lpm.analysis.hint.residual_hint; verification_mispredicted is a key of
+    # lpm.analysis.where.unexplained_block's answer, not a function. Fixed there, not here.
+    (r"py:func", r"verification_mispredicted|residual_hint"),
     # Private helpers named in docstrings are not documented.
     (r"py:(func|meth|data|attr|class)", r"(.*\.)?_[A-Za-z0-9_]+"),
 ]
@@ -73,6 +81,22 @@ def _escape_bars(app, what, name, obj, options, lines):
     for i, line in enumerate(lines):
         parts = line.split("``")
         lines[i] = "``".join(p if k % 2 else p.replace("|", "\\|") for k, p in enumerate(parts))
+
+
+def _api_reference(path: Path) -> None:
+    """Write the API page's reference: one section per module of lpm and metaheur, in name
+    order, the packages' own names (re-exports) left to their modules."""
+    text = []
+    for package in (lpm, metaheur):
+        found = pkgutil.walk_packages(package.__path__, prefix=package.__name__ + ".")
+        for name in [package.__name__, *sorted(m.name for m in found)]:
+            options = "   :no-members:\n" if name == package.__name__ else ""
+            text.append(f"### `{name}`\n\n```{{eval-rst}}\n.. automodule:: {name}\n{options}```\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(text), encoding="utf-8")
+
+
+_api_reference(Path(__file__).resolve().parent / "_generated" / "api_reference.md")
 
 
 def setup(app):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 from html.parser import HTMLParser
@@ -19,18 +20,24 @@ README_MAX_LINES = 200
 def test_readme_fits_on_three_screens():
     lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     assert len(lines) <= README_MAX_LINES, (
-        f"README.md has {len(lines)} lines: move the detail into docs/ (at most "
-        f"{README_MAX_LINES})"
+        f"README.md has {len(lines)} lines: move the detail into docs/ (at most {README_MAX_LINES})"
     )
 
 
 def test_readme_links_point_at_files_of_the_repository():
-    import re
-
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     targets = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text)
     missing = [t for t in targets if "://" not in t and not (ROOT / t).exists()]
     assert targets and not missing
+
+
+def test_every_preregistration_is_a_decisions_page():
+    pages = " ".join(
+        p.read_text(encoding="utf-8") for p in (ROOT / "docs" / "decisions").glob("*.md")
+    )
+    shown = set(re.findall(r"\{include\}\s+\.\./\.\./benchmarks/(PREREGISTERED\S*\.md)", pages))
+    written = {p.name for p in (ROOT / "benchmarks").glob("PREREGISTERED*.md")}
+    assert written and written <= shown, f"not on docs/decisions/: {sorted(written - shown)}"
 
 
 class _Images(HTMLParser):

@@ -40,12 +40,18 @@ WARM_START_MU = 1e-6
 class EffectFitResult:
     """A refitted model with effects.
 
-    ``ended_at_start``: the answer is the neutral start itself (the model it extends), no run
-    having found a lower Etot: with the effect in the data, a search failure. ``converged``
-    and ``optimality`` are those of the Ipopt run whose answer was taken
-    (:attr:`lpm.fit.local_stage.LocalRun.converged`); when the answer is the neutral start
-    itself, those of its cold run, converged only if that run ended no lower than the start
-    (up to :data:`ROUND_OFF`): the model it extends is then itself a first-order point.
+    Attributes
+    ----------
+    converged : bool
+        Whether the Ipopt run whose answer was taken converged
+        (:attr:`lpm.fit.local_stage.LocalRun.converged`); when the answer is the neutral start
+        itself, whether its cold run did and ended no lower than the start (up to
+        :data:`ROUND_OFF`): the model it extends is then itself a first-order point.
+    optimality : float
+        The same run's optimality.
+    ended_at_start : bool
+        The answer is the neutral start itself (the model it extends), no run having found a
+        lower Etot: with the effect in the data, a search failure.
     """
 
     model: VehicleModel

@@ -14,8 +14,8 @@ simulator serve every model, the paper's (no effects) included, for both schemes
   identification objective has a kink there; the averages are continuously differentiable in
   the breakpoints, heights and states, so the objective is too, and the force's work over a
   step is exactly the change of the spring's energy. An effect sees that averaged force as the
-  structure's force (:meth:`Effect.structure_force`), adds its own terms at the step's start,
-  and its states are stepped as forward Euler steps them.
+  structure's force (:meth:`lpm.model.effects.Effect.structure_force`), adds its own terms at
+  the step's start, and its states are stepped as forward Euler steps them.
 
 Memory states (a running maximum) are held during a step and set after it.
 """
