@@ -3,7 +3,8 @@
     python docs/generate.py [--out docs/_generated]
 
 Each command runs on the embedded virtual Taurus series (or on the model identified from it)
-at its default budgets, in a fresh process, its outputs in ``OUT/<command>/run/``. For each,
+at its default budgets, in a fresh process, its outputs in ``OUT/<command>/run/``; ``--jobs``
+of them at a time (2), those that read the identified model after the others. For each,
 ``OUT/<command>/summary.md`` holds the command line, what it printed and its figures, and is
 included at the top of the command's guide (``docs/commands/<command>.md``). Nothing is written
 by hand: a docs build re-makes all of it.
@@ -12,6 +13,7 @@ by hand: a docs build re-makes all of it.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import os
 import shlex
 import shutil
@@ -84,8 +86,9 @@ taurus_two_speeds,{data}/taurus_48.3,identify,,
 """
 
 
-def run(name: str, args: list[str], figures: list[str], out: Path, values: dict) -> None:
-    """Run one command, write ``out/name/summary.md``; raise when the command fails."""
+def run(name: str, args: list[str], figures: list[str], out: Path, values: dict) -> str:
+    """Run one command, write ``out/name/summary.md``; raise when the command fails. Returns
+    a line saying what it wrote."""
     folder = out / name
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
@@ -122,13 +125,14 @@ def run(name: str, args: list[str], figures: list[str], out: Path, values: dict)
             raise SystemExit(f"lpm {name} wrote no {figure}")
         text += [f"![{figure}](/_generated/{name}/run/{figure})", ""]
     (folder / "summary.md").write_text("\n".join(text), encoding="utf-8")
-    print(f"lpm {name}: {len(printed.splitlines())} lines, {len(figures)} figures")
+    return f"lpm {name}: {len(printed.splitlines())} lines, {len(figures)} figures"
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DOCS / "_generated")
     parser.add_argument("--only", nargs="*", help="command names to run (default: all)")
+    parser.add_argument("--jobs", type=int, default=2, help="commands run at a time (2)")
     options = parser.parse_args(argv)
     out = options.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -139,10 +143,12 @@ def main(argv: list[str] | None = None) -> None:
     manifest = out / "fleet.csv"
     manifest.write_text(FLEET_MANIFEST.format(data=data), encoding="utf-8")
     values = {"model": out / "identify" / "run" / "model.json", "manifest": manifest}
-    for name, args, figures in RUNS:
-        if options.only and name not in options.only:
-            continue
-        run(name, args, figures, out, values)
+    chosen = [r for r in RUNS if not options.only or r[0] in options.only]
+    needs_model = [r for r in chosen if "{model}" in r[1]]
+    with concurrent.futures.ThreadPoolExecutor(max(options.jobs, 1)) as pool:
+        for phase in ([r for r in chosen if r not in needs_model], needs_model):
+            for line in pool.map(lambda r: run(*r, out, values), phase):
+                print(line)
     (out / "README").write_text(textwrap.dedent(__doc__), encoding="utf-8")
 
 
