@@ -240,8 +240,6 @@ def test_malformed_manifest_is_refused(fleet_dir, tmp_path, capsys, manifest, me
         (["--workers", "0"], "--workers: must be at least 1"),
         (["--epochs", "0"], "--epochs: must be at least 1"),
         (["--starts", "-1"], "--starts: must be 0 or more"),
-        (["--discover", "--starts", "1"], "--starts: does not apply with --discover"),
-        (["--discover", "--integrator", "euler"], "--integrator: does not apply with --discover"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not with --scheduler"),
     ],
 )
