@@ -48,10 +48,8 @@ FLAT_DIRECTIONS = (
 FLAT_ROUNDS = 3
 # A start kept because Ipopt's converged answer from it was no better on the exact model keeps
 # that certificate when it beats the answer by at most this much Etot (plus prior): the same
-# optimum. What a converged solve resolves is absolute, not a share of Etot: measured, a solve
-# from its own answer ends 3.2e-9 above it on the embedded series (Etot 6.5e-3, a share of
-# 4.9e-7) and on an in-family series (Etot 4.8e-4, a share of 6.5e-6) alike; the bound is the
-# stage's default Ipopt tolerance (LocalOptions.tol, 1e-8).
+# optimum. What a converged solve resolves is absolute, the stage's default Ipopt tolerance
+# (LocalOptions.tol; docs: decisions).
 KEPT_START_GAIN = 1e-8
 # Ipopt stopped by a limit or without a step: the iterate it returns is a valid point, judged on
 # its merits (never counted as converged).
@@ -61,8 +59,7 @@ STOPPED_STATUSES = (
     "Maximum_WallTime_Exceeded",
     "Search_Direction_Becomes_Too_Small",
     # Ipopt could not compute a step (or restore feasibility) from its last accepted iterate;
-    # that iterate is still a valid point (on an outside tester's three offset-removed pulses
-    # every solve ended so, at Etot 0.00436 from a global answer at 5.16, which was kept).
+    # that iterate is still a valid point.
     "Error_In_Step_Computation",
     "Restoration_Failed",
 )
@@ -77,8 +74,7 @@ class LocalOptions:
     smoothing_steps_m : tuple of float
         Smoothing widths [m] solved in turn (default 3e-2, 3e-3, 3e-4).
     max_iter : int
-        Ipopt iterations per smoothing step (default 60: measured on the embedded series, on
-        clean virtual tests and on v10146, 100 iterations gain nothing at twice the time).
+        Ipopt iterations per smoothing step (default 60; docs: decisions).
     tol : float
         Ipopt tolerance (default 1e-8).
     hessian : {"gauss-newton", "structured-secant", "exact", "limited-memory"}
@@ -90,8 +86,7 @@ class LocalOptions:
         times a Jacobian's time).
     scale_objective : bool
         Divide the objective of each smoothing step by its value at that step's start, so that
-        Ipopt's tolerances are relative to Etot (default False: measured on the embedded
-        series, it changes neither the statuses nor the answer's Etot by more than 1 %).
+        Ipopt's tolerances are relative to Etot (default False; docs: decisions).
     stagnation : bool
         Stop a step once the objective stagnates (Ipopt's ``acceptable_*`` options above,
         default True); False leaves Ipopt's strict tolerance as the only test.
@@ -168,29 +163,13 @@ def end_prior(problem: IdentificationProblem, options: LocalOptions) -> EndPrior
 def default_options(integrator: str = "euler") -> LocalOptions:
     """The Ipopt stage's default settings for a model's integrator.
 
-    The paper's Euler (and RK4) samples the piecewise-linear curves at each step, so the exact
-    objective has a kink wherever a sample crosses a node: the smooth model is solved at
-    shrinking widths, each step stopped once it stagnates. The ``averaged`` scheme's objective
-    is continuously differentiable in every parameter: one solve, strict tolerance only (Ipopt's
-    early acceptable-level exit disabled), at most 500 iterations (measured on the embedded
-    series and virtual in-family series: 150-220 iterations when it converges), and no
-    second-order corrections: every constraint is linear, so they cannot help, and on the
-    embedded series they ended two of three solves in a failed line search; then one more
-    solve from the best answer (``restart_best``: on in-family 12 a converged answer with
-    parameters against their bounds fell 4.1 % and predicted its verification crash 5.6 times
-    better). The flat directions are held (``hold_flat``) and the end prior of
-    :mod:`lpm.fit.prior` is appended at 1 mm (``end_prior_mm``), adopted by the rule of
-    benchmarks/PREREGISTERED_13.md written before its held-out run (embedded seeds 11, 12,
-    in-family 81-86, against the stage without them): 30 of 32 solves converged (28 of 32),
-    every answer a fixed point, verification E ratio median 0.85 and at most 1.00, Etot ratio
-    at most 1.051, stage time ratio median 0.69. The Hessian is the structured secant
-    (``structured-secant``: the embedded series is a large-residual problem, where Gauss-Newton
-    takes 130-210 iterations a solve and the secant 53-64), adopted by the rule written before
-    its held-out run (embedded seeds 15, 16, in-family 101-106, against the Gauss-Newton
-    stage): the same Etot and verification E on all 8 (ratios at most 1.0000), 32 of 32
-    solves converged (31 of 32), every answer a fixed point, the stage's seconds summed over
-    the 8 series 7.70 against 9.86 (embedded 0.83 and 1.26 s against 2.71 and 2.66 s; the
-    in-family series, small residuals, 1.15 times slower at the median).
+    The paper's Euler (and RK4) samples the piecewise-linear curves at each step, so its exact
+    objective has kinks: the smooth model is solved at shrinking widths, each step stopped once
+    it stagnates. The ``averaged`` scheme's objective is continuously differentiable: one solve
+    at strict tolerance (no acceptable-level exit, no second-order corrections, the constraints
+    being linear), one restart from the best answer, the flat directions held, the end prior of
+    :mod:`lpm.fit.prior` at 1 mm and the structured secant Hessian (a large-residual problem).
+    How each was chosen, with its data: the docs' decisions page.
     """
     if integrator != "averaged":
         return LocalOptions()

@@ -36,7 +36,7 @@ def band_label(result: PredictionResult) -> str:
     return label
 
 
-def plot_predictions(result: PredictionResult, path: Path) -> None:
+def predictions_figure(result: PredictionResult) -> plt.Figure:
     """Each metric against impact speed: the prediction at each requested speed as a point
     with its band as a bar (no line drawn between speeds: the model is not evaluated there),
     the tests' measured values, and the speeds outside the model's scaling shaded; the
@@ -91,7 +91,7 @@ def plot_predictions(result: PredictionResult, path: Path) -> None:
         title += "\n" + textwrap.fill(result.convention, 170)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
-    save_figure(fig, path)
+    return fig
 
 
 def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
@@ -131,5 +131,5 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
         "notes": result.notes,
     }
     atomic_write_json(out / "predictions.json", document)
-    plot_predictions(result, out / "predictions.png")
+    save_figure(predictions_figure(result), out / "predictions.png")
     return document
