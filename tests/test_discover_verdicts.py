@@ -1,6 +1,6 @@
 """Fast hidden-effect cases of ``lpm discover`` in the default run: a clean series, a hidden
-unloading, and a hidden physics two candidates may describe alike, each read from the discovery.json and
-report.md discover writes.
+unloading, and a hidden physics two candidates may describe alike, each read from the
+discovery.json and report.md discover writes.
 
 Each series is the paper's preset (``lpm.synth``) crashed at 15.5, 32.4 and 48.3 km/h (the
 scaling's knots) for identification and 29.9 km/h for verification, recorded at 5 kHz for 0.15 s
