@@ -851,7 +851,18 @@ def run_discover(args: argparse.Namespace) -> int:
     extra = _user_effects(args)
     names = args.effects
     candidate_library(names, extra)  # unknown names are refused before anything runs
-    tests, verify = _series(args)
+    read_options = _read_options(args)
+    if args.model is not None:
+        # The tests an identified model recorded, read as it recorded them.
+        model = _load_model(args.model, args)
+        tests = list(args.tests or model.recorded_paths("identification"))
+        recorded_verify = model.recorded_paths("verification")
+        verify = list(args.verify if args.verify is not None else recorded_verify)
+        if not tests:
+            raise LpmInputError(args.model, "the model records no identification tests")
+        read_options = _recorded_options(model, args)
+    else:
+        tests, verify = _series(args)
     inputs = _inputs(tests + verify) + _effect_files(args)
     with staged_outputs(args.out, inputs=inputs) as out:
         result = discover(
@@ -862,7 +873,7 @@ def run_discover(args: argparse.Namespace) -> int:
             extra_effects=extra,
             workers=args.workers,
             progress=True,
-            read_options=_read_options(args),
+            read_options=read_options,
             bounds=args.bounds,
             epochs=args.epochs,
             starts=args.starts,
@@ -1132,6 +1143,12 @@ def build_parser() -> argparse.ArgumentParser:
         "lpm.effects entry points' and those of --effects-from)",
     )
     _add_effects_from(dis, "as candidates besides the library's")
+    dis.add_argument(
+        "--model",
+        metavar="MODEL",
+        help="an identified model.json: its recorded identification and verification tests, "
+        "read as it recorded them (tests, --verify and reading options given override them)",
+    )
     dis.add_argument(
         "--workers",
         type=_at_least(1),

@@ -84,6 +84,22 @@ def test_identify_again_from_the_record_alone(identified):
     assert again.verification_errors() == [verified["E"]]
 
 
+def test_discover_on_the_model_needs_no_repeated_options(identified, capsys):
+    """``lpm discover --model model.json`` reads the recorded tests as recorded: its baseline
+    is the model identified again with the same seed and budget (the same Etot), with no
+    reading option repeated."""
+    folder, _, _ = identified
+    model = folder / "fit" / "model.json"
+    out = folder / "d"
+    argv = ["discover", "--model", model, "--epochs", "3", "--starts", "0", "--out", out]
+    code, printed, err = run(capsys, *argv, "--effects", "unloading_hysteresis")
+    assert code == 0, err
+    document = json.loads((out / "discovery.json").read_text())
+    identified = json.loads((folder / "fit" / "result.json").read_text())["objective"]["total"]
+    assert document["gap_before"] == pytest.approx(identified, rel=1e-9)
+    assert len(document["verification_before"]) == 1
+
+
 def test_predict_needs_no_repeated_options(identified, capsys):
     folder, pulse, reading = identified
     model = folder / "fit" / "model.json"

@@ -36,7 +36,7 @@ descriptive.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -376,7 +376,8 @@ def discover(
     integrator: str = DEFAULT_SCHEME,
     rules: DecisionRules = DEFAULT_RULES,
 ) -> DiscoveryResult:
-    """Run the workflow (see the module docstring).
+    """Run the workflow (see the module docstring). The result's ``baseline`` is the
+    identification's answer as it is, also when its control refit improved it.
 
     Parameters
     ----------
@@ -456,11 +457,10 @@ def discover(
         control = _run_jobs([control_job], "discover control", 1, progress, refits)[CONTROL]
         if control.objective < gap * (1 - ROUND_OFF):
             notes.append(
-                f"the control refit of the paper's model improved the baseline ({gap:.4g} -> "
-                f"{control.objective:.4g}); candidates extend it"
+                f"the control refit of the paper's model improved the baseline ({gap:.5g} -> "
+                f"{control.objective:.5g}); candidates extend it"
             )
             model, gap = control.model, control.objective
-            baseline = replace(baseline, model=model)
             hint = residual_hint(baseline, model)
     while remaining and len(steps) < limit:
         number = len(steps) + 1
