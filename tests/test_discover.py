@@ -102,10 +102,11 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
     assert doc["gap_after"] <= 0.3 * doc["gap_before"]
     assert doc["gap_after"] < doc["floor"]["margin"] * doc["floor"]["total"]
     assert doc["verification_after"][0]["E"] < doc["verification_before"][0]["E"]
-    (step,) = doc["steps"]
+    step, *later = doc["steps"]
     assert step["added"] == "unloading_hysteresis"
     assert step["control_objective"] is None and not step["control_adopted"]  # a first step
-    assert step["gap_before"] >= step["gap_after"] == doc["gap_after"]
+    assert step["gap_before"] >= step["gap_after"] >= doc["gap_after"]
+    assert all(s["added"] is None for s in later)  # nothing is claimed after it
     names = {c["effect"] for c in step["candidates"]}
     assert names == set(EFFECTS)  # every library effect was tried
     for c in step["candidates"]:
@@ -118,7 +119,8 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
         assert all(any(ch.isdigit() for ch in reason) for reason in c["reasons"])
     # The choice is separated from the model without it and every other extension.
     assert step["not_separable"] == ["unloading_hysteresis"]
-    assert doc["confidence"] >= DEFAULT_RULES.decision_probability
+    assert step["chosen_probability"] >= DEFAULT_RULES.decision_probability
+    assert 0 < doc["confidence"] <= step["chosen_probability"]
     _assert_nested(doc["steps"])
     chosen = next(c for c in step["candidates"] if c["verdict"] == "chosen")
     assert chosen["parameters"]["unloading_factor"] == pytest.approx(6.0, rel=0.2)  # the truth
@@ -141,7 +143,7 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
 
 def test_rate_maxwell_and_occupants_are_not_found_on_hidden_unloading(embedded):
     _, doc = embedded
-    (step,) = doc["steps"]
+    step = doc["steps"][0]
     chosen = next(c for c in step["candidates"] if c["verdict"] == "chosen")
     for c in step["candidates"]:
         if c["effect"] in ("rate_sensitive_crush", "maxwell_element", "restrained_occupant"):

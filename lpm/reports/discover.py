@@ -73,6 +73,7 @@ def discovery_document(result: DiscoveryResult) -> dict:
                 "current": step.current,
                 "current_log_evidence": step.current_log_evidence,
                 "current_probability": step.current_probability,
+                "chosen_probability": step.chosen_probability,
                 "not_separable": step.not_separable,
                 "n_effective": step.n_effective,
                 "hint": step.hint,
