@@ -103,7 +103,9 @@ def test_a_hidden_unloading_is_explained_by_unloading_alone(unloading):
     document, report = unloading
     assert document["verdict"] == "explained"
     assert document["effects"] == ["unloading_hysteresis"]
-    assert _confidence(document) >= DEFAULT_RULES.decision_probability
+    # Claimed at the decision odds; what a later step kept may be less sure (the confidence).
+    assert document["steps"][0]["chosen_probability"] >= DEFAULT_RULES.decision_probability
+    assert _confidence(document) <= document["steps"][0]["chosen_probability"]
     _states_verdict_and_confidence(document, report)
 
 
