@@ -43,7 +43,11 @@ RUNS: tuple[tuple[str, list[str], list[str]], ...] = (
         ["sensitivity", "{model}", "--v0", "29.9", "--out", "{out}"],
         ["correlation.png"],
     ),
-    ("discover", ["discover", "--out", "{out}"], ["force_crush_loops.png"]),
+    (
+        "discover",
+        ["discover", "--out", "{out}"],
+        ["force_crush_loops.png", "before_after_taurus_29.9.png"],
+    ),
     (
         "predict",
         ["predict", "{model}", "--v0", "15.5", "29.9", "40", "56", "--out", "{out}"],
