@@ -102,8 +102,9 @@ class TestData:
     reading: dict = field(default_factory=dict)
 
     def record(self, role: str) -> dict:
-        """What a model records of this test (:attr:`VehicleModel.test_records`): where it
-        is, its role, speed, mass, configuration and the options it was read with."""
+        """What a model records of this test
+        (:attr:`lpm.model.vehicle.VehicleModel.test_records`): where it is, its role, speed,
+        mass, configuration and the options it was read with."""
         test = self.done.test
         return {
             "path": str(Path(self.path).resolve()),
