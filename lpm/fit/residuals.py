@@ -4,14 +4,17 @@
 a model with any effects. The Jacobian dr/d(values) comes from forward sensitivities along the
 simulation (:func:`lpm.model.dynamics.sensitivity_step_function`): the columns of the 18 paper
 parameters through the Jacobian of the per-crash constants, then one per effect parameter,
-all exact derivatives by CasADi. The whole function is generated as C and compiled once per
-model structure and set of test lengths (the measured data are inputs, not constants, so the
-cache serves any data of the same lengths).
+all exact derivatives by CasADi. One function per test is generated as C and compiled once per
+model structure and record length bucket (:func:`bucket_length`): the crash's constants (impact
+speed, mass, Cest, scaling speeds, step, initial state), the weight and the measured record
+(padded to the bucket) are its inputs, so the cache serves any data of the same structure; the
+caller keeps the first L samples of each test and stacks the tests.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,32 +33,58 @@ from lpm.model.equations import Form, constants_function, n_constants
 from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
+# Compiled record lengths: 2^(k/4) rounded up to a multiple of 8, so that a record of 100 to
+# 10,000 samples is padded by at most a quarter of its length and those lengths need at most
+# 28 libraries per model structure and kind.
+LADDER_STEPS_PER_DOUBLING = 4
+LADDER_MULTIPLE = 8
+
+
+def bucket_length(n_samples: int) -> int:
+    """The length a record of ``n_samples`` is padded to: the smallest ``2^(k/4)`` rounded up
+    to a multiple of 8 at or above it."""
+    k = max(math.ceil(LADDER_STEPS_PER_DOUBLING * math.log2(max(n_samples, 1))) - 1, 0)
+    while True:
+        length = LADDER_MULTIPLE * math.ceil(2 ** (k / LADDER_STEPS_PER_DOUBLING) / LADDER_MULTIPLE)
+        if length >= n_samples:
+            return length
+        k += 1
+
+
+def crash_arguments(model: VehicleModel, impact_speed_kmh: float) -> list:
+    """The crash's inputs of :func:`residual_jacobian_function` after (values, eps): v0, mass,
+    Cest, scaling speeds, step, then the initial state."""
+    crash = model.crash_inputs(impact_speed_kmh)
+    return [*crash, np.array(initial_state(model.effects, crash[0] / 3.6), dtype=float)]
+
 
 def objective_hessian_function(
     model: VehicleModel, impact_speeds_kmh: Sequence[float], lengths: Sequence[int], form: Form
 ) -> ca.Function:
     """``f(values, eps, s_1, ..., s_T) -> (Etot, gradient, Hessian)`` in every parameter, the
     Hessian exact (second-order terms of the residuals included), by CasADi's automatic
-    differentiation of the residuals."""
-    residuals = residual_jacobian_function(model, impact_speeds_kmh, lengths, form, False)
+    differentiation of the residuals (every crash's constants built in)."""
     values = ca.MX.sym("values", len(model.parameter_names))
     eps = ca.MX.sym("eps")
     data = [ca.MX.sym(f"s{i}", length) for i, length in enumerate(lengths)]
-    total = ca.sumsqr(residuals(values, eps, *data))
+    total = 0
+    for speed, measured in zip(impact_speeds_kmh, data, strict=True):
+        residuals = residual_jacobian_function(model, measured.numel(), form, False)
+        crash = [ca.DM(np.asarray(value, dtype=float)) for value in crash_arguments(model, speed)]
+        weight = residual_weight(measured.numel())
+        total += ca.sumsqr(residuals(values, eps, *crash, measured, weight))
     hessian, gradient = ca.hessian(total, values)
-    name = residuals.name().replace("res_", "hess_", 1)
-    return ca.Function(name, [values, eps, *data], [total, gradient, hessian])
+    label = "_".join([form, model.integrator, *model.effect_names, *map(str, lengths)])
+    return ca.Function(f"hess_{label}", [values, eps, *data], [total, gradient, hessian])
 
 
 def residual_jacobian_function(
-    model: VehicleModel,
-    impact_speeds_kmh: Sequence[float],
-    lengths: Sequence[int],
-    form: Form,
-    with_jacobian: bool = True,
+    model: VehicleModel, n_samples: int, form: Form, with_jacobian: bool = True
 ) -> ca.Function:
-    """``f(values, eps, s_1, ..., s_T) -> (r, J)`` (or ``-> r``) as a CasADi function, ``values``
-    every parameter of the model (the 18, then its effects')."""
+    """``f(values, eps, v0_kmh, mass_kg, cest, speeds_kmh, dt_s, start, measured, weight) ->
+    (r, J)`` (or ``-> r``) of one test of ``n_samples`` samples as a CasADi function,
+    ``values`` every parameter of the model (the 18, then its effects'); only the model's
+    structure (form, integrator, effects) is built in."""
     effects = model.effects
     n_q, n_s = n_constants(form), n_states(effects)
     n_all = len(model.parameter_names)
@@ -65,61 +94,51 @@ def residual_jacobian_function(
         full = step_function(effects, form, model.integrator)
         inputs = full.sx_in()
         step = ca.Function(full.name() + "_state", inputs, full.call(inputs)[:1])
+    constants = constants_function(form)
     values = ca.MX.sym("values", n_all)
     theta, p = values[:N_PARAMETERS], values[N_PARAMETERS:]
-    eps = ca.MX.sym("eps")
-    data, residuals, jacobians = [], [], []
-    for speed, length in zip(impact_speeds_kmh, lengths, strict=True):
-        measured = ca.MX.sym(f"s{len(data)}", length)
-        data.append(measured)
-        v0, mass, cest, speeds, dt = model.crash_inputs(speed)
-        q = constants_function(form)(theta, v0, cest, speeds)
-        weight = residual_weight(length)
-        start = ca.vertcat(*initial_state(effects, v0 / 3.6))
-        if with_jacobian:
-            start = ca.vertcat(start, ca.DM.zeros(n_s * (n_q + n_all - N_PARAMETERS)))
-        states = ca.horzcat(start, step.mapaccum("run", length - 1)(start, q, mass, dt, eps, p))
-        if with_jacobian:
-            # Row 0 of S (dx/d(constants, p)) sits every n_s entries after the states.
-            sx = states[n_s::n_s, :].T
-            dq_dtheta = ca.jacobian(q, values)[:, :N_PARAMETERS]
-            jacobian = ca.horzcat(ca.mtimes(sx[:, :n_q], dq_dtheta), sx[:, n_q:])
-            jacobians.append(weight * jacobian)
-        residuals.append((states[0, :].T - measured) * weight)
+    eps, v0, mass, dt = (ca.MX.sym(name) for name in ("eps", "v0_kmh", "mass_kg", "dt_s"))
+    cest = ca.MX.sym("cest", constants.size_in(2))
+    speeds = ca.MX.sym("speeds_kmh", constants.size_in(3))
+    start = ca.MX.sym("start", n_s)
+    measured = ca.MX.sym("measured", n_samples)
+    weight = ca.MX.sym("weight")
+    q = constants(theta, v0, cest, speeds)
+    initial = start
+    if with_jacobian:
+        initial = ca.vertcat(start, ca.DM.zeros(n_s * (n_q + n_all - N_PARAMETERS)))
+    run = step.mapaccum("run", n_samples - 1)(initial, q, mass, dt, eps, p)
+    states = ca.horzcat(initial, run)
+    outputs = [(states[0, :].T - measured) * weight]
+    if with_jacobian:
+        # Row 0 of S (dx/d(constants, p)) sits every n_s entries after the states.
+        sx = states[n_s::n_s, :].T
+        dq_dtheta = ca.jacobian(q, values)[:, :N_PARAMETERS]
+        outputs.append(weight * ca.horzcat(ca.mtimes(sx[:, :n_q], dq_dtheta), sx[:, n_q:]))
     kind = "resjac" if with_jacobian else "res"
-    label = "_".join([form, model.integrator, *model.effect_names, *map(str, lengths)])
-    outputs = [ca.vertcat(*residuals)] + ([ca.vertcat(*jacobians)] if with_jacobian else [])
-    return ca.Function(f"{kind}_{label}", [values, eps, *data], outputs)
+    label = "_".join([form, model.integrator, *model.effect_names, str(n_samples)])
+    inputs = [values, eps, v0, mass, cest, speeds, dt, start, measured, weight]
+    return ca.Function(f"{kind}_{label}", inputs, outputs)
 
 
-def recipe(
-    model: VehicleModel,
-    impact_speeds_kmh: Sequence[float],
-    lengths: Sequence[int],
-    form: Form,
-    with_jacobian: bool = True,
-) -> str:
+def recipe(model: VehicleModel, n_samples: int, form: Form, with_jacobian: bool = True) -> str:
     """Everything :func:`residual_jacobian_function` makes its function of: this module's
-    source, the serialised step and constants functions, and every constant of every crash
-    (the key of :func:`lpm.model.compiled.compiled_function_of`)."""
+    source, the serialised step and constants functions, the structure and the length (the
+    key of :func:`lpm.model.compiled.compiled_function_of`)."""
     effects, integrator = model.effects, model.integrator
     if with_jacobian:
         step = sensitivity_step_function(effects, form, integrator)
     else:
         step = step_function(effects, form, integrator)
-    parts = [
-        Path(__file__).read_text(),
-        step.serialize(),
-        constants_function(form).serialize(),
-        repr((form, integrator, with_jacobian, model.effect_names, len(model.parameter_names))),
-    ]
-    for speed, length in zip(impact_speeds_kmh, lengths, strict=True):
-        crash = model.crash_inputs(speed)
-        inputs = [np.asarray(value, dtype=float).tolist() for value in crash]
-        start = initial_state(effects, crash[0] / 3.6)
-        parts.append(repr((inputs, [float(value) for value in start], length)))
-        parts.append(repr(residual_weight(length)))
-    return "\n".join(parts)
+    structure = (form, integrator, with_jacobian, model.effect_names, len(model.parameter_names))
+    return "\n".join(
+        [
+            Path(__file__).read_text(),
+            step.serialize(),
+            constants_function(form).serialize(),
+            repr((*structure, n_states(effects), n_samples)),
+        ]
+    )
 
 
 class Residuals:
@@ -139,52 +158,75 @@ class Residuals:
         self, model: VehicleModel, measurements: Sequence[Measurement], form: Form = "smooth"
     ) -> None:
         self.measurements = list(measurements)
-        speeds = [m.impact_speed_kmh for m in self.measurements]
         lengths = [m.displacement_m.size for m in self.measurements]
-        self.with_jacobian, self.without_jacobian = (
-            compiled_function_of(
-                recipe(model, speeds, lengths, form, jacobian),
-                lambda jacobian=jacobian: residual_jacobian_function(
-                    model, speeds, lengths, form, jacobian
-                ),
+        # Per bucket length: the compiled (with Jacobian, without) pair.
+        self._functions = {
+            bucket: tuple(
+                compiled_function_of(
+                    recipe(model, bucket, form, jacobian),
+                    lambda bucket=bucket, jacobian=jacobian: residual_jacobian_function(
+                        model, bucket, form, jacobian
+                    ),
+                )
+                for jacobian in (True, False)
             )
-            for jacobian in (True, False)
-        )
-        self._data = [m.displacement_m for m in self.measurements]
-        self._model, self._speeds, self._lengths, self._form = model, speeds, lengths, form
+            for bucket in sorted({bucket_length(n) for n in lengths})
+        }
+        # Per test: its length, bucket and every input after (values, eps).
+        self._tests = []
+        for m, n in zip(self.measurements, lengths, strict=True):
+            bucket = bucket_length(n)
+            padded = np.zeros(bucket)
+            padded[:n] = m.displacement_m
+            arguments = [*crash_arguments(model, m.impact_speed_kmh), padded, residual_weight(n)]
+            self._tests.append((n, bucket, arguments))
+        self._model, self._form = model, form
         self._second_order: ca.Function | None = None
 
     def twin(self) -> Residuals:
         """The same compiled functions with buffers of their own, for another thread (CasADi's
         own functions are shared: a call of one checks out its own memory)."""
         twin = copy.copy(self)
-        twin.with_jacobian, twin.without_jacobian = (
-            function.twin() if isinstance(function, CompiledFunction) else function
-            for function in (self.with_jacobian, self.without_jacobian)
-        )
+        twin._functions = {
+            bucket: tuple(
+                function.twin() if isinstance(function, CompiledFunction) else function
+                for function in pair
+            )
+            for bucket, pair in self._functions.items()
+        }
         twin._second_order = None
         return twin
 
     def residuals(self, values: np.ndarray, eps: float) -> np.ndarray:
         """Residuals r (N,) alone, at every parameter's value."""
-        return np.asarray(
-            self.without_jacobian(np.asarray(values, dtype=float), eps, *self._data)
-        ).ravel()
+        values = np.asarray(values, dtype=float)
+        return np.concatenate(
+            [
+                np.asarray(self._functions[bucket][1](values, eps, *arguments)).ravel()[:n]
+                for n, bucket, arguments in self._tests
+            ]
+        )
 
     def __call__(self, values: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Residuals r (N,) and their Jacobian (N, parameters) at every parameter's value."""
-        r, jac = self.with_jacobian(np.asarray(values, dtype=float), eps, *self._data)
-        return np.asarray(r).ravel(), np.asarray(jac)
+        values = np.asarray(values, dtype=float)
+        rs, jacobians = [], []
+        for n, bucket, arguments in self._tests:
+            r, jac = self._functions[bucket][0](values, eps, *arguments)
+            rs.append(np.asarray(r).ravel()[:n])
+            jacobians.append(np.asarray(jac)[:n])
+        return np.concatenate(rs), np.vstack(jacobians)
 
     def second_order(self, values: np.ndarray, eps: float) -> tuple[float, np.ndarray, np.ndarray]:
         """Etot, its gradient (parameters,) and its exact Hessian (parameters, parameters) at
         every parameter's value; the function is compiled on first use."""
         if self._second_order is None:
+            speeds = [m.impact_speed_kmh for m in self.measurements]
+            lengths = [n for n, _, _ in self._tests]
             self._second_order = compiled_function(
-                objective_hessian_function(self._model, self._speeds, self._lengths, self._form)
+                objective_hessian_function(self._model, speeds, lengths, self._form)
             )
-        total, gradient, hessian = self._second_order(
-            np.asarray(values, dtype=float), eps, *self._data
-        )
+        data = [m.displacement_m for m in self.measurements]
+        total, gradient, hessian = self._second_order(np.asarray(values, dtype=float), eps, *data)
         etot = float(np.asarray(total).ravel()[0])
         return etot, np.asarray(gradient).ravel(), np.asarray(hessian)
