@@ -82,3 +82,20 @@ def test_twins_evaluate_alike_with_buffers_of_their_own(compiled):
     assert twin.buffer is not compiled.buffer
     for expected, found in zip(compiled(x, y, 1.5), twin(x, y, 1.5), strict=True):
         assert np.array_equal(expected, found)
+
+
+def test_bound_inputs_are_set_once_and_kept_by_twins_and_pickles(compiled):
+    """A function bound to its last inputs evaluates as the full call with them, call after
+    call, in twins and across a pickle, while the unbound function is untouched."""
+    reference = _function()
+    x, y = np.array([0.3, -1.2, 2.0]), np.array([4.0, -0.5])
+    bound = compiled.bound(y, 1.5).twin()
+    again = pickle.loads(pickle.dumps(compiled.bound(1.5))).bound(y)
+    with pytest.raises(TypeError):
+        bound(x, y, 1.5)
+    for point in (x, 2 * x):
+        expected = [np.asarray(out) for out in reference(point, y, 1.5)]
+        for function in (bound, again):
+            for found, wanted in zip(function(point), expected, strict=True):
+                assert np.allclose(found, wanted.reshape(found.shape), rtol=1e-14, atol=0)
+    assert np.array_equal(compiled(x, -y, 2.0)[1], np.asarray(reference(x, -y, 2.0)[1]))

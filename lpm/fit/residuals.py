@@ -159,8 +159,7 @@ class Residuals:
     ) -> None:
         self.measurements = list(measurements)
         lengths = [m.displacement_m.size for m in self.measurements]
-        # Per bucket length: the compiled (with Jacobian, without) pair.
-        self._functions = {
+        functions = {
             bucket: tuple(
                 compiled_function_of(
                     recipe(model, bucket, form, jacobian),
@@ -172,14 +171,14 @@ class Residuals:
             )
             for bucket in sorted({bucket_length(n) for n in lengths})
         }
-        # Per test: its length, bucket and every input after (values, eps).
+        # Per test: its length and its (with Jacobian, without) functions of (values, eps).
         self._tests = []
         for m, n in zip(self.measurements, lengths, strict=True):
-            bucket = bucket_length(n)
-            padded = np.zeros(bucket)
+            padded = np.zeros(bucket_length(n))
             padded[:n] = m.displacement_m
             arguments = [*crash_arguments(model, m.impact_speed_kmh), padded, residual_weight(n)]
-            self._tests.append((n, bucket, arguments))
+            pair = tuple(_bound(f, arguments) for f in functions[bucket_length(n)])
+            self._tests.append((n, *pair))
         self._model, self._form = model, form
         self._second_order: ca.Function | None = None
 
@@ -187,13 +186,10 @@ class Residuals:
         """The same compiled functions with buffers of their own, for another thread (CasADi's
         own functions are shared: a call of one checks out its own memory)."""
         twin = copy.copy(self)
-        twin._functions = {
-            bucket: tuple(
-                function.twin() if isinstance(function, CompiledFunction) else function
-                for function in pair
-            )
-            for bucket, pair in self._functions.items()
-        }
+        twin._tests = [
+            (n, *(f.twin() if isinstance(f, CompiledFunction) else f for f in pair))
+            for n, *pair in self._tests
+        ]
         twin._second_order = None
         return twin
 
@@ -201,18 +197,15 @@ class Residuals:
         """Residuals r (N,) alone, at every parameter's value."""
         values = np.asarray(values, dtype=float)
         return np.concatenate(
-            [
-                np.asarray(self._functions[bucket][1](values, eps, *arguments)).ravel()[:n]
-                for n, bucket, arguments in self._tests
-            ]
+            [np.asarray(alone(values, eps)).ravel()[:n] for n, _, alone in self._tests]
         )
 
     def __call__(self, values: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Residuals r (N,) and their Jacobian (N, parameters) at every parameter's value."""
         values = np.asarray(values, dtype=float)
         rs, jacobians = [], []
-        for n, bucket, arguments in self._tests:
-            r, jac = self._functions[bucket][0](values, eps, *arguments)
+        for n, both, _ in self._tests:
+            r, jac = both(values, eps)
             rs.append(np.asarray(r).ravel()[:n])
             jacobians.append(np.asarray(jac)[:n])
         return np.concatenate(rs), np.vstack(jacobians)
@@ -222,7 +215,7 @@ class Residuals:
         every parameter's value; the function is compiled on first use."""
         if self._second_order is None:
             speeds = [m.impact_speed_kmh for m in self.measurements]
-            lengths = [n for n, _, _ in self._tests]
+            lengths = [m.displacement_m.size for m in self.measurements]
             self._second_order = compiled_function(
                 objective_hessian_function(self._model, speeds, lengths, self._form)
             )
@@ -230,3 +223,10 @@ class Residuals:
         total, gradient, hessian = self._second_order(np.asarray(values, dtype=float), eps, *data)
         etot = float(np.asarray(total).ravel()[0])
         return etot, np.asarray(gradient).ravel(), np.asarray(hessian)
+
+
+def _bound(function: CompiledFunction | ca.Function, arguments: list):
+    """``function`` of (values, eps) alone, its other inputs ``arguments``."""
+    if isinstance(function, CompiledFunction):
+        return function.bound(*arguments)
+    return lambda values, eps: function(values, eps, *arguments)

@@ -86,36 +86,55 @@ class CompiledFunction:
     dense (:func:`compiled_function` checks).
     """
 
-    def __init__(self, name: str, library: str) -> None:
+    def __init__(self, name: str, library: str, last_inputs: tuple = ()) -> None:
         self.name, self.library = name, library
         self.function = ca.external(name, library)
         self.buffer, self.evaluate = self.function.buffer()
-        self.input_sizes = [self.function.nnz_in(i) for i in range(self.function.n_in())]
+        sizes = [self.function.nnz_in(i) for i in range(self.function.n_in())]
         self.output_shapes = [self.function.size_out(i) for i in range(self.function.n_out())]
+        # The inputs set once (the last ones), kept alive as long as the buffer reads them.
+        self.input_sizes = sizes[: len(sizes) - len(last_inputs)]
+        first = len(self.input_sizes)
+        self.last_inputs = tuple(
+            self._set(first + i, arg, size)
+            for i, (arg, size) in enumerate(zip(last_inputs, sizes[first:], strict=True))
+        )
 
     def __reduce__(self):
-        return (CompiledFunction, (self.name, self.library))
+        return (CompiledFunction, (self.name, self.library, self.last_inputs))
 
     def twin(self) -> CompiledFunction:
         """The same library with buffers of its own: one buffer serves one call at a time, so
         each thread evaluating the function needs its own twin."""
-        return CompiledFunction(self.name, self.library)
+        return CompiledFunction(self.name, self.library, self.last_inputs)
+
+    def bound(self, *last_inputs) -> CompiledFunction:
+        """A twin whose last inputs are ``last_inputs``, set once in its buffer: called with
+        the others only (for a function called often with most of its inputs fixed)."""
+        return CompiledFunction(self.name, self.library, (*last_inputs, *self.last_inputs))
+
+    def _set(self, i: int, arg, size: int) -> np.ndarray:
+        """Point input ``i`` of the buffer at ``arg`` as a contiguous array, returned: the
+        buffer reads it until it is replaced, so the caller keeps it alive."""
+        array = np.ascontiguousarray(np.asarray(arg, dtype=float).ravel(order="F"))
+        if array.size != size:
+            raise ValueError(f"{self.name}: input {i} has {array.size} values, not {size}")
+        self.buffer.set_arg(i, memoryview(array))
+        return array
 
     def __call__(self, *args):
         if len(args) != len(self.input_sizes):
             raise TypeError(f"{self.name} takes {len(self.input_sizes)} inputs, got {len(args)}")
-        inputs = []
-        for i, (arg, size) in enumerate(zip(args, self.input_sizes, strict=True)):
-            array = np.ascontiguousarray(np.asarray(arg, dtype=float).ravel(order="F"))
-            if array.size != size:
-                raise ValueError(f"{self.name}: input {i} has {array.size} values, not {size}")
-            inputs.append(array)  # kept alive until the evaluation
-            self.buffer.set_arg(i, memoryview(array))
+        inputs = [
+            self._set(i, arg, size)
+            for i, (arg, size) in enumerate(zip(args, self.input_sizes, strict=True))
+        ]
         # CasADi's matrices are column-major: an (n, m) output is written as m x n C-order.
         outputs = [np.empty((columns, rows)) for rows, columns in self.output_shapes]
         for i, output in enumerate(outputs):
             self.buffer.set_res(i, memoryview(output))
         self.evaluate()
+        del inputs  # kept alive until the evaluation
         shaped = [output.T for output in outputs]
         return shaped[0] if len(shaped) == 1 else tuple(shaped)
 
