@@ -18,8 +18,8 @@ from lpm.model.vehicle import VehicleModel, paper_model
 from tests.differences import central_difference
 
 EPS_M = 1e-3
-# Lengths 81 and 91 share the bucket of 96 samples, 121 has a bucket of its own.
-RECORDS = ((15.5, 81), (48.3, 91), (32.4, 121))
+# Lengths 81 and 86 share the bucket of 88 samples, 121 has a bucket of its own.
+RECORDS = ((15.5, 81), (48.3, 86), (32.4, 121))
 ENGINE = {
     "engine_fraction": 0.2,
     "mount_frequency_hz": 40.0,

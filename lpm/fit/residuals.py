@@ -33,15 +33,15 @@ from lpm.model.equations import Form, constants_function, n_constants
 from lpm.model.parameters import N_PARAMETERS
 from lpm.model.vehicle import VehicleModel
 
-# Compiled record lengths: 2^(k/4) rounded up to a multiple of 8, so that a record of 100 to
-# 10,000 samples is padded by at most a quarter of its length and those lengths need at most
-# 28 libraries per model structure and kind.
-LADDER_STEPS_PER_DOUBLING = 4
+# Compiled record lengths: 2^(k/8) rounded up to a multiple of 8, so that a record of 100 to
+# 10,000 samples is padded by at most 12 % of its length (4.5 % on average) and those lengths
+# need 55 libraries per model structure and kind.
+LADDER_STEPS_PER_DOUBLING = 8
 LADDER_MULTIPLE = 8
 
 
 def bucket_length(n_samples: int) -> int:
-    """The length a record of ``n_samples`` is padded to: the smallest ``2^(k/4)`` rounded up
+    """The length a record of ``n_samples`` is padded to: the smallest ``2^(k/8)`` rounded up
     to a multiple of 8 at or above it."""
     k = max(math.ceil(LADDER_STEPS_PER_DOUBLING * math.log2(max(n_samples, 1))) - 1, 0)
     while True:
