@@ -852,9 +852,11 @@ def run_discover(args: argparse.Namespace) -> int:
     names = args.effects
     candidate_library(names, extra)  # unknown names are refused before anything runs
     read_options = _read_options(args)
+    integrator = args.integrator or DEFAULT_SCHEME
     if args.model is not None:
-        # The tests an identified model recorded, read as it recorded them.
+        # The tests an identified model recorded, read as it recorded them, on its scheme.
         model = _load_model(args.model, args)
+        integrator = args.integrator or model.integrator
         tests = list(args.tests or model.recorded_paths("identification"))
         recorded_verify = model.recorded_paths("verification")
         verify = list(args.verify if args.verify is not None else recorded_verify)
@@ -877,7 +879,7 @@ def run_discover(args: argparse.Namespace) -> int:
             bounds=args.bounds,
             epochs=args.epochs,
             starts=args.starts,
-            integrator=args.integrator or DEFAULT_SCHEME,
+            integrator=integrator,
         )
         document = write_outputs(result, out)
     confidence = document["confidence"]

@@ -491,7 +491,8 @@ def discover(
         if adopted:
             notes.append(
                 f"step {number}: the current model's effects refitted alike improved it "
-                f"({gap:.4g} -> {control.objective:.4g}); candidates extend it"
+                f"({gap:.5g} -> {control.objective:.5g}); the step's candidates are compared "
+                "with it"
             )
             model, gap = control.model, control.objective
         candidates = [
@@ -595,10 +596,19 @@ def discover(
         rules,
         list(ambiguous.not_separable) if verdict == "ambiguous" else [],
     )
-    unsure = ambiguous if verdict == "ambiguous" else None
-    if verdict != "unexplained" and (result.confidence or 1.0) < rules.decision_probability:
-        unsure = next((step for step in reversed(steps) if len(step.not_separable) > 1), None)
-    if unsure is not None:
-        names = unsure.not_separable
-        result.next_test = _next_test({name: unsure.compared[name] for name in names}, baseline)
+    unsure, names = None, []
+    if verdict == "ambiguous":
+        unsure, names = ambiguous, list(ambiguous.not_separable)
+    confidence = result.confidence
+    low = confidence is not None and confidence < rules.decision_probability
+    if verdict != "unexplained" and low and not names:
+        # The least sure step: its selected model and its most probable rival.
+        unsure = min(steps, key=lambda step: step.chosen_probability)
+        rivals = [name for name in unsure.compared if name != unsure.not_separable[0]]
+        if rivals:
+            best = max(rivals, key=lambda name: _probability(unsure, name))
+            names = [unsure.not_separable[0], best]
+    if names:
+        models = {name: unsure.compared[name] for name in names}
+        result.next_test = _next_test(models, baseline)
     return result

@@ -1,7 +1,8 @@
-"""The decision rules of discovery: when a candidate effect is accepted, which accepted one is
-added, when the search goes on, and when the final model mispredicts a crash it has not seen.
-One object holds every setting (:class:`DecisionRules`); each setting's evidence is on the
-decisions page of the documentation (docs/decisions/discovery-rules.md)."""
+"""The decision rules of discovery: the decision odds at which an effect is claimed and models
+are separated, the margin within which the floor is known, and when the final model mispredicts
+a crash it has not seen. One object holds every setting (:class:`DecisionRules`); each
+setting's evidence is on the decisions page of the documentation
+(docs/decisions/discovery-rules.md)."""
 
 from __future__ import annotations
 
