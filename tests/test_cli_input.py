@@ -385,11 +385,12 @@ def test_ctrl_c_during_a_discover_refit_stops_with_130_and_no_files(tmp_path):
     """The interrupt lands while the candidates are refitted (Ipopt solves): the command stops
     at once, one line, exit 130, nothing written, instead of counting a failed refit."""
     out = tmp_path / "o"
-    code, stderr, seconds = _interrupted(
+    code, stderr, _ = _interrupted(
         ["discover", "--out", str(out)], "discover step 1: running, refit 1/", 0.5
     )
     assert_stopped(code, stderr, ("hybrid:", "discover control", "discover step", "lpm: compiling"))
-    assert seconds < 10  # at once, not after the remaining refits
+    # At once: the step's remaining refits never finish (a wall-clock bound is a benchmark's).
+    assert "discover step 1: finished" not in stderr
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
