@@ -3,11 +3,9 @@
 Every node of the paper's curves is a fraction of Cest(v0), and Cest goes through the peak crush
 of each identification test, so those tests reach the end of a curve (the last few tenths of a
 per cent of Cest) only in the last samples before their peak. A crash at another speed peaks
-where Cest's exponential puts it only approximately (measured on the development series: the
-29.9 km/h verification crashes peak 0.6-2.5 % beyond Cest), so it runs into whatever the curve
-does there. With the flat directions held, Gauss-Newton found lower-Etot points on in-family
-series 61, 64, 73 and 74 with p2_s or p4_s at 0.998-0.9999 and the last height 2.2-25 times
-the one before: verification E 26-1150 times today's, nearly all of it in the rebound.
+where Cest's exponential puts it only approximately, so it runs into whatever the curve does
+there; a fit free to raise the last height there predicts such a crash's rebound badly (the
+measurements are on the decisions page, "The end prior").
 
 For each curve (spring: p2_s, k3_s, k4_s; damper: p4_s, c3_s, c4_s) the residual is
 

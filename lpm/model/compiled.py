@@ -77,9 +77,8 @@ def compile_cached(source: str, stem: str, flags: list[str]) -> Path:
 class CompiledFunction:
     """A compiled CasADi external called on numpy arrays through CasADi's buffers: inputs are
     read from the arrays and outputs written into arrays in place, without the conversion to
-    and from CasADi's ``DM`` of a plain call (measured on the residuals and Jacobian of the
-    embedded series with an engine, 656 x 23: 0.32 ms a call against 1.8 ms for the call and
-    ``numpy.asarray`` of its ``DM`` outputs).
+    and from CasADi's ``DM`` of a plain call (several times faster for the residuals'
+    Jacobian).
 
     Called like the function, it returns one numpy array per output (the array itself for a
     single output), shaped as the output, new on every call. Every input and output must be
