@@ -75,14 +75,19 @@ def score_models(
     closest = min(residuals, key=lambda name: float(residuals[name][0] @ residuals[name][0]))
     n_effective = effective_samples(_per_test(problem, residuals[closest][0]))
 
+    # Each model's residuals and Jacobian in unit coordinates, scaled once for every n_eff.
+    scaled = {}
+    for name, model in models.items():
+        extended = problem.for_model(model)
+        r, jacobian = residuals[name]
+        unit, side = unit_scaled(
+            jacobian, model.values, extended.lower, extended.upper, extended.free
+        )
+        scaled[name] = (r, unit, side)
+
     def evidences(n: float) -> dict[str, LogEvidence]:
         found = {}
-        for name, model in models.items():
-            extended = problem.for_model(model)
-            r, jacobian = residuals[name]
-            unit, side = unit_scaled(
-                jacobian, model.values, extended.lower, extended.upper, extended.free
-            )
+        for name, (r, unit, side) in scaled.items():
             found[name] = log_evidence(
                 r, unit, min(n, r.size), floor=floor, ceiling=ceiling, bound_side=side
             )
