@@ -29,10 +29,8 @@ from lpm.model.vehicle import VehicleModel
 from lpm.signal.pulse import Pulse, velocity_crossing
 from lpm.units import STANDARD_GRAVITY
 
-# The smoothing width of the derivatives [m]. Measured against central differences of the exact
-# simulation at 29.9 km/h: at 0.01 mm every output derivative of the paper's model and of one with
-# unloading_hysteresis agrees within 1 %; at 0.1 mm the unloading model's rebound-speed
-# derivatives were off by up to 8 %.
+# The smoothing width of the derivatives [m]: small enough that they are the exact simulation's
+# (the tests compare them with central differences; the evidence: docs/decisions/numerics.md).
 ANALYSIS_SMOOTHING_M = 1e-5
 OUTPUT_NAMES = ("max_crush_m", "time_of_max_crush_s", "peak_deceleration_g", "rebound_speed_kmh")
 SPEED = "impact_speed_kmh"

@@ -82,8 +82,8 @@ class LocalOptions:
         derivatives of a least-squares objective without its second-order term, which is small
         near a good fit and never indefinite. ``structured-secant`` adds that term as estimated
         from the iterates (:class:`_StructuredSecant`, no extra evaluation; the averaged
-        scheme's default, :func:`default_options`); ``exact`` computes it (CasADi, about 20
-        times a Jacobian's time).
+        scheme's default, :func:`default_options`); ``exact`` computes it (CasADi; its cost:
+        docs/decisions/numerics.md).
     scale_objective : bool
         Divide the objective of each smoothing step by its value at that step's start, so that
         Ipopt's tolerances are relative to Etot (default False; docs: decisions).

@@ -148,8 +148,7 @@ def compiled_function_of(
     functions it calls, every constant, the source of the code that composes them): the cache
     maps it (with the compiler, the flags and CasADi's version) to the library and the
     function's name. Building a CasADi graph and generating its C can take longer than the
-    evaluations that use it (the residuals of the embedded series: 0.12 s, against 0.1 s for
-    one Ipopt solve).
+    evaluations that use it (docs/decisions/numerics.md).
     """
     cc = compiler()
     key = hashlib.sha256("\n".join([recipe, cc or "", *flags, ca.__version__]).encode())

@@ -362,9 +362,7 @@ class SecondMass(Effect):
     )
     states = ("engine_x", "engine_v")
     # The engine's mount and contact ring at 30-150 rad/s, where forward Euler at a
-    # millisecond step gains energy every cycle: on a virtual test with a known engine, the
-    # true parameters gave Etot 0.38 with forward Euler for the engine and 0.040 stepped
-    # semi-implicitly.
+    # millisecond step gains energy every cycle (docs/decisions/numerics.md).
     semi_implicit = (("engine_x", "engine_v"),)
     basin_parameter = "gap_m"
 

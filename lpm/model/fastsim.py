@@ -107,9 +107,8 @@ void lpm_wait(const lpm_job* job) {
   while (__atomic_load_n(&job->done, __ATOMIC_ACQUIRE) < lpm_blocks(job)) sched_yield();
 }
 """
-# Vectors of candidates a block advances together, and steps taken together: 2 and 2 were the
-# fastest of 1-4 chains and 2-8 steps, measured on one core for the paper's model, second_mass
-# and unloading_hysteresis, both schemes (larger code runs slower).
+# Vectors of candidates a block advances together, and steps taken together: the fastest
+# setting on one core (the timings: docs/decisions/numerics.md).
 CHAINS = 2
 UNROLL = 2
 # -ffp-contract=off: no fused multiply-adds, so that the lanes compute what CasADi's VM does.
@@ -263,9 +262,9 @@ class _Job(ctypes.Structure):
     ]
 
 
-# Starting helpers costs tens of microseconds (a helper that starts late finds no work left):
-# a population of less work than this many candidate-steps (0.1-0.6 ms on one core) is
-# simulated by the calling thread alone.
+# A population of less work than this many candidate-steps is simulated by the calling thread
+# alone: starting helpers costs more than they save (a helper that starts late finds no work
+# left; the timings: docs/decisions/numerics.md).
 PARALLEL_WORK = 2**18
 
 

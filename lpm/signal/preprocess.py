@@ -2,9 +2,8 @@
 model step. The integration is the trapezoidal rule, not the paper's forward Euler: forward
 Euler at the export's sample interval h applies each acceleration sample one interval late to
 the velocity and again to the displacement, which leaves x about h (v0 - v(t)) too large (a
-one-sample lag of the pulse): 1.7 mm at the maximum crush at 48.3 km/h and 8 kHz, E 3.0e-3 of
-Eq. 9 against the exact crash, where the J211 filter leaves 8.6e-7 (measured on the paper's car
-by ``benchmarks/diagnose_hidden_engine.py``)."""
+one-sample lag of the pulse, far more than the J211 filter leaves; the measurement:
+docs/decisions/numerics.md)."""
 
 from __future__ import annotations
 

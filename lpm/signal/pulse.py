@@ -144,8 +144,7 @@ def crop_at_return(displacement_m: np.ndarray) -> tuple[int, bool]:
         False when the record ends before x returns to 0 (then all samples are kept).
     """
     # The first maximum, not the largest: an undamped model under forward Euler swings on with
-    # a growing amplitude, and its largest maximum, near the end, never returned (a spring
-    # alone at 12 km/h reported the crush of a later swing, +13 %).
+    # a growing amplitude, and its largest maximum, near the end, never returns.
     falling = np.nonzero(np.diff(displacement_m) < 0.0)[0]
     i_max = int(falling[0]) if falling.size else int(np.argmax(displacement_m))
     after = np.nonzero(displacement_m[i_max:] <= 0.0)[0]
