@@ -51,8 +51,7 @@ PEAK_TOLERANCE_G = 0.05  # likewise for the peak cap and the OLC cap [g]
 RESTITUTION_TOLERANCE = 1e-3  # likewise for the restitution cap [-]
 # A metric the design does not optimise or bound is reported worse when it rises by more than
 # this fraction of its base value: ten times the exact model's disagreement with the smooth
-# optimum (0.1-0.2 % on the paper's model), so a warning is a change of the design, not of the
-# model's form.
+# optimum (docs: decisions), so a warning is a change of the design, not of the model's form.
 WORSE_FRACTION = 0.01
 OBJECTIVES = ("peak", "olc")
 # The feasibility phase stops this far inside the limits (relative): the optimisation's start.

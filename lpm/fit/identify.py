@@ -327,8 +327,7 @@ def energy_factors(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple
     """How many times the spring and the damper height bounds of Table 1 are widened for
     these tests: :data:`ENERGY_MARGIN` times :func:`energy_ratios`, never below 1 (Table 1 fits
     the paper's car and anything softer). The margin: the energy scale underestimates a change
-    of stiffness, since the damper takes its share (a virtual car with three times the paper's
-    spring heights has a stiffness ratio of 1.8)."""
+    of stiffness, since the damper takes its share (docs/decisions/search-box.md)."""
     ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
     stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
     return stiffness, damping
@@ -365,9 +364,7 @@ def knot_info(
     """Scaling knots bounded by Table 1's own rule at the tests' speeds: Table 1's bounds of
     the knots, 4.3, 9 and 13.41, are the paper's scaling speeds 15.5, 32.4 and 48.3 km/h in
     m/s, so each free knot is bounded by its scaling speed in m/s, never below its Table 1
-    bound. (Every knot bounded by the largest, 13.41, let the embedded series copied to
-    another folder fit to Etot 0.00111 against Table 1's 0.00649 and predict its
-    verification crash at E 0.158 against 0.0023.)"""
+    bound (not every knot by the largest, 13.41: docs/decisions/search-box.md)."""
     info = list(info)
     for group in (DAMPER_SCALING_KNOTS, SPRING_SCALING_KNOTS):
         for i, speed in zip(group, scaling_speeds_kmh, strict=True):
@@ -740,7 +737,7 @@ def identify(
         averaged over each step's travel, whose objective is continuously differentiable
         (default; :mod:`lpm.model.dynamics`), or the paper's forward Euler; both stages use it.
         The default was chosen by a rule fixed before held-out virtual series were run
-        (``benchmarks/bench_integrator.py``, README).
+        (``benchmarks/bench_integrator.py``; the docs' decisions page).
 
     Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
     imposes. The answer is the feasible candidate with the lowest Etot (exact model); a

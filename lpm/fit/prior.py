@@ -28,8 +28,7 @@ import numpy as np
 END_SEGMENTS = (("p2_s", "k3_s", "k4_s"), ("p4_s", "c3_s", "c4_s"))
 # The share of Cest the identification crashes cover only in the last two model steps before
 # their peak: a (2 dt)^2 / 2 = 0.9 mm at 30 g and 1.25 ms, 0.2-0.6 % of a Cest of 0.16-0.39 m
-# (chosen on the development series against 0.01 and 0.05, which cost the in-family series with
-# a real rise of the damper near Cest more of their prediction).
+# (how it was chosen: the decisions page, "The end prior").
 END_SHARE = 0.003
 # r^2 / w of a last height doubling at Cest: ((2 - 1) / (2 + 1))^2.
 DOUBLING = 1.0 / 9.0

@@ -310,9 +310,8 @@ def step_limit_s(
 
 def largest_stiffness(constants: np.ndarray) -> float:
     """The largest tangent stiffness [N/m] of the spring force k(x) x: k(x) + x k'(x),
-    largest at a segment's end b (k_b + b (k_b - k_a) / (b - a)). (The node heights alone
-    understate it: a spring height scaled by 1000 between two close nodes blew an outside
-    tester's simulation up below the limit they gave.)"""
+    largest at a segment's end b (k_b + b (k_b - k_a) / (b - a)): the node heights alone
+    understate it between two close nodes."""
     springs = constants[0:4]
     nodes = (0.0, constants[8], constants[9], constants[12])
     tangent = float(springs.max())
