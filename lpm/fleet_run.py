@@ -422,8 +422,8 @@ def _identify_vehicle(
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows.
 
-    Only the stack that runs is imported: discover's adds 0.45 s of CPU to each worker's first
-    task (measured), and a plain fleet never uses it."""
+    Only the stack that runs is imported: a plain fleet never uses discover's, whose import
+    costs each worker's first task (docs/decisions/numerics.md)."""
     if settings.discover:
         from lpm.analysis.discover import discover as run
         from lpm.reports.discover import write_outputs
@@ -577,7 +577,7 @@ def _compute(
 ) -> tuple[dict[str, dict[str, Any]], Future]:
     """Run the tasks on Dask; returns the records by vehicle and the closing of the client and
     cluster, begun in a thread once every record is in (the caller writes the fleet's table and
-    report meanwhile: the worker processes take 1-2 s to exit, measured)."""
+    report meanwhile: the worker processes take seconds to exit, docs/decisions/numerics.md)."""
     import dask
     from distributed import Client, LocalCluster, as_completed
 

@@ -50,8 +50,8 @@ than two test speeds there is none. Cest's own continuation beyond the tests is 
 
 A model identified at one speed has no speed scaling (it is fixed at 1): the tests cannot say
 how the car's forces change with speed, and the flat scaling carries the one test's split
-between spring and damper to every speed (v10146's model: 89 % of the crush at 40 km/h for
-49 % of the energy). At any other speed the prediction follows a convention of crash
+between spring and damper to every speed (docs/decisions/single-speed-predictions.md). At
+any other speed the prediction follows a convention of crash
 reconstruction (:class:`SpeedConvention`): the maximum crush by Campbell's linear relation
 between barrier-equivalent speed and crush, v0 = b0 + b1 C, through the model's crush at its
 speed with a stated no-damage speed b0 (default 8 km/h), or by the energy of the model's
