@@ -750,18 +750,19 @@ def run_sensitivity(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     """``lpm predict``: every metric at each speed with its 95 % band; CSV, JSON, figure."""
-    from lpm.analysis.predict import SpeedConvention, predict
+    from lpm.analysis.predict import RULES, SpeedConvention, identification_speeds, predict
     from lpm.reports.predict import write_outputs
-
-    if not 0 <= args.no_damage_speed < min(args.v0):
-        raise LpmInputError(
-            "--no-damage-speed",
-            f"must be at least 0 and below every --v0, got {args.no_damage_speed:g} km/h",
-        )
 
     inputs = [Path(args.model), *_effect_files(args)]
     with staged_outputs(args.out, inputs=inputs) as out:
         model = _model_for_speeds(args)
+        # the no-damage speed is a single-speed model's assumption (two set their own)
+        single = len(identification_speeds(model)) == 1
+        if single and not 0 <= args.no_damage_speed < min(args.v0):
+            raise LpmInputError(
+                "--no-damage-speed",
+                f"must be at least 0 and below every --v0, got {args.no_damage_speed:g} km/h",
+            )
         inputs += _inputs(_analysed_tests(model, args))
         measured, natives, notes = _measurements(model, args)
         observed = [pulse_metrics(n, args.free_flight, args.restraint) for n in natives]
@@ -779,11 +780,16 @@ def run_predict(args: argparse.Namespace) -> int:
     for p in result.predictions:
         for warning in p.metrics.warnings:
             _warn(f"{p.impact_speed_kmh:g} km/h: {warning}")
-        print(f"{p.impact_speed_kmh:g} km/h" + (f"  ({p.warning})" if p.warning else ""))
+        print(
+            f"{p.impact_speed_kmh:g} km/h by {RULES[p.rule]}"
+            + (f"  ({p.warning})" if p.warning else "")
+        )
         for name in names:
             value = getattr(p.metrics, name)
             band = f"[{p.low(name):.4g}, {p.high(name):.4g}]" if math.isfinite(value) else ""
             print(f"  {METRIC_LABELS[name]:<32} {format_metric(value, '.4g', 10)}  {band}")
+    for warning in result.warnings:
+        _warn(warning)
     for note in notes + result.notes:
         print(f"note: {note}")
     print(f"written {args.out}/predictions.csv, predictions.json, predictions.png")

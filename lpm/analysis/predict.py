@@ -111,6 +111,17 @@ NO_DAMAGE_SPEED_KMH = 8.0
 NO_DAMAGE_RANGE_KMH = (5.0, 11.0)
 CONVENTIONS = ("campbell", "energy")
 SPLITS = {"both": SCALINGS, "spring": (SPRING_SCALING,), "damper": (DAMPER_SCALING,)}
+# A no-damage speed outside this range [km/h] is implausible: below 0 the car crushes at rest;
+# above 15 km/h lies beyond the 5-11 km/h of crash reconstruction's stiffness coefficients.
+PLAUSIBLE_NO_DAMAGE_KMH = (0.0, 15.0)
+RULES = {  # how a prediction was made at its speed (Prediction.rule), in words
+    "scaling": "the model's speed scaling",
+    "identified": "the model at an identification speed",
+    "interpolation": "the model's interpolation between its two identification speeds",
+    "campbell": "Campbell's crush-speed line",
+    "energy": "the energy of the nearer test's force-crush curve",  # of the lower of two
+    "flat": "the model's flat scaling (the convention's crush not reached)",
+}
 UPPER_LIMITS = {"restitution": 1.0}  # every metric is >= 0; these are also bounded above
 
 
@@ -136,8 +147,40 @@ class SpeedConvention:
         if not self.no_damage_speed_kmh >= 0:
             raise ValueError("the no-damage speed must be non-negative")
 
-    def describe(self, identified_kmh: float) -> str:
-        """The convention in words, for the report, the figure and the notes."""
+    def describe(self, speeds_kmh: Sequence[float], no_damage_kmh: float | None = None) -> str:
+        """The convention in words, for the report, the figure and the notes, for a model
+        identified at ``speeds_kmh`` (one or two speeds; with two, ``no_damage_kmh`` is the
+        no-damage speed of Campbell's line through their crushes, None if there is none)."""
+        if len(speeds_kmh) == 1:
+            return self._describe_one(speeds_kmh[0])
+        low, high = speeds_kmh
+        if self.name == "energy":
+            rule = (
+                "the energy of the lower test's force-crush curve (m v0^2 / 2) below them and "
+                "the model's flat scaling above them"
+            )
+        elif no_damage_kmh is None:
+            rule = (
+                "Campbell's linear crush-speed relation through the two tests' crushes, which "
+                "does not exist (the crush does not grow with the speed): the model's flat "
+                "scaling"
+            )
+        else:
+            rule = (
+                "Campbell's linear crush-speed relation v0 = b0 + b1 C through the two tests' "
+                f"crushes, its no-damage speed b0 = {no_damage_kmh:.3g} km/h set by them"
+            )
+        return (
+            f"two identification speeds ({low:g}, {high:g} km/h): between them the model's "
+            f"interpolation; beyond them {rule}, the forces scaled to reach that crush; the band "
+            "holds Campbell through the two tests, below them the energy of the lower test's "
+            "force-crush curve (each with the speed scaling on the spring and the damper, the "
+            "spring only, the damper only) and the model's own continuations (flat, straight in "
+            "v0 and in log v0, kept to Cest)"
+        )
+
+    def _describe_one(self, identified_kmh: float) -> str:
+        """The single-speed convention in words."""
         if self.name == "campbell":
             rule = (
                 "Campbell's linear crush-speed relation v0 = b0 + b1 C with a no-damage speed "
@@ -199,8 +242,12 @@ class Prediction:
         metrics); the band reaches at least this far on each side.
     convention_error : dict of str to tuple of float
         Each metric's change (below <= 0, above >= 0) over the other speed conventions and
-        spring/damper splits of a single-speed model (:func:`convention_models`); 0 for a
-        model with a speed scaling and at its speed.
+        spring/damper splits of a one- or two-speed model, and for two speeds the model's own
+        continuations (:func:`convention_models`); where it is given, the Cest and
+        extrapolation terms (the model's own) are 0. 0 for a model whose scaling passes
+        through three speeds, at an identification speed and between two.
+    rule : str
+        How the prediction was made at this speed, a key of ``RULES``.
     """
 
     impact_speed_kmh: float
@@ -215,6 +262,7 @@ class Prediction:
     extrapolation_error: dict[str, tuple[float, float]]
     misfit: dict[str, float]
     convention_error: dict[str, tuple[float, float]] = field(default_factory=dict)
+    rule: str = "scaling"
 
     def _errors(self, name: str) -> tuple[float, float]:
         """The sum of the Cest, extrapolation and convention terms (below, above)."""
@@ -274,6 +322,7 @@ class PredictionResult:
     notes: list[str] = field(default_factory=list)
     convention: str | None = None
     measured: list[tuple[str, float, PulseMetrics]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
 
 def metric_gradients(
@@ -440,18 +489,26 @@ def extrapolation_errors(
     restraint_m: float = RESTRAINT_M,
 ) -> dict[str, tuple[float, float]]:
     """Each metric's change (below <= 0, above >= 0) when the scaling functions Sd and Sk are
-    continued beyond the tests' speeds by each rule of :func:`scaling_continuations`, and as
-    :func:`scaled_to_cest`, instead of flat: the crash simulated again with both at the
-    rule's value (their knots taken between the lowest and the highest node speed, the speeds
-    of the tests; a rule that makes either negative, or defines only one, is left out).
-    (0, 0) at and between the node speeds (within ``NODE_TOLERANCE_KMH``) and with fewer than
-    two of them."""
+    continued beyond the tests' speeds by the rules of :func:`continued_models` instead of
+    flat; (0, 0) at and between the node speeds (the speeds of the tests, within
+    ``NODE_TOLERANCE_KMH``) and with fewer than two of them."""
+    moved = continued_models(model, impact_speed_kmh, node_speeds_kmh)
+    return metric_changes(moved, impact_speed_kmh, at_step, free_flight_m, restraint_m)
+
+
+def continued_models(
+    model: VehicleModel, impact_speed_kmh: float, node_speeds_kmh: Sequence[float]
+) -> list[VehicleModel]:
+    """The model with its scaling functions Sd and Sk continued beyond the node speeds (the
+    tests') by each rule of :func:`scaling_continuations` (their knots taken between the
+    lowest and the highest node speed; a rule that makes either negative, or defines only one,
+    is left out), and as :func:`scaled_to_cest`. None at and between the node speeds (within
+    ``NODE_TOLERANCE_KMH``) and with fewer than two of them."""
     nodes = np.unique(np.asarray(node_speeds_kmh, dtype=float))
-    zero = {name: (0.0, 0.0) for name in METRIC_NAMES}
     if nodes.size < 2 or (
         nodes[0] - NODE_TOLERANCE_KMH <= impact_speed_kmh <= nodes[-1] + NODE_TOLERANCE_KMH
     ):
-        return zero
+        return []
     knots = np.asarray(model.scaling_speeds_kmh)
     kept = (knots >= nodes[0] - NODE_TOLERANCE_KMH) & (knots <= nodes[-1] + NODE_TOLERANCE_KMH)
     groups = SCALINGS
@@ -470,7 +527,7 @@ def extrapolation_errors(
     matching = scaled_to_cest(model, impact_speed_kmh)
     if matching is not None:
         moved.append(matching)
-    return metric_changes(moved, impact_speed_kmh, at_step, free_flight_m, restraint_m)
+    return moved
 
 
 def scaled_to_cest(model: VehicleModel, impact_speed_kmh: float) -> VehicleModel | None:
@@ -508,11 +565,29 @@ def scaled_to_crush(
     return scaled(brentq(excess, -bound, bound, xtol=1e-6))
 
 
-def identified_speed(model: VehicleModel) -> float | None:
-    """The one speed [km/h] a model was identified at when its speed scaling is fixed (a
-    single-speed identification: the middle scaling speed), else None."""
-    scaling = model.free[DAMPER_SCALING.start : SPRING_SCALING.stop]
-    return float(model.scaling_speeds_kmh[1]) if not scaling.any() else None
+def identification_speeds(model: VehicleModel) -> tuple[float, ...]:
+    """The speeds [km/h] a model was identified at when they could not determine its speed
+    scaling: (v,) for a single-speed identification (the scaling fixed: the middle scaling
+    speed), (low, high) for the two-speed rule (the scaling free at its lowest knots only, the
+    knots at low, high, high + 1 km/h); () for a model whose scaling passes through three
+    speeds."""
+    free = model.free[DAMPER_SCALING.start : SPRING_SCALING.stop].reshape(2, 3)
+    low, middle, _ = model.scaling_speeds_kmh
+    if not free.any():
+        return (float(middle),)
+    if free[:, 0].all() and not free[:, 1:].any():
+        return (float(low), float(middle))
+    return ()
+
+
+def no_damage_speed(speeds_kmh: Sequence[float], crushes_m: Sequence[float]) -> float | None:
+    """Campbell's no-damage speed b0 [km/h] of the line v0 = b0 + b1 C through two tests
+    (speeds [km/h], maximum crushes [m]): v1 - C1 (v2 - v1) / (C2 - C1); None when the crush
+    does not grow with the speed (no line with b1 > 0)."""
+    (v1, v2), (c1, c2) = speeds_kmh, crushes_m
+    if not (c2 - c1) * (v2 - v1) > 0:
+        return None
+    return float(v1 - c1 * (v2 - v1) / (c2 - c1))
 
 
 def campbell_crush(
@@ -552,33 +627,78 @@ def to_crush(
     return scaled_to_crush(moved, impact_speed_kmh, crush_m, groups)
 
 
+def convention_rule(model: VehicleModel, impact_speed_kmh: float) -> str:
+    """How the model predicts at a speed, before any convention (a key of ``RULES``):
+    ``scaling`` (its speed scaling passes through three speeds), ``identified`` (at a speed it
+    was identified at), ``interpolation`` (between the two speeds of a two-speed model), or
+    ``convention`` (anywhere else: by the speed convention)."""
+    speeds = identification_speeds(model)
+    if not speeds:
+        return "scaling"
+    if min(abs(impact_speed_kmh - s) for s in speeds) <= NODE_TOLERANCE_KMH:
+        return "identified"
+    return "interpolation" if speeds[0] < impact_speed_kmh < speeds[-1] else "convention"
+
+
+def campbell_through_tests(model: VehicleModel) -> tuple[list[float], float | None]:
+    """The model's maximum crush [m] at each of its identification speeds and, with two of
+    them, the no-damage speed [km/h] of Campbell's line through them (:func:`no_damage_speed`;
+    None with one speed, or a crush that does not grow with the speed)."""
+    speeds = identification_speeds(model)
+    crushes = [pulse_metrics(simulate(model, s)).max_crush_m for s in speeds]
+    return crushes, no_damage_speed(speeds, crushes) if len(speeds) == 2 else None
+
+
 def convention_models(
     model: VehicleModel, impact_speed_kmh: float, convention: SpeedConvention
 ) -> tuple[VehicleModel | None, list[VehicleModel], list[str]]:
-    """The crashes of a single-speed model at another speed: the model by ``convention``
-    (both scaling functions times one factor, to the convention's crush), the others of the
-    band (Campbell with the no-damage speeds of :meth:`SpeedConvention.no_damage_range` and
-    the one given, the energy convention; each with the factor on both, on the spring only,
-    on the damper only), and notes of those that could not reach their crush."""
-    identified = identified_speed(model)
-    if identified is None or abs(impact_speed_kmh - identified) <= NODE_TOLERANCE_KMH:
+    """The crashes of a one- or two-speed model at a speed where it predicts by a convention
+    (:func:`convention_rule`): the model by ``convention`` (Cest moved to the convention's
+    crush and both scaling functions times the factor that reaches it; None when that crush is
+    none or not reached), the others of the band, and notes of those that could not reach
+    their crush. The others: each crush of the conventions with the factor on both, on the
+    spring only, on the damper only. One speed: Campbell with the no-damage speeds of
+    :meth:`SpeedConvention.no_damage_range` and the one given, and the energy convention. Two
+    speeds: Campbell's line through the two tests' crushes, the energy of the nearer test's
+    force-crush curve, and the model's own continuations (flat, and those of
+    :func:`continued_models`). (None, [], []) where the model predicts by itself."""
+    if convention_rule(model, impact_speed_kmh) != "convention":
         return None, [], []
-    at_speed = simulate(model, identified)
-    crush = pulse_metrics(at_speed).max_crush_m
-    targets = {
-        f"Campbell b0 {b0:g} km/h": campbell_crush(identified, crush, impact_speed_kmh, b0)
-        for b0 in sorted({*convention.no_damage_range(), convention.no_damage_speed_kmh})
-    }
-    energy = energy_crush(at_speed, model.mass_kg, identified, impact_speed_kmh)
-    targets["energy"] = energy
-    chosen = (
-        targets[f"Campbell b0 {convention.no_damage_speed_kmh:g} km/h"]
-        if convention.name == "campbell"
-        else energy
+    speeds = identification_speeds(model)
+    crushes, b0 = campbell_through_tests(model)
+    nearer = int(np.argmin([abs(impact_speed_kmh - s) for s in speeds]))
+    at_speed = simulate(model, speeds[nearer])
+    # Beyond the higher of two tests the energy needs the force-crush curve past its end,
+    # where the crash's last force (the spring's alone, the damper at rest) is no structure's:
+    # the model's flat continuation, its own curves, holds the extra energy there instead.
+    beyond_curve = len(speeds) == 2 and impact_speed_kmh > speeds[-1]
+    energy = (
+        None
+        if beyond_curve
+        else energy_crush(at_speed, model.mass_kg, speeds[nearer], impact_speed_kmh)
     )
+    own = []
+    if len(speeds) == 1:
+        campbell = {
+            b: campbell_crush(speeds[0], crushes[0], impact_speed_kmh, b)
+            for b in sorted({*convention.no_damage_range(), convention.no_damage_speed_kmh})
+        }
+        chosen_b0 = convention.no_damage_speed_kmh
+    else:
+        line = campbell_crush(speeds[0], crushes[0], impact_speed_kmh, b0) if b0 is not None else 0
+        campbell = {} if b0 is None else {b0: line}
+        chosen_b0 = b0
+        own = [model, *continued_models(model, impact_speed_kmh, speeds)]
+    targets = {f"Campbell b0 {b:.3g} km/h": crush for b, crush in campbell.items()}
+    if energy is not None:
+        targets[f"energy of the {speeds[nearer]:g} km/h crash"] = energy
+    if convention.name == "campbell":
+        chosen = campbell.get(chosen_b0, 0.0)
+    else:
+        chosen = energy or 0.0
     notes = []
     main = to_crush(model, impact_speed_kmh, chosen) if chosen > 0 else None
-    others = []
+    others = list(own)
     for label, target in targets.items():
         for split, groups in SPLITS.items():
             found = to_crush(model, impact_speed_kmh, target, groups) if target > 0 else None
@@ -741,19 +861,27 @@ def predict(
     else:
         notes.append("no measured metrics: the bands have no floor from the model's misfit")
     predictions = []
-    identified = identified_speed(model)
-    if identified is not None:
-        notes.append(convention.describe(identified))
+    speeds = identification_speeds(model)
+    crushes, b0 = campbell_through_tests(model) if speeds else ([], None)
+    described = convention.describe(speeds, b0) if speeds else None
+    if described is not None:
+        notes.append(described)
+    warnings = implausible_line_warnings(speeds, crushes, b0)
     for given, analysis in zip(speeds_kmh, sensitivity.speeds, strict=True):
         speed = float(given)
         by_convention, others, convention_notes = convention_models(model, speed, convention)
         notes += convention_notes
         used = by_convention or model
-        if identified is not None and by_convention is None and speed != identified:
+        rule = convention_rule(model, speed)
+        if rule == "convention":
+            rule = convention.name if by_convention is not None else "flat"
+        if rule == "flat":
             notes.append(
                 f"{speed:g} km/h: the convention's crush is not reached (or is none, at or "
                 "below the no-damage speed): the model's flat scaling is used"
             )
+        # by a convention, the term of the conventions holds the model's own continuations
+        nodes = node_speeds if used is model else ()
         exact = simulate(used, speed)
         t = (
             analysis.trajectories
@@ -774,12 +902,11 @@ def predict(
                 model.extrapolation_warning(speed),
                 quantile,
                 step_errors(used, speed, metrics, free_flight_m, restraint_m),
-                cest_errors(used, speed, metrics, node_speeds, free_flight_m, restraint_m),
-                extrapolation_errors(
-                    used, speed, metrics, node_speeds, free_flight_m, restraint_m
-                ),
+                cest_errors(used, speed, metrics, nodes, free_flight_m, restraint_m),
+                extrapolation_errors(used, speed, metrics, nodes, free_flight_m, restraint_m),
                 misfit_floor(tested, speed, metrics),
                 metric_changes(others, speed, metrics, free_flight_m, restraint_m),
+                rule,
             )
         )
     notes.extend(
@@ -794,12 +921,40 @@ def predict(
         predictions,
         sensitivity,
         notes,
-        convention.describe(identified) if identified is not None else None,
+        described,
         [
             (name, float(speed), observed)
             for (name, speed, _), observed in zip(measured, measured_metrics, strict=False)
         ],
+        warnings,
     )
+
+
+def implausible_line_warnings(
+    speeds_kmh: Sequence[float], crushes_m: Sequence[float], no_damage_kmh: float | None
+) -> list[str]:
+    """A warning when Campbell's line through a two-speed model's crushes has no plausible
+    no-damage speed (outside ``PLAUSIBLE_NO_DAMAGE_KMH``, or no line: the crush does not grow
+    with the speed); none for one or three speeds."""
+    if len(speeds_kmh) != 2:
+        return []
+    tests = " and ".join(
+        f"{1e3 * c:.0f} mm at {v:g} km/h" for v, c in zip(speeds_kmh, crushes_m, strict=True)
+    )
+    if no_damage_kmh is None:
+        return [
+            f"Campbell's line through the two tests ({tests}) does not exist: the crush does "
+            "not grow with the speed; beyond them the model's flat scaling is used"
+        ]
+    low, high = PLAUSIBLE_NO_DAMAGE_KMH
+    if low <= no_damage_kmh <= high:
+        return []
+    meaning = "the car would crush at rest" if no_damage_kmh < low else "no car's"
+    return [
+        f"Campbell's line through the two tests ({tests}) has a no-damage speed of "
+        f"{no_damage_kmh:.3g} km/h, outside {low:g}-{high:g} km/h ({meaning}): its crushes "
+        "beyond the tests are unlikely; the band holds the other conventions"
+    ]
 
 
 def below_zero_notes(predictions: Sequence[Prediction]) -> list[str]:

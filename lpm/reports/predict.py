@@ -10,13 +10,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from lpm.analysis.predict import PredictionResult
+from lpm.analysis.predict import RULES, PredictionResult
 from lpm.analysis.sensitivity import LEVEL
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
 from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES
 
 PLOTTED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
+RULE_MARKERS = "oD^v<>"  # one marker for each way the predictions were made (RULES)
 
 
 def predictions_frame(result: PredictionResult) -> pd.DataFrame:
@@ -39,26 +40,30 @@ def band_label(result: PredictionResult) -> str:
 def predictions_figure(result: PredictionResult) -> plt.Figure:
     """Each metric against impact speed: the prediction at each requested speed as a point
     with its band as a bar (no line drawn between speeds: the model is not evaluated there),
-    the tests' measured values, and the speeds outside the model's scaling shaded; the
-    title says which speed convention a single-speed model predicted by."""
+    one marker for each way the predictions were made (``RULES``: the model itself or a
+    speed convention), the tests' measured values, and the speeds outside the model's scaling
+    shaded; the title says which speed convention a one- or two-speed model predicted by."""
     speeds = np.array([p.impact_speed_kmh for p in result.predictions])
     fig, axes = plt.subplots(2, 4, figsize=(15, 7.5), sharex=True)
     low, _, high = result.model.scaling_speeds_kmh
     label = band_label(result)
+    rules = list(dict.fromkeys(p.rule for p in result.predictions))
     for ax, name in zip(axes.flat, PLOTTED, strict=True):
         value = np.array([getattr(p.metrics, name) for p in result.predictions])
         lower = np.array([p.low(name) for p in result.predictions])
         upper = np.array([p.high(name) for p in result.predictions])
         shown = np.isfinite(value)
-        ax.errorbar(
-            speeds[shown],
-            value[shown],
-            yerr=[(value - lower)[shown], (upper - value)[shown]],
-            fmt="o",
-            ms=4,
-            capsize=3,
-            label=f"prediction; bar: {label}",
-        )
+        for rule, marker in zip(rules, RULE_MARKERS, strict=False):
+            by = shown & np.array([p.rule == rule for p in result.predictions])
+            ax.errorbar(
+                speeds[by],
+                value[by],
+                yerr=[(value - lower)[by], (upper - value)[by]],
+                fmt=marker,
+                ms=4,
+                capsize=3,
+                label=f"prediction by {RULES[rule]}; bar: {label}",
+            )
         measured = [(s, getattr(m, name)) for _, s, m in result.measured]
         measured = [(s, v) for s, v in measured if np.isfinite(v)]
         if measured:
@@ -125,9 +130,12 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
                     name: list(pair) for name, pair in p.convention_error.items()
                 },
                 "warning": p.warning,
+                "rule": p.rule,
+                "convention": RULES[p.rule],
             }
             for p in result.predictions
         ],
+        "warnings": result.warnings,
         "notes": result.notes,
     }
     atomic_write_json(out / "predictions.json", document)
