@@ -63,6 +63,19 @@ cannot determine (the factor on both, on the spring only, on the damper only): t
 each, the band extended by the largest change of each metric on either side
 (``convention_error``).
 
+A model identified at two speeds (:func:`identification_speeds`) keeps its interpolation
+between them; beyond them its scaling is flat, which the tests no more support than another
+continuation. There the maximum crush is by Campbell's line through the model's crushes at the
+two speeds, its no-damage speed b0 set by them (:func:`no_damage_speed`; a b0 outside
+``PLAUSIBLE_NO_DAMAGE_KMH`` is warned of), or, with the energy convention, by the energy of the
+lower test's force-crush curve below the tests; the model is moved to that crush as for one
+speed. The convention term then holds Campbell's line, below the tests the energy (each with
+the three splits), and the model's own continuations: the flat scaling and those of the
+extrapolation term, which it replaces together with Cest's term. Above the tests the energy
+would need the higher test's curve beyond its end, where the crash's last force is the
+spring's alone (the damper at rest); the model's flat continuation holds the extra energy
+there instead. Each prediction says how it was made (``Prediction.rule``, ``RULES``).
+
 Last, a floor from the fit's own misfit: with the tests' measured metrics given, the band of
 each metric reaches on each side at least the largest |measured - model| of that metric over
 those tests (``misfit``), the model simulated at each test's speed. Beyond the tests' speeds

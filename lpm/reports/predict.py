@@ -53,7 +53,7 @@ def predictions_figure(result: PredictionResult) -> plt.Figure:
         lower = np.array([p.low(name) for p in result.predictions])
         upper = np.array([p.high(name) for p in result.predictions])
         shown = np.isfinite(value)
-        for rule, marker in zip(rules, RULE_MARKERS, strict=False):
+        for i, (rule, marker) in enumerate(zip(rules, RULE_MARKERS, strict=False)):
             by = shown & np.array([p.rule == rule for p in result.predictions])
             ax.errorbar(
                 speeds[by],
@@ -62,7 +62,7 @@ def predictions_figure(result: PredictionResult) -> plt.Figure:
                 fmt=marker,
                 ms=4,
                 capsize=3,
-                label=f"prediction by {RULES[rule]}; bar: {label}",
+                label=f"prediction by {RULES[rule]}" + (f"; bar: {label}" if i == 0 else ""),
             )
         measured = [(s, getattr(m, name)) for _, s, m in result.measured]
         measured = [(s, v) for s, v in measured if np.isfinite(v)]
@@ -90,12 +90,12 @@ def predictions_figure(result: PredictionResult) -> plt.Figure:
     for ax in axes[-1]:
         ax.set_xlabel("impact speed [km/h]")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=8, frameon=False)
     title = f"{result.model.name}: predictions (dotted: test speeds; grey: extrapolation)"
     if result.convention is not None:
         title += "\n" + textwrap.fill(result.convention, 170)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.02 + 0.025 * len(labels), 1, 1))
     return fig
 
 
