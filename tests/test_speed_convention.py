@@ -195,6 +195,13 @@ def test_between_two_speeds_the_model_interpolates(embedded_two_speeds):
     assert beyond.low("max_crush_m") <= crush_of(model, 48.3) <= beyond.high("max_crush_m")
     (warning,) = result.warnings
     assert "crush at rest" in warning and "-30" in warning
+    # the energy convention: the lower test's curve below the tests, the flat scaling above
+    energy = predict(model, [10.0, 48.3], measured, convention=SpeedConvention("energy"))
+    below, above = energy.predictions
+    assert (below.rule, above.rule) == ("energy", "flat")
+    assert above.metrics.max_crush_m == crush_of(model, 48.3)
+    # less energy on the lower test's own curve: less crush than that test's
+    assert 0 < below.metrics.max_crush_m < crushes[0]
 
 
 def test_the_report_says_which_convention_at_each_speed(speed_independent, tmp_path, capsys):

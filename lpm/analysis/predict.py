@@ -890,8 +890,9 @@ def predict(
             rule = convention.name if by_convention is not None else "flat"
         if rule == "flat":
             notes.append(
-                f"{speed:g} km/h: the convention's crush is not reached (or is none, at or "
-                "below the no-damage speed): the model's flat scaling is used"
+                f"{speed:g} km/h: the convention gives no crush here (not reached, at or below "
+                "the no-damage speed, or the energy above two tests' speeds): the model's flat "
+                "scaling is used"
             )
         # by a convention, the term of the conventions holds the model's own continuations
         nodes = node_speeds if used is model else ()
