@@ -19,6 +19,9 @@ lpm simulate "$work/id/model.json" --v0 40 --scale k1_s=0.5 --set c1_s=15000 \
     --out "$work/var/v40.csv" > /dev/null
 lpm predict "$work/id/model.json" --v0 10 15.5 20 25 29.9 35 40 48.3 56 64 \
     --out "$work/pred" > /dev/null 2>&1
+lpm identify data/virtual_taurus/taurus_15.5 data/virtual_taurus/taurus_32.4 --dt 0.0005 \
+    --out "$work/id2" > /dev/null 2>&1
+lpm predict "$work/id2/model.json" --v0 10 20 29.9 48.3 56 --out "$work/pred2" > /dev/null 2>&1
 lpm design "$work/id/model.json" --v0 40 56 --minimize peak --max-crush 0.46 \
     --vary k1_s k2_s k3_s k4_s c1_s c2_s --out "$work/des" > /dev/null 2>&1
 lpm design "$work/id/model.json" --v0 40 56 --minimize olc --max-crush 0.46 --max-peak 40 \
@@ -34,6 +37,7 @@ cp "$work/sen/correlation.png" docs/img/sensitivity_correlation.png
 cp "$work/dis/force_crush_loops.png" docs/img/discover_loops.png
 cp "$work/var/v40.png" docs/img/simulate_variant.png
 cp "$work/pred/predictions.png" docs/img/predict_bands.png
+cp "$work/pred2/predictions.png" docs/img/predict_two_speeds.png
 cp "$work/des/design.png" docs/img/design_peak.png
 cp "$work/des_olc/design.png" docs/img/design_olc_cap.png
 rm -rf "$work"
