@@ -74,7 +74,8 @@ the three splits), and the model's own continuations: the flat scaling and those
 extrapolation term, which it replaces together with Cest's term. Above the tests the energy
 would need the higher test's curve beyond its end, where the crash's last force is the
 spring's alone (the damper at rest); the model's flat continuation holds the extra energy
-there instead. Each prediction says how it was made (``Prediction.rule``, ``RULES``).
+there instead (docs/decisions/single-speed-predictions.md). Each prediction says how it was
+made (``Prediction.rule``, ``RULES``).
 
 Last, a floor from the fit's own misfit: with the tests' measured metrics given, the band of
 each metric reaches on each side at least the largest |measured - model| of that metric over
