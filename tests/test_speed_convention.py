@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from lpm.analysis.predict import (
@@ -224,6 +225,7 @@ def test_the_report_says_which_convention_at_each_speed(speed_independent, tmp_p
     document = json.loads((out / "predictions.json").read_text())
     rules = [p["rule"] for p in document["predictions"]]
     assert rules == ["campbell", "interpolation", "identified", "campbell"]
+    assert list(pd.read_csv(out / "predictions.csv")["rule"]) == rules
     assert "Campbell's crush-speed line" in document["predictions"][0]["convention"]
     assert "two identification speeds" in document["convention"]
     assert document["warnings"] == []

@@ -21,8 +21,9 @@ RULE_MARKERS = "oD^v<>"  # one marker for each way the predictions were made (RU
 
 
 def predictions_frame(result: PredictionResult) -> pd.DataFrame:
-    """One row per speed: every metric, ``<metric>_low`` and ``<metric>_high``."""
-    return pd.DataFrame([p.row() for p in result.predictions])
+    """One row per speed: every metric, ``<metric>_low`` and ``<metric>_high``, and the
+    ``rule`` the prediction was made by (a key of ``RULES``)."""
+    return pd.DataFrame([{**p.row(), "rule": p.rule} for p in result.predictions])
 
 
 def band_label(result: PredictionResult) -> str:
