@@ -404,16 +404,17 @@ def _identification_outcome(found: IdentificationResult) -> dict[str, Any]:
     }
 
 
-def _discovery_outcome(found: DiscoveryResult, document: dict[str, Any]) -> dict[str, Any]:
-    """The same for ``--discover``, from discovery.json's keys (``gap_after``,
-    ``verification_after``, ``effects``, ``warnings``) and the baseline identification's
-    result (converged, its warnings first)."""
+def _discovery_outcome(found: DiscoveryResult) -> dict[str, Any]:
+    """The same for ``--discover``, from the discovery's result itself (as computed, or read
+    back from discovery.json by :meth:`lpm.analysis.discover.DiscoveryResult.from_dict`): the
+    final model's Etot, its verification tests' E summed, the effects, whether the baseline
+    identification converged and the discovery's warnings (its baseline's first)."""
     return {
-        "Etot": document["gap_after"],
-        "verification_E": _summed([row["E"] for row in document["verification_after"]]),
-        "effects": ";".join(document["effects"]) or "none",
+        "Etot": found.gap_after,
+        "verification_E": _summed([row["E"] for row in found.verification_after]),
+        "effects": ";".join(found.effects) or "none",
         "converged": converged(found.baseline),
-        "warnings": "; ".join([*found.baseline.warnings, *document["warnings"]]),
+        "warnings": "; ".join(found.warnings),
     }
 
 
@@ -440,9 +441,9 @@ def _identify_vehicle(
         read_options=read_options(task, settings),
         integrator=settings.integrator or DEFAULT_SCHEME,
     )
-    document = write_outputs(found, folder)
+    write_outputs(found, folder)
     if settings.discover:
-        baseline, outcome = found.baseline, _discovery_outcome(found, document)
+        baseline, outcome = found.baseline, _discovery_outcome(found)
     else:
         baseline, outcome = found, _identification_outcome(found)
     model = found.model
@@ -749,7 +750,7 @@ def fleet(
         separated), ``mass_kg``, ``Etot``, ``verification_E`` (summed over the verification
         tests), ``effects`` (with ``discover``), ``integrator`` (the model's scheme),
         ``converged`` (see :func:`converged`), ``seconds``, ``warnings`` (the result's
-        warnings, with ``discover`` its baseline's and discovery.json's, and Python warnings),
+        warnings, with ``discover`` the discovery's, its baseline's first, and Python warnings),
         ``notes`` (the result's notes), then the 18 parameters. ``attrs["skipped"]`` is the
         number of vehicles reused from a previous run.
 

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lpm.analysis.discover import _prune, discover
+from lpm.analysis.discover import _prune, discover, verification_rows
 from lpm.analysis.floor import fit_floor, integrated_noise_covariance
 from lpm.analysis.hint import residual_hint
 from lpm.analysis.refits import RefitJob, refit_all, run_refit
@@ -26,9 +26,6 @@ from lpm.model.effects import EFFECTS
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import load_model, paper_model
-from lpm.reports.discover import (
-    discovery_document,
-)
 from lpm.synth import (
     Maxwell,
     Occupant,
@@ -403,13 +400,13 @@ def test_a_floor_above_the_baseline_is_a_warning_on_the_verdict(clean):
     identify and not by discover)."""
     own = clean.baseline.warnings
     assert clean.floor.total < clean.gap_before
-    assert discovery_document(clean)["warnings"] == own
+    assert clean.to_dict()["warnings"] == own
     unsupported = replace(clean, floor=replace(clean.floor, scheme=3.6 * clean.gap_before))
-    *first, warning = discovery_document(unsupported)["warnings"]
+    *first, warning = unsupported.to_dict()["warnings"]
     assert first == own
     assert "exceeds the baseline's Etot" in warning and "verdict none" in warning
     mis_zeroed = replace(clean, baseline=replace(clean.baseline, warnings=["t1: mis-zeroed"]))
-    assert discovery_document(mis_zeroed)["warnings"][0] == "t1: mis-zeroed"
+    assert mis_zeroed.to_dict()["warnings"][0] == "t1: mis-zeroed"
 
 
 def test_an_effect_is_claimed_only_at_the_decision_odds():
@@ -479,18 +476,21 @@ def test_a_verification_crash_missed_by_centimetres_is_mispredicted(clean):
     the rms miss of E; a miss the verdict allows (the refusal raised past it) is a warning
     naming the test, E and the rms miss."""
     assert DEFAULT_RULES.mispredicted(clean.baseline, clean.model) == []
-    assert not [w for w in discovery_document(clean)["warnings"] if "rms" in w]
+    assert not [w for w in clean.warnings if "rms" in w]
     theta = clean.model.theta.copy()
     theta[0:4] *= 0.5
-    soft = replace(clean, model=clean.model.with_theta(theta))
+    softer = clean.model.with_theta(theta)
+    soft = replace(
+        clean, model=softer, verification_after=verification_rows(clean.baseline, softer)
+    )
     (error,) = verification_errors(clean.baseline, soft.model)
     assert error > 1000 * DEFAULT_RULES.verification_refusal_rms_m**2
     (entry,) = DEFAULT_RULES.mispredicted(clean.baseline, soft.model)
     assert entry["rms_miss_m"] == pytest.approx(np.sqrt(error / 1000), rel=1e-12)
     assert "mm rms, more than 20 mm" in DEFAULT_RULES.mispredicted_text(entry)
-    assert not [w for w in discovery_document(soft)["warnings"] if "rms" in w]
+    assert not [w for w in soft.warnings if "rms" in w]
     lenient = replace(soft, rules=DecisionRules(verification_refusal_rms_m=1.0))
-    (warning,) = [w for w in discovery_document(lenient)["warnings"] if "rms" in w]
+    (warning,) = [w for w in lenient.warnings if "rms" in w]
     name = clean.baseline.verification[0].name
     assert warning.startswith(f"the final model predicts {name} with E {error:.3g}")
 

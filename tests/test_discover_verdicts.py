@@ -18,11 +18,16 @@ from __future__ import annotations
 
 import json
 import numbers
+from dataclasses import replace
 
+import numpy as np
 import pytest
 
-from lpm.analysis.discover import discover
-from lpm.analysis.rules import DEFAULT_RULES
+from lpm.analysis.discover import DiscoveryResult, discover
+from lpm.analysis.rules import DEFAULT_RULES, verification_errors
+from lpm.analysis.selection import set_name
+from lpm.errors import LpmInputError
+from lpm.fleet_run import _discovery_outcome
 from lpm.model.vehicle import paper_model
 from lpm.reports.discover import write_outputs
 from lpm.synth import RateSensitivity, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
@@ -32,9 +37,9 @@ VERIFICATION_KMH = 29.9
 VERDICTS = {"explained", "ambiguous", "none", "unexplained"}
 
 
-def _discovered(root, seed: int, **hidden) -> tuple[dict, list[str]]:
-    """Write the series, run discover, write its outputs; discovery.json and report.md's
-    lines."""
+def _discovered(root, seed: int, **hidden) -> tuple[dict, list[str], DiscoveryResult]:
+    """Write the series, run discover, write its outputs; discovery.json, report.md's lines
+    and the result."""
     paths = {}
     for speed in (*IDENTIFICATION_KMH, VERIFICATION_KMH):
         spec = VirtualTestSpec(
@@ -50,7 +55,7 @@ def _discovered(root, seed: int, **hidden) -> tuple[dict, list[str]]:
     out = root / "discovery"
     write_outputs(result, out)
     document = json.loads((out / "discovery.json").read_text(encoding="utf-8"))
-    return document, (out / "report.md").read_text(encoding="utf-8").splitlines()
+    return document, (out / "report.md").read_text(encoding="utf-8").splitlines(), result
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +88,7 @@ def _states_verdict_and_confidence(document: dict, report: list[str]) -> None:
 
 
 def test_a_clean_series_claims_no_effect(clean):
-    document, report = clean
+    document, report, _ = clean
     assert document["effects"] == [] and document["verdict"] in ("none", "unexplained")
     assert not document["ambiguous_between"]
     _confidence(document)
@@ -100,7 +105,7 @@ def test_a_clean_series_is_none(clean):
 
 
 def test_a_hidden_unloading_is_explained_by_unloading_alone(unloading):
-    document, report = unloading
+    document, report, _ = unloading
     assert document["verdict"] == "explained"
     assert document["effects"] == ["unloading_hysteresis"]
     # Claimed at the decision odds; what a later step kept may be less sure (the confidence).
@@ -113,7 +118,7 @@ def test_a_rate_effect_unloading_may_mimic_is_named_with_the_next_test(rate_or_u
     """The truth is found (alone, or listed with one model the data cannot separate from it);
     a confidence below the decision odds' probability comes with the next barrier test to run,
     within the speeds the model may be extrapolated to."""
-    document, report = rate_or_unloading
+    document, report, _ = rate_or_unloading
     if document["verdict"] == "ambiguous":
         between = document["ambiguous_between"]
         assert len(between) <= 2 and any("rate_sensitive_crush" in name for name in between)
@@ -126,3 +131,63 @@ def test_a_rate_effect_unloading_may_mimic_is_named_with_the_next_test(rate_or_u
         next_test = document["next_test"]
         assert 10.0 <= next_test["impact_speed_kmh"] <= 80.0
         assert next_test["expected_difference"] > 0 and next_test["metric"]
+
+
+def _json(value) -> str:
+    """A value as its JSON text (NaN as NaN, tuples as lists), keys sorted."""
+    return json.dumps(value, sort_keys=True)
+
+
+def test_discovery_json_reads_back(rate_or_unloading):
+    """DiscoveryResult.from_dict of discovery.json (and of to_dict) gives a result whose
+    to_dict is the file, key by key; its confidence, recomputed from the steps read back, is
+    the file's; its final and baseline models and every refit's model (the baseline's with the
+    refit's effects and values) are the run's to the last bit; its baseline's stages are the
+    run's. Malformed content is refused naming the file."""
+    document, _, result = rate_or_unloading
+    assert len(document["steps"]) >= 2 and document["refits"] > len(result.candidates)
+    for data in (document, result.to_dict()):
+        back = DiscoveryResult.from_dict(data)
+        assert _json(back.to_dict()) == _json(document)
+    assert back.confidence == document["confidence"] == result.confidence
+    assert back.refits_converged == result.refits_converged
+    assert back.verdict == result.verdict and back.effects == result.effects
+    assert back.model.parameters == result.model.parameters
+    assert np.array_equal(back.model.values, result.model.values)
+    assert back.model.effect_parameters == result.model.effect_parameters
+    assert np.array_equal(back.baseline.model.values, result.baseline.model.values)
+    local, run = back.baseline.local_result, result.baseline.local_result
+    assert [r.objective for r in local.runs] == [r.objective for r in run.runs]
+    assert local.best.converged == run.best.converged
+    for fit, original in zip(back.refits, result.refits, strict=True):
+        assert _json(fit.model.to_dict()) == _json(original.model.to_dict())
+        assert np.array_equal(fit.model.values, original.model.values)
+        assert np.array_equal(fit.per_test, original.per_test)
+    for c, original in zip(back.candidates, result.candidates, strict=True):
+        assert set_name(c.fit.model) == set_name(original.fit.model)
+        assert any(c.fit is fit for fit in back.refits)
+    assert back.baseline.problem is None and back.steps[0].compared == {}
+    broken = {**document, "steps": [{**document["steps"][0], "candidates": [{}]}]}
+    with pytest.raises(LpmInputError, match="^discovery.json: not a valid discovery file"):
+        DiscoveryResult.from_dict(broken)
+
+
+def test_a_fleet_row_of_a_discovery_is_its_result_read_back(rate_or_unloading):
+    """lpm fleet --discover's row from the result read back from discovery.json is the
+    computed result's: the final model's Etot and verification E (as simulated anew), the
+    effects, the baseline's convergence, and each warning once."""
+    document, _, result = rate_or_unloading
+    row = _discovery_outcome(result)
+    assert _discovery_outcome(DiscoveryResult.from_dict(document)) == row
+    baseline = result.baseline
+    assert row["Etot"] == pytest.approx(np.sum(baseline.problem.errors_of(result.model)), 1e-6)
+    assert row["verification_E"] == pytest.approx(
+        sum(verification_errors(baseline, result.model)), rel=1e-12
+    )
+    assert row["effects"] == ";".join(result.model.effect_names)
+    assert row["converged"] == baseline.local_result.best.converged
+    said = row["warnings"].split("; ") if row["warnings"] else []
+    assert len(said) == len(set(said)) == len(document["warnings"])
+    warned = replace(result, baseline=replace(baseline, warnings=["t15.5: mis-zeroed"]))
+    for found in (warned, DiscoveryResult.from_dict(warned.to_dict())):
+        assert _discovery_outcome(found)["warnings"] == "t15.5: mis-zeroed"

@@ -405,7 +405,10 @@ def test_ctrl_c_keeps_finished_vehicles(fleet_dir, tmp_path):
 
 @pytest.mark.slow
 def test_discover_rows_equal_discover_alone(fleet_dir, tmp_path):
-    from lpm.analysis.discover import discover
+    """A fleet --discover row is discover's own result, and the result read back from the
+    vehicle's discovery.json gives the same row."""
+    from lpm.analysis.discover import DiscoveryResult, discover
+    from lpm.fleet_run import _discovery_outcome
 
     manifest = tmp_path / "one.csv"
     beta = fleet_dir / "data" / "beta_45"
@@ -420,4 +423,10 @@ def test_discover_rows_equal_discover_alone(fleet_dir, tmp_path):
     np.testing.assert_allclose(
         row[list(PARAMETER_NAMES)].to_numpy(float), alone.model.theta, rtol=1e-12
     )
-    assert (out / "beta" / "discovery.json").is_file()
+    written = json.loads((out / "beta" / "discovery.json").read_text(encoding="utf-8"))
+    outcome = _discovery_outcome(DiscoveryResult.from_dict(written))
+    assert row["Etot"] == pytest.approx(outcome["Etot"], rel=1e-12)
+    assert np.isnan(row["verification_E"]) and np.isnan(outcome["verification_E"])
+    assert (row["effects"], row["converged"]) == (outcome["effects"], outcome["converged"])
+    said = row["warnings"] if isinstance(row["warnings"], str) else ""
+    assert said.startswith(outcome["warnings"])  # then any Python warnings caught

@@ -36,10 +36,12 @@ descriptive.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
+from lpm.analysis import discovery_json
 from lpm.analysis.floor import Floor, fit_floor
 from lpm.analysis.hint import hint_share, residual_hint
 from lpm.analysis.next_test import next_test
@@ -71,6 +73,9 @@ from metaheur.progress import progress_bar
 LATER_STEP_SPREAD = 2
 CONTROL = "(control)"  # the refit of a model as it is, without a new effect
 PRUNE_SEED_STEP = 1000  # the pruning rounds' seeds: past any step's number
+# A verification crash missed by more than this rms displacement, within what the verdict
+# allows, is one a user is told of: a miss by a centimetre.
+VERIFICATION_MISS_RMS_M = 0.01
 
 
 @dataclass
@@ -108,6 +113,49 @@ class Step:
         """An effect was added, but the data do not separate the model chosen from another."""
         return self.added is not None and len(self.not_separable) > 1
 
+    def to_dict(self, refits: list[EffectFitResult]) -> dict[str, Any]:
+        """The step's entry of discovery.json's ``steps``; each candidate names its fit by its
+        index in ``refits`` (every refit run, of which its fit is one)."""
+        index = {id(fit): number for number, fit in enumerate(refits)}
+        return {
+            "added": self.added,
+            "gap_before": self.gap_before,
+            "gap_after": self.gap_after,
+            "control_objective": self.control_objective,
+            "control_adopted": self.control_adopted,
+            "current": self.current,
+            "current_log_evidence": self.current_log_evidence,
+            "current_probability": self.current_probability,
+            "chosen_probability": self.chosen_probability,
+            "not_separable": self.not_separable,
+            "n_effective": self.n_effective,
+            "hint": self.hint,
+            "candidates": [
+                discovery_json.candidate_entry(c, index[id(c.fit)]) for c in self.candidates
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], refits: list[EffectFitResult]) -> Step:
+        """A step from its entry, its candidates' fits among ``refits`` (read back); the
+        models compared are not written, so ``compared`` is empty."""
+        control = data["control_objective"]
+        return cls(
+            added=data["added"],
+            gap_before=float(data["gap_before"]),
+            gap_after=float(data["gap_after"]),
+            candidates=[discovery_json.candidate_result(c, refits) for c in data["candidates"]],
+            hint=dict(data["hint"]),
+            current=str(data["current"]),
+            current_log_evidence=float(data["current_log_evidence"]),
+            current_probability=float(data["current_probability"]),
+            chosen_probability=float(data["chosen_probability"]),
+            not_separable=list(data["not_separable"]),
+            n_effective=float(data["n_effective"]),
+            control_objective=None if control is None else float(control),
+            control_adopted=bool(data["control_adopted"]),
+        )
+
 
 @dataclass
 class DiscoveryResult:
@@ -119,7 +167,10 @@ class DiscoveryResult:
     separable from another model: ``ambiguous_between`` names them, ``next_test`` the barrier
     test that would best separate them) or ``unexplained`` (a gap beyond the margin remains,
     or the final model mispredicts a verification crash; ``unexplained`` says where and what it
-    looks like).
+    looks like). ``gap_before`` is the baseline's Etot, ``verification_before`` and
+    ``verification_after`` the baseline's and the final model's E of each verification test
+    (``test``, ``impact_speed_kmh``, ``E``). :meth:`to_dict` is discovery.json; a result read
+    back from it (:meth:`from_dict`) has a baseline without its tests and problem.
     """
 
     baseline: IdentificationResult
@@ -132,6 +183,9 @@ class DiscoveryResult:
     hint: dict
     unexplained: dict | None
     notes: list[str]
+    gap_before: float
+    verification_before: list[dict]
+    verification_after: list[dict]
     # Effects added in a step and removed at the end (:func:`_prune`): each with its name
     # (``effect``), Etot with it (``gap_before``) and refitted without it (``gap_after``), and
     # why (``reasons``).
@@ -176,11 +230,6 @@ class DiscoveryResult:
         return self.effects[0] if self.effects else "none"
 
     @property
-    def gap_before(self) -> float:
-        """Etot of the baseline."""
-        return float(np.sum(self.baseline.problem.errors_of(self.baseline.model)))
-
-    @property
     def gap_after(self) -> float:
         """Etot of the final model."""
         if self.removed:
@@ -191,6 +240,131 @@ class DiscoveryResult:
     def candidates(self) -> list[Candidate]:
         """Every candidate of every step."""
         return [c for step in self.steps for c in step.candidates]
+
+    @property
+    def warnings(self) -> list[str]:
+        """What a user must know about the verdict: first the identification's own warnings
+        (a mis-zeroed sensor, a peak the fit misses...); a verification crash the final model
+        misses by more than :data:`VERIFICATION_MISS_RMS_M` rms that the verdict allowed (up
+        to the rules' ``verification_refusal_rms_m``); a floor above the baseline's Etot, which
+        bounds nothing, so a verdict does not rest on it."""
+        found = list(self.baseline.warnings)
+        refusal_rms_m = self.rules.verification_refusal_rms_m
+        for row in self.verification_after:
+            error = row["E"]
+            rms_m = (error / 1000.0) ** 0.5
+            if VERIFICATION_MISS_RMS_M < rms_m <= refusal_rms_m:
+                found.append(
+                    f"the final model predicts {row['test']} with E {error:.3g} "
+                    f"({1e3 * rms_m:.0f} mm rms): within the {1e3 * refusal_rms_m:.0f} mm the "
+                    f"verdict {self.verdict} allows, but a miss by a centimetre"
+                )
+        if self.floor.total > self.gap_before:
+            found.append(
+                f"the floor (Etot {self.floor.total:.3g}) exceeds the baseline's Etot "
+                f"({self.gap_before:.3g}): its refit ended above the fit it should bound, so "
+                f"the verdict {self.verdict} is not supported by a floor"
+            )
+        return found
+
+    def to_dict(self) -> dict[str, Any]:
+        """discovery.json: the verdict, effects, confidence and next test; Etot before and
+        after; the verification tests before and after; the floor, rules, steps with their
+        candidates, what was removed or is unexplained; hint, where and signatures; the
+        parameters; notes (the workflow's, then the baseline's) and :attr:`warnings`; then
+        what :meth:`from_dict` reads besides: the final model (as model.json), the baseline
+        (:meth:`lpm.fit.identify.IdentificationResult.answer_dict`) and every refit's effects,
+        parameters and outcome (:func:`lpm.analysis.discovery_json.refit_entry`; each
+        candidate names its own by its index, ``refit``)."""
+        before, after = self.gap_before, self.gap_after
+        return {
+            "verdict": self.verdict,
+            "effects": self.effects,
+            "confidence": self.confidence,
+            "confidence_meaning": discovery_json.CONFIDENCE_MEANING,
+            "ambiguous_between": self.ambiguous_between,
+            "next_test": self.next_test,
+            "effect": self.effect,
+            "gap_before": before,
+            "gap_after": after,
+            "gap_shrink": 1.0 - after / before if before > 0 else 0.0,
+            "refits": len(self.refits),
+            "refits_converged": self.refits_converged,
+            "candidates_at_start": [c.effect for c in self.candidates if c.fit.ended_at_start],
+            "verification_before": self.verification_before,
+            "verification_after": self.verification_after,
+            "floor": {
+                "total": self.floor.total,
+                "scheme": self.floor.scheme,
+                "noise": self.floor.noise,
+                "margin": self.rules.floor_margin,
+            },
+            "rules": asdict(self.rules),
+            "steps": [step.to_dict(self.refits) for step in self.steps],
+            "removed": self.removed,
+            "unexplained": self.unexplained,
+            "hint": self.hint,
+            "where": self.where,
+            "signatures": self.signatures,
+            "signatures_note": discovery_json.SIGNATURES_NOTE,
+            "baseline_parameters": self.baseline.model.parameters,
+            "final_parameters": self.model.parameters,
+            "final_effect_parameters": dict(self.model.effect_parameters),
+            "notes": self.notes + self.baseline.notes,
+            "warnings": self.warnings,
+            "model": self.model.to_dict(),
+            "baseline": self.baseline.answer_dict(),
+            "refit_results": [discovery_json.refit_entry(fit) for fit in self.refits],
+        }
+
+    @classmethod
+    def from_dict(
+        cls, data: dict[str, Any], source: str = "discovery.json", effects: tuple[Effect, ...] = ()
+    ) -> DiscoveryResult:
+        """A result from :meth:`to_dict`'s form (discovery.json): every field, the baseline
+        without its tests and problem
+        (:meth:`lpm.fit.identify.IdentificationResult.from_dict`), the steps without the
+        models they compared; the models' effects as for
+        :meth:`lpm.model.vehicle.VehicleModel.from_dict`. Bad content raises LpmInputError
+        naming ``source``."""
+        try:
+            baseline = IdentificationResult.from_dict(data["baseline"], source, effects)
+            known = known_effects(effects)
+            refits = [
+                discovery_json.refit_result(entry, baseline.model, known, source)
+                for entry in data["refit_results"]
+            ]
+            notes = list(data["notes"])
+            own = len(notes) - len(baseline.notes)
+            if own < 0 or notes[own:] != baseline.notes:
+                raise ValueError("notes: not the workflow's, then the baseline's")
+            floor = data["floor"]
+            return cls(
+                baseline=baseline,
+                model=VehicleModel.from_dict(data["model"], source, effects),
+                steps=[Step.from_dict(step, refits) for step in data["steps"]],
+                verdict=str(data["verdict"]),
+                floor=Floor(noise=floor["noise"], scheme=float(floor["scheme"])),
+                where=dict(data["where"]),
+                signatures=dict(data["signatures"]),
+                hint=dict(data["hint"]),
+                unexplained=data["unexplained"],
+                notes=notes[:own],
+                gap_before=float(data["gap_before"]),
+                verification_before=list(data["verification_before"]),
+                verification_after=list(data["verification_after"]),
+                removed=list(data["removed"]),
+                refits=refits,
+                rules=DecisionRules(**data["rules"]),
+                ambiguous_between=list(data["ambiguous_between"]),
+                next_test=data["next_test"],
+            )
+        except LpmInputError:
+            raise
+        except (KeyError, IndexError, TypeError, ValueError) as exc:
+            raise LpmInputError(
+                source, f"not a valid discovery file (missing or bad {exc})"
+            ) from None
 
 
 def _probability(step: Step, name: str) -> float:
@@ -221,6 +395,16 @@ def candidate_library(
             "--effects", f"unknown effect(s) {', '.join(unknown)}; known: {', '.join(known)}"
         )
     return {name: known[name] for name in names}
+
+
+def verification_rows(baseline: IdentificationResult, model: VehicleModel) -> list[dict]:
+    """E of a model for each verification test of the baseline (``test``,
+    ``impact_speed_kmh``, ``E``)."""
+    errors = verification_errors(baseline, model)
+    return [
+        {"test": d.name, "impact_speed_kmh": d.done.test.impact_speed_kmh, "E": e}
+        for d, e in zip(baseline.verification, errors, strict=True)
+    ]
 
 
 def _crashes(model: VehicleModel, baseline: IdentificationResult) -> list[Pulse]:
@@ -434,7 +618,7 @@ def discover(
     problem = baseline.problem
     floor = fit_floor(baseline)
     model = baseline.model
-    gap = float(np.sum(problem.errors_of(model)))
+    gap = baseline_gap = float(np.sum(problem.errors_of(model)))
     noise = "no record before impact" if floor.noise is None else f"{floor.noise:.2g}"
     notes.append(
         f"floor of the fit: Etot {floor.total:.3g} (scheme {floor.scheme:.2g}, noise {noise}); "
@@ -581,20 +765,23 @@ def discover(
             "--verify, would be predicted by the final model and judged against its band)"
         )
     result = DiscoveryResult(
-        baseline,
-        model,
-        steps,
-        verdict,
-        floor,
-        locate(baseline, baseline.model),
-        signatures(baseline),
-        hint,
-        unexplained,
-        notes,
-        removed,
-        refits,
-        rules,
-        list(ambiguous.not_separable) if verdict == "ambiguous" else [],
+        baseline=baseline,
+        model=model,
+        steps=steps,
+        verdict=verdict,
+        floor=floor,
+        where=locate(baseline, baseline.model),
+        signatures=signatures(baseline),
+        hint=hint,
+        unexplained=unexplained,
+        notes=notes,
+        gap_before=baseline_gap,
+        verification_before=verification_rows(baseline, baseline.model),
+        verification_after=verification_rows(baseline, model),
+        removed=removed,
+        refits=refits,
+        rules=rules,
+        ambiguous_between=list(ambiguous.not_separable) if verdict == "ambiguous" else [],
     )
     unsure, names = None, []
     if verdict == "ambiguous":

@@ -162,21 +162,10 @@ class IdentificationResult:
     def to_dict(self) -> dict[str, Any]:
         """The JSON form of a result computed in this process (its tests and problem at hand;
         result.json is it with the report's comparisons with the measurements): the answer's
-        parameters and model, Etot per test, E per verification test, every stage with its
-        points (:mod:`lpm.fit.result_json`), how the answer was chosen, Cest, notes and
-        warnings."""
+        parameters, Etot per test, E per verification test, the tests, the free parameters and
+        constraints, then :meth:`answer_dict`."""
         per_test = self.per_test_errors()
         total = float(np.sum(per_test))
-        cest = self.model.cest
-        stages = []
-        if self.global_result is not None:
-            stages.append(
-                result_json.global_stage(self.global_result, self.stage_choice.get("global"))
-            )
-        if self.local_result is not None:
-            stages.append(
-                result_json.local_stage(self.local_result, self.stage_choice.get("local"))
-            )
         return {
             "parameters": self.model.parameters,
             "objective": {
@@ -200,19 +189,38 @@ class IdentificationResult:
                 }
                 for data, e in zip(self.verification, self.verification_errors(), strict=True)
             ],
-            "stages": stages,
-            "chosen_stage": self.chosen_stage,
-            "stage_choice": self.stage_choice,
-            "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": self.cest_note},
             "mass_kg": self.model.mass_kg,
             "dt_s": self.model.dt_s,
             "integrator": self.model.integrator,
-            "seed": self.seed,
-            "seconds": self.seconds,
             "tests": [data.path for data in self.identification],
             "verification_tests": [data.path for data in self.verification],
             "free_parameters": self.problem.free_names,
             "constraints": [f"{a} <= {b}" for a, b in self.problem.physics],
+            **self.answer_dict(),
+        }
+
+    def answer_dict(self) -> dict[str, Any]:
+        """The part of :meth:`to_dict` that needs neither the tests nor the problem: every
+        stage with its points (:mod:`lpm.fit.result_json`), how the answer was chosen, Cest,
+        seed, time, the model, notes and warnings. It is all :meth:`from_dict` reads, so a
+        result read back gives it again."""
+        cest = self.model.cest
+        stages = []
+        if self.global_result is not None:
+            stages.append(
+                result_json.global_stage(self.global_result, self.stage_choice.get("global"))
+            )
+        if self.local_result is not None:
+            stages.append(
+                result_json.local_stage(self.local_result, self.stage_choice.get("local"))
+            )
+        return {
+            "stages": stages,
+            "chosen_stage": self.chosen_stage,
+            "stage_choice": self.stage_choice,
+            "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": self.cest_note},
+            "seed": self.seed,
+            "seconds": self.seconds,
             "model": self.model.to_dict(),
             "notes": self.notes,
             "warnings": self.warnings,
@@ -222,9 +230,9 @@ class IdentificationResult:
     def from_dict(
         cls, data: dict[str, Any], source: str = "result.json", effects: tuple[Effect, ...] = ()
     ) -> IdentificationResult:
-        """A result from :meth:`to_dict`'s form (or result.json): every field but those of the
-        data, which it does not hold (``problem`` None, no ``identification`` and
-        ``verification`` tests; their paths are ``data["tests"]`` and
+        """A result from :meth:`to_dict`'s form (or result.json, or :meth:`answer_dict`'s):
+        every field but those of the data, which it does not hold (``problem`` None, no
+        ``identification`` and ``verification`` tests; their paths are ``data["tests"]`` and
         ``data["verification_tests"]``); the model's effects as for
         :meth:`lpm.model.vehicle.VehicleModel.from_dict`. Bad content raises LpmInputError
         naming ``source``."""

@@ -2,151 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 
 from lpm.analysis.discover import DiscoveryResult
-from lpm.analysis.rules import DecisionRules, verification_errors
+from lpm.analysis.discovery_json import CONFIDENCE_MEANING
+from lpm.analysis.rules import DecisionRules
 from lpm.fit.identify import simulate_like
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import plot_comparison, save_figure
-
-
-def _verification(result: DiscoveryResult, errors: list[float]) -> list[dict]:
-    return [
-        {"test": d.name, "impact_speed_kmh": d.done.test.impact_speed_kmh, "E": e}
-        for d, e in zip(result.baseline.verification, errors, strict=True)
-    ]
-
-
-CONFIDENCE_MEANING = (
-    "the posterior probability of the choices made, multiplied over the steps, at equal prior "
-    "odds among the models each step compared (Laplace evidence): of the model each step "
-    "selected (an effect added, or the current model kept), and for ambiguous of the models "
-    "listed together"
-)
-
-
-def _finite(value: float) -> float | None:
-    """A number for JSON: None where not finite."""
-    return float(value) if np.isfinite(value) else None
-
-
-def discovery_document(result: DiscoveryResult) -> dict:
-    """The content of discovery.json."""
-    baseline = result.baseline
-    before, after = result.gap_before, result.gap_after
-    final_errors = verification_errors(baseline, result.model)
-    return {
-        "verdict": result.verdict,
-        "effects": result.effects,
-        "confidence": result.confidence,
-        "confidence_meaning": CONFIDENCE_MEANING,
-        "ambiguous_between": result.ambiguous_between,
-        "next_test": result.next_test,
-        "effect": result.effect,
-        "gap_before": before,
-        "gap_after": after,
-        "gap_shrink": 1.0 - after / before if before > 0 else 0.0,
-        "refits": len(result.refits),
-        "refits_converged": result.refits_converged,
-        "candidates_at_start": [c.effect for c in result.candidates if c.fit.ended_at_start],
-        "verification_before": _verification(result, verification_errors(baseline, baseline.model)),
-        "verification_after": _verification(result, final_errors),
-        "floor": {
-            "total": result.floor.total,
-            "scheme": result.floor.scheme,
-            "noise": result.floor.noise,
-            "margin": result.rules.floor_margin,
-        },
-        "rules": asdict(result.rules),
-        "steps": [
-            {
-                "added": step.added,
-                "gap_before": step.gap_before,
-                "gap_after": step.gap_after,
-                "control_objective": step.control_objective,
-                "control_adopted": step.control_adopted,
-                "current": step.current,
-                "current_log_evidence": step.current_log_evidence,
-                "current_probability": step.current_probability,
-                "chosen_probability": step.chosen_probability,
-                "not_separable": step.not_separable,
-                "n_effective": step.n_effective,
-                "hint": step.hint,
-                "candidates": [
-                    {
-                        "effect": c.effect,
-                        "objective": c.objective,
-                        "base_objective": c.base_objective,
-                        "verification": c.verification,
-                        "log_evidence": _finite(c.log_evidence),
-                        "evidence_fit": _finite(c.evidence_fit),
-                        "evidence_occam": _finite(c.evidence_occam),
-                        "probability": c.probability,
-                        "score_uncertainty": _finite(c.uncertainty),
-                        "verdict": c.verdict,
-                        "reasons": c.reasons,
-                        "parameters": c.parameters,
-                        "statuses": c.fit.statuses,
-                        "converged": c.fit.converged,
-                        "optimality": c.fit.optimality,
-                        "ended_at_start": c.fit.ended_at_start,
-                        "seconds": c.fit.seconds,
-                    }
-                    for c in step.candidates
-                ],
-            }
-            for step in result.steps
-        ],
-        "removed": result.removed,
-        "unexplained": result.unexplained,
-        "hint": result.hint,
-        "where": result.where,
-        "signatures": result.signatures,
-        "signatures_note": "descriptive: measured on the baseline, they decide nothing",
-        "baseline_parameters": baseline.model.parameters,
-        "final_parameters": result.model.parameters,
-        "final_effect_parameters": dict(result.model.effect_parameters),
-        "notes": result.notes + baseline.notes,
-        "warnings": discovery_warnings(result, before, final_errors),
-    }
-
-
-# A verification crash missed by more than this rms displacement, within what the verdict
-# allows, is one a user is told of: a miss by a centimetre.
-VERIFICATION_MISS_RMS_M = 0.01
-
-
-def discovery_warnings(
-    result: DiscoveryResult, baseline_etot: float, verification_after: list[float]
-) -> list[str]:
-    """What a user must know about the verdict: a floor above the baseline bounds nothing,
-    so a verdict of none does not rest on it; a verification crash the final model misses
-    by more than :data:`VERIFICATION_MISS_RMS_M` rms that the verdict allowed (up to the
-    rules' ``verification_refusal_rms_m``); and first the identification's own warnings (a
-    mis-zeroed sensor, a peak the fit misses...). ``verification_after``: the final model's E
-    of each verification test."""
-    found = list(result.baseline.warnings)
-    refusal_rms_m = result.rules.verification_refusal_rms_m
-    for data, error in zip(result.baseline.verification, verification_after, strict=True):
-        rms_m = (error / 1000.0) ** 0.5
-        if VERIFICATION_MISS_RMS_M < rms_m <= refusal_rms_m:
-            found.append(
-                f"the final model predicts {data.name} with E {error:.3g} ({1e3 * rms_m:.0f} mm "
-                f"rms): within the {1e3 * refusal_rms_m:.0f} mm the verdict "
-                f"{result.verdict} allows, but a miss by a centimetre"
-            )
-    if result.floor.total > baseline_etot:
-        found.append(
-            f"the floor (Etot {result.floor.total:.3g}) exceeds the baseline's Etot "
-            f"({baseline_etot:.3g}): its refit ended above the fit it should bound, so the "
-            f"verdict {result.verdict} is not supported by a floor"
-        )
-    return found
 
 
 def plot_loops(result: DiscoveryResult, path: Path) -> None:
@@ -347,9 +212,10 @@ def report_markdown(document: dict) -> str:
 
 
 def write_outputs(result: DiscoveryResult, out: Path) -> dict:
-    """Write discovery.json, report.md, model.json and the figures into ``out``."""
+    """Write discovery.json (:meth:`lpm.analysis.discover.DiscoveryResult.to_dict`),
+    report.md, model.json and the figures into ``out``."""
     out = Path(out)
-    document = discovery_document(result)
+    document = result.to_dict()
     baseline = result.baseline
     for data in baseline.identification + baseline.verification:
         models = [("baseline", simulate_like(baseline.model, data))]
