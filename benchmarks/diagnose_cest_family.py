@@ -1,0 +1,121 @@
+"""Why clean virtual series look as if they held an effect: Cest fitted through the crushes.
+
+    python benchmarks/diagnose_cest_family.py [--out benchmarks/results/cest_family]
+
+The model's crush breakpoints at an impact speed are p1..p4 times Cest(v0), and Cest(v0) is the
+last knot of both curves (Eq. 4-7). Identification fits Cest through the measured maximum
+crushes (Eq. 7). A car of the model's own family whose breakpoints scale with another Cest (the
+synthesiser's car: the paper's Cest, which its crashes do not reach exactly) is then outside the
+identified family, however its 18 parameters are chosen: the breakpoints at the three speeds
+cannot all be matched.
+
+For the three 5 kHz series of ``tests/test_discover_verdicts.py`` (the paper's car at 15.5,
+32.4 and 48.3 km/h, verification at 29.9 km/h: clean, hidden unloading, hidden rate-sensitive
+crush) this runs ``discover`` twice: as shipped (Cest through the crushes) and with Cest set to
+the synthesiser's (``lpm.fit.identify.fit_cest`` replaced for the run). It prints and writes the
+ratio of Cest fitted to the synthesiser's at each speed, the baseline's Etot against its floor,
+the verdict, the effects and the confidence. A diagnosis, not a fit: the synthesiser's Cest is
+used only to show what the model family could reach, never as an answer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+
+from lpm.analysis.discover import discover
+from lpm.model.vehicle import paper_model
+from lpm.synth import RateSensitivity, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
+
+IDENTIFICATION_KMH = (15.5, 32.4, 48.3)
+VERIFICATION_KMH = 29.9
+SERIES = {
+    "clean": (261, {}),
+    "unloading": (262, {"unloading": Unloading(stiffness_factor=5.0)}),
+    "rate_sensitive_crush": (263, {"rate_sensitivity": RateSensitivity(gain=0.5, exponent_q=10.0)}),
+}
+
+
+def write_series(root: Path, seed: int, hidden: dict) -> list[str]:
+    """The series of tests/test_discover_verdicts.py (identification speeds, then verification)."""
+    paths = []
+    for speed in (*IDENTIFICATION_KMH, VERIFICATION_KMH):
+        spec = VirtualTestSpec(
+            paper_model(),
+            speed,
+            sample_rate_hz=5000.0,
+            record_s=0.15,
+            noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
+            **hidden,
+        )
+        paths.append(str(write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed))))
+    return paths
+
+
+def run(paths: list[str], synthesiser_cest: bool) -> dict:
+    """One discover run and what it found."""
+    started = time.perf_counter()
+    if synthesiser_cest:
+        truth = paper_model().cest
+        with mock.patch(
+            "lpm.fit.identify.fit_cest", lambda speeds, crushes: (truth, "the synthesiser's")
+        ):
+            found = discover(paths[:3], paths[3:], seed=0)
+    else:
+        found = discover(paths[:3], paths[3:], seed=0)
+    baseline = float(np.sum(found.baseline.per_test_errors()))
+    cest = found.baseline.model.cest
+    return {
+        "cest": "synthesiser's" if synthesiser_cest else "fitted through the crushes",
+        "cest_over_synthesiser": [
+            float(cest(v) / paper_model().cest(v)) for v in (*IDENTIFICATION_KMH, VERIFICATION_KMH)
+        ],
+        "baseline_etot": baseline,
+        "floor_etot": float(found.floor.total),
+        "baseline_over_floor": baseline / float(found.floor.total),
+        "verdict": found.verdict,
+        "effects": list(found.model.effect_names),
+        "confidence": found.confidence,
+        "seconds": time.perf_counter() - started,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/cest_family"))
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as root:
+        for name, (seed, hidden) in SERIES.items():
+            paths = write_series(Path(root) / name, seed, hidden)
+            for synthesiser_cest in (False, True):
+                row = {"series": name, **run(paths, synthesiser_cest)}
+                rows.append(row)
+                print(json.dumps(row))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
+    lines = [
+        "| series | Cest | Cest / synthesiser's at 15.5, 32.4, 48.3, 29.9 km/h | baseline / floor "
+        "| verdict | effects | confidence |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        ratios = ", ".join(f"{r:.3f}" for r in row["cest_over_synthesiser"])
+        confidence = row["confidence"]
+        lines.append(
+            f"| {row['series']} | {row['cest']} | {ratios} | {row['baseline_over_floor']:.3g} "
+            f"| {row['verdict']} | {', '.join(row['effects']) or '-'} "
+            f"| {'-' if confidence is None else f'{confidence:.3g}'} |"
+        )
+    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
