@@ -56,7 +56,7 @@ def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[
         local = result.local_result
         share = sum(run.converged for run in local.runs)
         restart = identify(
-            tests, verify, stage="local", start_theta=result.model.values, integrator=integrator
+            tests, verify, stage="local", start_model=result.model, integrator=integrator
         )
         change = 100 * (float(restart.per_test_errors().sum()) - etot) / etot
         rows[integrator] = (etot, result.verification_errors()[0], share, local.seconds)

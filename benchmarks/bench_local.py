@@ -100,7 +100,7 @@ def compare(label: str, tests: list[str], verify: list[str], seed: int) -> dict[
         converged = sum(run.converged for run in local.runs)
         iterations = sum(run.iterations for run in local.runs)
         restart = identify(
-            tests, verify, stage="local", start_theta=result.model.values, local_options=options
+            tests, verify, stage="local", start_model=result.model, local_options=options
         )
         change = 100 * (float(restart.per_test_errors().sum()) - etot) / etot
         verification = result.verification_errors()[0]

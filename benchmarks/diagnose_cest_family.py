@@ -1,26 +1,29 @@
-"""Why clean virtual series look as if they held an effect: Cest fitted through the crushes.
+"""Why clean virtual series looked as if they held an effect: Cest held at the measured crushes.
 
     python benchmarks/diagnose_cest_family.py [--out benchmarks/results/cest_family]
 
 The model's crush breakpoints at an impact speed are p1..p4 times Cest(v0), and Cest(v0) is the
-last knot of both curves (Eq. 4-7). Identification fits Cest through the measured maximum
-crushes (Eq. 7). A car of the model's own family whose breakpoints scale with another Cest (the
-synthesiser's car: the paper's Cest, which its crashes do not reach exactly) is then outside the
-identified family, however its 18 parameters are chosen: the breakpoints at the three speeds
-cannot all be matched.
+last knot of both curves (Eq. 4-7). The paper fits Cest through the measured maximum crushes
+(Eq. 7) and holds it there. A car of the model's own family whose breakpoints scale with
+another Cest (the synthesiser's car: the paper's Cest, which its crashes do not reach exactly)
+is then outside the identified family, however its 18 parameters are chosen: the breakpoints
+at the three speeds cannot all be matched. Identification therefore identifies Cest at the
+identification speeds (:func:`lpm.fit.identify.refined_cest`).
 
 For the three 5 kHz series of ``tests/test_discover_verdicts.py`` (the paper's car at 15.5,
 32.4 and 48.3 km/h, verification at 29.9 km/h: clean, hidden unloading, hidden rate-sensitive
-crush) this runs ``discover`` twice: as shipped (Cest through the crushes) and with Cest set to
-the synthesiser's (``lpm.fit.identify.fit_cest`` replaced for the run). It prints and writes the
-ratio of Cest fitted to the synthesiser's at each speed, the baseline's Etot against its floor,
-the verdict, the effects and the confidence. A diagnosis, not a fit: the synthesiser's Cest is
-used only to show what the model family could reach, never as an answer.
+crush) this runs ``discover`` three times: with Cest identified (as shipped), held at the curve
+through the measured crushes (the paper's Eq. 7; ``refined_cest`` replaced for the run), and
+held at the synthesiser's own Cest (``fit_cest`` replaced too). It prints and writes the ratio
+of the baseline's Cest to the synthesiser's at each speed, the baseline's Etot against its
+floor, the verdict, the effects and the confidence. The third arm is a diagnosis, not a fit:
+the synthesiser's Cest shows what the model family could reach, and is never an answer.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import tempfile
 import time
@@ -58,21 +61,30 @@ def write_series(root: Path, seed: int, hidden: dict) -> list[str]:
     return paths
 
 
-def run(paths: list[str], synthesiser_cest: bool) -> dict:
-    """One discover run and what it found."""
+ARMS = ("identified", "held at the measured crushes", "held at the synthesiser's")
+
+
+def run(paths: list[str], arm: str) -> dict:
+    """One discover run with Cest as ``arm`` says, and what it found."""
     started = time.perf_counter()
-    if synthesiser_cest:
-        truth = paper_model().cest
-        with mock.patch(
-            "lpm.fit.identify.fit_cest", lambda speeds, crushes: (truth, "the synthesiser's")
-        ):
-            found = discover(paths[:3], paths[3:], seed=0)
-    else:
+    with contextlib.ExitStack() as patches:
+        if arm != ARMS[0]:
+            patches.enter_context(
+                mock.patch("lpm.fit.identify.refined_cest", lambda problem, speeds: problem)
+            )
+        if arm == ARMS[2]:
+            truth = paper_model().cest
+            patches.enter_context(
+                mock.patch(
+                    "lpm.fit.identify.fit_cest",
+                    lambda speeds, crushes: (truth, "the synthesiser's"),
+                )
+            )
         found = discover(paths[:3], paths[3:], seed=0)
     baseline = float(np.sum(found.baseline.per_test_errors()))
     cest = found.baseline.model.cest
     return {
-        "cest": "synthesiser's" if synthesiser_cest else "fitted through the crushes",
+        "cest": arm,
         "cest_over_synthesiser": [
             float(cest(v) / paper_model().cest(v)) for v in (*IDENTIFICATION_KMH, VERIFICATION_KMH)
         ],
@@ -94,8 +106,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as root:
         for name, (seed, hidden) in SERIES.items():
             paths = write_series(Path(root) / name, seed, hidden)
-            for synthesiser_cest in (False, True):
-                row = {"series": name, **run(paths, synthesiser_cest)}
+            for arm in ARMS:
+                row = {"series": name, **run(paths, arm)}
                 rows.append(row)
                 print(json.dumps(row))
     args.out.parent.mkdir(parents=True, exist_ok=True)

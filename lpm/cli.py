@@ -621,7 +621,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
-    start_theta, integrator = None, args.integrator or DEFAULT_SCHEME
+    start_model, integrator = None, args.integrator or DEFAULT_SCHEME
     if args.effects_from and args.start is None:
         raise LpmInputError("--effects-from", "only a --start MODEL holds effects to load")
     if args.start is not None:
@@ -630,7 +630,7 @@ def run_identify(args: argparse.Namespace) -> int:
         start = _load_model(args.start, args)
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
-        start_theta = start.values
+        start_model = start
         if args.integrator is None and Path(args.start).is_file():  # a model.json keeps its scheme
             integrator = start.integrator
     start = [Path(args.start)] if args.start else []
@@ -645,7 +645,7 @@ def run_identify(args: argparse.Namespace) -> int:
             starts=args.starts,
             dt_s=args.dt,
             progress=True,
-            start_theta=start_theta,
+            start_model=start_model,
             read_options=_read_options(args),
             bounds=args.bounds,
             integrator=integrator,

@@ -99,7 +99,7 @@ def test_held_flat_directions_converge_on_the_embedded_series():
     runs = result.local_result.runs
     assert sum(run.converged for run in runs) >= 0.9 * len(runs)
     etot = float(result.per_test_errors().sum())
-    again = identify(tests, stage="local", start_theta=result.model.values, local_options=HOLD)
+    again = identify(tests, stage="local", start_model=result.model, local_options=HOLD)
     assert float(again.per_test_errors().sum()) >= etot * (1 - 1e-3)
 
 

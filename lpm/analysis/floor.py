@@ -120,7 +120,7 @@ def fit_floor(result: IdentificationResult) -> Floor:
         for meas, data in zip(measurements, result.identification, strict=True)
     ]
     scheme_problem = replace(problem, template=model, measurements=continuous)
-    scheme = _floor_refit(scheme_problem, model.values)
+    scheme = _floor_refit(scheme_problem, scheme_problem.vector_of(model))
     blocks = []
     for data in result.identification:
         test = data.done.test
@@ -133,7 +133,8 @@ def fit_floor(result: IdentificationResult) -> Floor:
         blocks.append(integrated_noise_covariance(t, density) * residual_weight(t.size) ** 2)
     noise = None
     if blocks:
-        _, jac = Residuals(model, measurements, "smooth")(model.values, FLOOR_SMOOTHING_M)
+        residuals = Residuals(model, measurements, "smooth", problem.cest_speeds_kmh)
+        _, jac = residuals(problem.vector_of(model), FLOOR_SMOOTHING_M)
         u, singular, _ = np.linalg.svd(jac[:, problem.free], full_matrices=False)
         basis = u[:, singular > singular[0] * 1e-10]
         noise = _outside(basis, block_diag(*blocks))

@@ -48,7 +48,8 @@ def _residuals(problem: IdentificationProblem, model: VehicleModel) -> tuple:
     """The residuals r (N,) and Jacobian of a model at its values, with the smoothing width
     its Ipopt stage ends at."""
     width = default_options(model.integrator).smoothing_steps_m[-1]
-    return Residuals(model, problem.measurements, "smooth")(model.values, width)
+    residuals = Residuals(model, problem.measurements, "smooth", problem.cest_speeds_kmh)
+    return residuals(problem.vector_of(model), width)
 
 
 def _per_test(problem: IdentificationProblem, r: np.ndarray) -> list[np.ndarray]:
@@ -81,7 +82,7 @@ def score_models(
         extended = problem.for_model(model)
         r, jacobian = residuals[name]
         unit, side = unit_scaled(
-            jacobian, model.values, extended.lower, extended.upper, extended.free
+            jacobian, extended.vector_of(model), extended.lower, extended.upper, extended.free
         )
         scaled[name] = (r, unit, side)
 

@@ -155,19 +155,19 @@ def fit_effect(
     extended = problem.for_model(
         baseline.with_effects(baseline.effects + effects, {**baseline.effect_parameters, **neutral})
     )
-    start_model = extended.template
-    start = start_model.values
+    start = extended.template_vector
+    n_model = extended.n_model
     n_base = baseline.values.size
     starts = [start]
     spread_over = baseline.effects + effects
-    spread = spread_per_parameter * (start.size - N_PARAMETERS)
+    spread = spread_per_parameter * (n_model - N_PARAMETERS)
     if spread:
         crush = max(float(np.max(m.displacement_m)) for m in problem.measurements)
         ranges = [e.start_ranges(crush)[p.name] for e in spread_over for p in e.parameters]
         lower, upper = np.array(ranges, dtype=float).T
         screened = np.array(
             [
-                np.concatenate([start[:N_PARAMETERS], e])
+                np.concatenate([start[:N_PARAMETERS], e, start[n_model:]])
                 for e in spread_starts(rng, screen_factor * spread, lower, upper)
             ]
         )
@@ -179,14 +179,16 @@ def fit_effect(
     starts += [np.concatenate([theta, start[theta.size :]]) for theta in theta_starts]
     search = None
     if epochs:
+        # The global search holds Cest at the model's (its populations are the model's values).
+        fixed = extended.fixed_cest()
         search = run_global(
-            extended,
+            fixed,
             seed=rng,
             epochs=epochs,
-            constraints=extended.physics,
-            initial=start[None, :],
+            constraints=fixed.physics,
+            initial=start[None, :n_model],
         )
-        starts += distinct_starts(search.population, GLOBAL_STARTS)
+        starts += list(extended.lift(distinct_starts(search.population, GLOBAL_STARTS)))
     cold = LocalSolver(extended, local_options)
     options = cold.options
     warm = LocalSolver(
@@ -198,7 +200,7 @@ def fit_effect(
     runs = [solver.solve(values, widths[first:]) for first, values, solver in schedules]
     # Each answer with the run it came from (None for the global search's best).
     answers = [(run.values, run) for run in runs if run.usable]
-    answers += [(search.values, None)] if search else []
+    answers += [(extended.lift(search.values)[0], None)] if search else []
     feasible = [
         (values, run)
         for values, run in answers

@@ -32,7 +32,7 @@ from lpm.fit.local_stage import (
     run_local,
 )
 from lpm.fit.objective import Measurement, displacement_error
-from lpm.fit.problem import IdentificationProblem
+from lpm.fit.problem import IdentificationProblem, cest_name
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.effects import Effect
 from lpm.model.parameters import (
@@ -83,6 +83,8 @@ FEASIBILITY_TOLERANCE = 1e-9
 # the box (each the best by Etot of SCREEN_FACTOR points of a Latin hypercube), and the basins
 # its runs end in are reported when they lie more than BASIN_SHARE apart.
 SINGLE_SPEED_SPREAD_STARTS = 4
+# Where an identified Cest may lie, as multiples of the curve through the measured crushes.
+CEST_RANGE = (0.5, 2.0)
 BASIN_SHARE = 0.05
 
 
@@ -565,7 +567,52 @@ def build_problem(
         parameter_info=info,
     )
     problem = IdentificationProblem(template, [t.measurement for t in tests], notes=notes)
+    if len(distinct) in (2, 3) and cest_miss_m < EXACT_M:
+        problem = refined_cest(problem, distinct)
     return problem, cest_note
+
+
+def identified_cest(
+    problem: IdentificationProblem, values: np.ndarray, tests: Sequence[TestData]
+) -> str:
+    """Cest at each refined speed against the measured maximum crush there, in words."""
+    parts = []
+    for speed, cest_m in zip(problem.cest_speeds_kmh, values[problem.n_model :], strict=True):
+        crushes = [
+            t.done.native.summary().max_crush_m
+            for t in tests
+            if t.done.test.impact_speed_kmh == speed
+        ]
+        measured_mm = 1e3 * float(np.mean(crushes))
+        parts.append(
+            f"{1e3 * cest_m:.1f} mm at {speed:g} km/h (measured crush {measured_mm:.1f} mm)"
+        )
+    return ", ".join(parts)
+
+
+def refined_cest(
+    problem: IdentificationProblem, speeds_kmh: Sequence[float]
+) -> IdentificationProblem:
+    """The problem with Cest identified at each of ``speeds_kmh`` (ascending), between
+    :data:`CEST_RANGE` times the template's (the curve through the measured crushes) and
+    non-decreasing with speed: the breakpoints scale with Cest and the curves end at it, and a
+    car's crashes need not reach its own Cest exactly, so holding it at the measured crush
+    leaves even the model's own family outside the identified one."""
+    low, high = CEST_RANGE
+    at = [float(problem.template.cest(v)) for v in speeds_kmh]
+    names = [cest_name(v) for v in speeds_kmh]
+    order = tuple(zip(names[:-1], names[1:], strict=True))
+    problem.notes.append(
+        f"Cest: identified at {', '.join(f'{v:g}' for v in speeds_kmh)} km/h between "
+        f"{low:g} and {high:g} times the measured maximum crush, non-decreasing with speed, "
+        "from the curve through the measured crushes"
+    )
+    return replace(
+        problem,
+        physics=problem.physics + order,
+        cest_speeds_kmh=tuple(float(v) for v in speeds_kmh),
+        cest_bounds_m=tuple((low * c, high * c) for c in at),
+    )
 
 
 def identifiable_description(model: VehicleModel) -> VehicleModel:
@@ -638,7 +685,9 @@ def peak_warnings(model: VehicleModel, tests: list[TestData]) -> list[str]:
 
 
 def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
-    """Inside the bounds and every local-stage constraint holds."""
+    """Inside the bounds and every local-stage constraint holds (a vector, or the model's
+    values alone)."""
+    values = problem.vectors(values)[0]
     inside = np.all(values >= problem.lower - 1e-12) and np.all(values <= problem.upper + 1e-9)
     violation = problem.violations(values, problem.physics).max(initial=-np.inf)
     scale = max(1.0, float(np.max(np.abs(values))))
@@ -701,7 +750,7 @@ def identify(
     dt_s: float = DEFAULT_DT_S,
     progress: bool = False,
     local_options: LocalOptions | None = None,
-    start_theta: np.ndarray | None = None,
+    start_model: VehicleModel | None = None,
     read_options: ReadOptions | None = None,
     bounds: Bounds = "auto",
     integrator: str = DEFAULT_SCHEME,
@@ -715,7 +764,7 @@ def identify(
     seed : int or None
         Seed of the global stage's random generator.
     stage : {"both", "global", "local"}
-        Both stages, the paper's global search alone, or Ipopt alone (from ``start_theta`` or,
+        Both stages, the paper's global search alone, or Ipopt alone (from ``start_model`` or,
         without it, from the centre of the box).
     epochs : int
         Epochs of the global stage (268, as in the paper).
@@ -725,9 +774,10 @@ def identify(
         Model step [s].
     local_options : LocalOptions, optional
         Settings of the Ipopt stage.
-    start_theta : numpy.ndarray, optional
-        Every parameter's value of a model to refine (``stage="local"``); the fixed
-        parameters of this problem keep their values.
+    start_model : VehicleModel, optional
+        A model to refine (``stage="local"``): its parameter values and its Cest at the
+        identification speeds start the Ipopt stage; the fixed parameters of this problem
+        keep their values.
     read_options : ReadOptions, optional
         How the tests are read (speed and mass of CSV pulses, ``assume_barrier``,
         ``keep_offset``).
@@ -770,17 +820,20 @@ def identify(
     rng = np.random.default_rng(seed)
     single_speed = len({t.done.test.impact_speed_kmh for t in tests}) == 1
     if stage in ("both", "global"):
+        # The global stage holds Cest at the curve through the measured crushes.
+        fixed = problem.fixed_cest()
         global_result = run_global(
-            problem, seed=rng, epochs=epochs, progress=progress, constraints=problem.physics
+            fixed, seed=rng, epochs=epochs, progress=progress, constraints=fixed.physics
         )
-        candidates.append(("global", global_result.values))
+        candidates.append(("global", problem.lift(global_result.values)[0]))
     if stage in ("both", "local"):
         if global_result is not None:
-            starts_theta = distinct_starts(global_result.population, starts + 1)
+            starts_theta = list(problem.lift(distinct_starts(global_result.population, starts + 1)))
             if single_speed:
                 starts_theta += box_starts(problem, rng, SINGLE_SPEED_SPREAD_STARTS)
-        elif start_theta is not None:
-            starts_theta = [problem.full(np.asarray(start_theta, dtype=float)[problem.free])[0]]
+        elif start_model is not None:
+            given = problem.vector_of(start_model)
+            starts_theta = [problem.full(given[problem.free])[0]]
         else:
             middle = 0.5 * (problem.lower + problem.upper)
             starts_theta = [problem.full(middle[problem.free])[0]]
@@ -855,6 +908,8 @@ def identify(
         ),
     )
     warnings += bound_warnings(problem, values)
+    if problem.cest_speeds_kmh:
+        cest_note += "; then identified: " + identified_cest(problem, values, tests)
     warnings += peak_warnings(model, tests)
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)

@@ -307,7 +307,9 @@ class _Evaluator:
         self.prior = prior
         self.offset, self.span = offset, span
         self.columns = np.nonzero(problem.free)[0]
-        self.residuals = residuals or Residuals(problem.template, problem.measurements, "smooth")
+        self.residuals = residuals or Residuals(
+            problem.template, problem.measurements, "smooth", problem.cest_speeds_kmh
+        )
         self._key: tuple | None = None
         self._value: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, 0)))
         self._residual_key: tuple | None = None
@@ -611,7 +613,8 @@ class LocalSolver:
         rows = constraint_matrix(problem.physics, problem.names)
         self.rows = rows
         # A values <= 0 with values_free = offset + span z, the fixed entries constant.
-        fixed_part = rows[:, ~free] @ problem.template.values[~free] + rows[:, free] @ self.offset
+        fixed = problem.template_vector[~free]
+        fixed_part = rows[:, ~free] @ fixed + rows[:, free] @ self.offset
         g = ca.mtimes(ca.DM(rows[:, free] * self.span), z) + ca.DM(fixed_part)
         nlp = {"x": z, "p": eps, "f": self.objective(z, eps), "g": g}
         ipopt = {
@@ -656,8 +659,9 @@ class LocalSolver:
         return LocalSolver(self.problem, self.options, self.judge, self.evaluator.twin())
 
     def to_unit(self, values: np.ndarray) -> np.ndarray:
-        """Decision variables of a full parameter vector (clipped into the bounds)."""
-        free_values = np.asarray(values, dtype=float)[self.problem.free]
+        """Decision variables of a full vector, or of the model's values alone (clipped into
+        the bounds)."""
+        free_values = self.problem.vectors(values)[0][self.problem.free]
         return np.clip((free_values - self.offset) / self.span, 0.0, 1.0)
 
     def centred(self, z: np.ndarray) -> np.ndarray:

@@ -52,10 +52,10 @@ def bucket_length(n_samples: int) -> int:
 
 
 def crash_arguments(model: VehicleModel, impact_speed_kmh: float) -> list:
-    """The crash's inputs of :func:`residual_jacobian_function` after (values, eps): v0, mass,
-    Cest, scaling speeds, step, then the initial state."""
-    crash = model.crash_inputs(impact_speed_kmh)
-    return [*crash, np.array(initial_state(model.effects, crash[0] / 3.6), dtype=float)]
+    """The crash's inputs of :func:`residual_jacobian_function` after (values, eps, cest): v0,
+    mass, scaling speeds, step, then the initial state."""
+    v0, mass, _, speeds, dt = model.crash_inputs(impact_speed_kmh)
+    return [v0, mass, speeds, dt, np.array(initial_state(model.effects, v0 / 3.6), dtype=float)]
 
 
 def objective_hessian_function(
@@ -72,7 +72,8 @@ def objective_hessian_function(
         residuals = residual_jacobian_function(model, measured.numel(), form, False)
         crash = [ca.DM(np.asarray(value, dtype=float)) for value in crash_arguments(model, speed)]
         weight = residual_weight(measured.numel())
-        total += ca.sumsqr(residuals(values, eps, *crash, measured, weight))
+        cest = ca.DM(model.cest.as_array())
+        total += ca.sumsqr(residuals(values, eps, cest, *crash, measured, weight))
     hessian, gradient = ca.hessian(total, values)
     label = "_".join([form, model.integrator, *model.effect_names, *map(str, lengths)])
     return ca.Function(f"hess_{label}", [values, eps, *data], [total, gradient, hessian])
@@ -81,10 +82,12 @@ def objective_hessian_function(
 def residual_jacobian_function(
     model: VehicleModel, n_samples: int, form: Form, with_jacobian: bool = True
 ) -> ca.Function:
-    """``f(values, eps, v0_kmh, mass_kg, cest, speeds_kmh, dt_s, start, measured, weight) ->
+    """``f(values, eps, cest, v0_kmh, mass_kg, speeds_kmh, dt_s, start, measured, weight) ->
     (r, J)`` (or ``-> r``) of one test of ``n_samples`` samples as a CasADi function,
-    ``values`` every parameter of the model (the 18, then its effects'); only the model's
-    structure (form, integrator, effects) is built in."""
+    ``values`` every parameter of the model (the 18, then its effects'), ``cest`` Cest's
+    (a, b, c); J's columns are dr/d(values), then dr/dc, which is dr/dCest(v0) (the crash sees
+    Cest only at its own speed); only the model's structure (form, integrator, effects) is
+    built in."""
     effects = model.effects
     n_q, n_s = n_constants(form), n_states(effects)
     n_all = len(model.parameter_names)
@@ -114,10 +117,14 @@ def residual_jacobian_function(
         # Row 0 of S (dx/d(constants, p)) sits every n_s entries after the states.
         sx = states[n_s::n_s, :].T
         dq_dtheta = ca.jacobian(q, values)[:, :N_PARAMETERS]
-        outputs.append(weight * ca.horzcat(ca.mtimes(sx[:, :n_q], dq_dtheta), sx[:, n_q:]))
+        dq_dcest = ca.jacobian(q, cest)[:, 2]
+        sq = sx[:, :n_q]
+        outputs.append(
+            weight * ca.horzcat(ca.mtimes(sq, dq_dtheta), sx[:, n_q:], ca.mtimes(sq, dq_dcest))
+        )
     kind = "resjac" if with_jacobian else "res"
     label = "_".join([form, model.integrator, *model.effect_names, str(n_samples)])
-    inputs = [values, eps, v0, mass, cest, speeds, dt, start, measured, weight]
+    inputs = [values, eps, cest, v0, mass, speeds, dt, start, measured, weight]
     return ca.Function(f"{kind}_{label}", inputs, outputs)
 
 
@@ -152,10 +159,18 @@ class Residuals:
         The crashes to compare with.
     form : {"smooth", "exact"}
         Model form (the exact form's Jacobian exists almost everywhere).
+    cest_speeds_kmh : sequence of float
+        Speeds whose Cest values [m] follow the model's values in every vector evaluated
+        (:attr:`lpm.fit.problem.IdentificationProblem.cest_speeds_kmh`): each test at one of
+        them sees Cest at its speed from there, with its Jacobian column; none by default.
     """
 
     def __init__(
-        self, model: VehicleModel, measurements: Sequence[Measurement], form: Form = "smooth"
+        self,
+        model: VehicleModel,
+        measurements: Sequence[Measurement],
+        form: Form = "smooth",
+        cest_speeds_kmh: Sequence[float] = (),
     ) -> None:
         self.measurements = list(measurements)
         lengths = [m.displacement_m.size for m in self.measurements]
@@ -171,48 +186,79 @@ class Residuals:
             )
             for bucket in sorted({bucket_length(n) for n in lengths})
         }
-        # Per test: its length and its (with Jacobian, without) functions of (values, eps).
+        self._n_model = len(model.parameter_names)
+        self._cest_speeds = tuple(float(v) for v in cest_speeds_kmh)
+        self._cest = model.cest.as_array()
+        # Per test: its length, its (with Jacobian, without) functions of (values, eps, cest),
+        # the index of its speed among the refined Cest speeds (None: the model's Cest) and
+        # the model's Cest at its speed.
         self._tests = []
         for m, n in zip(self.measurements, lengths, strict=True):
             padded = np.zeros(bucket_length(n))
             padded[:n] = m.displacement_m
             arguments = [*crash_arguments(model, m.impact_speed_kmh), padded, residual_weight(n)]
             pair = tuple(_bound(f, arguments) for f in functions[bucket_length(n)])
-            self._tests.append((n, *pair))
+            column = _speed_index(self._cest_speeds, m.impact_speed_kmh)
+            self._tests.append((n, *pair, column, float(model.cest(m.impact_speed_kmh))))
         self._model, self._form = model, form
         self._second_order: ca.Function | None = None
+
+    @property
+    def size(self) -> int:
+        """Length of the vectors evaluated: the model's parameters, then the Cest values."""
+        return self._n_model + len(self._cest_speeds)
 
     def twin(self) -> Residuals:
         """The same compiled functions with buffers of their own, for another thread (CasADi's
         own functions are shared: a call of one checks out its own memory)."""
         twin = copy.copy(self)
         twin._tests = [
-            (n, *(f.twin() if isinstance(f, CompiledFunction) else f for f in pair))
-            for n, *pair in self._tests
+            (n, *(f.twin() if isinstance(f, CompiledFunction) else f for f in pair), column, at)
+            for n, *pair, column, at in self._tests
         ]
         twin._second_order = None
         return twin
 
+    def _cest_of(self, values: np.ndarray, column: int | None, at_speed: float) -> np.ndarray:
+        """Cest's (a, b, c) a test sees: the model's, its offset moved so that Cest at the
+        test's speed is the refined value."""
+        if column is None:
+            return self._cest
+        return self._cest + np.array([0.0, 0.0, values[self._n_model + column] - at_speed])
+
     def residuals(self, values: np.ndarray, eps: float) -> np.ndarray:
-        """Residuals r (N,) alone, at every parameter's value."""
+        """Residuals r (N,) alone, at a vector of :attr:`size`."""
         values = np.asarray(values, dtype=float)
+        model_values = values[: self._n_model]
         return np.concatenate(
-            [np.asarray(alone(values, eps)).ravel()[:n] for n, _, alone in self._tests]
+            [
+                np.asarray(alone(model_values, eps, self._cest_of(values, column, at))).ravel()[:n]
+                for n, _, alone, column, at in self._tests
+            ]
         )
 
     def __call__(self, values: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals r (N,) and their Jacobian (N, parameters) at every parameter's value."""
+        """Residuals r (N,) and their Jacobian (N, :attr:`size`) at a vector of :attr:`size`."""
         values = np.asarray(values, dtype=float)
+        model_values = values[: self._n_model]
         rs, jacobians = [], []
-        for n, both, _ in self._tests:
-            r, jac = both(values, eps)
+        for n, both, _, column, at in self._tests:
+            r, jac = both(model_values, eps, self._cest_of(values, column, at))
+            jac = np.asarray(jac)[:n]
+            block = np.zeros((n, self.size))
+            block[:, : self._n_model] = jac[:, : self._n_model]
+            if column is not None:
+                block[:, self._n_model + column] = jac[:, self._n_model]
             rs.append(np.asarray(r).ravel()[:n])
-            jacobians.append(np.asarray(jac)[:n])
+            jacobians.append(block)
         return np.concatenate(rs), np.vstack(jacobians)
 
     def second_order(self, values: np.ndarray, eps: float) -> tuple[float, np.ndarray, np.ndarray]:
         """Etot, its gradient (parameters,) and its exact Hessian (parameters, parameters) at
-        every parameter's value; the function is compiled on first use."""
+        every parameter's value; the function is compiled on first use. Not offered with
+        refined Cest values."""
+        if self._cest_speeds:
+            raise ValueError("the exact Hessian does not cover refined Cest values")
         if self._second_order is None:
             speeds = [m.impact_speed_kmh for m in self.measurements]
             lengths = [m.displacement_m.size for m in self.measurements]
@@ -225,8 +271,16 @@ class Residuals:
         return etot, np.asarray(gradient).ravel(), np.asarray(hessian)
 
 
+def _speed_index(speeds_kmh: tuple[float, ...], impact_speed_kmh: float) -> int | None:
+    """Index of ``impact_speed_kmh`` among ``speeds_kmh`` (None when absent)."""
+    for i, speed in enumerate(speeds_kmh):
+        if speed == impact_speed_kmh:
+            return i
+    return None
+
+
 def _bound(function: CompiledFunction | ca.Function, arguments: list):
-    """``function`` of (values, eps) alone, its other inputs ``arguments``."""
+    """``function`` of (values, eps, cest) alone, its other inputs ``arguments``."""
     if isinstance(function, CompiledFunction):
         return function.bound(*arguments)
-    return lambda values, eps: function(values, eps, *arguments)
+    return lambda values, eps, cest: function(values, eps, cest, *arguments)
