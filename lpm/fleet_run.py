@@ -404,16 +404,17 @@ def _identification_outcome(found: IdentificationResult) -> dict[str, Any]:
     }
 
 
-def _discovery_outcome(found: DiscoveryResult, document: dict[str, Any]) -> dict[str, Any]:
-    """The same for ``--discover``, from discovery.json's keys (``gap_after``,
-    ``verification_after``, ``effects``, ``warnings``) and the baseline identification's
-    result (converged, its warnings first)."""
+def _discovery_outcome(found: DiscoveryResult) -> dict[str, Any]:
+    """The same for ``--discover``, from the discovery's result itself (as computed, or read
+    back from discovery.json by :meth:`lpm.analysis.discover.DiscoveryResult.from_dict`): the
+    final model's Etot, its verification tests' E summed, the effects, whether the baseline
+    identification converged and the discovery's warnings (its baseline's first)."""
     return {
-        "Etot": document["gap_after"],
-        "verification_E": _summed([row["E"] for row in document["verification_after"]]),
-        "effects": ";".join(document["effects"]) or "none",
+        "Etot": found.gap_after,
+        "verification_E": _summed([row["E"] for row in found.verification_after]),
+        "effects": ";".join(found.effects) or "none",
         "converged": converged(found.baseline),
-        "warnings": "; ".join([*found.baseline.warnings, *document["warnings"]]),
+        "warnings": "; ".join(found.warnings),
     }
 
 
@@ -422,8 +423,8 @@ def _identify_vehicle(
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """What ``lpm identify`` (or ``lpm discover``) runs, then the vehicle's row and test rows.
 
-    Only the stack that runs is imported: discover's adds 0.45 s of CPU to each worker's first
-    task (measured), and a plain fleet never uses it."""
+    Only the stack that runs is imported: a plain fleet never uses discover's, whose import
+    costs each worker's first task (docs/decisions/numerics.md)."""
     if settings.discover:
         from lpm.analysis.discover import discover as run
         from lpm.reports.discover import write_outputs
@@ -440,9 +441,9 @@ def _identify_vehicle(
         read_options=read_options(task, settings),
         integrator=settings.integrator or DEFAULT_SCHEME,
     )
-    document = write_outputs(found, folder)
+    write_outputs(found, folder)
     if settings.discover:
-        baseline, outcome = found.baseline, _discovery_outcome(found, document)
+        baseline, outcome = found.baseline, _discovery_outcome(found)
     else:
         baseline, outcome = found, _identification_outcome(found)
     model = found.model
@@ -577,7 +578,7 @@ def _compute(
 ) -> tuple[dict[str, dict[str, Any]], Future]:
     """Run the tasks on Dask; returns the records by vehicle and the closing of the client and
     cluster, begun in a thread once every record is in (the caller writes the fleet's table and
-    report meanwhile: the worker processes take 1-2 s to exit, measured)."""
+    report meanwhile: the worker processes take seconds to exit, docs/decisions/numerics.md)."""
     import dask
     from distributed import Client, LocalCluster, as_completed
 
@@ -749,7 +750,7 @@ def fleet(
         separated), ``mass_kg``, ``Etot``, ``verification_E`` (summed over the verification
         tests), ``effects`` (with ``discover``), ``integrator`` (the model's scheme),
         ``converged`` (see :func:`converged`), ``seconds``, ``warnings`` (the result's
-        warnings, with ``discover`` its baseline's and discovery.json's, and Python warnings),
+        warnings, with ``discover`` the discovery's, its baseline's first, and Python warnings),
         ``notes`` (the result's notes), then the 18 parameters. ``attrs["skipped"]`` is the
         number of vehicles reused from a previous run.
 

@@ -164,21 +164,10 @@ class IdentificationResult:
     def to_dict(self) -> dict[str, Any]:
         """The JSON form of a result computed in this process (its tests and problem at hand;
         result.json is it with the report's comparisons with the measurements): the answer's
-        parameters and model, Etot per test, E per verification test, every stage with its
-        points (:mod:`lpm.fit.result_json`), how the answer was chosen, Cest, notes and
-        warnings."""
+        parameters, Etot per test, E per verification test, the tests, the free parameters and
+        constraints, then :meth:`answer_dict`."""
         per_test = self.per_test_errors()
         total = float(np.sum(per_test))
-        cest = self.model.cest
-        stages = []
-        if self.global_result is not None:
-            stages.append(
-                result_json.global_stage(self.global_result, self.stage_choice.get("global"))
-            )
-        if self.local_result is not None:
-            stages.append(
-                result_json.local_stage(self.local_result, self.stage_choice.get("local"))
-            )
         return {
             "parameters": self.model.parameters,
             "objective": {
@@ -202,19 +191,38 @@ class IdentificationResult:
                 }
                 for data, e in zip(self.verification, self.verification_errors(), strict=True)
             ],
-            "stages": stages,
-            "chosen_stage": self.chosen_stage,
-            "stage_choice": self.stage_choice,
-            "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": self.cest_note},
             "mass_kg": self.model.mass_kg,
             "dt_s": self.model.dt_s,
             "integrator": self.model.integrator,
-            "seed": self.seed,
-            "seconds": self.seconds,
             "tests": [data.path for data in self.identification],
             "verification_tests": [data.path for data in self.verification],
             "free_parameters": self.problem.free_names,
             "constraints": [f"{a} <= {b}" for a, b in self.problem.physics],
+            **self.answer_dict(),
+        }
+
+    def answer_dict(self) -> dict[str, Any]:
+        """The part of :meth:`to_dict` that needs neither the tests nor the problem: every
+        stage with its points (:mod:`lpm.fit.result_json`), how the answer was chosen, Cest,
+        seed, time, the model, notes and warnings. It is all :meth:`from_dict` reads, so a
+        result read back gives it again."""
+        cest = self.model.cest
+        stages = []
+        if self.global_result is not None:
+            stages.append(
+                result_json.global_stage(self.global_result, self.stage_choice.get("global"))
+            )
+        if self.local_result is not None:
+            stages.append(
+                result_json.local_stage(self.local_result, self.stage_choice.get("local"))
+            )
+        return {
+            "stages": stages,
+            "chosen_stage": self.chosen_stage,
+            "stage_choice": self.stage_choice,
+            "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": self.cest_note},
+            "seed": self.seed,
+            "seconds": self.seconds,
             "model": self.model.to_dict(),
             "notes": self.notes,
             "warnings": self.warnings,
@@ -224,9 +232,9 @@ class IdentificationResult:
     def from_dict(
         cls, data: dict[str, Any], source: str = "result.json", effects: tuple[Effect, ...] = ()
     ) -> IdentificationResult:
-        """A result from :meth:`to_dict`'s form (or result.json): every field but those of the
-        data, which it does not hold (``problem`` None, no ``identification`` and
-        ``verification`` tests; their paths are ``data["tests"]`` and
+        """A result from :meth:`to_dict`'s form (or result.json, or :meth:`answer_dict`'s):
+        every field but those of the data, which it does not hold (``problem`` None, no
+        ``identification`` and ``verification`` tests; their paths are ``data["tests"]`` and
         ``data["verification_tests"]``); the model's effects as for
         :meth:`lpm.model.vehicle.VehicleModel.from_dict`. Bad content raises LpmInputError
         naming ``source``."""
@@ -329,8 +337,7 @@ def energy_factors(mass_kg: float, cest: Cest, impact_speed_kmh: float) -> tuple
     """How many times the spring and the damper height bounds of Table 1 are widened for
     these tests: :data:`ENERGY_MARGIN` times :func:`energy_ratios`, never below 1 (Table 1 fits
     the paper's car and anything softer). The margin: the energy scale underestimates a change
-    of stiffness, since the damper takes its share (a virtual car with three times the paper's
-    spring heights has a stiffness ratio of 1.8)."""
+    of stiffness, since the damper takes its share (docs/decisions/search-box.md)."""
     ratios = energy_ratios(mass_kg, cest, impact_speed_kmh)
     stiffness, damping = (max(1.0, ENERGY_MARGIN * r) for r in ratios)
     return stiffness, damping
@@ -367,9 +374,7 @@ def knot_info(
     """Scaling knots bounded by Table 1's own rule at the tests' speeds: Table 1's bounds of
     the knots, 4.3, 9 and 13.41, are the paper's scaling speeds 15.5, 32.4 and 48.3 km/h in
     m/s, so each free knot is bounded by its scaling speed in m/s, never below its Table 1
-    bound. (Every knot bounded by the largest, 13.41, let the embedded series copied to
-    another folder fit to Etot 0.00111 against Table 1's 0.00649 and predict its
-    verification crash at E 0.158 against 0.0023.)"""
+    bound (not every knot by the largest, 13.41: docs/decisions/search-box.md)."""
     info = list(info)
     for group in (DAMPER_SCALING_KNOTS, SPRING_SCALING_KNOTS):
         for i, speed in zip(group, scaling_speeds_kmh, strict=True):
@@ -790,7 +795,7 @@ def identify(
         averaged over each step's travel, whose objective is continuously differentiable
         (default; :mod:`lpm.model.dynamics`), or the paper's forward Euler; both stages use it.
         The default was chosen by a rule fixed before held-out virtual series were run
-        (``benchmarks/bench_integrator.py``, README).
+        (``benchmarks/bench_integrator.py``; the docs' decisions page).
 
     Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
     imposes. The answer is the feasible candidate with the lowest Etot (exact model); a

@@ -10,18 +10,20 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from lpm.analysis.predict import PredictionResult
+from lpm.analysis.predict import RULES, PredictionResult
 from lpm.analysis.sensitivity import LEVEL
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
 from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES
 
 PLOTTED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
+RULE_MARKERS = "oD^v<>"  # one marker for each way the predictions were made (RULES)
 
 
 def predictions_frame(result: PredictionResult) -> pd.DataFrame:
-    """One row per speed: every metric, ``<metric>_low`` and ``<metric>_high``."""
-    return pd.DataFrame([p.row() for p in result.predictions])
+    """One row per speed: every metric, ``<metric>_low`` and ``<metric>_high``, and the
+    ``rule`` the prediction was made by (a key of ``RULES``)."""
+    return pd.DataFrame([{**p.row(), "rule": p.rule} for p in result.predictions])
 
 
 def band_label(result: PredictionResult) -> str:
@@ -39,26 +41,30 @@ def band_label(result: PredictionResult) -> str:
 def predictions_figure(result: PredictionResult) -> plt.Figure:
     """Each metric against impact speed: the prediction at each requested speed as a point
     with its band as a bar (no line drawn between speeds: the model is not evaluated there),
-    the tests' measured values, and the speeds outside the model's scaling shaded; the
-    title says which speed convention a single-speed model predicted by."""
+    one marker for each way the predictions were made (``RULES``: the model itself or a
+    speed convention), the tests' measured values, and the speeds outside the model's scaling
+    shaded; the title says which speed convention a one- or two-speed model predicted by."""
     speeds = np.array([p.impact_speed_kmh for p in result.predictions])
     fig, axes = plt.subplots(2, 4, figsize=(15, 7.5), sharex=True)
     low, _, high = result.model.scaling_speeds_kmh
     label = band_label(result)
+    rules = list(dict.fromkeys(p.rule for p in result.predictions))
     for ax, name in zip(axes.flat, PLOTTED, strict=True):
         value = np.array([getattr(p.metrics, name) for p in result.predictions])
         lower = np.array([p.low(name) for p in result.predictions])
         upper = np.array([p.high(name) for p in result.predictions])
         shown = np.isfinite(value)
-        ax.errorbar(
-            speeds[shown],
-            value[shown],
-            yerr=[(value - lower)[shown], (upper - value)[shown]],
-            fmt="o",
-            ms=4,
-            capsize=3,
-            label=f"prediction; bar: {label}",
-        )
+        for i, (rule, marker) in enumerate(zip(rules, RULE_MARKERS, strict=False)):
+            by = shown & np.array([p.rule == rule for p in result.predictions])
+            ax.errorbar(
+                speeds[by],
+                value[by],
+                yerr=[(value - lower)[by], (upper - value)[by]],
+                fmt=marker,
+                ms=4,
+                capsize=3,
+                label=f"prediction by {RULES[rule]}" + (f"; bar: {label}" if i == 0 else ""),
+            )
         measured = [(s, getattr(m, name)) for _, s, m in result.measured]
         measured = [(s, v) for s, v in measured if np.isfinite(v)]
         if measured:
@@ -85,12 +91,12 @@ def predictions_figure(result: PredictionResult) -> plt.Figure:
     for ax in axes[-1]:
         ax.set_xlabel("impact speed [km/h]")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=8, frameon=False)
     title = f"{result.model.name}: predictions (dotted: test speeds; grey: extrapolation)"
     if result.convention is not None:
         title += "\n" + textwrap.fill(result.convention, 170)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.02 + 0.025 * len(labels), 1, 1))
     return fig
 
 
@@ -125,9 +131,12 @@ def write_outputs(result: PredictionResult, out: Path) -> dict[str, Any]:
                     name: list(pair) for name, pair in p.convention_error.items()
                 },
                 "warning": p.warning,
+                "rule": p.rule,
+                "convention": RULES[p.rule],
             }
             for p in result.predictions
         ],
+        "warnings": result.warnings,
         "notes": result.notes,
     }
     atomic_write_json(out / "predictions.json", document)
