@@ -265,7 +265,7 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
 
 
 def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
-    """TEST ..., --verify, --out, --seed, --bounds, --epochs, --starts, --integrator and the
+    """TEST ..., --verify, --out, --seed, --bounds, --cest, --epochs, --starts, --integrator and the
     reading options, shared by identify and discover."""
     parser.add_argument(
         "tests",
@@ -288,6 +288,14 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
         "is (paper), or auto (default): paper when the energy balance widens no bound, data "
         "otherwise (the box used is printed)",
+    )
+    parser.add_argument(
+        "--cest",
+        choices=("measured", "identified"),
+        default="measured",
+        help="Cest (the breakpoints' crush scale and the curves' end): held at the curve through "
+        "the measured maximum crushes as in the paper (measured, default) or identified at two or "
+        "three identification speeds with the parameters (identified)",
     )
     parser.add_argument(
         "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"
@@ -649,6 +657,7 @@ def run_identify(args: argparse.Namespace) -> int:
             read_options=_read_options(args),
             bounds=args.bounds,
             integrator=integrator,
+            cest=args.cest,
         )
         document = write_outputs(result, out)
     for line in summary_lines(document, Path(args.out)):
@@ -886,6 +895,7 @@ def run_discover(args: argparse.Namespace) -> int:
             epochs=args.epochs,
             starts=args.starts,
             integrator=integrator,
+            cest=args.cest,
         )
         document = write_outputs(result, out)
     confidence = document["confidence"]

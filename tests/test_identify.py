@@ -94,20 +94,12 @@ def test_two_stage_predicts_the_verification_test(fitted, truth):
 
 
 def test_constraints_hold_at_the_answer(fitted):
-    problem = fitted.problem
-    vector = problem.vector_of(fitted.model)
-    named = dict(zip(problem.names, vector, strict=True))
-    for lower, upper in problem.physics:
-        assert named[lower] <= named[upper] + 1e-9 * max(1.0, abs(named[upper]))
-    assert np.all(vector >= problem.lower) and np.all(vector <= problem.upper)
-    assert named["p2_s"] >= named["p1_s"] and named["p4_s"] >= named["p3_s"]
-    # Cest is identified at the three speeds, and the answer's Cest curve passes through the
-    # values the Ipopt stage found.
-    assert len(problem.cest_speeds_kmh) == 3
-    found = fitted.local_result.best.values
-    assert fitted.model.cest(np.array(problem.cest_speeds_kmh)) == pytest.approx(
-        found[problem.n_model :], abs=1e-6
-    )
+    theta = dict(zip(PARAMETER_NAMES, fitted.model.theta, strict=True))
+    for lower, upper in fitted.problem.physics:
+        assert theta[lower] <= theta[upper] + 1e-9 * max(1.0, abs(theta[upper]))
+    assert np.all(fitted.model.theta >= fitted.problem.lower)
+    assert np.all(fitted.model.theta <= fitted.problem.upper)
+    assert theta["p2_s"] >= theta["p1_s"] and theta["p4_s"] >= theta["p3_s"]
 
 
 def test_same_seed_same_result(series):
@@ -349,7 +341,7 @@ def test_ctrl_c_while_a_solver_is_built_is_not_lost(fitted, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         LocalSolver(fitted.problem)
     monkeypatch.setattr(local_stage._Callback, "get_n_in", original)
-    run = LocalSolver(fitted.problem).solve(fitted.problem.vector_of(fitted.model))
+    run = LocalSolver(fitted.problem).solve(fitted.model.values)
     assert run.usable and run.objective <= fitted.local_result.best.objective * (1 + 1e-6)
 
 
@@ -414,7 +406,7 @@ def test_the_local_stage_never_ends_worse_than_its_start(fitted, truth):
     """From the truth, one iteration at the widest smoothing width only would end worse on
     the exact model: the start is kept."""
     problem = fitted.problem
-    start = problem.vector_of(problem.template.with_theta(truth.theta))
+    start = problem.full(problem.template.with_theta(truth.theta).values[problem.free])[0]
     solver = LocalSolver(problem, LocalOptions(smoothing_steps_m=(3e-2,), max_iter=1))
     run = solver.solve(start)
     moved = solver.evaluator.full(solver.to_unit(start))

@@ -57,7 +57,7 @@ from lpm.fit.effect_fit import (
     EffectFitResult,
     candidate_seed,
 )
-from lpm.fit.identify import Bounds, IdentificationResult, identify, simulate_like
+from lpm.fit.identify import Bounds, CestRule, IdentificationResult, identify, simulate_like
 from lpm.fit.problem import IdentificationProblem
 from lpm.io.reader import ReadOptions
 from lpm.model.effects import Effect
@@ -559,6 +559,7 @@ def discover(
     starts: int = 2,
     integrator: str = DEFAULT_SCHEME,
     rules: DecisionRules = DEFAULT_RULES,
+    cest: CestRule = "measured",
 ) -> DiscoveryResult:
     """Run the workflow (see the module docstring). The result's ``baseline`` is the
     identification's answer as it is, also when its control refit improved it.
@@ -592,9 +593,9 @@ def discover(
     bounds : {"auto", "data", "paper"}
         The identification's search box (:func:`lpm.fit.identify.identify`), which every
         refit keeps.
-    starts, integrator
+    starts, integrator, cest
         As for :func:`lpm.fit.identify.identify`: the baseline is exactly its answer, and
-        every refit keeps its scheme.
+        every refit keeps its scheme and identifies Cest as it does.
     rules : DecisionRules
         The settings the workflow decides by (default :class:`lpm.analysis.rules.DecisionRules`).
     """
@@ -613,6 +614,7 @@ def discover(
         integrator=integrator,
         bounds=bounds,
         starts=starts,
+        cest=cest,
     )
     notes: list[str] = []
     problem = baseline.problem

@@ -83,8 +83,10 @@ FEASIBILITY_TOLERANCE = 1e-9
 # the box (each the best by Etot of SCREEN_FACTOR points of a Latin hypercube), and the basins
 # its runs end in are reported when they lie more than BASIN_SHARE apart.
 SINGLE_SPEED_SPREAD_STARTS = 4
-# Where an identified Cest may lie, as multiples of the curve through the measured crushes.
-CEST_RANGE = (0.5, 2.0)
+# Where an identified Cest may lie, as multiples of the curve through the measured crushes: at
+# least the crush (the curves describe the whole crash), at most half as much again.
+CEST_RANGE = (1.0, 1.5)
+CestRule = Literal["measured", "identified"]
 BASIN_SHARE = 0.05
 
 
@@ -443,6 +445,7 @@ def build_problem(
     bounds: Bounds = "auto",
     warnings: list[str] | None = None,
     integrator: str = "euler",
+    cest: CestRule = "measured",
 ) -> tuple[IdentificationProblem, str]:
     """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values.
 
@@ -452,7 +455,9 @@ def build_problem(
     scale: "paper" when no height bound needs widening (:func:`energy_factors` of 1), "data"
     otherwise; the notes say which and why. What a user must know
     about the speeds (a single speed, two speeds) is appended to ``warnings``. ``integrator``
-    is the identified model's scheme (:mod:`lpm.model.dynamics`).
+    is the identified model's scheme (:mod:`lpm.model.dynamics`). ``cest``: "measured" holds
+    Cest at the curve through the measured crushes (Eq. 7), "identified" identifies it at two
+    or three identification speeds (:func:`refined_cest`; otherwise it is held, with a note).
     """
     warnings = warnings if warnings is not None else []
     speeds = [t.done.test.impact_speed_kmh for t in tests]
@@ -480,8 +485,8 @@ def build_problem(
         warnings += t.warnings
         if t.done.pulse.note:
             notes.append(f"{t.name}: {t.done.pulse.note}")
-    cest, cest_note = fit_cest(speeds, crushes)
-    cest_miss_m = float(np.max(np.abs(cest(np.asarray(speeds)) - np.asarray(crushes))))
+    curve, cest_note = fit_cest(speeds, crushes)
+    cest_miss_m = float(np.max(np.abs(curve(np.asarray(speeds)) - np.asarray(crushes))))
     if len(tests) == len(set(speeds)) == 3 and cest_miss_m >= EXACT_M:
         warnings.append(
             f"Cest: {cest_note}: the three crushes are not monotonic in speed (or bent beyond "
@@ -532,7 +537,7 @@ def build_problem(
             f"through {', '.join(f'{s:g}' for s in scaling_speeds)} km/h"
         )
     middle = float(np.median(ordered))
-    widened = vehicle_info(info, masses[0], cest, middle)
+    widened = vehicle_info(info, masses[0], curve, middle)
     if len(distinct) >= 3:
         widened = knot_info(widened, scaling_speeds)
     changed = [
@@ -563,7 +568,7 @@ def build_problem(
     template = VehicleModel(
         theta=theta,
         mass_kg=masses[0],
-        cest=cest,
+        cest=curve,
         scaling_speeds_kmh=scaling_speeds,
         dt_s=dt_s,
         integrator=integrator,
@@ -572,8 +577,14 @@ def build_problem(
         parameter_info=info,
     )
     problem = IdentificationProblem(template, [t.measurement for t in tests], notes=notes)
-    if len(distinct) in (2, 3) and cest_miss_m < EXACT_M:
-        problem = refined_cest(problem, distinct)
+    if cest == "identified":
+        if len(distinct) in (2, 3) and cest_miss_m < EXACT_M:
+            problem = refined_cest(problem, distinct)
+        else:
+            notes.append(
+                "Cest: held at the curve through the measured crushes (identified only from two "
+                "or three speeds with a curve through their crushes)"
+            )
     return problem, cest_note
 
 
@@ -599,22 +610,21 @@ def refined_cest(
     problem: IdentificationProblem, speeds_kmh: Sequence[float]
 ) -> IdentificationProblem:
     """The problem with Cest identified at each of ``speeds_kmh`` (ascending), between
-    :data:`CEST_RANGE` times the template's (the curve through the measured crushes) and
-    non-decreasing with speed: the breakpoints scale with Cest and the curves end at it, and a
-    car's crashes need not reach its own Cest exactly, so holding it at the measured crush
-    leaves even the model's own family outside the identified one."""
+    :data:`CEST_RANGE` times the curve through the measured maximum crushes and non-decreasing
+    with speed: the breakpoints scale with Cest and the curves end at it, and a car's crashes
+    need not reach its own Cest, so holding it at the measured crushes leaves even the model's
+    own family outside the identified one."""
     low, high = CEST_RANGE
     at = [float(problem.template.cest(v)) for v in speeds_kmh]
     names = [cest_name(v) for v in speeds_kmh]
-    order = tuple(zip(names[:-1], names[1:], strict=True))
     problem.notes.append(
         f"Cest: identified at {', '.join(f'{v:g}' for v in speeds_kmh)} km/h between "
-        f"{low:g} and {high:g} times the measured maximum crush, non-decreasing with speed, "
-        "from the curve through the measured crushes"
+        f"{low:g} and {high:g} times the curve through the measured maximum crushes, "
+        "non-decreasing with speed"
     )
     return replace(
         problem,
-        physics=problem.physics + order,
+        physics=problem.physics + tuple(zip(names[:-1], names[1:], strict=True)),
         cest_speeds_kmh=tuple(float(v) for v in speeds_kmh),
         cest_bounds_m=tuple((low * c, high * c) for c in at),
     )
@@ -759,6 +769,7 @@ def identify(
     read_options: ReadOptions | None = None,
     bounds: Bounds = "auto",
     integrator: str = DEFAULT_SCHEME,
+    cest: CestRule = "measured",
 ) -> IdentificationResult:
     """Identify the single-mass model from crash tests.
 
@@ -796,6 +807,10 @@ def identify(
         (default; :mod:`lpm.model.dynamics`), or the paper's forward Euler; both stages use it.
         The default was chosen by a rule fixed before held-out virtual series were run
         (``benchmarks/bench_integrator.py``; the docs' decisions page).
+    cest : {"measured", "identified"}
+        Cest held at the curve through the measured maximum crushes, as in the paper
+        (default), or identified at two or three identification speeds with the parameters
+        (:func:`refined_cest`).
 
     Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
     imposes. The answer is the feasible candidate with the lowest Etot (exact model); a
@@ -818,7 +833,7 @@ def identify(
     verification = load_tests(verification_paths, options, "verified", read_options)
     warnings: list[str] = []
     problem, cest_note = build_problem(
-        tests, dt_s, bounds=bounds, warnings=warnings, integrator=integrator
+        tests, dt_s, bounds=bounds, warnings=warnings, integrator=integrator, cest=cest
     )
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []

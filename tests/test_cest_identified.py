@@ -1,0 +1,128 @@
+"""Cest identified at the identification speeds (``--cest identified``).
+
+The series is the paper's car (``lpm.synth``) at 15.5, 32.4 and 48.3 km/h, recorded at 5 kHz
+for 0.15 s, clean: a car of the model's own family whose crashes reach 0.935-0.985 of its own
+Cest, so that with Cest held at the measured crushes the breakpoints at the three speeds cannot
+all be matched.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lpm.analysis.discover import discover
+from lpm.analysis.floor import fit_floor
+from lpm.analysis.rules import DEFAULT_RULES
+from lpm.cli import main
+from lpm.fit.identify import CEST_RANGE, identify
+from lpm.fit.residuals import Residuals
+from lpm.model.vehicle import paper_model
+from lpm.synth import SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
+
+SPEEDS_KMH = (15.5, 32.4, 48.3)
+VERIFICATION_KMH = 29.9
+
+
+def _series(root, seed: int, **hidden) -> list[str]:
+    paths = []
+    for speed in (*SPEEDS_KMH, VERIFICATION_KMH):
+        spec = VirtualTestSpec(
+            paper_model(),
+            speed,
+            sample_rate_hz=5000.0,
+            record_s=0.15,
+            noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
+            **hidden,
+        )
+        paths.append(str(write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed))))
+    return paths
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    return _series(tmp_path_factory.mktemp("clean"), seed=261)
+
+
+@pytest.fixture(scope="module")
+def identified(clean):
+    return identify(clean[:3], clean[3:], seed=0, cest="identified")
+
+
+def test_the_cest_columns_of_the_jacobian_are_its_derivatives(identified):
+    """Each refined Cest value's Jacobian column against central differences of the residuals;
+    a test sees only the Cest of its own speed."""
+    problem = identified.problem
+    assert problem.cest_speeds_kmh == SPEEDS_KMH
+    residuals = Residuals(problem.template, problem.measurements, "smooth", problem.cest_speeds_kmh)
+    vector = problem.vector_of(identified.model)
+    eps = 3e-4
+    _, jacobian = residuals(vector, eps)
+    lengths = np.cumsum([0] + [m.displacement_m.size for m in problem.measurements])
+    for j, speed in enumerate(problem.cest_speeds_kmh):
+        column = problem.n_model + j
+        step = 1e-6
+        up, down = vector.copy(), vector.copy()
+        up[column] += step
+        down[column] -= step
+        difference = (residuals.residuals(up, eps) - residuals.residuals(down, eps)) / (2 * step)
+        assert jacobian[:, column] == pytest.approx(difference, rel=1e-4, abs=1e-6)
+        for t, meas in enumerate(problem.measurements):
+            rows = slice(lengths[t], lengths[t + 1])
+            if meas.impact_speed_kmh != speed:
+                assert not np.any(jacobian[rows, column])
+            else:
+                assert np.abs(jacobian[rows, column]).max() > 0
+
+
+def test_identified_cest_brings_the_synthesisers_car_into_the_family(clean, identified):
+    """Held at the measured crushes, the answer leaves more than ten times its floor (what the
+    scheme, filter and noise leave); identified, within the floor's margin."""
+    held = identify(clean[:3], clean[3:], seed=0)
+    held_ratio = float(np.sum(held.per_test_errors())) / fit_floor(held).total
+    ratio = float(np.sum(identified.per_test_errors())) / fit_floor(identified).total
+    assert held_ratio > 10.0
+    assert ratio < 2.0
+
+
+def test_the_answers_cest_passes_through_the_identified_values(identified):
+    """Within its bounds (at least the measured crush, at most CEST_RANGE's upper multiple),
+    non-decreasing with speed, and the answer's curve through them; the note says them."""
+    problem = identified.problem
+    assert problem.cest_speeds_kmh == SPEEDS_KMH
+    found = identified.local_result.best.values[problem.n_model :]
+    measured = [problem.template.cest(v) for v in SPEEDS_KMH]
+    for value, crush in zip(found, measured, strict=True):
+        assert CEST_RANGE[0] * crush - 1e-9 <= value <= CEST_RANGE[1] * crush + 1e-9
+    assert np.all(np.diff(found) >= -1e-9)
+    assert identified.model.cest(np.array(SPEEDS_KMH)) == pytest.approx(found, abs=1e-7)
+    assert "identified" in identified.cest_note
+    assert f"{1e3 * found[0]:.1f} mm at 15.5 km/h" in identified.cest_note
+
+
+def test_the_cli_option_identifies_cest_and_the_model_keeps_it(clean, identified, tmp_path):
+    out = tmp_path / "out"
+    assert main(["identify", *clean[:3], "--cest", "identified", "--out", str(out)]) == 0
+    document = json.loads((out / "result.json").read_text(encoding="utf-8"))
+    saved = json.loads((out / "model.json").read_text(encoding="utf-8"))
+    assert "identified" in document["cest"]["note"]
+    cest = identified.model.cest
+    assert saved["cest"]["a"] == pytest.approx(cest.a, rel=1e-9)
+    assert saved["cest"]["c"] == pytest.approx(cest.c, rel=1e-9)
+
+
+@pytest.mark.slow
+def test_discover_with_identified_cest_claims_nothing_on_the_clean_series(clean):
+    found = discover(clean[:3], clean[3:], seed=0, cest="identified")
+    assert found.verdict == "none" and not found.model.effects
+
+
+@pytest.mark.slow
+def test_discover_with_identified_cest_is_sure_of_a_hidden_unloading(tmp_path):
+    paths = _series(tmp_path, seed=262, unloading=Unloading(stiffness_factor=5.0))
+    found = discover(paths[:3], paths[3:], seed=0, cest="identified")
+    assert found.verdict == "explained"
+    assert [e.name for e in found.model.effects] == ["unloading_hysteresis"]
+    assert found.confidence >= DEFAULT_RULES.decision_probability
