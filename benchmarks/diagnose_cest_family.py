@@ -1,23 +1,24 @@
-"""Why clean virtual series looked as if they held an effect: Cest held at the measured crushes.
+"""Why clean virtual series look as if they held an effect: Cest held at the measured crushes.
 
     python benchmarks/diagnose_cest_family.py [--out benchmarks/results/cest_family]
 
 The model's crush breakpoints at an impact speed are p1..p4 times Cest(v0), and Cest(v0) is the
 last knot of both curves (Eq. 4-7). The paper fits Cest through the measured maximum crushes
-(Eq. 7) and holds it there. A car of the model's own family whose breakpoints scale with
-another Cest (the synthesiser's car: the paper's Cest, which its crashes do not reach exactly)
-is then outside the identified family, however its 18 parameters are chosen: the breakpoints
-at the three speeds cannot all be matched. Identification therefore identifies Cest at the
-identification speeds (:func:`lpm.fit.identify.refined_cest`).
+(Eq. 7) and holds it there (lpm's default, ``--cest measured``). A car of the model's own
+family whose breakpoints scale with another Cest (the synthesiser's car: the paper's Cest,
+which its crashes do not reach exactly) is then outside the identified family, however its 18
+parameters are chosen: the breakpoints at the three speeds cannot all be matched.
 
 For the three 5 kHz series of ``tests/test_discover_verdicts.py`` (the paper's car at 15.5,
 32.4 and 48.3 km/h, verification at 29.9 km/h: clean, hidden unloading, hidden rate-sensitive
-crush) this runs ``discover`` three times: with Cest identified (as shipped), held at the curve
-through the measured crushes (the paper's Eq. 7; ``refined_cest`` replaced for the run), and
-held at the synthesiser's own Cest (``fit_cest`` replaced too). It prints and writes the ratio
-of the baseline's Cest to the synthesiser's at each speed, the baseline's Etot against its
-floor, the verdict, the effects and the confidence. The third arm is a diagnosis, not a fit:
-the synthesiser's Cest shows what the model family could reach, and is never an answer.
+crush) and the embedded series (the same car with a hidden unloading, 8 kHz) this runs
+``discover`` three ways: Cest held at the curve through the measured crushes (the default),
+identified (``cest="identified"``), and held at the synthesiser's own Cest
+(``lpm.fit.identify.fit_cest`` replaced for the run). It writes the ratio of the baseline's
+Cest to the synthesiser's at each speed, the baseline's Etot against its floor, the verdict,
+the effects, the confidence and how many of the baseline's Ipopt solves and of the refits
+converged at Ipopt's tolerance. The third way is a diagnosis, not a fit: the synthesiser's
+Cest shows what the model family could reach, and is never an answer.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from unittest import mock
 import numpy as np
 
 from lpm.analysis.discover import discover
+from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.model.vehicle import paper_model
 from lpm.synth import RateSensitivity, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
 
@@ -61,17 +63,14 @@ def write_series(root: Path, seed: int, hidden: dict) -> list[str]:
     return paths
 
 
-ARMS = ("identified", "held at the measured crushes", "held at the synthesiser's")
+ARMS = ("held at the measured crushes", "identified", "held at the synthesiser's")
 
 
 def run(paths: list[str], arm: str) -> dict:
     """One discover run with Cest as ``arm`` says, and what it found."""
     started = time.perf_counter()
+    rule = "identified" if arm == ARMS[1] else "measured"
     with contextlib.ExitStack() as patches:
-        if arm != ARMS[0]:
-            patches.enter_context(
-                mock.patch("lpm.fit.identify.refined_cest", lambda problem, speeds: problem)
-            )
         if arm == ARMS[2]:
             truth = paper_model().cest
             patches.enter_context(
@@ -80,8 +79,9 @@ def run(paths: list[str], arm: str) -> dict:
                     lambda speeds, crushes: (truth, "the synthesiser's"),
                 )
             )
-        found = discover(paths[:3], paths[3:], seed=0)
+        found = discover(paths[:3], paths[3:], seed=0, cest=rule)
     baseline = float(np.sum(found.baseline.per_test_errors()))
+    runs = found.baseline.local_result.runs
     cest = found.baseline.model.cest
     return {
         "cest": arm,
@@ -94,6 +94,8 @@ def run(paths: list[str], arm: str) -> dict:
         "verdict": found.verdict,
         "effects": list(found.model.effect_names),
         "confidence": found.confidence,
+        "baseline_converged": f"{sum(r.converged for r in runs)} of {len(runs)}",
+        "refits_converged": found.refits_converged,
         "seconds": time.perf_counter() - started,
     }
 
@@ -104,8 +106,13 @@ def main() -> None:
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as root:
-        for name, (seed, hidden) in SERIES.items():
-            paths = write_series(Path(root) / name, seed, hidden)
+        series = {
+            name: write_series(Path(root) / name, seed, hidden)
+            for name, (seed, hidden) in SERIES.items()
+        }
+        embedded = default_tests((*DEFAULT_IDENTIFICATION, *DEFAULT_VERIFICATION))
+        series["embedded (hidden unloading, 8 kHz)"] = [str(p) for p in embedded]
+        for name, paths in series.items():
             for arm in ARMS:
                 row = {"series": name, **run(paths, arm)}
                 rows.append(row)
@@ -123,7 +130,8 @@ def main() -> None:
         lines.append(
             f"| {row['series']} | {row['cest']} | {ratios} | {row['baseline_over_floor']:.3g} "
             f"| {row['verdict']} | {', '.join(row['effects']) or '-'} "
-            f"| {'-' if confidence is None else f'{confidence:.3g}'} |"
+            f"| {'-' if confidence is None else f'{confidence:.3g}'} "
+            f"| {row['baseline_converged']} |"
         )
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(lines))
