@@ -191,3 +191,39 @@ def test_a_fleet_row_of_a_discovery_is_its_result_read_back(rate_or_unloading):
     warned = replace(result, baseline=replace(baseline, warnings=["t15.5: mis-zeroed"]))
     for found in (warned, DiscoveryResult.from_dict(warned.to_dict())):
         assert _discovery_outcome(found)["warnings"] == "t15.5: mis-zeroed"
+
+
+def test_the_verification_crash_does_not_choose(tmp_path):
+    """The same identification crashes with another verification crash (29.9 against 40 km/h):
+    the same steps, choices and candidates' probabilities; only the verification rows
+    differ. Two candidates and one step, to keep it fast."""
+    found = {}
+    for speed in (VERIFICATION_KMH, 40.0):
+        paths = []
+        for s in (*IDENTIFICATION_KMH, speed):
+            spec = VirtualTestSpec(
+                paper_model(),
+                s,
+                sample_rate_hz=5000.0,
+                record_s=0.15,
+                noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
+                unloading=Unloading(stiffness_factor=5.0),
+            )
+            paths.append(
+                str(write_virtual_test(spec, tmp_path / f"{speed}" / f"t{s}", seed=262 + int(s)))
+            )
+        found[speed] = discover(
+            paths[:3],
+            paths[3:],
+            seed=0,
+            effects=["unloading_hysteresis", "rate_sensitive_crush"],
+            max_steps=1,
+        )
+    first, second = found[VERIFICATION_KMH], found[40.0]
+    assert [s.added for s in first.steps] == [s.added for s in second.steps]
+    assert list(first.model.effect_names) == list(second.model.effect_names)
+    assert list(first.model.effect_names) == ["unloading_hysteresis"]
+    for a, b in zip(first.steps, second.steps, strict=True):
+        assert [c.probability for c in a.candidates] == [c.probability for c in b.candidates]
+    speeds = [row["impact_speed_kmh"] for row in second.verification_after]
+    assert speeds == [40.0] and [r["impact_speed_kmh"] for r in first.verification_after] == [29.9]
