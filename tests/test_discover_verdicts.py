@@ -227,3 +227,17 @@ def test_the_verification_crash_does_not_choose(tmp_path):
         assert [c.probability for c in a.candidates] == [c.probability for c in b.candidates]
     speeds = [row["impact_speed_kmh"] for row in second.verification_after]
     assert speeds == [40.0] and [r["impact_speed_kmh"] for r in first.verification_after] == [29.9]
+
+
+def test_the_hidden_effects_refit_leaves_its_neutral_start(unloading):
+    """The refit of the effect hidden in the data does not end where it started (the model it
+    extends, the effect neutral) and closes most of the gap; discovery.json says so too."""
+    document, _, result = unloading
+    first = [
+        fit
+        for fit in result.refits
+        if [e.name for e in fit.model.effects] == ["unloading_hysteresis"]
+    ][0]
+    assert not first.ended_at_start
+    assert first.objective < 0.1 * first.base_objective
+    assert "unloading_hysteresis" not in document["candidates_at_start"]
