@@ -100,6 +100,26 @@ def run(paths: list[str], arm: str) -> dict:
     }
 
 
+def table(rows: list[dict]) -> str:
+    """The results as a Markdown table."""
+    lines = [
+        "| series | Cest | Cest / synthesiser's at 15.5, 32.4, 48.3, 29.9 km/h | baseline / floor "
+        "| verdict | effects | confidence | baseline's Ipopt solves converged "
+        "| refits converged |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        ratios = ", ".join(f"{r:.3f}" for r in row["cest_over_synthesiser"])
+        confidence = row["confidence"]
+        lines.append(
+            f"| {row['series']} | {row['cest']} | {ratios} | {row['baseline_over_floor']:.3g} "
+            f"| {row['verdict']} | {', '.join(row['effects']) or '-'} "
+            f"| {'-' if confidence is None else f'{confidence:.3g}'} "
+            f"| {row['baseline_converged']} | {row['refits_converged']:.0%} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/cest_family"))
@@ -119,22 +139,9 @@ def main() -> None:
                 print(json.dumps(row))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
-    lines = [
-        "| series | Cest | Cest / synthesiser's at 15.5, 32.4, 48.3, 29.9 km/h | baseline / floor "
-        "| verdict | effects | confidence |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for row in rows:
-        ratios = ", ".join(f"{r:.3f}" for r in row["cest_over_synthesiser"])
-        confidence = row["confidence"]
-        lines.append(
-            f"| {row['series']} | {row['cest']} | {ratios} | {row['baseline_over_floor']:.3g} "
-            f"| {row['verdict']} | {', '.join(row['effects']) or '-'} "
-            f"| {'-' if confidence is None else f'{confidence:.3g}'} "
-            f"| {row['baseline_converged']} |"
-        )
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print("\n".join(lines))
+    markdown = table(rows)
+    args.out.with_suffix(".md").write_text(markdown, encoding="utf-8")
+    print(markdown)
 
 
 if __name__ == "__main__":
