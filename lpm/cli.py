@@ -265,7 +265,7 @@ def _read_options(args: argparse.Namespace) -> ReadOptions:
 
 
 def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
-    """TEST ..., --verify, --out, --seed, --bounds, --epochs, --starts, --integrator and the
+    """TEST ..., --verify, --out, --seed, --bounds, --cest, --epochs, --starts, --integrator and the
     reading options, shared by identify and discover."""
     parser.add_argument(
         "tests",
@@ -288,6 +288,14 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         help="search box: Table 1 widened by the tests' energy balance (data), Table 1 as it "
         "is (paper), or auto (default): paper when the energy balance widens no bound, data "
         "otherwise (the box used is printed)",
+    )
+    parser.add_argument(
+        "--cest",
+        choices=("measured", "identified"),
+        default="measured",
+        help="Cest (the breakpoints' crush scale and the curves' end): held at the curve through "
+        "the measured maximum crushes as in the paper (measured, default) or identified at two or "
+        "three identification speeds with the parameters (identified)",
     )
     parser.add_argument(
         "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"
@@ -621,7 +629,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from lpm.reports.identify import summary_lines, write_outputs
 
     tests, verify = _series(args)
-    start_theta, integrator = None, args.integrator or DEFAULT_SCHEME
+    start_model, integrator = None, args.integrator or DEFAULT_SCHEME
     if args.effects_from and args.start is None:
         raise LpmInputError("--effects-from", "only a --start MODEL holds effects to load")
     if args.start is not None:
@@ -630,7 +638,7 @@ def run_identify(args: argparse.Namespace) -> int:
         start = _load_model(args.start, args)
         if start.effects:
             raise LpmInputError(args.start, "a model with effects cannot start lpm identify")
-        start_theta = start.values
+        start_model = start
         if args.integrator is None and Path(args.start).is_file():  # a model.json keeps its scheme
             integrator = start.integrator
     start = [Path(args.start)] if args.start else []
@@ -645,10 +653,11 @@ def run_identify(args: argparse.Namespace) -> int:
             starts=args.starts,
             dt_s=args.dt,
             progress=True,
-            start_theta=start_theta,
+            start_model=start_model,
             read_options=_read_options(args),
             bounds=args.bounds,
             integrator=integrator,
+            cest=args.cest,
         )
         document = write_outputs(result, out)
     for line in summary_lines(document, Path(args.out)):
@@ -886,6 +895,7 @@ def run_discover(args: argparse.Namespace) -> int:
             epochs=args.epochs,
             starts=args.starts,
             integrator=integrator,
+            cest=args.cest,
         )
         document = write_outputs(result, out)
     confidence = document["confidence"]

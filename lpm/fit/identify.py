@@ -32,7 +32,7 @@ from lpm.fit.local_stage import (
     run_local,
 )
 from lpm.fit.objective import Measurement, displacement_error
-from lpm.fit.problem import IdentificationProblem
+from lpm.fit.problem import IdentificationProblem, cest_name
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.effects import Effect
 from lpm.model.parameters import (
@@ -83,6 +83,10 @@ FEASIBILITY_TOLERANCE = 1e-9
 # the box (each the best by Etot of SCREEN_FACTOR points of a Latin hypercube), and the basins
 # its runs end in are reported when they lie more than BASIN_SHARE apart.
 SINGLE_SPEED_SPREAD_STARTS = 4
+# Where an identified Cest may lie, as multiples of the curve through the measured crushes: at
+# least the crush (the curves describe the whole crash), at most half as much again.
+CEST_RANGE = (1.0, 1.5)
+CestRule = Literal["measured", "identified"]
 BASIN_SHARE = 0.05
 
 
@@ -441,6 +445,7 @@ def build_problem(
     bounds: Bounds = "auto",
     warnings: list[str] | None = None,
     integrator: str = "euler",
+    cest: CestRule = "measured",
 ) -> tuple[IdentificationProblem, str]:
     """The problem for these identification tests: Cest, scaling speeds, bounds, fixed values.
 
@@ -450,7 +455,9 @@ def build_problem(
     scale: "paper" when no height bound needs widening (:func:`energy_factors` of 1), "data"
     otherwise; the notes say which and why. What a user must know
     about the speeds (a single speed, two speeds) is appended to ``warnings``. ``integrator``
-    is the identified model's scheme (:mod:`lpm.model.dynamics`).
+    is the identified model's scheme (:mod:`lpm.model.dynamics`). ``cest``: "measured" holds
+    Cest at the curve through the measured crushes (Eq. 7), "identified" identifies it at two
+    or three identification speeds (:func:`refined_cest`; otherwise it is held, with a note).
     """
     warnings = warnings if warnings is not None else []
     speeds = [t.done.test.impact_speed_kmh for t in tests]
@@ -478,8 +485,8 @@ def build_problem(
         warnings += t.warnings
         if t.done.pulse.note:
             notes.append(f"{t.name}: {t.done.pulse.note}")
-    cest, cest_note = fit_cest(speeds, crushes)
-    cest_miss_m = float(np.max(np.abs(cest(np.asarray(speeds)) - np.asarray(crushes))))
+    curve, cest_note = fit_cest(speeds, crushes)
+    cest_miss_m = float(np.max(np.abs(curve(np.asarray(speeds)) - np.asarray(crushes))))
     if len(tests) == len(set(speeds)) == 3 and cest_miss_m >= EXACT_M:
         warnings.append(
             f"Cest: {cest_note}: the three crushes are not monotonic in speed (or bent beyond "
@@ -530,7 +537,7 @@ def build_problem(
             f"through {', '.join(f'{s:g}' for s in scaling_speeds)} km/h"
         )
     middle = float(np.median(ordered))
-    widened = vehicle_info(info, masses[0], cest, middle)
+    widened = vehicle_info(info, masses[0], curve, middle)
     if len(distinct) >= 3:
         widened = knot_info(widened, scaling_speeds)
     changed = [
@@ -561,7 +568,7 @@ def build_problem(
     template = VehicleModel(
         theta=theta,
         mass_kg=masses[0],
-        cest=cest,
+        cest=curve,
         scaling_speeds_kmh=scaling_speeds,
         dt_s=dt_s,
         integrator=integrator,
@@ -570,7 +577,57 @@ def build_problem(
         parameter_info=info,
     )
     problem = IdentificationProblem(template, [t.measurement for t in tests], notes=notes)
+    if cest == "identified":
+        if len(distinct) in (2, 3) and cest_miss_m < EXACT_M:
+            problem = refined_cest(problem, distinct)
+        else:
+            notes.append(
+                "Cest: held at the curve through the measured crushes (identified only from two "
+                "or three speeds with a curve through their crushes)"
+            )
     return problem, cest_note
+
+
+def identified_cest(
+    problem: IdentificationProblem, values: np.ndarray, tests: Sequence[TestData]
+) -> str:
+    """Cest at each refined speed against the measured maximum crush there, in words."""
+    parts = []
+    for speed, cest_m in zip(problem.cest_speeds_kmh, values[problem.n_model :], strict=True):
+        crushes = [
+            t.done.native.summary().max_crush_m
+            for t in tests
+            if t.done.test.impact_speed_kmh == speed
+        ]
+        measured_mm = 1e3 * float(np.mean(crushes))
+        parts.append(
+            f"{1e3 * cest_m:.1f} mm at {speed:g} km/h (measured crush {measured_mm:.1f} mm)"
+        )
+    return ", ".join(parts)
+
+
+def refined_cest(
+    problem: IdentificationProblem, speeds_kmh: Sequence[float]
+) -> IdentificationProblem:
+    """The problem with Cest identified at each of ``speeds_kmh`` (ascending), between
+    :data:`CEST_RANGE` times the curve through the measured maximum crushes and non-decreasing
+    with speed: the breakpoints scale with Cest and the curves end at it, and a car's crashes
+    need not reach its own Cest, so holding it at the measured crushes leaves even the model's
+    own family outside the identified one."""
+    low, high = CEST_RANGE
+    at = [float(problem.template.cest(v)) for v in speeds_kmh]
+    names = [cest_name(v) for v in speeds_kmh]
+    problem.notes.append(
+        f"Cest: identified at {', '.join(f'{v:g}' for v in speeds_kmh)} km/h between "
+        f"{low:g} and {high:g} times the curve through the measured maximum crushes, "
+        "non-decreasing with speed"
+    )
+    return replace(
+        problem,
+        physics=problem.physics + tuple(zip(names[:-1], names[1:], strict=True)),
+        cest_speeds_kmh=tuple(float(v) for v in speeds_kmh),
+        cest_bounds_m=tuple((low * c, high * c) for c in at),
+    )
 
 
 def identifiable_description(model: VehicleModel) -> VehicleModel:
@@ -643,7 +700,9 @@ def peak_warnings(model: VehicleModel, tests: list[TestData]) -> list[str]:
 
 
 def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
-    """Inside the bounds and every local-stage constraint holds."""
+    """Inside the bounds and every local-stage constraint holds (a vector, or the model's
+    values alone)."""
+    values = problem.vectors(values)[0]
     inside = np.all(values >= problem.lower - 1e-12) and np.all(values <= problem.upper + 1e-9)
     violation = problem.violations(values, problem.physics).max(initial=-np.inf)
     scale = max(1.0, float(np.max(np.abs(values))))
@@ -706,10 +765,11 @@ def identify(
     dt_s: float = DEFAULT_DT_S,
     progress: bool = False,
     local_options: LocalOptions | None = None,
-    start_theta: np.ndarray | None = None,
+    start_model: VehicleModel | None = None,
     read_options: ReadOptions | None = None,
     bounds: Bounds = "auto",
     integrator: str = DEFAULT_SCHEME,
+    cest: CestRule = "measured",
 ) -> IdentificationResult:
     """Identify the single-mass model from crash tests.
 
@@ -720,7 +780,7 @@ def identify(
     seed : int or None
         Seed of the global stage's random generator.
     stage : {"both", "global", "local"}
-        Both stages, the paper's global search alone, or Ipopt alone (from ``start_theta`` or,
+        Both stages, the paper's global search alone, or Ipopt alone (from ``start_model`` or,
         without it, from the centre of the box).
     epochs : int
         Epochs of the global stage (268, as in the paper).
@@ -730,9 +790,10 @@ def identify(
         Model step [s].
     local_options : LocalOptions, optional
         Settings of the Ipopt stage.
-    start_theta : numpy.ndarray, optional
-        Every parameter's value of a model to refine (``stage="local"``); the fixed
-        parameters of this problem keep their values.
+    start_model : VehicleModel, optional
+        A model to refine (``stage="local"``): its parameter values and its Cest at the
+        identification speeds start the Ipopt stage; the fixed parameters of this problem
+        keep their values.
     read_options : ReadOptions, optional
         How the tests are read (speed and mass of CSV pulses, ``assume_barrier``,
         ``keep_offset``).
@@ -746,6 +807,10 @@ def identify(
         (default; :mod:`lpm.model.dynamics`), or the paper's forward Euler; both stages use it.
         The default was chosen by a rule fixed before held-out virtual series were run
         (``benchmarks/bench_integrator.py``; the docs' decisions page).
+    cest : {"measured", "identified"}
+        Cest held at the curve through the measured maximum crushes, as in the paper
+        (default), or identified at two or three identification speeds with the parameters
+        (:func:`refined_cest`).
 
     Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
     imposes. The answer is the feasible candidate with the lowest Etot (exact model); a
@@ -768,24 +833,27 @@ def identify(
     verification = load_tests(verification_paths, options, "verified", read_options)
     warnings: list[str] = []
     problem, cest_note = build_problem(
-        tests, dt_s, bounds=bounds, warnings=warnings, integrator=integrator
+        tests, dt_s, bounds=bounds, warnings=warnings, integrator=integrator, cest=cest
     )
     global_result = local_result = None
     candidates: list[tuple[str, np.ndarray]] = []
     rng = np.random.default_rng(seed)
     single_speed = len({t.done.test.impact_speed_kmh for t in tests}) == 1
     if stage in ("both", "global"):
+        # The global stage holds Cest at the curve through the measured crushes.
+        fixed = problem.fixed_cest()
         global_result = run_global(
-            problem, seed=rng, epochs=epochs, progress=progress, constraints=problem.physics
+            fixed, seed=rng, epochs=epochs, progress=progress, constraints=fixed.physics
         )
-        candidates.append(("global", global_result.values))
+        candidates.append(("global", problem.lift(global_result.values)[0]))
     if stage in ("both", "local"):
         if global_result is not None:
-            starts_theta = distinct_starts(global_result.population, starts + 1)
+            starts_theta = list(problem.lift(distinct_starts(global_result.population, starts + 1)))
             if single_speed:
                 starts_theta += box_starts(problem, rng, SINGLE_SPEED_SPREAD_STARTS)
-        elif start_theta is not None:
-            starts_theta = [problem.full(np.asarray(start_theta, dtype=float)[problem.free])[0]]
+        elif start_model is not None:
+            given = problem.vector_of(start_model)
+            starts_theta = [problem.full(given[problem.free])[0]]
         else:
             middle = 0.5 * (problem.lower + problem.upper)
             starts_theta = [problem.full(middle[problem.free])[0]]
@@ -860,6 +928,8 @@ def identify(
         ),
     )
     warnings += bound_warnings(problem, values)
+    if problem.cest_speeds_kmh:
+        cest_note += "; then identified: " + identified_cest(problem, values, tests)
     warnings += peak_warnings(model, tests)
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
