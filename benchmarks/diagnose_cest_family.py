@@ -36,7 +36,7 @@ import numpy as np
 from lpm.analysis.discover import discover
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.model.vehicle import paper_model
-from lpm.synth import RateSensitivity, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
+from lpm.synth import RateSensitivity, SensorNoise, Unloading, write_series
 
 IDENTIFICATION_KMH = (15.5, 32.4, 48.3)
 VERIFICATION_KMH = 29.9
@@ -47,20 +47,13 @@ SERIES = {
 }
 
 
-def write_series(root: Path, seed: int, hidden: dict) -> list[str]:
+def series(root: Path, seed: int, hidden: dict) -> list[str]:
     """The series of tests/test_discover_verdicts.py (identification speeds, then verification)."""
-    paths = []
-    for speed in (*IDENTIFICATION_KMH, VERIFICATION_KMH):
-        spec = VirtualTestSpec(
-            paper_model(),
-            speed,
-            sample_rate_hz=5000.0,
-            record_s=0.15,
-            noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
-            **hidden,
-        )
-        paths.append(str(write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed))))
-    return paths
+    noise = SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0)
+    speeds = (*IDENTIFICATION_KMH, VERIFICATION_KMH)
+    return write_series(
+        root, speeds, seed, sample_rate_hz=5000.0, record_s=0.15, noise=noise, **hidden
+    )
 
 
 ARMS = ("held at the measured crushes", "identified", "held at the synthesiser's")
@@ -127,8 +120,7 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as root:
         series = {
-            name: write_series(Path(root) / name, seed, hidden)
-            for name, (seed, hidden) in SERIES.items()
+            name: series(Path(root) / name, seed, hidden) for name, (seed, hidden) in SERIES.items()
         }
         embedded = default_tests((*DEFAULT_IDENTIFICATION, *DEFAULT_VERIFICATION))
         series["embedded (hidden unloading, 8 kHz)"] = [str(p) for p in embedded]

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -498,6 +499,23 @@ TAURUS_SPEEDS_KMH = {
 }
 TAURUS_UNLOADING = Unloading(stiffness_factor=6.0)
 TAURUS_SEED = 1986
+
+
+def write_series(
+    root: Path, speeds_kmh: Sequence[float], seed: int, model: VehicleModel | None = None, **spec
+) -> list[str]:
+    """One virtual test per speed, in ``root/t<speed>``: ``model`` (default the ``paper``
+    preset) crashed at that speed with the :class:`VirtualTestSpec` options ``spec``, seeded
+    ``seed + int(speed)``. Returns the exports' paths in the order of the speeds."""
+    car = model or paper_model()
+    return [
+        str(
+            write_virtual_test(
+                VirtualTestSpec(car, v, **spec), Path(root) / f"t{v}", seed=seed + int(v)
+            )
+        )
+        for v in speeds_kmh
+    ]
 
 
 def write_taurus_series(root: Path, seed: int = TAURUS_SEED) -> list[Path]:

@@ -19,26 +19,15 @@ from lpm.analysis.rules import DEFAULT_RULES
 from lpm.cli import main
 from lpm.fit.identify import CEST_RANGE, identify
 from lpm.fit.residuals import Residuals
-from lpm.model.vehicle import paper_model
-from lpm.synth import SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
+from lpm.synth import Unloading
+from tests.virtual import fast_series
 
 SPEEDS_KMH = (15.5, 32.4, 48.3)
 VERIFICATION_KMH = 29.9
 
 
 def _series(root, seed: int, **hidden) -> list[str]:
-    paths = []
-    for speed in (*SPEEDS_KMH, VERIFICATION_KMH):
-        spec = VirtualTestSpec(
-            paper_model(),
-            speed,
-            sample_rate_hz=5000.0,
-            record_s=0.15,
-            noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
-            **hidden,
-        )
-        paths.append(str(write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed))))
-    return paths
+    return fast_series(root, (*SPEEDS_KMH, VERIFICATION_KMH), seed, **hidden)
 
 
 @pytest.fixture(scope="module")

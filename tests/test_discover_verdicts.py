@@ -28,9 +28,9 @@ from lpm.analysis.rules import DEFAULT_RULES, verification_errors
 from lpm.analysis.selection import set_name
 from lpm.errors import LpmInputError
 from lpm.fleet_run import _discovery_outcome
-from lpm.model.vehicle import paper_model
 from lpm.reports.discover import write_outputs
-from lpm.synth import RateSensitivity, SensorNoise, Unloading, VirtualTestSpec, write_virtual_test
+from lpm.synth import RateSensitivity, Unloading
+from tests.virtual import fast_series
 
 IDENTIFICATION_KMH = (15.5, 32.4, 48.3)
 VERIFICATION_KMH = 29.9
@@ -40,18 +40,8 @@ VERDICTS = {"explained", "ambiguous", "none", "unexplained"}
 def _discovered(root, seed: int, **hidden) -> tuple[dict, list[str], DiscoveryResult]:
     """Write the series, run discover, write its outputs; discovery.json, report.md's lines
     and the result."""
-    paths = {}
-    for speed in (*IDENTIFICATION_KMH, VERIFICATION_KMH):
-        spec = VirtualTestSpec(
-            paper_model(),
-            speed,
-            sample_rate_hz=5000.0,
-            record_s=0.15,
-            noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
-            **hidden,
-        )
-        paths[speed] = str(write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed)))
-    result = discover([paths[s] for s in IDENTIFICATION_KMH], [paths[VERIFICATION_KMH]], seed=0)
+    paths = fast_series(root, (*IDENTIFICATION_KMH, VERIFICATION_KMH), seed, **hidden)
+    result = discover(paths[:3], paths[3:], seed=0)
     out = root / "discovery"
     write_outputs(result, out)
     document = json.loads((out / "discovery.json").read_text(encoding="utf-8"))
@@ -199,19 +189,12 @@ def test_the_verification_crash_does_not_choose(tmp_path):
     differ. Two candidates and one step, to keep it fast."""
     found = {}
     for speed in (VERIFICATION_KMH, 40.0):
-        paths = []
-        for s in (*IDENTIFICATION_KMH, speed):
-            spec = VirtualTestSpec(
-                paper_model(),
-                s,
-                sample_rate_hz=5000.0,
-                record_s=0.15,
-                noise=SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
-                unloading=Unloading(stiffness_factor=5.0),
-            )
-            paths.append(
-                str(write_virtual_test(spec, tmp_path / f"{speed}" / f"t{s}", seed=262 + int(s)))
-            )
+        paths = fast_series(
+            tmp_path / f"{speed}",
+            (*IDENTIFICATION_KMH, speed),
+            262,
+            unloading=Unloading(stiffness_factor=5.0),
+        )
         found[speed] = discover(
             paths[:3],
             paths[3:],

@@ -1,4 +1,5 @@
-"""Identification problems on noise-free virtual crashes of a known truth, shared by tests."""
+"""Virtual crashes of a known truth shared by tests: identification problems on noise-free
+crashes, and short coarse records that keep discover fast."""
 
 from __future__ import annotations
 
@@ -9,8 +10,22 @@ from lpm.fit.objective import Measurement
 from lpm.model.parameters import PAPER_VALUES
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
+from lpm.synth import SensorNoise, write_series
 
 SPEEDS_KMH = (15.5, 32.4, 48.3)
+# Recorded at 5 kHz for 0.15 s (0.02 s before impact), with the noise and ringing of a
+# structural accelerometer: short, coarse records, so that discover runs in a test.
+FAST_RECORDING = {
+    "sample_rate_hz": 5000.0,
+    "record_s": 0.15,
+    "noise": SensorNoise(noise_g=0.15, ringing_g=2.0, ringing_hz=700.0),
+}
+
+
+def fast_series(root, speeds_kmh, seed: int, **hidden) -> list[str]:
+    """The paper's car crashed at ``speeds_kmh`` with :data:`FAST_RECORDING` and the hidden
+    effects ``hidden`` (:func:`lpm.synth.write_series`)."""
+    return write_series(root, speeds_kmh, seed, **FAST_RECORDING, **hidden)
 
 
 def noise_free_problem(
