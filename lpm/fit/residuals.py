@@ -205,7 +205,7 @@ class Residuals:
 
     @property
     def size(self) -> int:
-        """Length of the vectors evaluated: the model's parameters, then the Cest values."""
+        """The length of the vectors evaluated (the model's parameters, then the Cest values)."""
         return self._n_model + len(self._cest_speeds)
 
     def twin(self) -> Residuals:
