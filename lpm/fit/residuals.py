@@ -245,10 +245,11 @@ class Residuals:
         for n, both, _, column, at in self._tests:
             r, jac = both(model_values, eps, self._cest_of(values, column, at))
             jac = np.asarray(jac)[:n]
-            block = np.zeros((n, self.size))
-            block[:, : self._n_model] = jac[:, : self._n_model]
-            if column is not None:
-                block[:, self._n_model + column] = jac[:, self._n_model]
+            block = jac[:, : self._n_model]
+            if self._cest_speeds:
+                block = np.hstack([block, np.zeros((n, len(self._cest_speeds)))])
+                if column is not None:
+                    block[:, self._n_model + column] = jac[:, self._n_model]
             rs.append(np.asarray(r).ravel()[:n])
             jacobians.append(block)
         return np.concatenate(rs), np.vstack(jacobians)
