@@ -14,8 +14,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from lpm.fit.global_stage import run_global
-from lpm.fit.local_stage import LocalOptions, LocalSolver, distinct_starts
+from lpm.fit.global_stage import GlobalResult, run_global
+from lpm.fit.local_stage import (
+    LocalOptions,
+    LocalRun,
+    LocalSolver,
+    default_options,
+    distinct_starts,
+)
 from lpm.fit.problem import IdentificationProblem
 from lpm.model.effects import Effect
 from lpm.model.parameters import N_PARAMETERS
@@ -147,7 +153,96 @@ def fit_effect(
     improvement and :data:`EQUAL_FIT_RATIO` of its Etot) the one that changes the baseline's
     parameters least (unit-scaled by their bounds) is taken: equally good fits can predict
     other crashes very differently.
+
+    The same as :func:`plan_refit`, its runs made in turn by one :class:`RefitSolvers`, then
+    :func:`finish_refit`.
     """
+    plan = plan_refit(
+        problem,
+        baseline,
+        effects,
+        seed=seed,
+        epochs=epochs,
+        local_options=local_options,
+        spread_per_parameter=spread_per_parameter,
+        theta_starts=theta_starts,
+        screen_factor=screen_factor,
+    )
+    solvers = plan.solvers()
+    return finish_refit(plan, [solvers.solve(run) for run in plan.runs])
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One Ipopt run of a refit: from ``start``, warm (barrier parameter at
+    :data:`WARM_START_MU`) or cold, through the smoothing widths from index ``first_width``."""
+
+    first_width: int
+    start: np.ndarray
+    warm: bool
+
+
+@dataclass
+class RefitPlan:
+    """A refit prepared by :func:`plan_refit`: the extended problem, its neutral start, the
+    global search's answer (None without one), the runs to make and the seconds spent so far."""
+
+    problem: IdentificationProblem
+    baseline: VehicleModel
+    base_objective: float
+    start: np.ndarray
+    search: GlobalResult | None
+    runs: list[PlannedRun]
+    local_options: LocalOptions | None
+    seconds: float
+
+    def solvers(self) -> RefitSolvers:
+        """The cold and warm Ipopt solvers of the extended problem (sharing one evaluator)."""
+        cold = LocalSolver(self.problem, self.local_options)
+        return RefitSolvers(cold, _warm_of(cold))
+
+
+def _warm_of(cold: LocalSolver) -> LocalSolver:
+    """The warm solver of a cold one: its options with Ipopt's barrier parameter starting at
+    :data:`WARM_START_MU`, its residuals' evaluator (used in turn, never at once)."""
+    options = cold.options
+    warm = replace(options, ipopt={"mu_init": WARM_START_MU, **options.ipopt})
+    return LocalSolver(cold.problem, warm, cold.judge, cold.evaluator)
+
+
+@dataclass
+class RefitSolvers:
+    """What makes a refit's runs in one thread: its cold and warm solvers."""
+
+    cold: LocalSolver
+    warm: LocalSolver
+
+    def twin(self) -> RefitSolvers:
+        """Solvers of the same problem for another thread (compiled buffers of their own, the
+        code not built again)."""
+        cold = self.cold.twin()
+        return RefitSolvers(cold, _warm_of(cold))
+
+    def solve(self, run: PlannedRun) -> LocalRun:
+        """Make one planned run."""
+        solver = self.warm if run.warm else self.cold
+        return solver.solve(run.start, self.cold.options.smoothing_steps_m[run.first_width :])
+
+
+def plan_refit(
+    problem: IdentificationProblem,
+    baseline: VehicleModel,
+    effects: Sequence[Effect],
+    *,
+    seed: int | np.random.SeedSequence | np.random.Generator | None,
+    epochs: int = 0,
+    local_options: LocalOptions | None = None,
+    spread_per_parameter: int = SPREAD_STARTS_PER_PARAMETER,
+    theta_starts: Sequence[np.ndarray] = (),
+    screen_factor: int = SCREEN_FACTOR,
+) -> RefitPlan:
+    """The extended problem, its starts (screened), the global search (``epochs`` > 0) and the
+    Ipopt runs of :func:`fit_effect`, not yet made; the same arguments."""
     started = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     effects = tuple(effects)
@@ -157,7 +252,6 @@ def fit_effect(
     )
     start = extended.template_vector
     n_model = extended.n_model
-    n_base = baseline.values.size
     starts = [start]
     spread_over = baseline.effects + effects
     spread = spread_per_parameter * (n_model - N_PARAMETERS)
@@ -189,15 +283,25 @@ def fit_effect(
             initial=start[None, :n_model],
         )
         starts += list(extended.lift(distinct_starts(search.population, GLOBAL_STARTS)))
-    cold = LocalSolver(extended, local_options)
-    options = cold.options
-    warm = LocalSolver(
-        extended, replace(options, ipopt={"mu_init": WARM_START_MU, **options.ipopt})
+    integrator = extended.template.integrator
+    widths = (local_options or default_options(integrator)).smoothing_steps_m
+    runs = [PlannedRun(0, start, False), PlannedRun(0, start, True)]
+    runs += [PlannedRun(1, start, False)] * (len(widths) > 1)
+    runs += [PlannedRun(0, s, True) for s in starts[1:]]
+    base_objective = float(np.sum(problem.errors_of(baseline)))  # by the base's own simulator
+    seconds = time.perf_counter() - started
+    return RefitPlan(
+        extended, baseline, base_objective, start, search, runs, local_options, seconds
     )
-    widths = options.smoothing_steps_m
-    schedules = [(0, start, cold), (0, start, warm)]
-    schedules += [(1, start, cold)] * (len(widths) > 1) + [(0, s, warm) for s in starts[1:]]
-    runs = [solver.solve(values, widths[first:]) for first, values, solver in schedules]
+
+
+def finish_refit(plan: RefitPlan, runs: Sequence[LocalRun]) -> EffectFitResult:
+    """Judge a plan's runs (made in the order of :attr:`RefitPlan.runs`) on the exact model
+    and take the answer as :func:`fit_effect` says; its ``seconds`` are the plan's, the runs'
+    and the judgement's."""
+    started = time.perf_counter()
+    extended, baseline, start, search = plan.problem, plan.baseline, plan.start, plan.search
+    n_base = baseline.values.size
     # Each answer with the run it came from (None for the global search's best).
     answers = [(run.values, run) for run in runs if run.usable]
     answers += [(extended.lift(search.values)[0], None)] if search else []
@@ -226,13 +330,14 @@ def fit_effect(
     else:
         taken = feasible[best - 1][1]
         converged = taken is not None and taken.converged
+    seconds = plan.seconds + sum(run.seconds for run in runs) + time.perf_counter() - started
     return EffectFitResult(
         extended.model_at(pool[best]),
         float(totals[best]),
         per_tests[best],
         statuses,
-        time.perf_counter() - started,
-        float(np.sum(problem.errors_of(baseline))),  # the base's own Etot, by its own simulator
+        seconds,
+        plan.base_objective,
         converged,
         float("nan") if taken is None else taken.optimality,
         bool(best == 0),
