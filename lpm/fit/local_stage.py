@@ -307,6 +307,9 @@ class _Evaluator:
         self.prior = prior
         self.offset, self.span = offset, span
         self.columns = np.nonzero(problem.free)[0]
+        # Every entry's value but the free ones', and which are free (read once: the problem's
+        # properties build them anew).
+        self._fixed_values, self._free = problem.template_vector, problem.free
         self.residuals = residuals or Residuals(
             problem.template, problem.measurements, "smooth", problem.cest_speeds_kmh
         )
@@ -328,7 +331,9 @@ class _Evaluator:
 
     def full(self, z: np.ndarray) -> np.ndarray:
         """Every parameter's value at decision variables ``z``."""
-        return self.problem.full(self.offset + self.span * z)[0]
+        values = self._fixed_values.copy()
+        values[self._free] = self.offset + self.span * z
+        return values
 
     def value(self, z: np.ndarray, eps: float) -> np.ndarray:
         """Residuals alone (line-search trial points need no Jacobian), remembered for the
@@ -495,7 +500,9 @@ class _Hessian(_Callback):
     def __init__(
         self, evaluator: _Evaluator, size: int, n_constraints: int, damping: float, kind: str
     ) -> None:
-        self.damping, self.exact = damping, kind == "exact"
+        self.exact = kind == "exact"
+        self._damping_matrix = damping * np.eye(size)
+        self._lower = np.tril_indices(size)
         self.secant = _StructuredSecant(size) if kind == "structured-secant" else None
         dense = ca.Sparsity.dense
         super().__init__(
@@ -517,13 +524,13 @@ class _Hessian(_Callback):
             hessian = self.evaluator.hessian(z, eps)
         else:
             r, jac = self.evaluator(z, eps)
-            gauss_newton = jac.T @ jac + self.damping * np.eye(jac.shape[1])
+            gauss_newton = jac.T @ jac + self._damping_matrix
             if self.secant is not None:
                 gauss_newton = gauss_newton + self.secant.update(z, r, jac)
             hessian = 2.0 * gauss_newton
         # The upper triangle's nonzeros column by column: for a symmetric matrix, the lower
         # triangle's row by row.
-        return [weight * hessian[np.tril_indices(hessian.shape[0])]]
+        return [weight * hessian[self._lower]]
 
 
 class _StructuredSecant:
