@@ -1,7 +1,8 @@
-"""Wall time of ``lpm discover`` on the embedded series, for one or several source trees side by
-side.
+"""Wall time of ``lpm discover`` on the embedded series, or on a virtual series with a hidden
+effect, for one or several source trees side by side.
 
     python benchmarks/bench_discover_time.py [--repeats 3] [--workers 1 2] [--tree DIR ...]
+                                             [--hidden KIND --seed N]
 
 Runs the command as a user would (``python -m lpm.cli discover``, outputs into a temporary
 folder) in a fresh process per run, with each ``--tree`` (a checkout of the project, default
@@ -10,7 +11,10 @@ tree to compile and cache the generated C code, then ``--repeats`` rounds, each 
 tree and ``--workers`` count in turn (the machine is shared: interleaving spreads its load over
 all of them alike). Prints a Markdown table of the wall time, the CPU time of the run's
 processes and the load average of the machine when each run ended, then the median wall time
-per tree and workers count.
+per tree and workers count. With ``--hidden``, the series is the ``paper`` family's case of
+``benchmarks/bench_discover.py`` for that hidden kind and ``--seed`` (three identification
+tests and one verification test, written once by the :mod:`lpm.synth` this benchmark imports),
+discovered with that seed, as that benchmark does.
 """
 
 from __future__ import annotations
@@ -63,11 +67,34 @@ def checked_trees(given: list[Path] | None) -> list[Path]:
     return trees
 
 
-def run_once(tree: Path, workers: int) -> tuple[float, float]:
-    """Wall and CPU seconds of one ``lpm discover --workers N`` with ``tree``'s lpm."""
+def virtual_series(hidden: str, seed: int, folder: Path) -> list[str]:
+    """The arguments of ``lpm discover`` on bench_discover's ``paper`` case (``hidden``,
+    ``seed``), its tests written into ``folder``: the identification tests, ``--verify`` and
+    ``--seed``."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_discover import FAMILIES, random_case
+
+    from lpm.synth import VirtualTestSpec, write_virtual_test
+
+    speeds, verify = FAMILIES["paper"]["speeds"], FAMILIES["paper"]["verify"]
+    truth, settings = random_case(seed, hidden, "paper")
+    paths = {
+        v: str(
+            write_virtual_test(
+                VirtualTestSpec(truth, v, **settings), folder / f"t{v}", seed=seed + int(v * 10)
+            )
+        )
+        for v in (*speeds, verify)
+    }
+    return [*(paths[v] for v in speeds), "--verify", paths[verify], "--seed", str(seed)]
+
+
+def run_once(tree: Path, workers: int, series: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds of one ``lpm discover --workers N`` with ``tree``'s lpm, on the
+    ``series`` arguments (none: the embedded series)."""
     with tempfile.TemporaryDirectory() as root:
-        argv = [sys.executable, "-m", "lpm.cli", "discover", "--out", str(Path(root) / "out")]
-        argv += ["--workers", str(workers)]
+        argv = [sys.executable, "-m", "lpm.cli", "discover", *series]
+        argv += ["--out", str(Path(root) / "out"), "--workers", str(workers)]
         started, cpu = time.perf_counter(), _children_cpu_s()
         done = subprocess.run(
             argv, env=_environment(tree), cwd=root, capture_output=True, text=True, check=False
@@ -79,22 +106,32 @@ def run_once(tree: Path, workers: int) -> tuple[float, float]:
 
 
 def main() -> None:
-    """Warm up every tree, then time every tree and workers count, interleaved."""
+    """Read the options, write the virtual series if one is asked, and time the trees."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", type=int, nargs="+", default=[1])
     parser.add_argument("--tree", type=Path, action="append", help="a checkout (default: this)")
+    parser.add_argument("--hidden", help="a hidden kind of bench_discover's paper family")
+    parser.add_argument("--seed", type=int, default=1, help="its case's seed (default 1)")
     args = parser.parse_args()
     trees = checked_trees(args.tree)
+    with tempfile.TemporaryDirectory() as folder:
+        series = virtual_series(args.hidden, args.seed, Path(folder)) if args.hidden else []
+        timed(trees, args.workers, args.repeats, series)
+
+
+def timed(trees: list[Path], workers_counts: list[int], repeats: int, series: list[str]) -> None:
+    """Warm up every tree, then time every tree and workers count, interleaved; print the
+    table and the medians."""
     for tree in trees:
-        run_once(tree, max(args.workers))  # compiles and caches the generated code
+        run_once(tree, max(workers_counts), series)  # compiles and caches the generated code
     print("| tree | workers | run | wall [s] | CPU, all processes [s] | load average (1 min) |")
     print("|---|---|---|---|---|---|")
     walls: dict[tuple[Path, int], list[float]] = {}
-    for repeat in range(1, args.repeats + 1):
+    for repeat in range(1, repeats + 1):
         for tree in trees:
-            for workers in args.workers:
-                wall, cpu = run_once(tree, workers)
+            for workers in workers_counts:
+                wall, cpu = run_once(tree, workers, series)
                 walls.setdefault((tree, workers), []).append(wall)
                 load = os.getloadavg()[0]
                 print(
