@@ -48,6 +48,9 @@ class EffectFitResult:
 
     Attributes
     ----------
+    seconds : float
+        Time spent on the refit: its preparation, its Ipopt runs (summed, also when they
+        were shared over threads with other refits' runs) and its judgement.
     converged : bool
         Whether the Ipopt run whose answer was taken converged
         (:attr:`lpm.fit.local_stage.LocalRun.converged`); when the answer is the neutral start
