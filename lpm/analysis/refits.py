@@ -19,7 +19,6 @@ from lpm.fit.effect_fit import (
     RefitPlan,
     RefitSolvers,
     finish_refit,
-    fit_effect,
     plan_refit,
 )
 from lpm.fit.local_stage import ctrl_c_stops_solves
@@ -50,13 +49,8 @@ class RefitJob:
 
 
 def run_refit(job: RefitJob) -> EffectFitResult:
-    return fit_effect(
-        job.problem,
-        job.base,
-        job.effects,
-        seed=job.seed,
-        spread_per_parameter=job.spread_per_parameter,
-    )
+    """A job's refit, its runs made in turn (:func:`lpm.fit.effect_fit.fit_effect`)."""
+    return plan_of(job).fitted()
 
 
 def refit_all(

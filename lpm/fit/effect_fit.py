@@ -123,18 +123,7 @@ def best_per_stratum(
     return np.array([stratum[np.argmin(rank[stratum])] for stratum in strata])
 
 
-def fit_effect(
-    problem: IdentificationProblem,
-    baseline: VehicleModel,
-    effects: Sequence[Effect],
-    *,
-    seed: int | np.random.SeedSequence | np.random.Generator | None,
-    epochs: int = 0,
-    local_options: LocalOptions | None = None,
-    spread_per_parameter: int = SPREAD_STARTS_PER_PARAMETER,
-    theta_starts: Sequence[np.ndarray] = (),
-    screen_factor: int = SCREEN_FACTOR,
-) -> EffectFitResult:
+def fit_effect(*args, **kwargs) -> EffectFitResult:
     """Refit the baseline extended by ``effects`` (none: the baseline refitted alike).
 
     The extended model keeps the baseline's parameter description and adds the effects'
@@ -157,22 +146,10 @@ def fit_effect(
     parameters least (unit-scaled by their bounds) is taken: equally good fits can predict
     other crashes very differently.
 
-    The same as :func:`plan_refit`, its runs made in turn by one :class:`RefitSolvers`, then
-    :func:`finish_refit`.
+    The arguments are :func:`plan_refit`'s; the plan's runs are made in turn
+    (:meth:`RefitPlan.fitted`).
     """
-    plan = plan_refit(
-        problem,
-        baseline,
-        effects,
-        seed=seed,
-        epochs=epochs,
-        local_options=local_options,
-        spread_per_parameter=spread_per_parameter,
-        theta_starts=theta_starts,
-        screen_factor=screen_factor,
-    )
-    solvers = plan.solvers()
-    return finish_refit(plan, [solvers.solve(run) for run in plan.runs])
+    return plan_refit(*args, **kwargs).fitted()
 
 
 @dataclass(frozen=True)
@@ -203,6 +180,11 @@ class RefitPlan:
         """The cold and warm Ipopt solvers of the extended problem (sharing one evaluator)."""
         cold = LocalSolver(self.problem, self.local_options)
         return RefitSolvers(cold, _warm_of(cold))
+
+    def fitted(self) -> EffectFitResult:
+        """The refit, its runs made in turn by one :meth:`solvers` (:func:`finish_refit`)."""
+        solvers = self.solvers()
+        return finish_refit(self, [solvers.solve(run) for run in self.runs])
 
 
 def _warm_of(cold: LocalSolver) -> LocalSolver:
@@ -245,7 +227,7 @@ def plan_refit(
     screen_factor: int = SCREEN_FACTOR,
 ) -> RefitPlan:
     """The extended problem, its starts (screened), the global search (``epochs`` > 0) and the
-    Ipopt runs of :func:`fit_effect`, not yet made; the same arguments."""
+    Ipopt runs of :func:`fit_effect` (which says what each argument does), not yet made."""
     started = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     effects = tuple(effects)
