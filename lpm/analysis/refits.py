@@ -126,8 +126,9 @@ class _SolversPerThread:
 def _runs_in_threads(jobs: list[RefitJob], report) -> None:
     """Every Ipopt run of every job over :func:`lpm.fit.usable_cores` threads, the runs of the
     jobs with the most free parameters first (the longest, so that the threads end together);
-    a job is judged and reported as soon as its runs are made. Each run is made by solvers of
-    its thread's own, so every answer is the one the job gets alone (:func:`run_refit`).
+    a job is judged as soon as its runs are made. Each run is made by solvers of
+    its thread's own, so every answer is the one the job gets alone (:func:`run_refit`), and
+    the jobs are reported in their order.
     Ctrl-C stops the solves of every thread; the runs not started are cancelled."""
     plans = [plan_of(job) for job in jobs]
     tasks = sorted(
@@ -137,7 +138,9 @@ def _runs_in_threads(jobs: list[RefitJob], report) -> None:
     solvers = _SolversPerThread(plans)
     waiting = [len(plan.runs) for plan in plans]
     made: list[dict] = [{} for _ in plans]
+    judged: dict[int, EffectFitResult] = {}
     threads = min(usable_cores(), len(tasks))
+    reported = 0
     pool = ThreadPoolExecutor(threads, thread_name_prefix="lpm-refit")
     with ctrl_c_stops_solves(), pool:
         futures = {
@@ -151,7 +154,11 @@ def _runs_in_threads(jobs: list[RefitJob], report) -> None:
                 waiting[index] -= 1
                 if not waiting[index]:
                     runs = [made[index][r] for r in range(len(plans[index].runs))]
-                    report(jobs[index], finish_refit(plans[index], runs))
+                    judged[index] = finish_refit(plans[index], runs)
+                # Reported in the jobs' order, whichever thread ended first.
+                while reported in judged:
+                    report(jobs[reported], judged.pop(reported))
+                    reported += 1
         except BaseException:
             pool.shutdown(cancel_futures=True)
             raise
