@@ -426,6 +426,12 @@ def main() -> None:
     parser.add_argument(
         "--hidden", nargs="+", help="only these hidden kinds of the family (default all)"
     )
+    parser.add_argument(
+        "--cest",
+        choices=("measured", "identified"),
+        default="measured",
+        help="discover's Cest: held at the measured crushes (default) or identified",
+    )
     args = parser.parse_args()
     speeds, verify = FAMILIES[args.family]["speeds"], FAMILIES[args.family]["verify"]
     print(
@@ -453,7 +459,9 @@ def main() -> None:
             }
             started = time.perf_counter()
             try:
-                result = discover([paths[v] for v in speeds], [paths[verify]], seed=seed)
+                result = discover(
+                    [paths[v] for v in speeds], [paths[verify]], seed=seed, cest=args.cest
+                )
             except LpmInputError as error:  # refused in one line: no verdict, not correct
                 print(f"| {hidden} | {seed} | refused: {error} | | | | | | | |", flush=True)
                 continue
