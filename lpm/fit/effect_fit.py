@@ -281,7 +281,7 @@ def plan_refit(
 
 
 def finish_refit(plan: RefitPlan, runs: Sequence[LocalRun]) -> EffectFitResult:
-    """Judge a plan's runs (made in the order of :attr:`RefitPlan.runs`) on the exact model
+    """Judge a plan's runs (made in the order of the plan's ``runs``) on the exact model
     and take the answer as :func:`fit_effect` says; its ``seconds`` are the plan's, the runs'
     and the judgement's."""
     started = time.perf_counter()
