@@ -123,7 +123,9 @@ def best_per_stratum(
     return np.array([stratum[np.argmin(rank[stratum])] for stratum in strata])
 
 
-def fit_effect(*args, **kwargs) -> EffectFitResult:
+def fit_effect(
+    problem: IdentificationProblem, baseline: VehicleModel, effects: Sequence[Effect], **options
+) -> EffectFitResult:
     """Refit the baseline extended by ``effects`` (none: the baseline refitted alike).
 
     The extended model keeps the baseline's parameter description and adds the effects'
@@ -146,10 +148,10 @@ def fit_effect(*args, **kwargs) -> EffectFitResult:
     parameters least (unit-scaled by their bounds) is taken: equally good fits can predict
     other crashes very differently.
 
-    The arguments are :func:`plan_refit`'s; the plan's runs are made in turn
+    The keyword options are :func:`plan_refit`'s; the plan's runs are made in turn
     (:meth:`RefitPlan.fitted`).
     """
-    return plan_refit(*args, **kwargs).fitted()
+    return plan_refit(problem, baseline, effects, **options).fitted()
 
 
 @dataclass(frozen=True)
@@ -258,16 +260,10 @@ def plan_refit(
     starts += [np.concatenate([theta, start[theta.size :]]) for theta in theta_starts]
     search = None
     if epochs:
-        # The global search holds Cest at the model's (its populations are the model's values).
-        fixed = extended.fixed_cest()
         search = run_global(
-            fixed,
-            seed=rng,
-            epochs=epochs,
-            constraints=fixed.physics,
-            initial=start[None, :n_model],
+            extended, seed=rng, epochs=epochs, constraints=extended.physics, initial=start[None, :]
         )
-        starts += list(extended.lift(distinct_starts(search.population, GLOBAL_STARTS)))
+        starts += distinct_starts(search.population, GLOBAL_STARTS)
     integrator = extended.template.integrator
     widths = (local_options or default_options(integrator)).smoothing_steps_m
     runs = [PlannedRun(0, start, False), PlannedRun(0, start, True)]
@@ -289,7 +285,7 @@ def finish_refit(plan: RefitPlan, runs: Sequence[LocalRun]) -> EffectFitResult:
     n_base = baseline.values.size
     # Each answer with the run it came from (None for the global search's best).
     answers = [(run.values, run) for run in runs if run.usable]
-    answers += [(extended.lift(search.values)[0], None)] if search else []
+    answers += [(search.values, None)] if search else []
     feasible = [
         (values, run)
         for values, run in answers

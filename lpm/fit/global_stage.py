@@ -58,21 +58,26 @@ def run_global(
     """Hybrid Firefly / HS with the paper's settings over the free parameters within their
     bounds, with the paper's penalty for the ``constraints`` (default the paper's own, p2 >= p1
     and p4 >= p3); the population is evaluated in one batch per test and epoch
-    (``simulate_many`` for the paper's model). ``initial``: full parameter vectors (rows) put
-    into the first population."""
+    (``simulate_many`` for the paper's model). Cest is held at the template's (refined Cest
+    values are the Ipopt stage's: every firefly with its own Cest would be simulated alone);
+    the answer and the population are the problem's vectors. ``initial``: the problem's
+    vectors (rows) put into the first population."""
     started = time.perf_counter()
-    free = problem.free
+    held = problem.fixed_cest()
+    names = set(held.names)
+    constraints = tuple(pair for pair in constraints if set(pair) <= names)
+    free = held.free
 
     def objective(values: np.ndarray) -> np.ndarray:
-        return problem.total_error(problem.full(values))
+        return held.total_error(held.full(values))
 
     def violations(values: np.ndarray) -> np.ndarray:
-        return problem.violations(problem.full(values), constraints)
+        return held.violations(held.full(values), constraints)
 
     result = metaheur.minimize(
         objective,
-        problem.lower[free],
-        problem.upper[free],
+        held.lower[free],
+        held.upper[free],
         method="hybrid",
         seed=seed,
         max_epochs=epochs,
@@ -80,18 +85,18 @@ def run_global(
         vectorized=True,
         progress=progress,
         options=options,
-        initial=None if initial is None else np.atleast_2d(initial)[:, free],
+        initial=None if initial is None else np.atleast_2d(initial)[:, : held.n_model][:, free],
     )
     state = result.state
     ranked = np.lexsort((state.fitness[:, 1], state.fitness[:, 0]))
-    population = problem.full(
-        problem.lower[free] + state.positions[ranked] * (problem.upper[free] - problem.lower[free])
+    population = held.full(
+        held.lower[free] + state.positions[ranked] * (held.upper[free] - held.lower[free])
     )
-    best = problem.full(result.x)[0]
+    best = held.full(result.x)[0]
     return GlobalResult(
-        values=best,
-        objective=float(problem.total_error(best)[0]),
-        population=population,
+        values=problem.lift(best)[0],
+        objective=float(held.total_error(best)[0]),
+        population=problem.lift(population),
         population_objective=state.fitness[ranked, 1],
         evaluations=result.nfev,
         epochs=result.nit,

@@ -840,15 +840,13 @@ def identify(
     rng = np.random.default_rng(seed)
     single_speed = len({t.done.test.impact_speed_kmh for t in tests}) == 1
     if stage in ("both", "global"):
-        # The global stage holds Cest at the curve through the measured crushes.
-        fixed = problem.fixed_cest()
         global_result = run_global(
-            fixed, seed=rng, epochs=epochs, progress=progress, constraints=fixed.physics
+            problem, seed=rng, epochs=epochs, progress=progress, constraints=problem.physics
         )
-        candidates.append(("global", problem.lift(global_result.values)[0]))
+        candidates.append(("global", global_result.values))
     if stage in ("both", "local"):
         if global_result is not None:
-            starts_theta = list(problem.lift(distinct_starts(global_result.population, starts + 1)))
+            starts_theta = distinct_starts(global_result.population, starts + 1)
             if single_speed:
                 starts_theta += box_starts(problem, rng, SINGLE_SPEED_SPREAD_STARTS)
         elif start_model is not None:

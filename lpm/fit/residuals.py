@@ -198,7 +198,8 @@ class Residuals:
             padded[:n] = m.displacement_m
             arguments = [*crash_arguments(model, m.impact_speed_kmh), padded, residual_weight(n)]
             pair = tuple(_bound(f, arguments) for f in functions[bucket_length(n)])
-            column = _speed_index(self._cest_speeds, m.impact_speed_kmh)
+            speed = m.impact_speed_kmh
+            column = self._cest_speeds.index(speed) if speed in self._cest_speeds else None
             self._tests.append((n, *pair, column, float(model.cest(m.impact_speed_kmh))))
         self._model, self._form = model, form
         self._second_order: ca.Function | None = None
@@ -270,14 +271,6 @@ class Residuals:
         total, gradient, hessian = self._second_order(np.asarray(values, dtype=float), eps, *data)
         etot = float(np.asarray(total).ravel()[0])
         return etot, np.asarray(gradient).ravel(), np.asarray(hessian)
-
-
-def _speed_index(speeds_kmh: tuple[float, ...], impact_speed_kmh: float) -> int | None:
-    """Index of ``impact_speed_kmh`` among ``speeds_kmh`` (None when absent)."""
-    for i, speed in enumerate(speeds_kmh):
-        if speed == impact_speed_kmh:
-            return i
-    return None
 
 
 def _bound(function: CompiledFunction | ca.Function, arguments: list):
