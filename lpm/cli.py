@@ -291,11 +291,13 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--cest",
-        choices=("measured", "identified"),
+        choices=("measured", "identified", "absolute"),
         default="measured",
         help="Cest (the breakpoints' crush scale and the curves' end): held at the curve through "
-        "the measured maximum crushes as in the paper (measured, default) or identified at two or "
-        "three identification speeds with the parameters (identified)",
+        "the measured maximum crushes as in the paper (measured, default), identified at two or "
+        "three identification speeds with the parameters (identified), or held at the deepest "
+        "measured crush at every speed, so that the breakpoints lie at the same crush whatever "
+        "the speed (absolute)",
     )
     parser.add_argument(
         "--epochs", type=_at_least(1), default=268, help="global-stage epochs, at least 1 (268)"

@@ -47,7 +47,7 @@ from lpm.analysis.hint import hint_share, residual_hint
 from lpm.analysis.next_test import next_test
 from lpm.analysis.refits import RefitJob, refit_all
 from lpm.analysis.rules import DEFAULT_RULES, Candidate, DecisionRules, verification_errors
-from lpm.analysis.selection import score_models, select, set_name
+from lpm.analysis.selection import effect_set, score_models, select, set_name
 from lpm.analysis.where import locate, signatures, unexplained_block
 from lpm.errors import LpmInputError
 from lpm.fit import DEFAULT_SCHEME, usable_cores
@@ -73,6 +73,10 @@ from metaheur.progress import progress_bar
 LATER_STEP_SPREAD = 2
 CONTROL = "(control)"  # the refit of a model as it is, without a new effect
 PRUNE_SEED_STEP = 1000  # the pruning rounds' seeds: past any step's number
+# The candidate that refits the current model's effects with the other breakpoints (the
+# identification with that ``cest`` rule as its base), by the rule of the current model.
+SWITCH = {"measured": "absolute_breakpoints", "absolute": "scaled_breakpoints"}
+OTHER_RULE = {"measured": "absolute", "absolute": "measured"}
 # A verification crash missed by more than this rms displacement, within what the verdict
 # allows, is one a user is told of: a miss by a centimetre.
 VERIFICATION_MISS_RMS_M = 0.01
@@ -110,8 +114,13 @@ class Step:
 
     @property
     def ambiguous(self) -> bool:
-        """An effect was added, but the data do not separate the model chosen from another."""
-        return self.added is not None and len(self.not_separable) > 1
+        """A model was chosen, but the data do not separate its effects from another set's."""
+        return self.added is not None and len(self.effect_sets) > 1
+
+    @property
+    def effect_sets(self) -> list[str]:
+        """The effect sets of the models not separable, whatever their breakpoints, in order."""
+        return list(dict.fromkeys(effect_set(name) for name in self.not_separable))
 
     def to_dict(self, refits: list[EffectFitResult]) -> dict[str, Any]:
         """The step's entry of discovery.json's ``steps``; each candidate names its fit by its
@@ -365,6 +374,16 @@ class DiscoveryResult:
             raise LpmInputError(
                 source, f"not a valid discovery file (missing or bad {exc})"
             ) from None
+
+
+def _breakpoints_text(model: VehicleModel) -> str:
+    """What a model's breakpoints follow, in words."""
+    if model.cest.breakpoints == "absolute":
+        return (
+            "breakpoints at the same crush at every speed (curves ending at "
+            f"{1e3 * model.cest.c:.0f} mm)"
+        )
+    return "breakpoints scaled with the crush at each speed (the paper's)"
 
 
 def _probability(step: Step, name: str) -> float:
@@ -636,6 +655,26 @@ def discover(
     remaining = dict(library)
     limit = len(library) if max_steps is None else max_steps
     hint = residual_hint(baseline, model)
+    # The other breakpoints' identification, the base of every switch to them.
+    rule = cest if cest in OTHER_RULE else None
+    if len({m.impact_speed_kmh for m in problem.measurements}) < 2:
+        rule = None  # one speed: both rules are the same model
+    bases: dict[str, tuple[IdentificationProblem, VehicleModel]] = {rule: (problem, model)}
+    if rule is not None and remaining and limit:
+        other = identify(
+            identification_paths,
+            verification_paths,
+            seed=seed,
+            epochs=epochs,
+            read_options=read_options,
+            progress=progress,
+            integrator=integrator,
+            bounds=bounds,
+            starts=starts,
+            cest=OTHER_RULE[rule],
+        )
+        bases[OTHER_RULE[rule]] = (other.problem, other.model)
+    tried = {(rule, ())}
     if remaining and limit:
         # The control, first: the paper's model refitted alike. If it beats the identification
         # it is the baseline, and the candidates extend it.
@@ -648,7 +687,7 @@ def discover(
             )
             model, gap = control.model, control.objective
             hint = residual_hint(baseline, model)
-    while remaining and len(steps) < limit:
+    while remaining and len(model.effects) < limit:
         number = len(steps) + 1
         gap_before = gap
         ranked = sorted(remaining, key=lambda name: -hint_share(hint, remaining[name]))
@@ -659,6 +698,23 @@ def discover(
             )
             for name in ranked
         ]
+        held_names = tuple(effect.name for effect in model.effects)
+        switch = None
+        if rule is not None and (OTHER_RULE[rule], held_names) not in tried:
+            # The current effects refitted on the other breakpoints' identification.
+            switch = SWITCH[rule]
+            other_problem, other_base = bases[OTHER_RULE[rule]]
+            jobs.append(
+                RefitJob(
+                    switch,
+                    other_problem,
+                    other_base,
+                    model.effects,
+                    candidate_seed(seed, number, switch),
+                    spread if model.effects else 0,
+                )
+            )
+            tried.add((OTHER_RULE[rule], held_names))
         if model.effects:
             # The step's control: the current model's effects spread afresh, no new one, with
             # at least as many starts as the candidate with the most parameters.
@@ -688,7 +744,7 @@ def discover(
                 verification_errors(baseline, fit.model),
                 reasons=rules.excluded(fit, _inactive(fit.model, _crashes(fit.model, baseline))),
             )
-            for name, fit in ((name, fits[name]) for name in ranked)
+            for name, fit in ((name, fits[name]) for name in [*ranked, switch] if name)
         ]
         scored, n_effective, selected, within = _compare(problem, model, candidates, floor, rules)
         current = set_name(model)
@@ -713,7 +769,15 @@ def discover(
         if chosen is None:
             break
         model, gap = chosen.fit.model, chosen.objective
-        del remaining[chosen.effect]
+        if chosen.effect == switch:
+            rule = OTHER_RULE[rule]
+            problem = bases[rule][0]
+            notes.append(
+                f"step {number}: {_breakpoints_text(model)} are more probable given the tests "
+                f"than {_breakpoints_text(baseline.model)}; every later refit keeps them"
+            )
+        else:
+            del remaining[chosen.effect]
         step.gap_after = gap
         hint = residual_hint(baseline, model)
         if gap <= floor.total:
@@ -783,7 +847,7 @@ def discover(
         removed=removed,
         refits=refits,
         rules=rules,
-        ambiguous_between=list(ambiguous.not_separable) if verdict == "ambiguous" else [],
+        ambiguous_between=ambiguous.effect_sets if verdict == "ambiguous" else [],
     )
     unsure, names = None, []
     if verdict == "ambiguous":

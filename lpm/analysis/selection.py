@@ -39,9 +39,20 @@ class Scored:
     uncertainty: float
 
 
+# Joins a set name to its model's breakpoints when they are absolute (:func:`set_name`).
+ABSOLUTE_MARK = "@absolute_breakpoints"
+
+
 def set_name(model: VehicleModel) -> str:
-    """A model's effects as a ``+``-joined set name in the order added (``none`` for none)."""
-    return "+".join(effect.name for effect in model.effects) or "none"
+    """A model's effects as a ``+``-joined set name in the order added (``none`` for none),
+    marked with :data:`ABSOLUTE_MARK` when its breakpoints lie at one crush at every speed."""
+    effects = "+".join(effect.name for effect in model.effects) or "none"
+    return effects + (ABSOLUTE_MARK if model.cest.breakpoints == "absolute" else "")
+
+
+def effect_set(name: str) -> str:
+    """The effects of a set name (:func:`set_name`) whatever its breakpoints."""
+    return name.removesuffix(ABSOLUTE_MARK)
 
 
 def _residuals(problem: IdentificationProblem, model: VehicleModel) -> tuple:

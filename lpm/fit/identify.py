@@ -86,7 +86,7 @@ SINGLE_SPEED_SPREAD_STARTS = 4
 # Where an identified Cest may lie, as multiples of the curve through the measured crushes: at
 # least the crush (the curves describe the whole crash), at most half as much again.
 CEST_RANGE = (1.0, 1.5)
-CestRule = Literal["measured", "identified"]
+CestRule = Literal["measured", "identified", "absolute"]
 BASIN_SHARE = 0.05
 
 
@@ -457,7 +457,10 @@ def build_problem(
     about the speeds (a single speed, two speeds) is appended to ``warnings``. ``integrator``
     is the identified model's scheme (:mod:`lpm.model.dynamics`). ``cest``: "measured" holds
     Cest at the curve through the measured crushes (Eq. 7), "identified" identifies it at two
-    or three identification speeds (:func:`refined_cest`; otherwise it is held, with a note).
+    or three identification speeds (:func:`refined_cest`; otherwise it is held, with a note),
+    "absolute" holds it at the deepest measured crush at every speed (:meth:`Cest.deepest`:
+    the breakpoints at the same crush whatever the speed; with one speed the same as
+    "measured").
     """
     warnings = warnings if warnings is not None else []
     speeds = [t.done.test.impact_speed_kmh for t in tests]
@@ -565,10 +568,18 @@ def build_problem(
     notes.append(f"bounds: {box} ({decided})")
     if len(tests) != 3:
         notes.append(f"Cest: {cest_note}")
+    ends = curve
+    if cest == "absolute" and len(distinct) >= 2:
+        ends = Cest.deepest(max(crushes))
+        cest_note = (
+            f"held at the deepest measured crush, {1e3 * ends.c:.1f} mm, at every speed: the "
+            "breakpoints lie at the same crush whatever the impact speed (--cest absolute)"
+        )
+        notes.append(f"Cest: {cest_note}")
     template = VehicleModel(
         theta=theta,
         mass_kg=masses[0],
-        cest=curve,
+        cest=ends,
         scaling_speeds_kmh=scaling_speeds,
         dt_s=dt_s,
         integrator=integrator,
@@ -807,10 +818,11 @@ def identify(
         (default; :mod:`lpm.model.dynamics`), or the paper's forward Euler; both stages use it.
         The default was chosen by a rule fixed before held-out virtual series were run
         (``benchmarks/bench_integrator.py``; the docs' decisions page).
-    cest : {"measured", "identified"}
+    cest : {"measured", "identified", "absolute"}
         Cest held at the curve through the measured maximum crushes, as in the paper
-        (default), or identified at two or three identification speeds with the parameters
-        (:func:`refined_cest`).
+        (default), identified at two or three identification speeds with the parameters
+        (:func:`refined_cest`), or held at the deepest measured crush at every speed
+        (breakpoints at the same crush whatever the speed).
 
     Both stages solve one problem: the global stage penalises every constraint the Ipopt stage
     imposes. The answer is the feasible candidate with the lowest Etot (exact model); a

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -96,12 +97,17 @@ class Cest:
         Offset [m].
     r2 : float or None
         Coefficient of determination of the fit it came from, if any.
+    breakpoints : {"scaled", "absolute"}
+        What the curves' breakpoints follow: ``"scaled"``, this curve through the measured
+        crushes (the paper's), or ``"absolute"``, one crush at every speed (the curve is then
+        the constant deepest measured crush, :meth:`deepest`).
     """
 
     a: float
     b: float
     c: float
     r2: float | None = None
+    breakpoints: Literal["scaled", "absolute"] = "scaled"
 
     def __call__(self, impact_speed_kmh: float | np.ndarray) -> float | np.ndarray:
         """Estimated maximum crush [m] at the impact speed [km/h]."""
@@ -115,6 +121,12 @@ class Cest:
     def constant(cls, crush_m: float) -> Cest:
         """A Cest that is the same at every speed (single-speed identification)."""
         return cls(0.0, 0.0, float(crush_m))
+
+    @classmethod
+    def deepest(cls, crush_m: float) -> Cest:
+        """The curves' end at the deepest measured crush at every speed: breakpoints at the
+        same crush whatever the impact speed (``breakpoints="absolute"``)."""
+        return cls(0.0, 0.0, float(crush_m), None, "absolute")
 
 
 PAPER_CEST = Cest(0.04992, 0.1288, 0.09263, r2=1.0)

@@ -276,7 +276,13 @@ class VehicleModel:
             "name": self.name,
             "parameters": self.parameters,
             "mass_kg": self.mass_kg,
-            "cest": {"a": self.cest.a, "b": self.cest.b, "c": self.cest.c, "r2": self.cest.r2},
+            "cest": {
+                "a": self.cest.a,
+                "b": self.cest.b,
+                "c": self.cest.c,
+                "r2": self.cest.r2,
+                "breakpoints": self.cest.breakpoints,
+            },
             "scaling_speeds_kmh": list(self.scaling_speeds_kmh),
             "dt_s": self.dt_s,
             "integrator": self.integrator,
@@ -332,6 +338,16 @@ def _number(data: dict, key: str, where: str = "") -> float:
     if not math.isfinite(value):
         raise _KeyProblem(f"{label} must be finite")
     return float(value)
+
+
+def _breakpoints(cest: dict) -> str:
+    """cest.breakpoints of model.json ("scaled" when absent)."""
+    value = cest.get("breakpoints", "scaled")
+    if value not in ("scaled", "absolute"):
+        raise _KeyProblem(
+            f'cest.breakpoints must be "scaled" or "absolute", got {json.dumps(value)}'
+        )
+    return value
 
 
 def _effects_named(names: list[str], data: dict[str, Any], extra: tuple[Effect, ...]):
@@ -406,6 +422,7 @@ def _from_dict(cls, data: dict[str, Any], extra: tuple[Effect, ...]) -> VehicleM
         _number(cest, "b", "cest."),
         _number(cest, "c", "cest."),
         cest.get("r2"),
+        _breakpoints(cest),
     )
     scaling_speeds_kmh = tuple(data["scaling_speeds_kmh"])
     for speed in scaling_speeds_kmh:
