@@ -371,23 +371,27 @@ def vehicle_info(
 
 
 def knot_info(
-    info: tuple[ParameterInfo, ...], scaling_speeds_kmh: Sequence[float]
+    info: tuple[ParameterInfo, ...], scaling_speeds_kmh: Sequence[float], by_fastest: bool = False
 ) -> tuple[ParameterInfo, ...]:
     """Scaling knots bounded by Table 1's own rule at the tests' speeds: Table 1's bounds of
     the knots, 4.3, 9 and 13.41, are the paper's scaling speeds 15.5, 32.4 and 48.3 km/h in
     m/s, so each free knot is bounded by its scaling speed in m/s, never below its Table 1
-    bound (not every knot by the largest, 13.41: docs/decisions/search-box.md)."""
+    bound (not every knot by the largest, 13.41: docs/decisions/search-box.md). With
+    ``by_fastest`` (breakpoints at one crush, where the force at a crush scales with the speed
+    alone) every knot is bounded by the fastest scaling speed in m/s."""
     info = list(info)
+    fastest = max(scaling_speeds_kmh)
     for group in (DAMPER_SCALING_KNOTS, SPRING_SCALING_KNOTS):
-        for i, speed in zip(group, scaling_speeds_kmh, strict=True):
+        for i, own in zip(group, scaling_speeds_kmh, strict=True):
+            speed = fastest if by_fastest else own
             bound = max(info[i].upper, speed / 3.6)
             if info[i].free and bound > info[i].upper:
                 info[i] = replace(
                     info[i],
                     upper=bound,
                     why=(info[i].why + "; " if info[i].why else "")
-                    + f"bound {bound:.4g}: its scaling speed {speed:g} km/h in m/s, as Table 1's "
-                    "bounds are the paper's speeds in m/s",
+                    + f"bound {bound:.4g}: {'the fastest' if by_fastest else 'its'} scaling speed "
+                    f"{speed:g} km/h in m/s, as Table 1's bounds are the paper's speeds in m/s",
                 )
     return tuple(info)
 
@@ -542,7 +546,7 @@ def build_problem(
     middle = float(np.median(ordered))
     widened = vehicle_info(info, masses[0], curve, middle)
     if len(distinct) >= 3:
-        widened = knot_info(widened, scaling_speeds)
+        widened = knot_info(widened, scaling_speeds, by_fastest=cest == "absolute")
     changed = [
         f"{item.name} {item.upper:.4g}"
         for item, before in zip(widened, info, strict=True)
