@@ -49,7 +49,9 @@ above); a clipped channel (the fastest identification crash saturating at U(0.6,
 clean peak deceleration).
 
 ``heldout26``: the held-out family of issue 26, defined in ``benchmarks/PREREGISTERED_26.md``
-before any run; it runs only when named alone, into ``benchmarks/results/heldout26.json``.
+before any run; it runs only when named alone, into ``benchmarks/results/heldout26.json``. It
+has been run (it is development data now). ``heldout26b``: the next held-out family, defined
+in ``benchmarks/PREREGISTERED_26b.md`` before any run, likewise.
 
 The truth of each kind and the scoring rule (:data:`TRUTH`, :func:`score`) were fixed before
 any case was run:
@@ -195,6 +197,15 @@ FAMILIES = {
         "synth_independent",
         HELDOUT_KINDS,
         {3: ((18.0, 32.0, 52.0), 42.0), 2: ((24.0, 48.0), 36.0)},
+        2,
+        held_out=True,
+    ),
+    # Held out (benchmarks/PREREGISTERED_26b.md): other speeds and ranges again.
+    "heldout26b": Family(
+        "heldout26b",
+        "synth_independent",
+        HELDOUT_KINDS,
+        {3: ((16.0, 30.0, 50.0), 40.0), 2: ((22.0, 46.0), 34.0)},
         2,
         held_out=True,
     ),
@@ -547,7 +558,40 @@ HELDOUT_RANGES = {
     "ring2_hz": (1100, 2000),
     "adc_range_g": (150, 400),
 }
-RANGES = {"independent": INDEPENDENT_RANGES, "heldout26": HELDOUT_RANGES}
+# The second held-out family (benchmarks/PREREGISTERED_26b.md), written before any run.
+HELDOUT_B_RANGES = {
+    **HELDOUT_RANGES,
+    "mass_kg": (900, 2500),
+    "onset_g": (1.8, 5.5),
+    "onset_crush_m": (0.05, 0.22),
+    "hardening_g": (16, 34),
+    "hardening_exponent": (1.25, 1.95),
+    "damping_per_s": (7, 32),
+    "damping_crush_m": (0.025, 0.11),
+    "speed_exponent": (0.0, 0.18),
+    "recovery": (0.07, 0.32),
+    "unloading_exponent": (1.4, 4.5),
+    "engine_fraction": (0.11, 0.24),
+    "gap_m": (0.06, 0.19),
+    "occupant_fraction": (0.05, 0.13),
+    "belt_hz": (3.8, 8.5),
+    "jc_c": (0.06, 0.16),
+    "jc_threshold_mps": (0.4, 1.8),
+    "maxwell1_npm": (1.8e5, 7.5e5),
+    "maxwell2_npm": (1.2e5, 5.5e5),
+    "plateau_share": (0.58, 0.78),
+    "offset_g": (0.3, 0.95),
+    "zero_shift_g": (0.45, 1.4),
+    "misreport": (1.06, 1.13),
+    "clip_share": (0.58, 0.82),
+    "sample_rates_hz": (10000.0, 16000.0, 20000.0),
+    "noise_g": (0.12, 0.32),
+}
+RANGES = {
+    "independent": INDEPENDENT_RANGES,
+    "heldout26": HELDOUT_RANGES,
+    "heldout26b": HELDOUT_B_RANGES,
+}
 
 
 def write_independent_case(case: Case, folder: Path) -> list[tuple[str, str]]:

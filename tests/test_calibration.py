@@ -38,15 +38,17 @@ def test_the_families_hold_the_cases_the_issue_asks_for():
         "outside the library",
         "data fault",
     }
-    held_out = family_cases("heldout26")
-    assert len(held_out) >= 40 and {c.synthesiser for c in held_out} == {"synth_independent"}
-    assert FAMILIES["heldout26"].held_out and not FAMILIES["independent"].held_out
+    for name in ("heldout26", "heldout26b"):
+        held_out = family_cases(name)
+        assert len(held_out) >= 40 and {c.synthesiser for c in held_out} == {"synth_independent"}
+        assert FAMILIES[name].held_out
+    assert not FAMILIES["independent"].held_out
     # The first cases alternate the synthesisers, so a short run covers both.
     assert [c.synthesiser for c in development[:2]] == ["lpm.synth", "synth_independent"]
 
 
 def test_every_case_has_its_own_seed_and_the_same_case_the_same_one():
-    cases = all_cases(["synth", "independent", "heldout26"])
+    cases = all_cases(["synth", "independent", "heldout26", "heldout26b"])
     draws = [np.random.default_rng(case_seed(c)).integers(1 << 62) for c in cases]
     assert len(set(draws)) == len(cases)
     again = np.random.default_rng(case_seed(cases[7])).integers(1 << 62)
