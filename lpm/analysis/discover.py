@@ -7,7 +7,10 @@ effects one after another, add them, refit, and say what is left and how sure it
 2. The model is refitted alike (the *control*: if it beats the identification, the candidates
    extend it), then a *step* refits every remaining candidate effect on the current model
    (:func:`lpm.fit.effect_fit.fit_effect`; every candidate is nested, so none ends worse than
-   its base), in the order of the residual hint (:func:`lpm.analysis.hint.residual_hint`).
+   its base), in the order of the residual hint (:func:`lpm.analysis.hint.residual_hint`),
+   and the current model's effects with the other breakpoints (:data:`SWITCH`: at one crush at
+   every speed, or scaled with the crush as in the paper), refitted on the identification with
+   that ``cest`` rule; once chosen, every later refit keeps them.
 3. The current model and its extensions are compared by their evidence
    (:func:`lpm.analysis.selection.score_models`: the Laplace marginal likelihood under one
    noise model, posterior probabilities at equal prior odds). An extension is chosen when it
@@ -277,7 +280,8 @@ class DiscoveryResult:
         return found
 
     def to_dict(self) -> dict[str, Any]:
-        """discovery.json: the verdict, effects, confidence and next test; Etot before and
+        """discovery.json: the verdict, effects, the final model's breakpoints
+        (``"scaled"`` or ``"absolute"``), confidence and next test; Etot before and
         after; the verification tests before and after; the floor, rules, steps with their
         candidates, what was removed or is unexplained; hint, where and signatures; the
         parameters; notes (the workflow's, then the baseline's) and :attr:`warnings`; then
@@ -289,6 +293,7 @@ class DiscoveryResult:
         return {
             "verdict": self.verdict,
             "effects": self.effects,
+            "breakpoints": self.model.cest.breakpoints,
             "confidence": self.confidence,
             "confidence_meaning": discovery_json.CONFIDENCE_MEANING,
             "ambiguous_between": self.ambiguous_between,

@@ -76,7 +76,13 @@ def report_markdown(document: dict) -> str:
             "",
         ]
     lines += [
-        f"Effects of the final model: {effects}. Identification Etot "
+        f"Effects of the final model: {effects}; its breakpoints "
+        + (
+            "at the same crush at every speed"
+            if document.get("breakpoints") == "absolute"
+            else "scaled with the crush at each speed (the paper's)"
+        )
+        + f". Identification Etot "
         f"{document['gap_before']:.5g} -> {document['gap_after']:.5g} "
         f"({100 * document['gap_shrink']:.1f} % smaller); floor of the fit {floor['total']:.3g}, "
         f"the final Etot {times:.3g} times it (the margin allows {floor['margin']:g} times).",
