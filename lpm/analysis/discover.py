@@ -206,6 +206,9 @@ class DiscoveryResult:
     rules: DecisionRules = DEFAULT_RULES
     ambiguous_between: list[str] = field(default_factory=list)
     next_test: dict | None = None
+    # The identification with the other breakpoints, the base of the refits that switched to
+    # them (None when none was run).
+    other_breakpoints: VehicleModel | None = None
 
     @property
     def confidence(self) -> float | None:
@@ -288,7 +291,8 @@ class DiscoveryResult:
         what :meth:`from_dict` reads besides: the final model (as model.json), the baseline
         (:meth:`lpm.fit.identify.IdentificationResult.answer_dict`) and every refit's effects,
         parameters and outcome (:func:`lpm.analysis.discovery_json.refit_entry`; each
-        candidate names its own by its index, ``refit``)."""
+        candidate names its own by its index, ``refit``), and the identification with the
+        other breakpoints (``other_breakpoints``, as model.json; null when not run)."""
         before, after = self.gap_before, self.gap_after
         return {
             "verdict": self.verdict,
@@ -328,6 +332,9 @@ class DiscoveryResult:
             "warnings": self.warnings,
             "model": self.model.to_dict(),
             "baseline": self.baseline.answer_dict(),
+            "other_breakpoints": (
+                None if self.other_breakpoints is None else self.other_breakpoints.to_dict()
+            ),
             "refit_results": [discovery_json.refit_entry(fit) for fit in self.refits],
         }
 
@@ -344,8 +351,11 @@ class DiscoveryResult:
         try:
             baseline = IdentificationResult.from_dict(data["baseline"], source, effects)
             known = known_effects(effects)
+            other = data["other_breakpoints"]
+            other = None if other is None else VehicleModel.from_dict(other, source, effects)
+            bases = {m.cest.breakpoints: m for m in (baseline.model, other) if m is not None}
             refits = [
-                discovery_json.refit_result(entry, baseline.model, known, source)
+                discovery_json.refit_result(entry, bases, known, source)
                 for entry in data["refit_results"]
             ]
             notes = list(data["notes"])
@@ -372,6 +382,7 @@ class DiscoveryResult:
                 rules=DecisionRules(**data["rules"]),
                 ambiguous_between=list(data["ambiguous_between"]),
                 next_test=data["next_test"],
+                other_breakpoints=other,
             )
         except LpmInputError:
             raise
@@ -853,6 +864,7 @@ def discover(
         refits=refits,
         rules=rules,
         ambiguous_between=ambiguous.effect_sets if verdict == "ambiguous" else [],
+        other_breakpoints=bases[OTHER_RULE[cest]][1] if len(bases) > 1 else None,
     )
     unsure, names = None, []
     if verdict == "ambiguous":

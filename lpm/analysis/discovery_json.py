@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -12,7 +11,7 @@ from lpm.analysis.rules import Candidate
 from lpm.errors import LpmInputError
 from lpm.fit.effect_fit import EffectFitResult
 from lpm.model.effects import Effect
-from lpm.model.parameters import PARAMETER_NAMES, Cest
+from lpm.model.parameters import PARAMETER_NAMES
 from lpm.model.registry import missing_effect_problem
 from lpm.model.vehicle import VehicleModel
 
@@ -38,18 +37,11 @@ def number(value: float | None) -> float:
 def refit_entry(fit: EffectFitResult) -> dict[str, Any]:
     """A refit's entry of discovery.json's ``refit_results``: its model's effects and
     parameters, Etot overall and per test, the base's Etot, Ipopt's statuses, convergence and
-    time, and its Cest (the baseline's, or the other breakpoints'). The rest of its model is
-    the baseline's (:func:`refit_result`)."""
-    cest = fit.model.cest
+    time, and its breakpoints. The rest of its model is the base's of those breakpoints (the
+    baseline's, or the other breakpoints' identification: :func:`refit_result`)."""
     return {
         "effects": fit.model.effect_names,
-        "cest": {
-            "a": cest.a,
-            "b": cest.b,
-            "c": cest.c,
-            "r2": cest.r2,
-            "breakpoints": cest.breakpoints,
-        },
+        "breakpoints": fit.model.cest.breakpoints,
         "parameters": fit.model.parameters,
         "effect_parameters": dict(fit.model.effect_parameters),
         "objective": fit.objective,
@@ -64,22 +56,26 @@ def refit_entry(fit: EffectFitResult) -> dict[str, Any]:
 
 
 def refit_result(
-    entry: dict[str, Any], baseline: VehicleModel, known: dict[str, Effect], source: str
+    entry: dict[str, Any],
+    bases: dict[str, VehicleModel],
+    known: dict[str, Effect],
+    source: str,
 ) -> EffectFitResult:
-    """A refit from its entry. Every refit of a discovery extends the baseline's model or a
-    refit of it, keeping the description of its 18 parameters, its mass, Cest, step and tests
-    (:meth:`lpm.model.vehicle.VehicleModel.with_effects`): its model is the baseline's with
-    the entry's effects (``known`` by name, :func:`lpm.model.registry.known_effects`), values
-    and Cest."""
+    """A refit from its entry. Every refit of a discovery extends the identification of its
+    breakpoints (``bases`` by ``Cest.breakpoints``) or a refit of it, keeping the description
+    of its 18 parameters, its mass, Cest, step and tests
+    (:meth:`lpm.model.vehicle.VehicleModel.with_effects`): its model is that base's with the
+    entry's effects (``known`` by name, :func:`lpm.model.registry.known_effects`) and
+    values."""
     unknown = [name for name in entry["effects"] if name not in known]
     if unknown:
         raise LpmInputError(source, f"refit_results: {missing_effect_problem(unknown[0], None)}")
     effects = tuple(known[name] for name in entry["effects"])
     theta = np.array([float(entry["parameters"][name]) for name in PARAMETER_NAMES])
     values = {name: float(value) for name, value in entry["effect_parameters"].items()}
-    model = baseline.with_effects(effects, values).with_theta(theta)
+    base = bases[entry["breakpoints"]]
     return EffectFitResult(
-        model=replace(model, cest=Cest(**entry["cest"])),
+        model=base.with_effects(effects, values).with_theta(theta),
         objective=float(entry["objective"]),
         per_test=np.array(entry["per_test"], dtype=float),
         statuses=list(entry["statuses"]),
