@@ -76,10 +76,12 @@ def score_models(
 ) -> tuple[dict[str, Scored], float]:
     """Score fitted models against each other.
 
-    The noise is Gaussian with each model's own variance (its SSR over the samples, held
-    between ``floor``, the SSR correct physics would leave, and ``ceiling``, the most noise
-    can leave, since the floor is known only within a margin), the samples counting as the effective
-    ones of the residuals of the model that fits best (the closest to noise;
+    The noise is Gaussian with one variance for every model compared, the most the floor
+    allows (``ceiling`` over the samples: the floor, the SSR correct physics would leave, is
+    known only within a margin, and a better fit's Bayes factor falls as the noise assumed
+    grows, so an extension is credited only with what it gains at that noise; an SSR below
+    ``floor`` counts as it), the samples counting as the effective ones of the residuals of the
+    model that fits best (the closest to noise;
     :func:`lpm.analysis.evidence.effective_samples`), the prior uniform over the free
     parameters' bounds. Returns each model's :class:`Scored` and the effective samples.
     """
@@ -87,6 +89,9 @@ def score_models(
     closest = min(residuals, key=lambda name: float(residuals[name][0] @ residuals[name][0]))
     n_effective = effective_samples(_per_test(problem, residuals[closest][0]))
 
+    # One noise variance for every model compared: the most the floor allows.
+    n_samples = residuals[closest][0].size
+    shared = ceiling / n_samples if np.isfinite(ceiling) else None
     # Each model's residuals and Jacobian in unit coordinates, scaled once for every n_eff.
     scaled = {}
     for name, model in models.items():
@@ -101,7 +106,13 @@ def score_models(
         found = {}
         for name, (r, unit, side) in scaled.items():
             found[name] = log_evidence(
-                r, unit, min(n, r.size), floor=floor, ceiling=ceiling, bound_side=side
+                r,
+                unit,
+                min(n, r.size),
+                floor=floor,
+                ceiling=ceiling,
+                bound_side=side,
+                noise_variance=shared,
             )
         return found
 
