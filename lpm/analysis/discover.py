@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -639,7 +640,8 @@ def discover(
         # A daemonic process (a Dask or multiprocessing worker, as in lpm fleet) may not start
         # children: the refits then run in it (usable_cores is 1 there).
         workers = usable_cores()
-    baseline = identify(
+    identified = partial(
+        identify,
         identification_paths,
         verification_paths,
         seed=seed,
@@ -649,8 +651,8 @@ def discover(
         integrator=integrator,
         bounds=bounds,
         starts=starts,
-        cest=cest,
     )
+    baseline = identified(cest=cest)
     notes: list[str] = []
     problem = baseline.problem
     floor = fit_floor(baseline)
@@ -677,18 +679,7 @@ def discover(
         rule = None  # one speed: both rules are the same model
     bases: dict[str, tuple[IdentificationProblem, VehicleModel]] = {rule: (problem, model)}
     if rule is not None and remaining and limit:
-        other = identify(
-            identification_paths,
-            verification_paths,
-            seed=seed,
-            epochs=epochs,
-            read_options=read_options,
-            progress=progress,
-            integrator=integrator,
-            bounds=bounds,
-            starts=starts,
-            cest=OTHER_RULE[rule],
-        )
+        other = identified(cest=OTHER_RULE[rule])
         bases[OTHER_RULE[rule]] = (other.problem, other.model)
     tried = {(rule, ())}
     if remaining and limit:
