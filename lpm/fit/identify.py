@@ -462,9 +462,9 @@ def build_problem(
     is the identified model's scheme (:mod:`lpm.model.dynamics`). ``cest``: "measured" holds
     Cest at the curve through the measured crushes (Eq. 7), "identified" identifies it at two
     or three identification speeds (:func:`refined_cest`; otherwise it is held, with a note),
-    "absolute" holds it at the deepest measured crush at every speed (:meth:`Cest.deepest`:
-    the breakpoints at the same crush whatever the speed; with one speed the same as
-    "measured").
+    "absolute" holds it at the deepest measured crush at every speed
+    (:meth:`lpm.model.parameters.Cest.deepest`: the breakpoints at the same crush whatever the
+    speed; with one speed the same as "measured").
     """
     warnings = warnings if warnings is not None else []
     speeds = [t.done.test.impact_speed_kmh for t in tests]
