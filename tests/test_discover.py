@@ -105,8 +105,10 @@ def test_embedded_series_reveals_unloading(embedded, capsys):
     assert step["gap_before"] >= step["gap_after"] >= doc["gap_after"]
     assert all(s["added"] is None for s in later)  # nothing is claimed after it
     names = {c["effect"] for c in step["candidates"]}
-    # every library effect was tried, and the breakpoints at one crush
-    assert names == {*EFFECTS, "absolute_breakpoints"}
+    # every library effect was tried, with either breakpoints, and the breakpoints at one crush
+    assert names == {*EFFECTS, *(f"{e}@absolute_breakpoints" for e in EFFECTS)} | {
+        "absolute_breakpoints"
+    }
     for c in step["candidates"]:
         expected = (
             {"chosen"} if c["effect"] == "unloading_hysteresis" else {"less probable", "excluded"}
@@ -204,6 +206,8 @@ def test_a_user_effect_from_a_file_is_found_and_its_model_simulated(tmp_path, ca
         "series_spring_damper",
         "second_mass",
         "absolute_breakpoints",
+        "series_spring_damper@absolute_breakpoints",
+        "second_mass@absolute_breakpoints",
     }
     _assert_nested(doc["steps"])
     found = doc["final_effect_parameters"]

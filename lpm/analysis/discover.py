@@ -722,6 +722,19 @@ def discover(
                 )
             )
             tried.add((OTHER_RULE[rule], held_names))
+        crossed = []
+        if switch and not model.effects:
+            # The first step tries every candidate with the other breakpoints too: a car of
+            # either rule may need its effect before its breakpoints fit.
+            for name in ranked:
+                crossed.append(f"{name}@{switch}")
+                seed_of = candidate_seed(seed, number, crossed[-1])
+                jobs.append(
+                    RefitJob(
+                        crossed[-1], other_problem, other_base, (remaining[name],), seed_of, spread
+                    )
+                )
+                tried.add((OTHER_RULE[rule], (name,)))
         if model.effects:
             # The step's control: the current model's effects spread afresh, no new one, with
             # at least as many starts as the candidate with the most parameters.
@@ -751,7 +764,7 @@ def discover(
                 verification_errors(baseline, fit.model),
                 reasons=rules.excluded(fit, _inactive(fit.model, _crashes(fit.model, baseline))),
             )
-            for name, fit in ((name, fits[name]) for name in [*ranked, switch] if name)
+            for name, fit in ((name, fits[name]) for name in [*ranked, *crossed, switch] if name)
         ]
         scored, n_effective, selected, within = _compare(problem, model, candidates, floor, rules)
         current = set_name(model)
@@ -776,15 +789,16 @@ def discover(
         if chosen is None:
             break
         model, gap = chosen.fit.model, chosen.objective
-        if chosen.effect == switch:
+        added, _, other_rule = chosen.effect.partition("@")
+        if chosen.effect == switch or other_rule:
             rule = OTHER_RULE[rule]
             problem = bases[rule][0]
             notes.append(
                 f"step {number}: {_breakpoints_text(model)} are more probable given the tests "
                 f"than {_breakpoints_text(baseline.model)}; every later refit keeps them"
             )
-        else:
-            del remaining[chosen.effect]
+        if chosen.effect != switch:
+            del remaining[added]
         step.gap_after = gap
         hint = residual_hint(baseline, model)
         if gap <= floor.total:
