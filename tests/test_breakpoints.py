@@ -22,7 +22,7 @@ from benchmarks.synth_independent import (
     Structure,
     write_independent_test,
 )
-from lpm.analysis.discover import discover
+from lpm.analysis.discover import Step, discover
 from lpm.analysis.floor import fit_floor
 from lpm.errors import LpmInputError
 from lpm.fit.identify import identify
@@ -116,3 +116,34 @@ def test_a_hidden_unloading_of_an_absolute_car_is_explained(tmp_path):
     assert result.verdict == "explained"
     assert result.effects == ["unloading_hysteresis"]
     assert result.model.cest.breakpoints == "absolute"
+
+
+@pytest.mark.parametrize(
+    ("added", "not_separable", "sets"),
+    [
+        # an extension of the model selected, within the odds: an effect not claimed
+        (
+            "absolute_breakpoints",
+            ["none@absolute_breakpoints", "maxwell_element@absolute_breakpoints"],
+            ["none"],
+        ),
+        # the same effects with either breakpoints: no question of effects
+        (
+            "unloading_hysteresis@absolute_breakpoints",
+            ["unloading_hysteresis@absolute_breakpoints", "unloading_hysteresis"],
+            ["unloading_hysteresis"],
+        ),
+        # two effects the data cannot tell apart
+        (
+            "second_mass",
+            ["unloading_hysteresis+second_mass", "unloading_hysteresis+restrained_occupant"],
+            ["unloading_hysteresis+second_mass", "unloading_hysteresis+restrained_occupant"],
+        ),
+    ],
+)
+def test_a_step_is_ambiguous_only_between_effect_sets_that_do_not_extend_the_choice(
+    added, not_separable, sets
+):
+    step = Step(added, 1.0, 0.5, [], {}, not_separable=not_separable)
+    assert step.effect_sets == sets
+    assert step.ambiguous == (len(sets) > 1)

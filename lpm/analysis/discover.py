@@ -123,8 +123,12 @@ class Step:
 
     @property
     def effect_sets(self) -> list[str]:
-        """The effect sets of the models not separable, whatever their breakpoints, in order."""
-        return list(dict.fromkeys(effect_set(name) for name in self.not_separable))
+        """The effect sets the data do not separate, the selected model's first: of the models
+        within the decision odds of it, whatever their breakpoints, those that do not merely
+        extend it (an extension within the odds is an effect not claimed)."""
+        selected = _effects_of(self.not_separable[0]) if self.not_separable else set()
+        rivals = [n for n in self.not_separable if not _effects_of(n) > selected]
+        return list(dict.fromkeys(effect_set(name) for name in rivals))
 
     def to_dict(self, refits: list[EffectFitResult]) -> dict[str, Any]:
         """The step's entry of discovery.json's ``steps``; each candidate names its fit by its
@@ -391,6 +395,11 @@ class DiscoveryResult:
             raise LpmInputError(
                 source, f"not a valid discovery file (missing or bad {exc})"
             ) from None
+
+
+def _effects_of(name: str) -> set[str]:
+    """The effects of a set name (:func:`lpm.analysis.selection.set_name`) as a set."""
+    return set(effect_set(name).split("+")) - {"none"}
 
 
 def _breakpoints_text(model: VehicleModel) -> str:
