@@ -797,14 +797,14 @@ def discover(
         steps.append(step)
         if chosen is None:
             break
-        model, gap = chosen.fit.model, chosen.objective
+        left, model, gap = model, chosen.fit.model, chosen.objective
         added, _, other_rule = chosen.effect.partition("@")
         if chosen.effect == switch or other_rule:
             rule = OTHER_RULE[rule]
             problem = bases[rule][0]
             notes.append(
                 f"step {number}: {_breakpoints_text(model)} are more probable given the tests "
-                f"than {_breakpoints_text(baseline.model)}; every later refit keeps them"
+                f"than {_breakpoints_text(left)}; every later refit keeps them"
             )
         if chosen.effect != switch:
             del remaining[added]
