@@ -22,16 +22,12 @@ from benchmarks.synth_independent import (
     Structure,
     write_independent_test,
 )
-from lpm.analysis.crossval import held_out_score
 from lpm.analysis.discover import Step, discover
 from lpm.analysis.floor import fit_floor
-from lpm.analysis.refits import refit_all
-from lpm.analysis.selection import score_models, set_name
 from lpm.errors import LpmInputError
 from lpm.fit.identify import identify
 from lpm.model.parameters import Cest
 from lpm.model.vehicle import load_model, paper_model
-from lpm.synth import VirtualTestSpec, write_virtual_test
 
 SPEEDS_KMH = (20.0, 35.0, 56.0)
 VERIFICATION_KMH = 45.0
@@ -86,59 +82,10 @@ def test_discover_chooses_the_breakpoints_and_claims_no_effect_on_a_clean_car(cl
     assert result.model.cest.breakpoints == "absolute"
     assert result.baseline.model.cest.breakpoints == "scaled"
     assert result.confidence > 0.5
-    held_out = result.steps[0].held_out  # the switch, confirmed by the middle crash left out
-    assert (held_out.preferred, held_out.other) == ("none@absolute_breakpoints", "none")
-    assert held_out.log_odds > np.log(20)
     path = tmp_path / "model.json"
     path.write_text(json.dumps(result.model.to_dict()))
     back = load_model(path)
     assert back.cest == result.model.cest
-
-
-class _Quiet:
-    def set_postfix_str(self, text):
-        pass
-
-    def update(self, count):
-        pass
-
-
-@pytest.fixture(scope="module")
-def paper_car(tmp_path_factory):
-    """Three crashes of the paper's car (``lpm.synth``): breakpoints scaled with its Cest."""
-    root = tmp_path_factory.mktemp("paper")
-    return [
-        str(write_virtual_test(VirtualTestSpec(paper_model(), speed), root / f"t{speed:g}", seed=5))
-        for speed in SPEEDS_KMH
-    ]
-
-
-@pytest.mark.parametrize(("car", "truth"), [("clean", "absolute"), ("paper_car", "scaled")])
-def test_the_crash_left_out_names_the_breakpoints_of_the_car(car, truth, request):
-    """Refitted on the slowest and the fastest crash, the model with the synthesiser's
-    breakpoints predicts the middle one better, beyond the decision odds: the second
-    synthesiser's force follows its crush, the paper's car's breakpoints scale with its Cest."""
-    paths = request.getfixturevalue(car)[:3]
-    fits = {rule: identify(paths, seed=0, cest=rule) for rule in ("measured", "absolute")}
-    result = fits["measured"]
-    models = {set_name(fit.model): fit.model for fit in fits.values()}
-    floor = fit_floor(result).total
-    _, n_effective = score_models(result.problem, models, floor, 8 * floor)
-    score = held_out_score(
-        result.problem,
-        models,
-        [t.done.native.summary().max_crush_m for t in result.identification],
-        [t.name for t in result.identification],
-        n_effective=n_effective,
-        ceiling=8 * floor,
-        seed=0,
-        run=lambda jobs, desc: refit_all(jobs, 1, _Quiet(), []),
-    )
-    assert score.tests == ["t35"]
-    assert models[score.preferred].cest.breakpoints == truth
-    assert score.log_odds > np.log(20)
-    better, worse = (sum(score.errors[name]) for name in (score.preferred, score.other))
-    assert better < 0.5 * worse
 
 
 def test_model_json_refuses_unknown_breakpoints(tmp_path):

@@ -46,7 +46,6 @@ from typing import Any
 import numpy as np
 
 from lpm.analysis import discovery_json
-from lpm.analysis.crossval import HeldOutScore, held_out_score, interior
 from lpm.analysis.floor import Floor, fit_floor
 from lpm.analysis.hint import hint_share, residual_hint
 from lpm.analysis.next_test import next_test
@@ -78,7 +77,6 @@ from metaheur.progress import progress_bar
 LATER_STEP_SPREAD = 2
 CONTROL = "(control)"  # the refit of a model as it is, without a new effect
 PRUNE_SEED_STEP = 1000  # the pruning rounds' seeds: past any step's number
-BREAKPOINTS_SEED_STEP = 3000  # the final effects' refit with the other breakpoints
 # The candidate that refits the current model's effects with the other breakpoints (the
 # identification with that ``cest`` rule as its base), by the rule of the current model.
 SWITCH = {"measured": "absolute_breakpoints", "absolute": "scaled_breakpoints"}
@@ -117,8 +115,6 @@ class Step:
     control_objective: float | None = None
     control_adopted: bool = False
     compared: dict[str, VehicleModel] = field(default_factory=dict, repr=False)
-    # The leave-one-crash-out comparison that confirmed or refused a change of breakpoints.
-    held_out: HeldOutScore | None = None
 
     @property
     def ambiguous(self) -> bool:
@@ -151,7 +147,6 @@ class Step:
             "not_separable": self.not_separable,
             "n_effective": self.n_effective,
             "hint": self.hint,
-            "held_out": None if self.held_out is None else self.held_out.to_dict(),
             "candidates": [
                 discovery_json.candidate_entry(c, index[id(c.fit)]) for c in self.candidates
             ],
@@ -176,7 +171,6 @@ class Step:
             n_effective=float(data["n_effective"]),
             control_objective=None if control is None else float(control),
             control_adopted=bool(data["control_adopted"]),
-            held_out=HeldOutScore.from_dict(data["held_out"]) if data.get("held_out") else None,
         )
 
 
@@ -221,9 +215,6 @@ class DiscoveryResult:
     # The identification with the other breakpoints, the base of the refits that switched to
     # them (None when none was run).
     other_breakpoints: VehicleModel | None = None
-    # The final effects with either breakpoints compared by the crash left out (None when
-    # not compared: one rule, or no crash between the others' speeds).
-    breakpoints_held_out: HeldOutScore | None = None
 
     @property
     def confidence(self) -> float | None:
@@ -343,9 +334,6 @@ class DiscoveryResult:
             "other_breakpoints": (
                 None if self.other_breakpoints is None else self.other_breakpoints.to_dict()
             ),
-            "breakpoints_held_out": (
-                None if self.breakpoints_held_out is None else self.breakpoints_held_out.to_dict()
-            ),
             "refit_results": [discovery_json.refit_entry(fit) for fit in self.refits],
         }
 
@@ -395,11 +383,6 @@ class DiscoveryResult:
                 ambiguous_between=list(data["ambiguous_between"]),
                 next_test=data["next_test"],
                 other_breakpoints=other,
-                breakpoints_held_out=(
-                    HeldOutScore.from_dict(data["breakpoints_held_out"])
-                    if data.get("breakpoints_held_out")
-                    else None
-                ),
             )
         except LpmInputError:
             raise
@@ -422,98 +405,6 @@ def _breakpoints_text(model: VehicleModel) -> str:
             f"{1e3 * model.cest.c:.0f} mm)"
         )
     return "breakpoints scaled with the crush at each speed (the paper's)"
-
-
-def _reset(candidate: Candidate) -> Candidate:
-    """A candidate no longer compared: its evidence cleared, its verdict ``excluded``."""
-    candidate.log_evidence = candidate.evidence_fit = candidate.evidence_occam = float("nan")
-    candidate.probability, candidate.uncertainty = 0.0, float("nan")
-    candidate.verdict = "excluded"
-    return candidate
-
-
-def _partner(scored: dict, selected: str, current: str) -> str:
-    """The model a change of breakpoints is judged against: the selected model's effects
-    with the current model's breakpoints, or, not compared, the most probable model with them."""
-    kept = scored[current].model.cest.breakpoints
-    same = [name for name, s in scored.items() if s.model.cest.breakpoints == kept]
-    partner = next((name for name in same if effect_set(name) == effect_set(selected)), None)
-    return partner or max(same, key=lambda name: scored[name].probability)
-
-
-def _held_out(
-    models: dict[str, VehicleModel],
-    problem: IdentificationProblem,
-    baseline: IdentificationResult,
-    floor: Floor,
-    n_effective: float,
-    run,
-    seed: int | None,
-    rules: DecisionRules,
-) -> HeldOutScore:
-    """Two models by the crashes they predict when left out
-    (:func:`lpm.analysis.crossval.held_out_score`, the noise model of the evidence)."""
-    return held_out_score(
-        problem,
-        models,
-        [t.done.native.summary().max_crush_m for t in baseline.identification],
-        [t.name for t in baseline.identification],
-        n_effective=n_effective,
-        ceiling=rules.floor_margin * floor.total,
-        seed=seed,
-        run=run,
-    )
-
-
-def _other_breakpoints_fit(
-    model: VehicleModel,
-    rule: str,
-    bases: dict,
-    refits: list[EffectFitResult],
-    seed: int | None,
-    spread: int,
-    run,
-) -> EffectFitResult:
-    """The model's effects refitted with the other breakpoints: the best such refit run, or
-    a new one on the other rule's identification."""
-    other_problem, other_base = bases[OTHER_RULE[rule]]
-    names = [effect.name for effect in model.effects]
-    done = [
-        fit
-        for fit in refits
-        if fit.model.cest.breakpoints == other_base.cest.breakpoints
-        and [effect.name for effect in fit.model.effects] == names
-    ]
-    if done:
-        return min(done, key=lambda fit: fit.objective)
-    name = SWITCH[rule]
-    job = RefitJob(
-        name,
-        other_problem,
-        other_base,
-        model.effects,
-        candidate_seed(seed, BREAKPOINTS_SEED_STEP, name),
-        spread,
-    )
-    return run([job], "discover breakpoints")[name]
-
-
-def _odds_words(log_odds: float) -> str:
-    """Odds from their ln, as a number (a power of e beyond 1e100)."""
-    return f"{np.exp(log_odds):.3g}" if log_odds < 230 else f"e^{log_odds:.0f}"
-
-
-def _held_out_text(score: HeldOutScore, rules: DecisionRules) -> str:
-    """A leave-one-crash-out comparison in words with its numbers."""
-    errors = ", ".join(
-        f"{name} E {' '.join(f'{e:.3g}' for e in score.errors[name])}"
-        for name in (score.preferred, score.other)
-    )
-    return (
-        f"left out, {', '.join(score.tests)} {'are' if len(score.tests) > 1 else 'is'} "
-        f"predicted {_odds_words(score.log_odds)} times as probably by {score.preferred} as by "
-        f"{score.other} ({errors}; breakpoints change at {rules.decision_odds:g} times)"
-    )
 
 
 def _probability(step: Step, name: str) -> float:
@@ -795,14 +686,6 @@ def discover(
         other = identified(cest=OTHER_RULE[rule])
         bases[OTHER_RULE[rule]] = (other.problem, other.model)
     tried = {(rule, ())}
-    held_out_fits: list[EffectFitResult] = []  # the leave-one-crash-out refits (not reported)
-
-    def run(jobs: list[RefitJob], desc: str) -> dict[str, EffectFitResult]:
-        return _run_jobs(jobs, desc, workers, progress, held_out_fits)
-
-    def run_refit(jobs: list[RefitJob], desc: str) -> dict[str, EffectFitResult]:
-        return _run_jobs(jobs, desc, workers, progress, refits)
-
     if remaining and limit:
         # The control, first: the paper's model refitted alike. If it beats the identification
         # it is the baseline, and the candidates extend it.
@@ -889,22 +772,6 @@ def discover(
         ]
         scored, n_effective, selected, within = _compare(problem, model, candidates, floor, rules)
         current = set_name(model)
-        held_out = None
-        switching = scored[selected].model.cest.breakpoints != model.cest.breakpoints
-        if switching and interior(problem):
-            partner = _partner(scored, selected, current)
-            pair = {selected: scored[selected].model, partner: scored[partner].model}
-            held_out = _held_out(pair, problem, baseline, floor, n_effective, run, seed, rules)
-            if held_out.preferred != selected or held_out.log_odds < np.log(rules.decision_odds):
-                text = _held_out_text(held_out, rules)
-                reason = f"the crashes left out do not confirm its breakpoints: {text}"
-                notes.append(f"step {number}: {selected} was the most probable, but {reason}")
-                for c in candidates:
-                    if c.fit.model.cest.breakpoints != model.cest.breakpoints and not c.reasons:
-                        _reset(c).reasons.append(reason)
-                scored, n_effective, selected, within = _compare(
-                    problem, model, candidates, floor, rules
-                )
         chosen = next((c for c in candidates if c.verdict == "chosen"), None)
         step = Step(
             chosen.effect if chosen else None,
@@ -921,7 +788,6 @@ def discover(
             None if control is None else control.objective,
             adopted,
             {name: s.model for name, s in scored.items()},
-            held_out,
         )
         steps.append(step)
         if chosen is None:
@@ -931,10 +797,9 @@ def discover(
         if chosen.effect == switch or other_rule:
             rule = OTHER_RULE[rule]
             problem = bases[rule][0]
-            confirmed = "" if held_out is None else f", {_held_out_text(held_out, rules)}"
             notes.append(
                 f"step {number}: {_breakpoints_text(model)} are more probable given the tests "
-                f"than {_breakpoints_text(left)}{confirmed}; every later refit keeps them"
+                f"than {_breakpoints_text(left)}; every later refit keeps them"
             )
         if chosen.effect != switch:
             del remaining[added]
@@ -948,36 +813,6 @@ def discover(
                 f"{floor.total:.3g}): no further extension can be more probable, none refitted"
             )
             break
-    final_held_out = None
-    if rule is not None and interior(problem) and steps:
-        # The final effects with either breakpoints, judged by the crash left out.
-        spread = spread_per_parameter * LATER_STEP_SPREAD
-        other_fit = _other_breakpoints_fit(model, rule, bases, refits, seed, spread, run_refit)
-        inactive = _inactive(other_fit.model, _crashes(other_fit.model, baseline))
-        if not rules.excluded(other_fit, inactive):
-            pair = {set_name(model): model, set_name(other_fit.model): other_fit.model}
-            _, n_effective = score_models(
-                problem, pair, floor.total, rules.floor_margin * floor.total
-            )
-            final_held_out = _held_out(
-                pair, problem, baseline, floor, n_effective, run, seed, rules
-            )
-            text = _held_out_text(final_held_out, rules)
-            switch_at_end = final_held_out.preferred == set_name(other_fit.model) and (
-                final_held_out.log_odds >= np.log(rules.decision_odds)
-            )
-            if switch_at_end:
-                left = model
-                model, gap = other_fit.model, other_fit.objective
-                rule = OTHER_RULE[rule]
-                problem = bases[rule][0]
-                hint = residual_hint(baseline, model)
-                notes.append(
-                    f"the final effects with {_breakpoints_text(model)} instead of "
-                    f"{_breakpoints_text(left)}: {text}"
-                )
-            else:
-                notes.append(f"the final model's breakpoints kept: {text}")
     model, gap, removed = _prune(
         problem, model, gap, floor, baseline, seed, workers, progress, refits, rules
     )
@@ -1040,7 +875,6 @@ def discover(
         rules=rules,
         ambiguous_between=ambiguous.effect_sets if verdict == "ambiguous" else [],
         other_breakpoints=bases[OTHER_RULE[cest]][1] if len(bases) > 1 else None,
-        breakpoints_held_out=final_held_out,
     )
     unsure, names = None, []
     if verdict == "ambiguous":

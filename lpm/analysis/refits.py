@@ -46,7 +46,6 @@ class RefitJob:
     effects: tuple[Effect, ...]
     seed: np.random.SeedSequence
     spread_per_parameter: int
-    epochs: int = 0  # of a global search before the Ipopt runs (none by default)
 
 
 def run_refit(job: RefitJob) -> EffectFitResult:
@@ -99,7 +98,6 @@ def plan_of(job: RefitJob) -> RefitPlan:
         job.effects,
         seed=job.seed,
         spread_per_parameter=job.spread_per_parameter,
-        epochs=job.epochs,
     )
 
 

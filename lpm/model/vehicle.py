@@ -216,17 +216,15 @@ class VehicleModel:
 
     def with_effects(self, effects: tuple[Effect, ...], values: dict[str, float] | None = None):
         """A copy with these effects (their parameters from ``values``, else their defaults);
-        the 18 parameters and those of the effects it holds keep their description."""
+        the 18 parameters keep their description."""
         effects = tuple(effects)
         chosen = {n: v for e in effects for n, v in e.defaults().items()}
         chosen.update(values or {})
-        held = {info.name: info for info in self.parameter_info[N_PARAMETERS:]}
         return replace(
             self,
             effects=effects,
             effect_parameters={n: chosen[n] for e in effects for n in e.parameter_names},
-            parameter_info=self.parameter_info[:N_PARAMETERS]
-            + tuple(held.get(info.name, info) for info in effect_info(effects)),
+            parameter_info=self.parameter_info[:N_PARAMETERS] + effect_info(effects),
         )
 
     def step_limit_s(self, impact_speed_kmh: float) -> float:
