@@ -106,6 +106,7 @@ from benchmarks.synth_independent import (  # noqa: E402
     simulate_independent,
     write_independent_test,
 )
+from lpm.fit import CEST_RULES  # noqa: E402
 from lpm.io.atomic import atomic_write_json, atomic_write_text  # noqa: E402
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, UPPER_BOUNDS  # noqa: E402
 from lpm.model.vehicle import VehicleModel  # noqa: E402
@@ -750,6 +751,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, help="Dask workers (default: the cores)")
     parser.add_argument("--out", type=Path, help="working folder: cases, manifest, fleet outputs")
     parser.add_argument("--results", type=Path, help="the results file to write")
+    parser.add_argument(
+        "--cest", choices=CEST_RULES, default=CEST_RULES[0], help="as for lpm discover"
+    )
     args = parser.parse_args(argv)
     held_out = [name for name in args.families if FAMILIES[name].held_out]
     if held_out and len(args.families) > 1:
@@ -765,12 +769,15 @@ def main(argv: list[str] | None = None) -> int:
     from lpm.fleet_run import fleet
 
     started = time.perf_counter()
-    fleet(manifest, out / "fleet", workers=args.workers, discover=True, progress=True)
+    fleet(
+        manifest, out / "fleet", workers=args.workers, discover=True, progress=True, cest=args.cest
+    )
     rows = result_rows(cases, out / "fleet")
     document = {
         "commit": commit,
         "lpm_version": metadata.version("lpm"),
         "families": args.families,
+        "cest": args.cest,
         "n_cases": len(rows),
         "base_seed": BASE_SEED,
         "fleet_seconds": time.perf_counter() - started,

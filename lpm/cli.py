@@ -17,7 +17,7 @@ import numpy as np
 
 from lpm.analysis.predict import CONVENTIONS, NO_DAMAGE_RANGE_KMH, NO_DAMAGE_SPEED_KMH
 from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
-from lpm.fit import DEFAULT_SCHEME, SCHEMES
+from lpm.fit import CEST_RULES, DEFAULT_SCHEME, SCHEMES
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.crashtest import CrashTest
 from lpm.io.csv_pulse import ACCELERATION_UNITS, SIGNS, TIME_UNITS
@@ -291,8 +291,8 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--cest",
-        choices=("measured", "identified", "absolute"),
-        default="measured",
+        choices=CEST_RULES,
+        default=CEST_RULES[0],
         help="Cest (the breakpoints' crush scale and the curves' end): held at the curve through "
         "the measured maximum crushes as in the paper (measured, default), identified at two or "
         "three identification speeds with the parameters (identified), or held at the deepest "
@@ -965,6 +965,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         "integrator",
         "keep_offset",
         "onset",
+        "cest",
     )
     options = {k: getattr(args, k) for k in names}
     try:
@@ -1202,6 +1203,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--integrator",
         choices=SCHEMES,
         help="the models' scheme, as for lpm identify (averaged); not with --discover",
+    )
+    fle.add_argument(
+        "--cest",
+        choices=CEST_RULES,
+        default=CEST_RULES[0],
+        help="Cest of every identification, as for lpm identify (measured)",
     )
     _add_preprocessing_arguments(fle)
     fle.set_defaults(run=run_fleet)

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME, SCHEMES, set_thread_budget, usable_cores
+from lpm.fit import CEST_RULES, DEFAULT_SCHEME, SCHEMES, set_thread_budget, usable_cores
 from lpm.fit.global_stage import PAPER_EPOCHS
 from lpm.io.atomic import atomic_write, atomic_write_json
 from lpm.io.csv_pulse import ACCELERATION_UNITS, SIGNS, TIME_UNITS
@@ -153,6 +153,7 @@ class FleetSettings:
     integrator: str | None = None
     keep_offset: bool = False
     onset: bool = False
+    cest: str = "measured"
 
     def check(self) -> None:
         """Refuse settings no identification can run with.
@@ -168,6 +169,8 @@ class FleetSettings:
             raise LpmInputError("--starts", f"must be 0 or more, got {self.starts}")
         if self.integrator not in (None, *SCHEMES):
             raise LpmInputError("--integrator", f"must be one of {', '.join(SCHEMES)}")
+        if self.cest not in CEST_RULES:
+            raise LpmInputError("--cest", f"must be one of {', '.join(CEST_RULES)}")
 
 
 def _number(manifest: Path, line: int, column: str, text: str) -> float | None:
@@ -327,8 +330,8 @@ def _files(location: Path) -> tuple[Path, list[Path]]:
 def task_digest(task: VehicleTask, settings: FleetSettings) -> str:
     """SHA-256 of a vehicle's test files' content, their roles and values, and the settings.
 
-    The settings are the seed, epochs, starts, discover, the scheme and the installed lpm
-    version; a test
+    The settings are the seed, epochs, starts, discover, the scheme, Cest's rule and the
+    installed lpm version; a test
     that does not exist hashes as missing (its vehicle will be refused by identification).
     """
     digest = hashlib.sha256()
@@ -440,6 +443,7 @@ def _identify_vehicle(
         starts=DEFAULT_STARTS if settings.starts is None else settings.starts,
         read_options=read_options(task, settings),
         integrator=settings.integrator or DEFAULT_SCHEME,
+        cest=settings.cest,
     )
     write_outputs(found, folder)
     if settings.discover:
@@ -706,6 +710,7 @@ def fleet(
     integrator: str | None = None,
     keep_offset: bool = False,
     onset: bool = False,
+    cest: str = "measured",
 ) -> pd.DataFrame:
     """Identify every vehicle of a manifest on Dask; one row per vehicle.
 
@@ -741,6 +746,8 @@ def fleet(
     keep_offset, onset : bool
         Keep each test's pre-impact zero level, and detect the impact in each record (as
         ``lpm identify --keep-offset`` and ``--onset``).
+    cest : {"measured", "identified", "absolute"}
+        Cest of every identification (as ``lpm identify --cest``; default measured).
 
     Returns
     -------
@@ -774,6 +781,7 @@ def fleet(
         integrator=integrator,
         keep_offset=keep_offset,
         onset=onset,
+        cest=cest,
     )
     settings.check()
     if workers is not None and workers < 1:

@@ -79,8 +79,11 @@ CONTROL = "(control)"  # the refit of a model as it is, without a new effect
 PRUNE_SEED_STEP = 1000  # the pruning rounds' seeds: past any step's number
 # The candidate that refits the current model's effects with the other breakpoints (the
 # identification with that ``cest`` rule as its base), by the rule of the current model.
-SWITCH = {"measured": "absolute_breakpoints", "absolute": "scaled_breakpoints"}
-OTHER_RULE = {"measured": "absolute", "absolute": "measured"}
+SWITCH = {
+    "measured": "absolute_breakpoints",
+    "identified": "absolute_breakpoints",
+    "absolute": "scaled_breakpoints",
+}
 # A verification crash missed by more than this rms displacement, within what the verdict
 # allows, is one a user is told of: a miss by a centimetre.
 VERIFICATION_MISS_RMS_M = 0.01
@@ -678,13 +681,16 @@ def discover(
     limit = len(library) if max_steps is None else max_steps
     hint = residual_hint(baseline, model)
     # The other breakpoints' identification, the base of every switch to them.
-    rule = cest if cest in OTHER_RULE else None
+    # Breakpoints at one crush pair with the run's scaled rule (Cest measured or identified).
+    scaled = "identified" if cest == "identified" else "measured"
+    rule_after = {scaled: "absolute", "absolute": scaled}
+    rule: str | None = cest
     if len({m.impact_speed_kmh for m in problem.measurements}) < 2:
         rule = None  # one speed: both rules are the same model
     bases: dict[str, tuple[IdentificationProblem, VehicleModel]] = {rule: (problem, model)}
     if rule is not None and remaining and limit:
-        other = identified(cest=OTHER_RULE[rule])
-        bases[OTHER_RULE[rule]] = (other.problem, other.model)
+        other = identified(cest=rule_after[rule])
+        bases[rule_after[rule]] = (other.problem, other.model)
     tried = {(rule, ())}
     if remaining and limit:
         # The control, first: the paper's model refitted alike. If it beats the identification
@@ -711,10 +717,10 @@ def discover(
         ]
         held_names = tuple(effect.name for effect in model.effects)
         switch = None
-        if rule is not None and (OTHER_RULE[rule], held_names) not in tried:
+        if rule is not None and (rule_after[rule], held_names) not in tried:
             # The current effects refitted on the other breakpoints' identification.
             switch = SWITCH[rule]
-            other_problem, other_base = bases[OTHER_RULE[rule]]
+            other_problem, other_base = bases[rule_after[rule]]
             jobs.append(
                 RefitJob(
                     switch,
@@ -725,7 +731,7 @@ def discover(
                     spread if model.effects else 0,
                 )
             )
-            tried.add((OTHER_RULE[rule], held_names))
+            tried.add((rule_after[rule], held_names))
         crossed = []
         if switch and not model.effects:
             # The first step tries every candidate with the other breakpoints too: a car of
@@ -738,7 +744,7 @@ def discover(
                         crossed[-1], other_problem, other_base, (remaining[name],), seed_of, spread
                     )
                 )
-                tried.add((OTHER_RULE[rule], (name,)))
+                tried.add((rule_after[rule], (name,)))
         if model.effects:
             # The step's control: the current model's effects spread afresh, no new one, with
             # at least as many starts as the candidate with the most parameters.
@@ -795,7 +801,7 @@ def discover(
         left, model, gap = model, chosen.fit.model, chosen.objective
         added, _, other_rule = chosen.effect.partition("@")
         if chosen.effect == switch or other_rule:
-            rule = OTHER_RULE[rule]
+            rule = rule_after[rule]
             problem = bases[rule][0]
             notes.append(
                 f"step {number}: {_breakpoints_text(model)} are more probable given the tests "
@@ -874,7 +880,7 @@ def discover(
         refits=refits,
         rules=rules,
         ambiguous_between=ambiguous.effect_sets if verdict == "ambiguous" else [],
-        other_breakpoints=bases[OTHER_RULE[cest]][1] if len(bases) > 1 else None,
+        other_breakpoints=bases[rule_after[cest]][1] if len(bases) > 1 else None,
     )
     unsure, names = None, []
     if verdict == "ambiguous":
