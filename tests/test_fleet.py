@@ -181,6 +181,7 @@ def test_digest_follows_content_and_settings(fleet_dir, tmp_path):
     assert task_digest(task, FleetSettings(seed=1, epochs=3, starts=0)) != before
     other_scheme = FleetSettings(epochs=3, starts=0, integrator="euler")
     assert task_digest(task, other_scheme) != before
+    assert task_digest(task, FleetSettings(epochs=3, starts=0, cest="absolute")) != before
     for reading in ({"onset": True}, {"keep_offset": True}):
         other = FleetSettings(epochs=3, starts=0, **reading)
         assert task_digest(task, other) != before
