@@ -410,6 +410,11 @@ def _breakpoints_text(model: VehicleModel) -> str:
     return "breakpoints scaled with the crush at each speed (the paper's)"
 
 
+def _lower_text(before: float, after: float) -> str:
+    """How much lower ``after`` is than ``before``, in words."""
+    return f"{100 * (1 - after / before):.2g} % lower"
+
+
 def _probability(step: Step, name: str) -> float:
     """The posterior probability of a compared model of a step, by set name."""
     if name == step.current:
@@ -673,7 +678,7 @@ def discover(
     if floor.total > gap:
         notes.append(
             "the floor exceeds the baseline's Etot: its refit ended above the fit it should "
-            "bound, so it is no lower reference here and a verdict none rests on it"
+            "bound, so it is no lower reference here and a verdict none does not rest on it"
         )
     steps: list[Step] = []
     refits: list[EffectFitResult] = []  # every refit run, in the order they ended
@@ -699,8 +704,9 @@ def discover(
         control = _run_jobs([control_job], "discover control", 1, progress, refits)[CONTROL]
         if control.objective < gap * (1 - ROUND_OFF):
             notes.append(
-                f"the control refit of the paper's model improved the baseline ({gap:.5g} -> "
-                f"{control.objective:.5g}); candidates extend it"
+                f"the control refit of the paper's model improved the baseline ({gap:.6g} -> "
+                f"{control.objective:.6g}, {_lower_text(gap, control.objective)}); candidates "
+                "extend it"
             )
             model, gap = control.model, control.objective
             hint = residual_hint(baseline, model)
@@ -763,8 +769,8 @@ def discover(
         if adopted:
             notes.append(
                 f"step {number}: the current model's effects refitted alike improved it "
-                f"({gap:.5g} -> {control.objective:.5g}); the step's candidates are compared "
-                "with it"
+                f"({gap:.6g} -> {control.objective:.6g}, {_lower_text(gap, control.objective)}); "
+                "the step's candidates are compared with it"
             )
             model, gap = control.model, control.objective
         candidates = [

@@ -39,9 +39,10 @@ def next_test(
     For each speed and metric of :data:`METRICS`, the largest difference between two models'
     predictions over the root sum of squares of their standard deviations (each band's half
     width over :data:`BAND_QUANTILE`, bands from :func:`lpm.analysis.predict.predict` on the
-    ``measured`` tests): the expected separation in standard deviations. Returned: the speed and
-    metric where it is largest, with both predictions and that separation; None with fewer than
-    two models or no speed to try.
+    ``measured`` tests): the expected separation in standard deviations (a metric without a
+    band at a speed is not compared there). Returned: the speed and metric where it is
+    largest, with both predictions and that separation; None with fewer than two models or no
+    speed and metric to compare.
     """
     if len(models) < 2:
         return None
@@ -65,9 +66,9 @@ def next_test(
                     value_b = getattr(b.metrics, metric)
                     sd = np.hypot(*(_half_width(p, metric) for p in (a, b))) / BAND_QUANTILE
                     difference = abs(value_a - value_b)
-                    if not np.isfinite(difference):
-                        continue
-                    separation = difference / sd if sd > 0 else float("inf")
+                    if not (np.isfinite(difference) and sd > 0):
+                        continue  # without a band a difference has no scale
+                    separation = difference / sd
                     if best is None or separation > best["separation_sd"]:
                         best = {
                             "impact_speed_kmh": float(speed),

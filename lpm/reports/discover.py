@@ -72,7 +72,9 @@ def report_markdown(document: dict) -> str:
             f"**Next test:** a barrier test at {t['impact_speed_kmh']:g} km/h, where "
             f"{' and '.join(t['models'])} differ most in {t['metric']} ("
             f"{t['predicted'][0]:.4g} against {t['predicted'][1]:.4g}, "
-            f"{t['separation_sd']:.2g} standard deviations of their bands apart).",
+            f"{t['separation_sd']:.2g} standard deviations of their bands apart"
+            + ("; no barrier test separates them well" if t["separation_sd"] < 1 else "")
+            + ").",
             "",
         ]
     lines += [
