@@ -19,7 +19,8 @@ from lpm.analysis.rules import DEFAULT_RULES
 from lpm.cli import main
 from lpm.fit.identify import CEST_RANGE, identify
 from lpm.fit.residuals import Residuals
-from lpm.synth import Unloading
+from lpm.model.vehicle import paper_model
+from lpm.synth import SecondMass, Unloading, VirtualTestSpec, write_virtual_test
 from tests.virtual import fast_series
 
 SPEEDS_KMH = (15.5, 32.4, 48.3)
@@ -74,6 +75,26 @@ def test_identified_cest_brings_the_synthesisers_car_into_the_family(clean, iden
     ratio = float(np.sum(identified.per_test_errors())) / fit_floor(identified).total
     assert held_ratio > 10.0
     assert ratio < 2.0
+
+
+def test_the_floor_with_cest_identified_is_the_schemes_as_with_it_held(tmp_path):
+    """The scheme's floor is what the model's scheme leaves on a crash the model describes: of
+    the same car it is of the same size whether Cest is identified or held (here within three
+    times; measured 2.5). With Cest free in the floor's refit it had stopped early along the
+    direction Cest adds, at 28 times."""
+    engine = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
+    paths = [
+        str(
+            write_virtual_test(
+                VirtualTestSpec(paper_model(), speed, second_mass=engine),
+                tmp_path / f"t{speed}",
+                seed=7 + int(speed * 10),
+            )
+        )
+        for speed in SPEEDS_KMH
+    ]
+    held, refined = (fit_floor(identify(paths, seed=0, cest=c)) for c in ("measured", "identified"))
+    assert refined.scheme < 3.0 * held.scheme
 
 
 def test_the_answers_cest_passes_through_the_identified_values(identified):

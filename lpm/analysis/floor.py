@@ -106,7 +106,8 @@ def fit_floor(result: IdentificationResult) -> Floor:
     Scheme: the baseline's model refitted by the Ipopt stage (:func:`_floor_refit`), from the
     baseline, to the continuous crash of that same model as the tests' recording and
     preprocessing would give it (:func:`recorded_crash`): what the model's scheme and the
-    filter leave on a crash the model describes exactly. Noise: the raw acceleration before
+    filter leave on a crash the model describes exactly; with Cest identified, the lower of
+    that refit and the same with Cest held at the model's. Noise: the raw acceleration before
     t = 0 is noise; integrated twice from the impact, white noise of variance s^2 sampled every
     h has the covariance of :func:`integrated_noise_covariance`, nearly all of which a fit
     absorbs (a twice-integrated random walk is mostly one smooth bend): its part outside the
@@ -121,6 +122,11 @@ def fit_floor(result: IdentificationResult) -> Floor:
     ]
     scheme_problem = replace(problem, template=model, measurements=continuous)
     scheme = _floor_refit(scheme_problem, scheme_problem.vector_of(model))
+    if problem.cest_speeds_kmh:
+        # Identified, Cest adds a direction the crashes barely fix, along which the refit may
+        # stop early; held at the model's, the refit is another upper bound of the floor.
+        held = replace(scheme_problem.fixed_cest(), template=model)
+        scheme = min(scheme, _floor_refit(held, held.vector_of(model)))
     blocks = []
     for data in result.identification:
         test = data.done.test
