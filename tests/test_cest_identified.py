@@ -77,22 +77,39 @@ def test_identified_cest_brings_the_synthesisers_car_into_the_family(clean, iden
     assert ratio < 2.0
 
 
+def _engine_series(root) -> list[str]:
+    """The paper's car with an engine, at the identification speeds and 29.9 km/h (5 kHz)."""
+    engine = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
+    return [
+        str(
+            write_virtual_test(
+                VirtualTestSpec(paper_model(), speed, second_mass=engine),
+                root / f"t{speed}",
+                seed=7 + int(speed * 10),
+            )
+        )
+        for speed in (*SPEEDS_KMH, VERIFICATION_KMH)
+    ]
+
+
+@pytest.mark.slow
+def test_discover_with_identified_cest_names_a_hidden_engine(tmp_path):
+    """The second mass is chosen first and kept; an unloading added after it (not separable
+    from a Maxwell element) is removed by the backward elimination, so its step's ambiguity
+    does not make the verdict."""
+    series = _engine_series(tmp_path)
+    result = discover(series[:3], series[3:], seed=0, workers=1, cest="identified")
+    assert result.verdict == "explained" and result.effects == ["second_mass"]
+    assert result.model.effect_parameters["gap_m"] == pytest.approx(0.12, rel=0.15)
+    assert result.model.effect_parameters["engine_fraction"] == pytest.approx(0.2, rel=0.15)
+
+
 def test_the_floor_with_cest_identified_is_the_schemes_as_with_it_held(tmp_path):
     """The scheme's floor is what the model's scheme leaves on a crash the model describes: of
     the same car it is of the same size whether Cest is identified or held (here within three
     times; measured 2.5). With Cest free in the floor's refit it had stopped early along the
     direction Cest adds, at 28 times."""
-    engine = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
-    paths = [
-        str(
-            write_virtual_test(
-                VirtualTestSpec(paper_model(), speed, second_mass=engine),
-                tmp_path / f"t{speed}",
-                seed=7 + int(speed * 10),
-            )
-        )
-        for speed in SPEEDS_KMH
-    ]
+    paths = _engine_series(tmp_path)[:3]
     held, refined = (fit_floor(identify(paths, seed=0, cest=c)) for c in ("measured", "identified"))
     assert refined.scheme < 3.0 * held.scheme
 

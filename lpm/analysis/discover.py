@@ -410,6 +410,13 @@ def _breakpoints_text(model: VehicleModel) -> str:
     return "breakpoints scaled with the crush at each speed (the paper's)"
 
 
+def _still_held(step: Step, effects: set[str]) -> bool:
+    """Whether what a step added is still in the final model: its effect among ``effects``
+    (not removed by the backward elimination), or a change of breakpoints."""
+    added = (step.added or "").partition("@")[0]
+    return added in SWITCH.values() or added in effects
+
+
 def _lower_text(before: float, after: float) -> str:
     """How much lower ``after`` is than ``before``, in words."""
     return f"{100 * (1 - after / before):.2g} % lower"
@@ -838,7 +845,11 @@ def discover(
         )
     mispredicted = rules.mispredicted(baseline, model)
     fitted = gap < rules.floor_margin * floor.total
-    ambiguous = next((step for step in reversed(steps) if step.ambiguous), None)
+    # A step's ambiguity concerns the final model only while the effect it added is in it.
+    held = {effect.name for effect in model.effects}
+    ambiguous = next(
+        (step for step in reversed(steps) if step.ambiguous and _still_held(step, held)), None
+    )
     if not fitted or mispredicted:
         verdict = "unexplained"
     elif ambiguous is not None:
