@@ -204,7 +204,6 @@ class DiscoveryResult:
     unexplained: dict | None
     notes: list[str]
     gap_before: float
-    gap_after: float  # Etot of the final model
     verification_before: list[dict]
     verification_after: list[dict]
     # Effects added in a step and removed at the end (:func:`_prune`): each with its name
@@ -252,6 +251,13 @@ class DiscoveryResult:
     def effect(self) -> str:
         """The first effect of the final model, or ``none``."""
         return self.effects[0] if self.effects else "none"
+
+    @property
+    def gap_after(self) -> float:
+        """Etot of the final model."""
+        if self.removed:
+            return self.removed[-1]["gap_after"]
+        return self.steps[-1].gap_after if self.steps else self.gap_before
 
     @property
     def candidates(self) -> list[Candidate]:
@@ -377,7 +383,6 @@ class DiscoveryResult:
                 unexplained=data["unexplained"],
                 notes=notes[:own],
                 gap_before=float(data["gap_before"]),
-                gap_after=float(data["gap_after"]),
                 verification_before=list(data["verification_before"]),
                 verification_after=list(data["verification_after"]),
                 removed=list(data["removed"]),
@@ -890,7 +895,6 @@ def discover(
         unexplained=unexplained,
         notes=notes,
         gap_before=baseline_gap,
-        gap_after=gap,
         verification_before=verification_rows(baseline, baseline.model),
         verification_after=verification_rows(baseline, model),
         removed=removed,
