@@ -19,9 +19,8 @@ from lpm.analysis.rules import DEFAULT_RULES
 from lpm.cli import main
 from lpm.fit.identify import CEST_RANGE, identify
 from lpm.fit.residuals import Residuals
-from lpm.model.vehicle import paper_model
-from lpm.synth import SecondMass, Unloading, VirtualTestSpec, write_virtual_test
-from tests.virtual import fast_series
+from lpm.synth import Unloading
+from tests.virtual import ENGINE, fast_series, paper_series
 
 SPEEDS_KMH = (15.5, 32.4, 48.3)
 VERIFICATION_KMH = 29.9
@@ -78,18 +77,9 @@ def test_identified_cest_brings_the_synthesisers_car_into_the_family(clean, iden
 
 
 def _engine_series(root) -> list[str]:
-    """The paper's car with an engine, at the identification speeds and 29.9 km/h (5 kHz)."""
-    engine = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
-    return [
-        str(
-            write_virtual_test(
-                VirtualTestSpec(paper_model(), speed, second_mass=engine),
-                root / f"t{speed}",
-                seed=7 + int(speed * 10),
-            )
-        )
-        for speed in (*SPEEDS_KMH, VERIFICATION_KMH)
-    ]
+    """The paper's car with an engine (:data:`tests.virtual.ENGINE`), identification tests
+    first, then the verification test."""
+    return list(paper_series(root, (*SPEEDS_KMH, VERIFICATION_KMH), second_mass=ENGINE).values())
 
 
 @pytest.mark.slow

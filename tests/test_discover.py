@@ -25,22 +25,18 @@ from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_te
 from lpm.model.effects import EFFECTS
 from lpm.model.registry import load_effects
 from lpm.model.simulate import simulate
-from lpm.model.vehicle import load_model, paper_model
+from lpm.model.vehicle import load_model
 from lpm.synth import (
     Maxwell,
     Occupant,
     RateSensitivity,
-    SecondMass,
     Unloading,
-    VirtualTestSpec,
-    write_virtual_test,
 )
 from metaheur.progress import SilentProgress
+from tests.virtual import ENGINE, paper_series
 
 SPEEDS = (15.5, 32.4, 48.3)
 VERIFY = 29.9
-# Not the library's start values (the refits start at the neutral limit and spread from there).
-ENGINE = SecondMass(mass_fraction=0.2, mount_stiffness_npm=3e5, gap_m=0.12)
 OCCUPANTS = Occupant(mass_fraction=0.1, stiffness_npm=2.5e5, damping_nspm=2.5e3, slack_m=0.04)
 
 USER_EFFECT = '''
@@ -66,12 +62,7 @@ class SeriesSpringDamper(Effect):
 
 
 def _series(root: Path, seed: int = 7, per_speed=None, **hidden) -> dict[float, str]:
-    series = {}
-    for speed in (*SPEEDS, VERIFY):
-        spec = VirtualTestSpec(paper_model(), speed, **hidden, **(per_speed or {}).get(speed, {}))
-        folder = write_virtual_test(spec, root / f"t{speed}", seed=seed + int(speed * 10))
-        series[speed] = str(folder)
-    return series
+    return paper_series(root, (*SPEEDS, VERIFY), seed, per_speed, **hidden)
 
 
 def _run(series, **options):
