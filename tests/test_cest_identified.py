@@ -9,6 +9,7 @@ all be matched.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,7 +19,9 @@ from lpm.analysis.floor import fit_floor
 from lpm.analysis.rules import DEFAULT_RULES
 from lpm.cli import main
 from lpm.fit.identify import CEST_RANGE, identify
+from lpm.fit.local_stage import default_options
 from lpm.fit.residuals import Residuals
+from lpm.model.parameters import PAPER_CEST
 from lpm.synth import Unloading
 from tests.virtual import ENGINE, fast_series, paper_series
 
@@ -64,6 +67,23 @@ def test_the_cest_columns_of_the_jacobian_are_its_derivatives(identified):
                 assert not np.any(jacobian[rows, column])
             else:
                 assert np.abs(jacobian[rows, column]).max() > 0
+
+
+def test_the_cest_prior_finds_the_cars_own_cest(clean, identified):
+    """The paper's car reaches 0.935-0.985 of its own Cest, and the data cannot tell how far
+    beyond the crashes the curves end: without the Cest prior every local run ended with
+    Cest 38-40 % above the car's; with it (the averaged scheme's default) within 10 %, every
+    run converged, at no higher Etot (measured: 4.9e-6 against 8.5e-6)."""
+    truth = [float(PAPER_CEST(v)) for v in SPEEDS_KMH]
+    problem = identified.problem
+    found = identified.local_result.best.values[problem.n_model :]
+    assert found == pytest.approx(truth, rel=0.10)
+    assert all(run.converged for run in identified.local_result.runs)
+    options = replace(default_options("averaged"), cest_prior_mm=None)
+    without = identify(clean[:3], clean[3:], seed=0, cest="identified", local_options=options)
+    unfixed = without.local_result.best.values[problem.n_model :]
+    assert np.min(np.asarray(unfixed) / truth) > 1.2
+    assert np.sum(identified.per_test_errors()) <= np.sum(without.per_test_errors())
 
 
 def test_identified_cest_brings_the_synthesisers_car_into_the_family(clean, identified):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lpm.fit.local_stage import FLAT_DIRECTIONS, LocalSolver, default_options
-from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
+from lpm.fit.prior import END_SHARE, EndPrior, prior_weight, rms_miss_etot
 from lpm.model.parameters import LOWER_BOUNDS, PAPER_VALUES, PARAMETER_NAMES, UPPER_BOUNDS
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
@@ -38,6 +38,29 @@ def test_the_jacobian_matches_central_differences():
             step[column] = 1e-6 * span[column]
             difference = (prior(values + step)[0] - prior(values - step)[0]) / (2 * step[column])
             np.testing.assert_allclose(jac[:, column], difference, rtol=1e-6, atol=1e-12)
+
+
+def test_an_identified_cest_at_the_top_of_its_range_costs_the_stated_rms_miss():
+    """Two identified Cest values after the 18 (bounds 0.2-0.3 m and 0.3-0.45 m), the curve
+    ends flat (no residual from the heights): at the bottom of both ranges the prior is 0, at
+    the top of one it is the Etot of a 0.03 mm miss over three tests (2.7e-6), halfway a
+    quarter of that; its Jacobian columns against central differences."""
+    names = [*NAMES, "cest_20", "cest_35"]
+    ends = ((18, 0.2, 0.3), (19, 0.3, 0.45))
+    prior = EndPrior(names, 0.0, ends, rms_miss_etot(0.03, 3))
+    flat = _at(k4_s=PAPER_VALUES[2], c4_s=PAPER_VALUES[6])
+    assert prior.value(np.concatenate([flat, [0.2, 0.3]])) == 0.0
+    top = np.concatenate([flat, [0.2, 0.45]])
+    assert prior.value(top) == pytest.approx(3 * 1000 * 0.03e-3**2, rel=1e-12)
+    assert prior.value(np.concatenate([flat, [0.25, 0.3]])) == pytest.approx(2.7e-6 / 4)
+    values = np.concatenate([PAPER_VALUES, [0.23, 0.41]])
+    _, jac = EndPrior(names, 0.37, ends, 0.02)(values)
+    for column in (18, 19):
+        step = np.zeros(values.size)
+        step[column] = 1e-7
+        both = EndPrior(names, 0.37, ends, 0.02)
+        difference = (both(values + step)[0] - both(values - step)[0]) / 2e-7
+        np.testing.assert_allclose(jac[:, column], difference, rtol=1e-6, atol=1e-12)
 
 
 def test_a_doubling_at_cest_costs_the_stated_rms_miss():

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from lpm.fit import usable_cores
-from lpm.fit.prior import END_SHARE, EndPrior, prior_weight
+from lpm.fit.prior import END_SHARE, EndPrior, prior_weight, rms_miss_etot
 from lpm.fit.problem import IdentificationProblem, constraint_matrix
 from lpm.fit.residuals import Residuals
 
@@ -43,6 +43,10 @@ FLAT_DIRECTIONS = (
     (("k1_s", "k2_s", "k3_s", "k4_s"), ("h1_k", "h2_k", "h3_k"), "h2_k"),
     (("c1_s", "c2_s", "c3_s", "c4_s"), ("h1_d", "h2_d", "h3_d"), "h2_d"),
 )
+# The identified Cest's prior of the averaged scheme's defaults: Cest at the top of its range
+# costs the Etot of a 0.03 mm rms miss, a few per cent of a good fit's Etot (how it was chosen:
+# docs/decisions/cest.md).
+CEST_PRIOR_MM = 0.03
 # Solves of one smoothing step with the flat directions held (a new round re-centres the answer
 # when a bound it could leave along a flat direction holds it).
 FLAT_ROUNDS = 3
@@ -118,6 +122,12 @@ class LocalOptions:
         the Etot of this rms displacement miss [mm] over the identification tests (default
         None: no prior). The runs are ranked, and a start kept, by Etot plus the prior; every
         Etot reported stays Eq. 8 alone. Not with the ``exact`` Hessian (which is Etot's).
+    cest_prior_mm : float or None
+        Where Cest is identified, append the prior of :mod:`lpm.fit.prior` pulling each
+        identified Cest toward the curve through the measured crushes, weighted so that Cest at
+        the top of its range costs the Etot of this rms displacement miss [mm] over the
+        identification tests (default None: none). It fixes the direction along which the
+        curves' end lies beyond every crash. Not with the ``exact`` Hessian.
     threads : int or None
         Threads over which :func:`run_local` solves its starts, each with a solver and compiled
         buffers of its own, so every run is the one a single thread would make (default None:
@@ -138,6 +148,7 @@ class LocalOptions:
     agree_rtol: float | None = None
     hold_flat: bool = False
     end_prior_mm: float | None = None
+    cest_prior_mm: float | None = None
     threads: int | None = None
 
     def __post_init__(self) -> None:
@@ -149,15 +160,28 @@ class LocalOptions:
             raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}")
         if self.end_prior_mm is not None and not self.end_prior_mm > 0:
             raise ValueError("end_prior_mm must be a positive rms displacement [mm]")
-        if self.end_prior_mm is not None and self.hessian == "exact":
+        if self.cest_prior_mm is not None and not self.cest_prior_mm > 0:
+            raise ValueError("cest_prior_mm must be a positive rms displacement [mm]")
+        priors = self.end_prior_mm is not None or self.cest_prior_mm is not None
+        if priors and self.hessian == "exact":
             raise ValueError("the end prior needs a Hessian of its residuals, not 'exact'")
 
 
 def end_prior(problem: IdentificationProblem, options: LocalOptions) -> EndPrior | None:
     """The prior the options append to a problem's residuals (None without one)."""
-    if options.end_prior_mm is None:
+    n_tests = len(problem.measurements)
+    weight = 0.0 if options.end_prior_mm is None else prior_weight(options.end_prior_mm, n_tests)
+    cest_weight = 0.0
+    if options.cest_prior_mm is not None and problem.cest_speeds_kmh:
+        cest_weight = rms_miss_etot(options.cest_prior_mm, n_tests)
+    if weight == 0 and cest_weight == 0:
         return None
-    return EndPrior(problem.names, prior_weight(options.end_prior_mm, len(problem.measurements)))
+    names = problem.names
+    cest_ends = tuple(
+        (names.index(name), low, high)
+        for name, (low, high) in zip(problem.cest_names, problem.cest_bounds_m, strict=True)
+    )
+    return EndPrior(names, weight, cest_ends, cest_weight)
 
 
 def default_options(integrator: str = "euler") -> LocalOptions:
@@ -168,7 +192,8 @@ def default_options(integrator: str = "euler") -> LocalOptions:
     it stagnates. The ``averaged`` scheme's objective is continuously differentiable: one solve
     at strict tolerance (no acceptable-level exit, no second-order corrections, the constraints
     being linear), one restart from the best answer, the flat directions held, the end prior of
-    :mod:`lpm.fit.prior` at 1 mm and the structured secant Hessian (a large-residual problem).
+    :mod:`lpm.fit.prior` at 1 mm (and, where Cest is identified, its Cest prior at
+    :data:`CEST_PRIOR_MM`) and the structured secant Hessian (a large-residual problem).
     How each was chosen, with its data: the docs' decisions page.
     """
     if integrator != "averaged":
@@ -182,6 +207,7 @@ def default_options(integrator: str = "euler") -> LocalOptions:
         restart_best=True,
         hold_flat=True,
         end_prior_mm=1.0,
+        cest_prior_mm=CEST_PRIOR_MM,
     )
 
 
@@ -865,6 +891,8 @@ def _run_local(
         prior = {
             "end_prior_mm": solver.options.end_prior_mm,
             "weight": solver.prior.weight,
+            "cest_prior_mm": solver.options.cest_prior_mm,
+            "cest_weight": solver.prior.cest_weight,
             "share_of_cest": END_SHARE,
         }
     return LocalResult(runs, time.perf_counter() - started, prior)

@@ -18,6 +18,17 @@ flat directions (a ratio of heights of one curve) and finite everywhere in the b
 barrier). The weight ``w`` is stated physically: a curve whose last height doubles at Cest
 (r^2 = w / 9) costs as much Etot as an rms displacement miss of ``rms_mm`` over every
 identification test (``E_n = 1000 rms^2`` per test, Eq. 9).
+
+Where Cest is identified, the curves' end may lie beyond every crash, and then Cest times a
+factor (the breakpoints' fractions divided by it, the last heights moved to keep the last
+slopes) gives the same crashes: a direction the data cannot fix. Each identified Cest adds
+
+    r = sqrt(w_c) (C - low) / (high - low)
+
+(``low``, ``high`` its bounds: the curve through the measured crushes and the top of its
+range), which picks the answer whose curves end nearest the measured crushes along that
+direction; ``w_c`` states that Cest at the top of its range costs the Etot of an rms
+displacement miss of ``cest_rms_mm`` over every identification test.
 """
 
 from __future__ import annotations
@@ -34,10 +45,15 @@ END_SHARE = 0.003
 DOUBLING = 1.0 / 9.0
 
 
+def rms_miss_etot(rms_mm: float, n_tests: int) -> float:
+    """Etot (Eq. 8) of a constant displacement miss of ``rms_mm`` [mm] over ``n_tests`` tests."""
+    return n_tests * 1000.0 * (rms_mm / 1000.0) ** 2
+
+
 def prior_weight(rms_mm: float, n_tests: int) -> float:
     """w such that a curve whose last height doubles at Cest costs the Etot of an rms
     displacement miss of ``rms_mm`` [mm] over ``n_tests`` tests."""
-    return n_tests * 1000.0 * (rms_mm / 1000.0) ** 2 / DOUBLING
+    return rms_miss_etot(rms_mm, n_tests) / DOUBLING
 
 
 class EndPrior:
@@ -46,24 +62,46 @@ class EndPrior:
     Parameters
     ----------
     names : list of str
-        Every parameter's name (the 18 of the paper first).
+        Every parameter's name (the 18 of the paper first, then any identified Cest).
     weight : float
-        w (Etot units, see :func:`prior_weight`).
+        w (Etot units, see :func:`prior_weight`); 0 for no residual on the last heights.
+    cest_ends : sequence of (int, float, float)
+        Each identified Cest: its index in ``names`` and its bounds [m].
+    cest_weight : float
+        w_c (Etot units, see :func:`rms_miss_etot`).
     """
 
-    def __init__(self, names: list[str], weight: float) -> None:
-        if not weight > 0:
-            raise ValueError("the prior's weight must be positive")
+    def __init__(
+        self,
+        names: list[str],
+        weight: float,
+        cest_ends: tuple[tuple[int, float, float], ...] = (),
+        cest_weight: float = 0.0,
+    ) -> None:
+        if not weight >= 0 or not cest_weight >= 0 or not (weight > 0 or cest_weight > 0):
+            raise ValueError("the prior's weights must be non-negative, one of them positive")
         self.weight = float(weight)
+        self.cest_weight = float(cest_weight)
         self.n_parameters = len(names)
-        self.indices = [tuple(names.index(n) for n in segment) for segment in END_SEGMENTS]
+        self.indices = (
+            [tuple(names.index(n) for n in segment) for segment in END_SEGMENTS]
+            if weight > 0
+            else []
+        )
+        self.cest_ends = tuple(cest_ends) if cest_weight > 0 else ()
 
     def __call__(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (2,) and Jacobian (2, parameters) at every parameter's value."""
+        """Residuals (one per curve end, then one per identified Cest) and their Jacobian (rows,
+        parameters) at every parameter's value."""
         values = np.asarray(values, dtype=float)
         root = np.sqrt(self.weight)
-        r = np.zeros(len(self.indices))
-        jac = np.zeros((len(self.indices), self.n_parameters))
+        n_ends = len(self.indices)
+        r = np.zeros(n_ends + len(self.cest_ends))
+        jac = np.zeros((r.size, self.n_parameters))
+        for row, (index, low, high) in enumerate(self.cest_ends, start=n_ends):
+            scale = np.sqrt(self.cest_weight) / (high - low)
+            r[row] = scale * (values[index] - low)
+            jac[row, index] = scale
         for row, (node, before, last) in enumerate(self.indices):
             p, a, b = values[node], values[before], values[last]
             total = a + b

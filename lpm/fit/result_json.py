@@ -16,7 +16,10 @@ PRIOR_DEFINITION = {
         "per curve sqrt(weight) (h4 - h3) / (h4 + h3) share / (1 - p + share) appended to the "
         "residuals (spring p2_s, k3_s, k4_s; damper p4_s, c3_s, c4_s); a last height doubling "
         "at Cest costs the Etot of an rms miss of end_prior_mm over the identification tests; "
-        "the runs are ranked by Etot plus the prior, every objective reported is Etot (Eq. 8)"
+        "where Cest is identified, per identified Cest sqrt(cest_weight) (C - low) / (high - low) "
+        "(low, high its bounds), Cest at the top of its range costing the Etot of an rms miss "
+        "of cest_prior_mm; the runs are ranked by Etot plus the prior, every objective "
+        "reported is Etot (Eq. 8)"
     )
 }
 
