@@ -107,7 +107,8 @@ def markdown(document: dict) -> str:
         f"# Calibration of lpm discover: {', '.join(document['families'])}",
         "",
         f"{document['n_cases']} cases, lpm {document['lpm_version']} at commit "
-        f"{document['commit']}: {right} right ({100 * right / max(len(rows), 1):.0f} %). "
+        f"{document['commit']}, `lpm discover --cest {document.get('cest', 'measured')}`: "
+        f"{right} right ({100 * right / max(len(rows), 1):.0f} %). "
         f"Scoring: {document['scoring']}",
         "",
         "## Confusion matrix (truth against verdict)",
