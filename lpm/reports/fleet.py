@@ -33,7 +33,8 @@ def plot_parameters(ok: pd.DataFrame, path: Path) -> None:
     for ax in axes[:, 0]:
         ax.set_ylabel("vehicles")
     fig.suptitle(f"parameters of {len(ok)} vehicles")
-    fig.tight_layout()
+    # Fixed margins: tight_layout measured every one of the 18 axes' labels (2 s a report).
+    fig.subplots_adjust(left=0.05, right=0.985, bottom=0.05, top=0.9, wspace=0.32, hspace=0.42)
     save_figure(fig, path)
 
 
