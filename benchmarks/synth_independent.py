@@ -404,8 +404,17 @@ class _Crash:
         return dy
 
 
-def simulate_independent(spec: IndependentSpec, duration_s: float | None = None) -> dict:
-    """Integrate the crash from impact, on the fine grid (:data:`FINE_RATE_HZ`).
+def fine_rate_hz(sample_rate_hz: float) -> float:
+    """The fine grid's rate for a sampling rate: the smallest multiple of it that is at least
+    :data:`FINE_RATE_HZ` (FINE_RATE_HZ itself for a rate that divides it)."""
+    return sample_rate_hz * math.ceil(FINE_RATE_HZ / sample_rate_hz - 1e-9)
+
+
+def simulate_independent(
+    spec: IndependentSpec, duration_s: float | None = None, grid_hz: float = FINE_RATE_HZ
+) -> dict:
+    """Integrate the crash from impact, on a fine grid of ``grid_hz`` (default
+    :data:`FINE_RATE_HZ`).
 
     Returns
     -------
@@ -419,7 +428,7 @@ def simulate_independent(spec: IndependentSpec, duration_s: float | None = None)
     crash = _Crash(spec)
     duration = spec.recording.record_s if duration_s is None else duration_s
     v0 = spec.impact_speed_kmh / 3.6
-    grid = np.arange(int(round(duration * FINE_RATE_HZ)) + 1) / FINE_RATE_HZ
+    grid = np.arange(int(round(duration * grid_hz)) + 1) / grid_hz
     y0 = np.array([0.0, v0, 0.0, v0, 0.0, v0, 0.0, 0.0])
     states = np.empty((grid.size, 8))
     peaks: list[tuple[float, float] | None] = [None] * grid.size
@@ -491,9 +500,10 @@ def record_independent(spec: IndependentSpec, rng: np.random.Generator) -> dict[
     Returns sample times [s] (0 at impact), the acceleration [g] and the barrier force [N].
     """
     rec, faults = spec.recording, spec.faults
-    truth = simulate_independent(spec)
-    n_pre_fine = int(round(rec.pre_impact_s * FINE_RATE_HZ))
-    fine_t = np.concatenate([(np.arange(-n_pre_fine, 0)) / FINE_RATE_HZ, truth["time_s"]])
+    fine_hz = fine_rate_hz(rec.sample_rate_hz)
+    truth = simulate_independent(spec, grid_hz=fine_hz)
+    n_pre_fine = int(round(rec.pre_impact_s * fine_hz))
+    fine_t = np.concatenate([(np.arange(-n_pre_fine, 0)) / fine_hz, truth["time_s"]])
     acc_g = np.concatenate([np.zeros(n_pre_fine), truth["acceleration_mps2"] / STANDARD_GRAVITY])
     force = np.concatenate([np.zeros(n_pre_fine), truth["barrier_force_n"]])
     after = fine_t >= 0
@@ -502,12 +512,10 @@ def record_independent(spec: IndependentSpec, rng: np.random.Generator) -> dict[
         t = fine_t[after]
         mode = np.exp(-t / decay_s) * np.sin(2 * math.pi * frequency_hz * t + phase)
         acc_g[after] += amplitude_g * mode
-    sos = butter(4, rec.antialias_hz, fs=FINE_RATE_HZ, output="sos")
+    sos = butter(4, rec.antialias_hz, fs=fine_hz, output="sos")
     acc_g = sosfilt(sos, acc_g)
     force = sosfilt(sos, force)
-    step = FINE_RATE_HZ / rec.sample_rate_hz
-    if abs(step - round(step)) > 1e-9:
-        raise ValueError(f"the sampling rate must divide {FINE_RATE_HZ:g} Hz")
+    step = fine_hz / rec.sample_rate_hz
     first = n_pre_fine % int(round(step))  # a sample falls on t = 0
     picked = slice(first, None, int(round(step)))
     time_s, acc_g, force = fine_t[picked], acc_g[picked], force[picked]

@@ -163,6 +163,19 @@ def test_a_recording_keeps_the_velocity_change_and_each_fault_shows_where_it_sho
     assert np.abs(clipped).max() <= 10.0 + half_lsb and np.abs(a).max() > 12.0
 
 
+@pytest.mark.parametrize("rate_hz", [16_000.0, 20_000.0])
+def test_a_rate_that_does_not_divide_the_fine_grid_is_sampled_as_one_that_does(rate_hz):
+    """16 kHz (which does not divide the 200 kHz grid, so its grid is 208 kHz) and 20 kHz:
+    samples 1/rate apart with one at impact, and the velocity change kept."""
+    spec = IndependentSpec(CAR, 35.0, recording=_recording(sample_rate_hz=rate_hz))
+    truth = simulate_independent(spec)
+    data = record_independent(spec, np.random.default_rng(3))
+    t, a = data["time_s"], data["acceleration_g"]
+    assert np.any(t == 0.0) and np.allclose(np.diff(t), 1.0 / rate_hz)
+    dv = np.trapezoid(a, t) * STANDARD_GRAVITY
+    assert dv == pytest.approx(truth["velocity_mps"][-1] - truth["velocity_mps"][0], abs=0.02)
+
+
 def test_an_export_reads_back_with_its_speed_and_mass_and_a_seed_reproduces_it(tmp_path):
     spec = IndependentSpec(
         CAR, 30.0, recording=_recording(noise_g=0.3), faults=Faults(reported_speed_kmh=32.0)
