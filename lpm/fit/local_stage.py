@@ -44,7 +44,7 @@ FLAT_DIRECTIONS = (
     (("c1_s", "c2_s", "c3_s", "c4_s"), ("h1_d", "h2_d", "h3_d"), "h2_d"),
 )
 # The identified Cest's prior of the averaged scheme's defaults: Cest at the top of its range
-# costs the Etot of a 0.03 mm rms miss, a few per cent of a good fit's Etot (how it was chosen:
+# costs the Etot of a 0.03 mm rms miss (2.7e-6 over three tests; how it was chosen:
 # docs/decisions/cest.md).
 CEST_PRIOR_MM = 0.03
 # Solves of one smoothing step with the flat directions held (a new round re-centres the answer

@@ -28,7 +28,8 @@ slopes) gives the same crashes: a direction the data cannot fix. Each identified
 (``low``, ``high`` its bounds: the curve through the measured crushes and the top of its
 range), which picks the answer whose curves end nearest the measured crushes along that
 direction; ``w_c`` states that Cest at the top of its range costs the Etot of an rms
-displacement miss of ``cest_rms_mm`` over every identification test.
+displacement miss of ``cest_prior_mm`` over every identification test
+(:class:`lpm.fit.local_stage.LocalOptions`).
 """
 
 from __future__ import annotations
