@@ -25,9 +25,11 @@ from benchmarks.synth_independent import (
 from lpm.analysis.discover import Step, discover
 from lpm.analysis.floor import fit_floor
 from lpm.errors import LpmInputError
-from lpm.fit.identify import identify
+from lpm.fit.identify import DEFAULT_DT_S, build_problem, identify, load_tests
+from lpm.io.reader import ReadOptions
 from lpm.model.parameters import Cest
 from lpm.model.vehicle import load_model, paper_model
+from lpm.signal.preprocess import PreprocessOptions
 
 SPEEDS_KMH = (20.0, 35.0, 56.0)
 VERIFICATION_KMH = 45.0
@@ -71,6 +73,17 @@ def test_absolute_breakpoints_follow_a_car_whose_force_is_set_by_its_crush(clean
     for speed in (*SPEEDS_KMH, VERIFICATION_KMH, 70.0):
         assert float(absolute.model.cest(speed)) == pytest.approx(deepest, rel=1e-12)
     assert "deepest measured crush" in absolute.cest_note
+
+
+def test_at_one_speed_absolute_says_it_changes_nothing(clean):
+    """One test: its Cest is the measured crush at every speed whatever the rule, and the
+    notes say that --cest absolute had nothing to change."""
+    tests = load_tests(clean[:1], PreprocessOptions(), "identification", ReadOptions())
+    problem, _ = build_problem(tests, DEFAULT_DT_S, cest="absolute")
+    held, _ = build_problem(tests, DEFAULT_DT_S)
+    assert problem.template.cest == held.template.cest
+    assert any("changes nothing at one speed" in note for note in problem.notes)
+    assert not any("changes nothing" in note for note in held.notes)
 
 
 def test_discover_chooses_the_breakpoints_and_claims_no_effect_on_a_clean_car(clean, tmp_path):

@@ -580,6 +580,11 @@ def build_problem(
             "breakpoints lie at the same crush whatever the impact speed (--cest absolute)"
         )
         notes.append(f"Cest: {cest_note}")
+    elif cest == "absolute":
+        notes.append(
+            "Cest: --cest absolute changes nothing at one speed: the curve through its crush is "
+            "already at the same crush whatever the speed"
+        )
     template = VehicleModel(
         theta=theta,
         mass_kg=masses[0],
