@@ -139,6 +139,16 @@ def test_the_answers_cest_passes_through_the_identified_values(identified):
     assert f"{1e3 * found[0]:.1f} mm at 15.5 km/h" in identified.cest_note
 
 
+def test_the_global_stage_alone_says_it_held_cest(clean):
+    """--stage global holds Cest at the curve through the measured crushes: the note says so,
+    no identified value is listed, and the held values are not warned of as on their bounds."""
+    result = identify(clean[:3], seed=0, stage="global", epochs=5, cest="identified")
+    assert "held there" in result.cest_note and "then identified" not in result.cest_note
+    assert not any("cest_" in warning for warning in result.warnings)
+    measured = [result.problem.template.cest(v) for v in SPEEDS_KMH]
+    assert result.model.cest(np.array(SPEEDS_KMH)) == pytest.approx(measured, abs=1e-9)
+
+
 def test_the_cli_option_identifies_cest_and_the_model_keeps_it(clean, identified, tmp_path):
     out = tmp_path / "out"
     assert main(["identify", *clean[:3], "--cest", "identified", "--out", str(out)]) == 0

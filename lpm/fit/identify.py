@@ -86,6 +86,8 @@ SINGLE_SPEED_SPREAD_STARTS = 4
 # Where an identified Cest may lie, as multiples of the curve through the measured crushes: at
 # least the crush (the curves describe the whole crash), at most half as much again.
 CEST_RANGE = (1.0, 1.5)
+# Where the Cest note lists the identified values (the report says what R^2 is of by it).
+IDENTIFIED_NOTE = "then identified"
 CestRule = Literal["measured", "identified", "absolute"]
 BASIN_SHARE = 0.05
 
@@ -946,9 +948,17 @@ def identify(
             + [t.record("verification") for t in verification]
         ),
     )
-    warnings += bound_warnings(problem, values)
-    if problem.cest_speeds_kmh:
-        cest_note += "; then identified: " + identified_cest(problem, values, tests)
+    if problem.cest_speeds_kmh and chosen_stage == "global":
+        # The global stage holds Cest at the curve through the measured crushes.
+        warnings += bound_warnings(problem.fixed_cest(), values[: problem.n_model])
+        cest_note += (
+            "; held there: the answer is the global stage's, which does not identify Cest "
+            "(only the Ipopt stage does)"
+        )
+    else:
+        warnings += bound_warnings(problem, values)
+        if problem.cest_speeds_kmh:
+            cest_note += f"; {IDENTIFIED_NOTE}: " + identified_cest(problem, values, tests)
     warnings += peak_warnings(model, tests)
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
