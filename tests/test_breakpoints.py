@@ -75,15 +75,18 @@ def test_absolute_breakpoints_follow_a_car_whose_force_is_set_by_its_crush(clean
     assert "deepest measured crush" in absolute.cest_note
 
 
-def test_at_one_speed_absolute_says_it_changes_nothing(clean):
+def test_at_one_speed_absolute_and_identified_say_they_change_nothing(clean):
     """One test: its Cest is the measured crush at every speed whatever the rule, and the
-    notes say that --cest absolute had nothing to change."""
+    notes say that --cest absolute or identified had nothing to change."""
     tests = load_tests(clean[:1], PreprocessOptions(), "identification", ReadOptions())
     problem, _ = build_problem(tests, DEFAULT_DT_S, cest="absolute")
     held, _ = build_problem(tests, DEFAULT_DT_S)
     assert problem.template.cest == held.template.cest
     assert any("changes nothing at one speed" in note for note in problem.notes)
     assert not any("changes nothing" in note for note in held.notes)
+    refined, _ = build_problem(tests, DEFAULT_DT_S, cest="identified")
+    assert refined.template.cest == held.template.cest and not refined.cest_speeds_kmh
+    assert any("--cest identified changes nothing" in note for note in refined.notes)
 
 
 def test_discover_chooses_the_breakpoints_and_claims_no_effect_on_a_clean_car(clean, tmp_path):

@@ -604,8 +604,9 @@ def build_problem(
             problem = refined_cest(problem, distinct)
         else:
             notes.append(
-                "Cest: held at the curve through the measured crushes (identified only from two "
-                "or three speeds with a curve through their crushes)"
+                "Cest: --cest identified changes nothing here: Cest is identified only from two "
+                "or three speeds with a curve through their crushes, so it is held at the curve "
+                "through the measured crushes, as with --cest measured"
             )
     return problem, cest_note
 
