@@ -54,11 +54,11 @@ def test_an_identified_cest_at_the_top_of_its_range_costs_the_stated_rms_miss():
     assert prior.value(top) == pytest.approx(3 * 1000 * 0.03e-3**2, rel=1e-12)
     assert prior.value(np.concatenate([flat, [0.25, 0.3]])) == pytest.approx(2.7e-6 / 4)
     values = np.concatenate([PAPER_VALUES, [0.23, 0.41]])
-    _, jac = EndPrior(names, 0.37, ends, 0.02)(values)
+    both = EndPrior(names, 0.37, ends, 0.02)
+    _, jac = both(values)
     for column in (18, 19):
         step = np.zeros(values.size)
         step[column] = 1e-7
-        both = EndPrior(names, 0.37, ends, 0.02)
         difference = (both(values + step)[0] - both(values - step)[0]) / 2e-7
         np.testing.assert_allclose(jac[:, column], difference, rtol=1e-6, atol=1e-12)
 
