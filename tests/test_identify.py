@@ -30,6 +30,7 @@ from lpm.fit.identify import (
 )
 from lpm.fit.local_stage import LocalOptions, LocalSolver, default_options, distinct_starts
 from lpm.fit.objective import displacement_error
+from lpm.fit.recorded import recorded_pulse
 from lpm.io.data import DEFAULT_IDENTIFICATION, DEFAULT_VERIFICATION, default_tests
 from lpm.io.reader import ReadOptions
 from lpm.model.equations import constants_function
@@ -784,6 +785,24 @@ def test_a_peak_the_model_misses_by_more_than_a_quarter_is_warned(series, truth)
     stiff_start[4] = 3.0 * stiff_start[4:8].max()  # c1_s
     warned = peak_warnings(replace(truth, theta=stiff_start), tests)
     assert len(warned) == len(SPEEDS) and all("does not determine the peak" in w for w in warned)
+
+
+def test_the_truth_recorded_as_its_test_was_is_its_measurement(series, truth):
+    """The peak warning compares the model's crash recorded as the test was: for the car the
+    synthesiser recorded (its own continuous crash, sensor noise, filter), that recording
+    matches the measured pulse to the noise: peak within 1 %, acceleration within 0.1 g rms,
+    displacement within 1 mm rms."""
+    options = PreprocessOptions(dt_s=truth.dt_s)
+    for data in load_tests([series[s] for s in SPEEDS], options, "identified", ReadOptions()):
+        native = data.done.native
+        recorded = recorded_pulse(truth, data.done, float(native.time_s[-1]))
+        n = min(recorded.time_s.size, native.time_s.size)
+        assert n >= native.time_s.size - 1
+        peak = native.summary().peak_deceleration_g
+        assert recorded.summary().peak_deceleration_g == pytest.approx(peak, rel=0.01)
+        gap_g = recorded.acceleration_g[:n] - native.acceleration_g[:n]
+        gap_m = recorded.displacement_m[:n] - native.displacement_m[:n]
+        assert np.sqrt(np.mean(gap_g**2)) < 0.1 and np.sqrt(np.mean(gap_m**2)) < 1e-3
 
 
 def test_a_kept_start_is_converged_only_at_ipopts_optimum():

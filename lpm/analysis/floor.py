@@ -12,15 +12,12 @@ from lpm.fit.identify import IdentificationResult
 from lpm.fit.local_stage import LocalSolver
 from lpm.fit.objective import residual_weight
 from lpm.fit.problem import IdentificationProblem
+from lpm.fit.recorded import recorded_pulse
 from lpm.fit.residuals import Residuals
-from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
-from lpm.signal.filters import cfc_filter
-from lpm.signal.preprocess import DEFAULT_CFC, integrate_trapezoid
 
 MIN_PRE_IMPACT_SAMPLES = 20  # fewer samples before impact: no estimate of the sensor noise
 FLOOR_SMOOTHING_M = 3e-4  # the Jacobian of the floor: the last width of the Ipopt stage
-FLOOR_TAIL_S = 0.02  # the floor's continuous crash runs this much past the record (filter edge)
 FLOOR_MAX_ITER = 300  # Ipopt iterations a width of the floor's longer refit
 FLOOR_RESUMES = 3  # at most this many resumptions of a refit stopped by the iteration limit
 FLOOR_RESUME_GAIN = 0.01  # resumed again only while a resumption gained this share of Etot
@@ -60,19 +57,10 @@ def _outside(basis: np.ndarray, covariance: np.ndarray) -> float:
 
 def recorded_crash(model: VehicleModel, data, length: int) -> np.ndarray:
     """The displacement [m] a test's recording and preprocessing would give of a model's
-    continuous crash: RK4 at the export's sample interval, quiet before impact as long as the
-    record, the J211 filter, the integration and the model grid of :mod:`lpm.signal`."""
-    test = data.done.test
-    dt = test.sample_interval_s
-    duration = (length - 1) * model.dt_s + FLOOR_TAIL_S
-    fine = replace(model, dt_s=dt, integrator="rk4")
-    crash = simulate(fine, test.impact_speed_kmh, duration_s=duration)
-    before = int(np.sum(test.time_s < 0))
-    acceleration = np.concatenate([np.zeros(before), crash.acceleration_mps2])
-    filtered = cfc_filter(acceleration, dt, DEFAULT_CFC)[before:]
-    _, displacement = integrate_trapezoid(filtered, dt, test.impact_speed_kmh / 3.6)
+    continuous crash (:func:`lpm.fit.recorded.recorded_pulse`) on the model grid."""
+    recorded = recorded_pulse(model, data.done, (length - 1) * model.dt_s)
     grid = np.arange(length) * model.dt_s
-    return np.interp(grid, np.arange(displacement.size) * dt, displacement)
+    return np.interp(grid, recorded.time_s, recorded.displacement_m)
 
 
 def _floor_refit(problem: IdentificationProblem, start: np.ndarray) -> float:

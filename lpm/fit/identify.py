@@ -33,6 +33,7 @@ from lpm.fit.local_stage import (
 )
 from lpm.fit.objective import Measurement, displacement_error
 from lpm.fit.problem import IdentificationProblem, cest_name
+from lpm.fit.recorded import recorded_pulse
 from lpm.io.reader import ReadOptions, barrier_note, read_test, test_name
 from lpm.model.effects import Effect
 from lpm.model.parameters import (
@@ -46,7 +47,6 @@ from lpm.model.parameters import (
 )
 from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
-from lpm.signal.metrics import pulse_metrics
 from lpm.signal.preprocess import (
     DEFAULT_DT_S,
     PreprocessedTest,
@@ -707,17 +707,24 @@ def bound_warnings(problem: IdentificationProblem, values: np.ndarray) -> list[s
 
 def peak_warnings(model: VehicleModel, tests: list[TestData]) -> list[str]:
     """A warning per test whose peak deceleration the model misses by more than
-    :data:`PEAK_WARNING_SHARE`: the fit matches displacements, which the peak (a maximum over
-    samples of their second derivative) barely moves."""
+    :data:`PEAK_WARNING_SHARE`, the model's continuous crash recorded and filtered as the test
+    was (:func:`lpm.fit.recorded.recorded_pulse`; the model's own samples would hide a damper
+    step at impact and compare an unfiltered peak with a filtered one): the fit matches
+    displacements, which the peak (a maximum of their second derivative) barely moves."""
     found = []
     for data in tests:
-        measured = pulse_metrics(data.done.native).peak_deceleration_g
-        modelled = pulse_metrics(simulate_like(model, data)).peak_deceleration_g
+        native = data.done.native
+        measured = native.summary().peak_deceleration_g
+        recorded = recorded_pulse(model, data.done, float(native.time_s[-1]))
+        modelled = recorded.summary().peak_deceleration_g
+        at_ms = 1e3 * float(recorded.time_s[np.argmin(recorded.acceleration_mps2)])
         if measured > 0 and abs(modelled / measured - 1) > PEAK_WARNING_SHARE:
             found.append(
-                f"{data.name}: the model's peak deceleration is {modelled:.3g} g against "
-                f"{measured:.3g} g measured ({100 * (modelled / measured - 1):+.0f} %): the fit "
-                "matches displacements and does not determine the peak"
+                f"{data.name}: the model's peak deceleration, its crash recorded and filtered "
+                f"as the test was, is {modelled:.3g} g at {at_ms:.1f} ms against {measured:.3g} g "
+                "measured "
+                f"({100 * (modelled / measured - 1):+.0f} %): the fit matches displacements and "
+                "does not determine the peak"
             )
     return found
 
