@@ -18,7 +18,7 @@ from lpm.analysis.discover import discover
 from lpm.analysis.floor import fit_floor
 from lpm.analysis.rules import DEFAULT_RULES
 from lpm.cli import main
-from lpm.fit.identify import CEST_RANGE, identify
+from lpm.fit.identify import CEST_RANGE, IdentificationResult, identify
 from lpm.fit.local_stage import default_options
 from lpm.fit.residuals import Residuals
 from lpm.model.parameters import PAPER_CEST
@@ -126,7 +126,8 @@ def test_the_floor_with_cest_identified_is_the_schemes_as_with_it_held(tmp_path)
 
 def test_the_answers_cest_passes_through_the_identified_values(identified):
     """Within its bounds (at least the measured crush, at most CEST_RANGE's upper multiple),
-    non-decreasing with speed, and the answer's curve through them; the note says them."""
+    non-decreasing with speed, and the answer's curve through them; the note says them, and
+    the result records the rule and the speeds, also read back from its dict."""
     problem = identified.problem
     assert problem.cest_speeds_kmh == SPEEDS_KMH
     found = identified.local_result.best.values[problem.n_model :]
@@ -137,6 +138,8 @@ def test_the_answers_cest_passes_through_the_identified_values(identified):
     assert identified.model.cest(np.array(SPEEDS_KMH)) == pytest.approx(found, abs=1e-7)
     assert "identified" in identified.cest_note
     assert f"{1e3 * found[0]:.1f} mm at 15.5 km/h" in identified.cest_note
+    cest = IdentificationResult.from_dict(identified.to_dict()).answer_dict()["cest"]
+    assert cest["rule"] == "identified" and cest["identified_at_kmh"] == list(SPEEDS_KMH)
 
 
 def test_the_global_stage_alone_says_it_held_cest(clean):
@@ -144,6 +147,7 @@ def test_the_global_stage_alone_says_it_held_cest(clean):
     no identified value is listed, and the held values are not warned of as on their bounds."""
     result = identify(clean[:3], seed=0, stage="global", epochs=5, cest="identified")
     assert "held there" in result.cest_note and "then identified" not in result.cest_note
+    assert result.cest_rule == "identified" and result.cest_identified_at_kmh == ()
     assert not any("cest_" in warning for warning in result.warnings)
     measured = [result.problem.template.cest(v) for v in SPEEDS_KMH]
     assert result.model.cest(np.array(SPEEDS_KMH)) == pytest.approx(measured, abs=1e-9)

@@ -86,8 +86,6 @@ SINGLE_SPEED_SPREAD_STARTS = 4
 # Where an identified Cest may lie, as multiples of the curve through the measured crushes: at
 # least the crush (the curves describe the whole crash), at most half as much again.
 CEST_RANGE = (1.0, 1.5)
-# Where the Cest note lists the identified values (the report says what R^2 is of by it).
-IDENTIFIED_NOTE = "then identified"
 CestRule = Literal["measured", "identified", "absolute"]
 BASIN_SHARE = 0.05
 
@@ -149,7 +147,10 @@ class TestData:
 @dataclass
 class IdentificationResult:
     """Everything an identification produced. One read back from its JSON form
-    (:meth:`from_dict`) has no ``problem`` and no tests' data."""
+    (:meth:`from_dict`) has no ``problem`` and no tests' data. ``cest_rule`` is the Cest rule
+    it ran with (None in a file written before it was recorded), ``cest_identified_at_kmh``
+    the speeds at which the answer's Cest was identified (none where Cest is the curve through
+    the measured crushes, or the global stage's answer held it there)."""
 
     model: VehicleModel
     problem: IdentificationProblem | None
@@ -164,6 +165,8 @@ class IdentificationResult:
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     stage_choice: dict[str, dict] = field(default_factory=dict)
+    cest_rule: str | None = None
+    cest_identified_at_kmh: tuple[float, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form of a result computed in this process (its tests and problem at hand;
@@ -224,7 +227,15 @@ class IdentificationResult:
             "stages": stages,
             "chosen_stage": self.chosen_stage,
             "stage_choice": self.stage_choice,
-            "cest": {"a": cest.a, "b": cest.b, "c": cest.c, "r2": cest.r2, "note": self.cest_note},
+            "cest": {
+                "a": cest.a,
+                "b": cest.b,
+                "c": cest.c,
+                "r2": cest.r2,
+                "note": self.cest_note,
+                "rule": self.cest_rule,
+                "identified_at_kmh": list(self.cest_identified_at_kmh),
+            },
             "seed": self.seed,
             "seconds": self.seconds,
             "model": self.model.to_dict(),
@@ -262,6 +273,10 @@ class IdentificationResult:
                 notes=list(data["notes"]),
                 warnings=list(data["warnings"]),
                 stage_choice=dict(data["stage_choice"]),
+                cest_rule=data["cest"].get("rule"),
+                cest_identified_at_kmh=tuple(
+                    float(s) for s in data["cest"].get("identified_at_kmh", ())
+                ),
             )
         except LpmInputError:
             raise
@@ -966,7 +981,7 @@ def identify(
     else:
         warnings += bound_warnings(problem, values)
         if problem.cest_speeds_kmh:
-            cest_note += f"; {IDENTIFIED_NOTE}: " + identified_cest(problem, values, tests)
+            cest_note += "; then identified: " + identified_cest(problem, values, tests)
     warnings += peak_warnings(model, tests)
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
@@ -986,4 +1001,6 @@ def identify(
         notes,
         warnings,
         stage_choice,
+        cest,
+        problem.cest_speeds_kmh if chosen_stage != "global" else (),
     )

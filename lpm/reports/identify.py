@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from lpm.analysis.sensitivity import analyse
-from lpm.fit.identify import IDENTIFIED_NOTE, IdentificationResult, simulate_like
+from lpm.fit.identify import IdentificationResult, simulate_like
 from lpm.fit.local_stage import ipopt_version
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
@@ -317,7 +317,7 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
             "determines no speed dependence)."
         )
     else:
-        through = "the identified values" if IDENTIFIED_NOTE in cest["note"] else "the crushes"
+        through = "the identified values" if cest["identified_at_kmh"] else "the crushes"
         fit = f", R^2 = {cest['r2']:.4g} through {through}" if cest["r2"] is not None else ""
         cest_line = (
             f"Cest(v0) = {cest['a']:.5g} exp({cest['b']:.5g} v0) + {cest['c']:.5g} "
