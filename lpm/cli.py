@@ -306,7 +306,8 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         "--starts",
         type=_at_least(0),
         default=2,
-        help="K >= 0 distinct fireflies refined besides the best (2)",
+        help="K >= 0 distinct fireflies refined besides the best (2): K + 1 Ipopt runs, and "
+        "with the averaged scheme one more from the best answer",
     )
     parser.add_argument(
         "--integrator",
@@ -1193,7 +1194,9 @@ def build_parser() -> argparse.ArgumentParser:
     fle.add_argument("--seed", type=_at_least(0), default=0, help="random seed, at least 0 (0)")
     fle.add_argument("--discover", action="store_true", help="run lpm discover per vehicle")
     fle.add_argument("--epochs", type=int, default=268, help="global-stage epochs (268)")
-    fle.add_argument("--starts", type=int, help="K fireflies refined besides the best (2)")
+    fle.add_argument(
+        "--starts", type=int, help="K fireflies refined besides the best (2), as for identify"
+    )
     fle.add_argument(
         "--assume-barrier",
         action="store_true",
