@@ -27,18 +27,18 @@ def plot_design(result: DesignResult, path: Path) -> None:
             top.plot(
                 t_ms, pulse.acceleration_g, style, color=color, label=f"{speed:g} km/h {label}"
             )
-            bottom.plot(t_ms, pulse.displacement_m * 100, style, color=color)
+            bottom.plot(t_ms, pulse.displacement_m * 1e3, style, color=color)
     # Up to three times the latest maximum crush: a design that stops without rebounding rests
     # at its crush for the rest of the record.
     # (A crash that never stops has no time of maximum crush: then its whole record is shown.)
     times = [m.time_of_max_crush_s for m in result.before + result.after]
     if all(np.isfinite(times)):
         bottom.set_xlim(0, 3e3 * max(times))
-    bottom.axhline(result.max_crush_m * 100, color="k", lw=1, ls=":", label="crush limit")
+    bottom.axhline(result.max_crush_m * 1e3, color="k", lw=1, ls=":", label="crush limit")
     if result.max_peak_g is not None:
         top.axhline(-result.max_peak_g, color="k", lw=1, ls=":", label="peak cap")
     top.set_ylabel("acceleration [g]")
-    bottom.set_ylabel("displacement [cm]")
+    bottom.set_ylabel("displacement [mm]")
     bottom.set_xlabel("time after impact [ms]")
     for ax in (top, bottom):
         ax.grid(alpha=0.3)

@@ -22,7 +22,7 @@ def plot_loops(result: DiscoveryResult, path: Path) -> None:
     for ax, data in zip(axes[0], tests, strict=True):
         measured = data.done.pulse
         ax.plot(
-            measured.displacement_m * 100,
+            measured.displacement_m * 1e3,
             -mass * measured.acceleration_mps2 / 1e3,
             "k",
             label="measured",
@@ -32,8 +32,8 @@ def plot_loops(result: DiscoveryResult, path: Path) -> None:
             models.append((" + ".join(result.effects), result.model))
         for name, model in models:
             sim = simulate_like(model, data)
-            ax.plot(sim.displacement_m * 100, -mass * sim.acceleration_mps2 / 1e3, label=name)
-        ax.set(xlabel="crush [cm]", ylabel="force -m a [kN]", title=data.name)
+            ax.plot(sim.displacement_m * 1e3, -mass * sim.acceleration_mps2 / 1e3, label=name)
+        ax.set(xlabel="crush [mm]", ylabel="force -m a [kN]", title=data.name)
         ax.grid(alpha=0.3)
     axes[0, 0].legend()
     fig.tight_layout()

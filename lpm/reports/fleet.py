@@ -70,16 +70,16 @@ def plot_crush(tests: pd.DataFrame, path: Path) -> None:
         color = f"C{k % 10}"
         ax.plot(
             rows["impact_speed_kmh"],
-            rows["max_crush_m"] * 100,
+            rows["max_crush_m"] * 1e3,
             "o-",
             color=color,
             alpha=0.8,
             label=vehicle if labelled else None,
         )
-        ax.plot(rows["impact_speed_kmh"], rows["model_max_crush_m"] * 100, "x", color=color)
+        ax.plot(rows["impact_speed_kmh"], rows["model_max_crush_m"] * 1e3, "x", color=color)
     ax.set(
         xlabel="impact speed [km/h]",
-        ylabel="maximum crush [cm]",
+        ylabel="maximum crush [mm]",
         title="maximum crush per vehicle: measured (o), model (x)",
     )
     ax.grid(alpha=0.3)

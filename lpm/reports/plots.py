@@ -25,13 +25,13 @@ def save_figure(fig: plt.Figure, path: Path) -> None:
 
 def plot_pulse(pulse: Pulse, title: str, path: Path) -> None:
     """The paper's Figure 1 in three panels sharing the time axis [ms]: acceleration [g],
-    velocity [km/h] and displacement [cm], each with its own labelled axis."""
+    velocity [km/h] and displacement [mm], each with its own labelled axis."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     t_ms = pulse.time_s * 1e3
     rows = (
         (pulse.acceleration_g, "acceleration [g]", "C0"),
         (pulse.velocity_mps * 3.6, "velocity [km/h]", "C1"),
-        (pulse.displacement_m * 100, "displacement [cm]", "C2"),
+        (pulse.displacement_m * 1e3, "displacement [mm]", "C2"),
     )
     for ax, (values, label, color) in zip(axes, rows, strict=True):
         ax.plot(t_ms, values, color=color)
@@ -51,13 +51,13 @@ def plot_overlay(
     band: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     note: str = "",
 ) -> None:
-    """Several pulses on the paper's Figure 3 axes: displacement [cm], velocity [km/h] and
+    """Several pulses on the paper's Figure 3 axes: displacement [mm], velocity [km/h] and
     acceleration [g]; the first is drawn in black (the measured one, or the base model);
     ``band`` (time [s], lower and upper displacement [m]) is shaded on the displacement;
     ``note`` is written on the acceleration's axes."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     rows = (
-        (lambda p: p.displacement_m * 100, "displacement [cm]"),
+        (lambda p: p.displacement_m * 1e3, "displacement [mm]"),
         (lambda p: p.velocity_mps * 3.6, "velocity [km/h]"),
         (lambda p: p.acceleration_g, "acceleration [g]"),
     )
@@ -71,8 +71,8 @@ def plot_overlay(
         time_s, lower_m, upper_m = band
         axes[0].fill_between(
             time_s * 1e3,
-            lower_m * 100,
-            upper_m * 100,
+            lower_m * 1e3,
+            upper_m * 1e3,
             color="C0",
             alpha=0.25,
             label="95 % prediction band",
@@ -93,7 +93,7 @@ def plot_comparison(
     band: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     note: str = "",
 ) -> None:
-    """The paper's Figure 3: simulated against measured displacement [cm], velocity [km/h] and
+    """The paper's Figure 3: simulated against measured displacement [mm], velocity [km/h] and
     acceleration [g]; ``band`` (time [s], lower and upper displacement [m]) is shaded on the
     displacement; ``note`` is written on the acceleration's axes."""
     plot_overlay([("measured", measured), *simulated], title, path, band, note)

@@ -36,10 +36,10 @@ def plot_sensitivity_trajectories(result: SensitivityResult, path: Path, count: 
     scaled = t.dx[:, :-1] * result.model.values
     strongest = np.argsort(-np.linalg.norm(scaled, axis=0))[:count]
     for i in strongest:
-        ax.plot(t.time_s * 1e3, scaled[:, i] * 100, label=result.model.parameter_names[i])
+        ax.plot(t.time_s * 1e3, scaled[:, i] * 1e3, label=result.model.parameter_names[i])
     ax.set(
         xlabel="time after impact [ms]",
-        ylabel="change of the displacement for a 100 % change\nof the parameter, p dx/dp [cm]",
+        ylabel="change of the displacement for a 100 % change\nof the parameter, p dx/dp [mm]",
         title=f"displacement sensitivity to the most influential parameters at "
         f"{first.impact_speed_kmh:g} km/h",
     )
@@ -79,11 +79,11 @@ def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
     t = s.trajectories
     fig, (ax_x, ax_a) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     ms = t.time_s * 1e3
-    ax_x.plot(ms, t.x * 100, "C0")
+    ax_x.plot(ms, t.x * 1e3, "C0")
     ax_x.fill_between(
         ms,
-        (t.x - z * s.band_x_m) * 100,
-        (t.x + z * s.band_x_m) * 100,
+        (t.x - z * s.band_x_m) * 1e3,
+        (t.x + z * s.band_x_m) * 1e3,
         color="C0",
         alpha=0.3,
         label=f"95 % band (± {z:.2f} standard deviations)",
@@ -97,7 +97,7 @@ def plot_band(result: SensitivityResult, index: int, path: Path) -> None:
         alpha=0.3,
     )
     ax_x.set(
-        ylabel="displacement [cm]",
+        ylabel="displacement [mm]",
         title=f"the model's crash at {s.impact_speed_kmh:g} km/h with its 95 % prediction band",
     )
     ax_a.set(xlabel="time after impact [ms]", ylabel="acceleration [g]")
