@@ -729,19 +729,25 @@ def peak_warnings(model: VehicleModel, tests: list[TestData]) -> list[str]:
     found = []
     for data in tests:
         native = data.done.native
-        measured = native.summary().peak_deceleration_g
         recorded = recorded_pulse(model, data.done, float(native.time_s[-1]))
-        modelled = recorded.summary().peak_deceleration_g
-        at_ms = 1e3 * float(recorded.time_s[np.argmin(recorded.acceleration_mps2)])
+        (measured, measured_ms), (modelled, modelled_ms) = (
+            _peak(pulse) for pulse in (native, recorded)
+        )
         if measured > 0 and abs(modelled / measured - 1) > PEAK_WARNING_SHARE:
             found.append(
                 f"{data.name}: the model's peak deceleration, its crash recorded and filtered "
-                f"as the test was, is {modelled:.3g} g at {at_ms:.1f} ms against {measured:.3g} g "
-                "measured "
+                f"as the test was, is {modelled:.3g} g at {modelled_ms:.1f} ms against "
+                f"{measured:.3g} g measured at {measured_ms:.1f} ms "
                 f"({100 * (modelled / measured - 1):+.0f} %): the fit matches displacements and "
                 "does not determine the peak"
             )
     return found
+
+
+def _peak(pulse: Pulse) -> tuple[float, float]:
+    """A pulse's peak deceleration [g] and its time [ms]."""
+    at = int(np.argmin(pulse.acceleration_mps2))
+    return max(0.0, -float(pulse.acceleration_g[at])), 1e3 * float(pulse.time_s[at])
 
 
 def feasible(problem: IdentificationProblem, values: np.ndarray) -> bool:
@@ -983,6 +989,7 @@ def identify(
         if problem.cest_speeds_kmh:
             cest_note += "; then identified: " + identified_cest(problem, values, tests)
     warnings += peak_warnings(model, tests)
+    warnings += [f"verification {w}" for w in peak_warnings(model, verification)]
     for data in verification:
         warning = model.extrapolation_warning(data.done.test.impact_speed_kmh)
         if warning:

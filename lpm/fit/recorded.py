@@ -20,7 +20,8 @@ FILTER_TAIL_S = 0.02
 def recorded_pulse(model: VehicleModel, done: PreprocessedTest, duration_s: float) -> Pulse:
     """The model's crash at the test's speed over ``duration_s`` [s] from impact, recorded as
     the test was: RK4 at the export's sample interval, quiet before impact as long as the
-    record, the J211 filter (CFC 60) and the integration of :mod:`lpm.signal.preprocess`
+    record, preprocessing's J211 filter (:data:`lpm.signal.preprocess.DEFAULT_CFC`, CFC 180) and
+    its integration (:mod:`lpm.signal.preprocess`)
     (simulated :data:`FILTER_TAIL_S` longer, so that the filter's edge lies beyond it)."""
     test = done.test
     dt = test.sample_interval_s

@@ -13,10 +13,10 @@ import numpy as np
 from lpm.analysis.sensitivity import analyse
 from lpm.fit.identify import IdentificationResult, simulate_like
 from lpm.fit.local_stage import ipopt_version
+from lpm.fit.recorded import recorded_pulse
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.model.equations import constants_function
 from lpm.model.parameters import PARAMETER_NAMES, PARAMETER_UNITS
-from lpm.model.simulate import simulate
 from lpm.model.vehicle import VehicleModel
 from lpm.reports.plots import plot_comparison, save_figure
 from lpm.signal.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
@@ -63,14 +63,16 @@ def barrier_comparisons(result: IdentificationResult) -> dict[str, tuple]:
 
 def metrics_comparison(result: IdentificationResult) -> dict[str, dict[str, Any]]:
     """Per test, the pulse metrics measured (at the export's rate) and of the model's crash at
-    the same speed (exact, until x returns to 0)."""
+    the same speed recorded and filtered as the test was, over the test's span
+    (:func:`lpm.fit.recorded.recorded_pulse`)."""
     compared = {}
     for data in result.identification + result.verification:
-        speed = data.done.test.impact_speed_kmh
+        native = data.done.native
+        recorded = recorded_pulse(result.model, data.done, float(native.time_s[-1]))
         compared[data.name] = {
             "role": "identification" if data in result.identification else "verification",
-            "measured": pulse_metrics(data.done.native).to_dict(),
-            "model": pulse_metrics(simulate(result.model, speed)).to_dict(),
+            "measured": pulse_metrics(native).to_dict(),
+            "model": pulse_metrics(recorded).to_dict(),
         }
     return compared
 
