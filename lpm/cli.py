@@ -37,6 +37,7 @@ from lpm.signal.metrics import (
     RESTRAINT_M,
     PulseMetrics,
     format_metric,
+    in_label_unit,
     pulse_metrics,
 )
 from lpm.signal.preprocess import (
@@ -517,7 +518,9 @@ def _metric_table(columns: Sequence[tuple[str, PulseMetrics]]) -> list[str]:
     head = "".join(f"{label:>{width}}" for label, _ in columns)
     lines = [f"  {'':<32}{head}"]
     for name in METRIC_NAMES:
-        row = "".join(format_metric(getattr(m, name), ".5g", width) for _, m in columns)
+        row = "".join(
+            format_metric(in_label_unit(name, getattr(m, name)), ".5g", width) for _, m in columns
+        )
         lines.append(f"  {METRIC_LABELS[name]:<32}{row}")
     return lines
 
@@ -797,8 +800,9 @@ def run_predict(args: argparse.Namespace) -> int:
             + (f"  ({p.warning})" if p.warning else "")
         )
         for name in names:
-            value = getattr(p.metrics, name)
-            band = f"[{p.low(name):.4g}, {p.high(name):.4g}]" if math.isfinite(value) else ""
+            value = in_label_unit(name, getattr(p.metrics, name))
+            low, high = in_label_unit(name, p.low(name)), in_label_unit(name, p.high(name))
+            band = f"[{low:.4g}, {high:.4g}]" if math.isfinite(value) else ""
             print(f"  {METRIC_LABELS[name]:<32} {format_metric(value, '.4g', 10)}  {band}")
     for warning in result.warnings:
         _warn(warning)

@@ -240,7 +240,7 @@ def test_preprocess_of_a_sign_flipped_pulse_writes_null_and_fitting_it_is_refuse
     assert code == 0 and "deceleration positive by the energy balance" in out + err
     forward = ("--sign", "forward")
     code, out, err = run(capsys, "preprocess", path, *forward, "--out", tmp_path / "pre")
-    assert code == 0 and "maximum crush [m]                not defined" in out
+    assert code == 0 and "maximum crush [mm]               not defined" in out
     assert err.count("lpm: warning:") == 2 and "accelerates the car" in err
     document = json.loads((tmp_path / "pre" / "flip.json").read_text())
     assert document["max_crush_m"] is None and document["delta_v_kmh"] is None

@@ -492,12 +492,14 @@ def test_a_band_below_zero_names_what_took_it_there():
 
 def test_the_figure_shows_the_measured_tests_and_what_the_band_is(embedded_tests):
     """Each panel: the band at each requested speed as a bar within the physical limits (every
-    metric is non-negative), each test's measured metric at its speed, no line drawn between
+    metric is non-negative), each test's measured metric at its speed (in the unit of the
+    panel's title: crush in mm, times in ms), no line drawn between
     the requested speeds; the legend calls the band an envelope, conditional on the speed
     scaling with one test speed."""
     import matplotlib.pyplot as plt
 
     from lpm.reports.predict import PLOTTED, predictions_figure
+    from lpm.signal.metrics import in_label_unit
 
     measured, metrics = embedded_tests
     covariance = np.nan_to_num(
@@ -518,11 +520,11 @@ def test_the_figure_shows_the_measured_tests_and_what_the_band_is(embedded_tests
         assert bars.lines[0].get_linestyle() == "None"
         ends = np.array(bars.lines[2][0].get_segments())
         for (low, high), p in zip(ends[:, :, 1], result.predictions, strict=True):
-            assert 0.0 <= low == pytest.approx(p.low(name))
-            assert high == pytest.approx(p.high(name))
+            assert 0.0 <= low == pytest.approx(in_label_unit(name, p.low(name)))
+            assert high == pytest.approx(in_label_unit(name, p.high(name)))
         (tests,) = [line for line in ax.lines if line.get_marker() == "s"]
         assert list(zip(tests.get_xdata(), tests.get_ydata(), strict=True)) == [
-            (pytest.approx(speed), pytest.approx(getattr(m, name)))
+            (pytest.approx(speed), pytest.approx(in_label_unit(name, getattr(m, name))))
             for (_, speed, _), m in zip(measured, metrics, strict=True)
         ]
     plt.close(fig)

@@ -21,7 +21,7 @@ from lpm.model.vehicle import VehicleModel
 from lpm.reports.plots import plot_comparison, save_figure
 from lpm.signal.barrier import BARRIER_CFC, barrier_force, compare_force, model_force
 from lpm.signal.filters import cfc_filter, check_rate
-from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, pulse_metrics
+from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, in_label_unit, pulse_metrics
 from lpm.signal.pulse import Pulse
 from lpm.units import STANDARD_GRAVITY
 
@@ -388,13 +388,13 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
     lines.append("| metric | " + " | ".join(f"{n} measured | {n} model" for n in names) + " |")
     lines.append("|---|" + "---|---|" * len(names))
 
-    def number(value: float | None) -> str:
-        return "n/a" if value is None else f"{value:.4g}"
+    def number(metric: str, value: float | None) -> str:
+        return "n/a" if value is None else f"{in_label_unit(metric, value):.4g}"
 
     for metric in METRIC_NAMES:
         cells = [
-            f"{number(document['metrics'][n]['measured'][metric])} | "
-            f"{number(document['metrics'][n]['model'][metric])}"
+            f"{number(metric, document['metrics'][n]['measured'][metric])} | "
+            f"{number(metric, document['metrics'][n]['model'][metric])}"
             for n in names
         ]
         lines.append(f"| {METRIC_LABELS[metric]} | " + " | ".join(cells) + " |")

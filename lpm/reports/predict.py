@@ -14,7 +14,7 @@ from lpm.analysis.predict import RULES, PredictionResult
 from lpm.analysis.sensitivity import LEVEL
 from lpm.io.atomic import atomic_write_json, atomic_write_text
 from lpm.reports.plots import save_figure
-from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES
+from lpm.signal.metrics import METRIC_LABELS, METRIC_NAMES, in_label_unit
 
 PLOTTED = tuple(name for name in METRIC_NAMES if name != "impact_speed_kmh")
 RULE_MARKERS = "oD^v<>"  # one marker for each way the predictions were made (RULES)
@@ -51,8 +51,9 @@ def predictions_figure(result: PredictionResult) -> plt.Figure:
     rules = list(dict.fromkeys(p.rule for p in result.predictions))
     for ax, name in zip(axes.flat, PLOTTED, strict=True):
         value = np.array([getattr(p.metrics, name) for p in result.predictions])
-        lower = np.array([p.low(name) for p in result.predictions])
-        upper = np.array([p.high(name) for p in result.predictions])
+        value = in_label_unit(name, value)
+        lower = in_label_unit(name, np.array([p.low(name) for p in result.predictions]))
+        upper = in_label_unit(name, np.array([p.high(name) for p in result.predictions]))
         shown = np.isfinite(value)
         for i, (rule, marker) in enumerate(zip(rules, RULE_MARKERS, strict=False)):
             by = shown & np.array([p.rule == rule for p in result.predictions])
@@ -65,7 +66,7 @@ def predictions_figure(result: PredictionResult) -> plt.Figure:
                 capsize=3,
                 label=f"prediction by {RULES[rule]}" + (f"; bar: {label}" if i == 0 else ""),
             )
-        measured = [(s, getattr(m, name)) for _, s, m in result.measured]
+        measured = [(s, in_label_unit(name, getattr(m, name))) for _, s, m in result.measured]
         measured = [(s, v) for s, v in measured if np.isfinite(v)]
         if measured:
             ax.plot(*zip(*measured, strict=True), "ks", ms=5, mfc="none", label="measured test")

@@ -36,8 +36,8 @@ METRIC_NAMES = (
     "olc_g",
 )
 METRIC_LABELS = {
-    "max_crush_m": "maximum crush [m]",
-    "time_of_max_crush_s": "time of maximum crush [s]",
+    "max_crush_m": "maximum crush [mm]",
+    "time_of_max_crush_s": "time of maximum crush [ms]",
     "peak_deceleration_g": "peak deceleration [g]",
     "impact_speed_kmh": "impact speed [km/h]",
     "rebound_speed_kmh": "rebound speed [km/h]",
@@ -46,6 +46,8 @@ METRIC_LABELS = {
     "esw_g": "equivalent square wave [g]",
     "olc_g": "occupant load criterion [g]",
 }
+# What a metric (held in SI units) is multiplied by to be shown in its label's unit.
+METRIC_SCALES = {"max_crush_m": 1e3, "time_of_max_crush_s": 1e3}
 FREE_FLIGHT_M = 0.065  # Kuebler et al.: occupant's free flight relative to the vehicle
 RESTRAINT_M = 0.235  # and the further travel in which the restraint brings it to vehicle speed
 
@@ -103,9 +105,16 @@ class PulseMetrics:
     def lines(self) -> list[str]:
         """Human-readable lines, one metric each ("not defined" for an undefined one)."""
         return [
-            f"{METRIC_LABELS[name]:<32} {format_metric(getattr(self, name), '.4g')}"
+            f"{METRIC_LABELS[name]:<32} "
+            f"{format_metric(in_label_unit(name, getattr(self, name)), '.4g')}"
             for name in METRIC_NAMES
         ]
+
+
+def in_label_unit(name: str, value: float) -> float:
+    """A metric's value in the unit of its label (:data:`METRIC_LABELS`): crush in mm, times
+    in ms, the others as held."""
+    return value * METRIC_SCALES.get(name, 1.0)
 
 
 def format_metric(value: float, spec: str, width: int = 0) -> str:
