@@ -17,7 +17,7 @@ import numpy as np
 
 from lpm.analysis.predict import CONVENTIONS, NO_DAMAGE_RANGE_KMH, NO_DAMAGE_SPEED_KMH
 from lpm.errors import BROKEN_PIPE, INTERRUPTED, LpmInputError
-from lpm.fit import CEST_RULES, DEFAULT_SCHEME, SCHEMES
+from lpm.fit import CEST_RULES, DEFAULT_SCHEME, SCHEMES, SINGLE_SPEED_SPREAD_STARTS
 from lpm.io.atomic import atomic_write_json, staged_outputs
 from lpm.io.crashtest import CrashTest
 from lpm.io.csv_pulse import ACCELERATION_UNITS, SIGNS, TIME_UNITS
@@ -307,8 +307,10 @@ def _add_series_arguments(parser: argparse.ArgumentParser) -> None:
         "--starts",
         type=_at_least(0),
         default=2,
-        help="K >= 0 distinct fireflies refined besides the best (2): K + 1 Ipopt runs, and "
-        "with the averaged scheme one more from the best answer",
+        help="K >= 0 further starts for Ipopt, the global search's distinct best points besides "
+        f"its best (2): K + 1 Ipopt runs, {SINGLE_SPEED_SPREAD_STARTS} more spread over the box "
+        "at a single identification speed, and with the averaged scheme one more from the best "
+        "answer",
     )
     parser.add_argument(
         "--integrator",
@@ -353,7 +355,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
             )
             plot_pulse(done.native, title, out / f"{name}.png")
     for name, test, done, metrics in results:
-        chosen = ", ".join(info.label() for info in test.chosen) or test.choice_note
+        chosen = ", ".join(info.label() for info in test.chosen)
         flag = (
             ""
             if test.is_barrier
@@ -363,7 +365,12 @@ def run_preprocess(args: argparse.Namespace) -> int:
             f"{name}: {test.title} ({test.test_type}, {test.impact_speed_kmh:g} km/h, "
             f"{test.mass_kg:g} kg){flag}"
         )
-        print(f"  channel(s): {chosen} - {test.choice_note}")
+        # A CSV pulse has no channel list: its note alone says which column was read.
+        print(
+            f"  channel(s): {chosen} - {test.choice_note}"
+            if chosen
+            else f"  channel(s): {test.choice_note}"
+        )
         print(f"  {done.offset.describe()}")
         if args.onset:
             print(f"  impact detected at t = {done.onset_s * 1e3:.2f} ms of the export")

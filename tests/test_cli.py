@@ -50,8 +50,8 @@ def test_preprocess_real_test_prints_the_crush(capsys, tmp_path, nhtsa_dir):
     code, stdout, _ = run(capsys, "preprocess", str(nhtsa_dir / "v10146"), "--out", str(tmp_path))
     assert code == 0
     # 0.747 m integrated by forward Euler (GUIDE section 7), whose one-sample lag at 10 kHz is
-    # up to 1.6 mm at 57 km/h; the trapezoidal rule gives 0.7459 m.
-    assert "0.7459" in stdout and "93" in stdout and "94" in stdout
+    # up to 1.6 mm at 57 km/h; the trapezoidal rule gives 0.7459 m, printed in mm.
+    assert "745.9" in stdout and "93" in stdout and "94" in stdout
     assert "record ended" in stdout
 
 

@@ -19,7 +19,7 @@ from typing import Any, Literal
 import numpy as np
 
 from lpm.errors import LpmInputError
-from lpm.fit import DEFAULT_SCHEME, result_json
+from lpm.fit import DEFAULT_SCHEME, SINGLE_SPEED_SPREAD_STARTS, result_json
 from lpm.fit.cest import EXACT_M, fit_cest
 from lpm.fit.effect_fit import SCREEN_FACTOR, spread_starts
 from lpm.fit.global_stage import PAPER_EPOCHS, GlobalResult, run_global
@@ -78,11 +78,6 @@ ENERGY_MARGIN = 2.0
 # predict's note on a wide peak band).
 PEAK_WARNING_SHARE = 0.25
 FEASIBILITY_TOLERANCE = 1e-9
-# A single pulse's objective has several basins that the global stage's population, converged
-# into one, does not tell apart: the local stage also starts from this many points spread over
-# the box (each the best by Etot of SCREEN_FACTOR points of a Latin hypercube), and the basins
-# its runs end in are reported when they lie more than BASIN_SHARE apart.
-SINGLE_SPEED_SPREAD_STARTS = 4
 # Where an identified Cest may lie, as multiples of the curve through the measured crushes: at
 # least the crush (the curves describe the whole crash), at most half as much again.
 CEST_RANGE = (1.0, 1.5)
