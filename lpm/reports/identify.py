@@ -322,7 +322,7 @@ def report_markdown(result: IdentificationResult, document: dict[str, Any]) -> s
         through = "the identified values" if cest["identified_at_kmh"] else "the crushes"
         fit = f", R^2 = {cest['r2']:.4g} through {through}" if cest["r2"] is not None else ""
         cest_line = (
-            f"Cest(v0) = {cest['a']:.5g} exp({cest['b']:.5g} v0) + {cest['c']:.5g} "
+            f"Cest(v0) [m] = {cest['a']:.5g} exp({cest['b']:.5g} v0) + {cest['c']:.5g} "
             f"(v0 in m/s){fit} ({cest['note']})."
         )
     lines += ["", cest_line, ""]
