@@ -20,9 +20,9 @@ FILTER_TAIL_S = 0.02
 def recorded_pulse(model: VehicleModel, done: PreprocessedTest, duration_s: float) -> Pulse:
     """The model's crash at the test's speed over ``duration_s`` [s] from impact, recorded as
     the test was: RK4 at the export's sample interval, quiet before impact as long as the
-    record, preprocessing's J211 filter (:data:`lpm.signal.preprocess.DEFAULT_CFC`, CFC 180) and
-    its integration (:mod:`lpm.signal.preprocess`)
-    (simulated :data:`FILTER_TAIL_S` longer, so that the filter's edge lies beyond it)."""
+    record, preprocessing's J211 filter (:data:`lpm.signal.preprocess.DEFAULT_CFC`, CFC 180)
+    and its integration; simulated :data:`FILTER_TAIL_S` longer, so that the filter's edge
+    lies beyond the span returned."""
     test = done.test
     dt = test.sample_interval_s
     fine = replace(model, dt_s=dt, integrator="rk4")
