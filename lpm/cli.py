@@ -1206,7 +1206,7 @@ def build_parser() -> argparse.ArgumentParser:
     fle.add_argument("--discover", action="store_true", help="run lpm discover per vehicle")
     fle.add_argument("--epochs", type=int, default=268, help="global-stage epochs (268)")
     fle.add_argument(
-        "--starts", type=int, help="K fireflies refined besides the best (2), as for identify"
+        "--starts", type=int, help="K further starts for Ipopt (2), as identify --starts"
     )
     fle.add_argument(
         "--assume-barrier",
